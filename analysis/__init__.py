@@ -1,0 +1,1 @@
+"""Consumers: loading runs, evaluation with evo, statistics, figures and provenance."""

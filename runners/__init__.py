@@ -1,0 +1,1 @@
+"""Producers: corruption generation, tracker adapters, run execution and the run archive."""

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Create (or update) .venv from environment.lock, install the project, and the system packages the tests use.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON=${PYTHON:-python3.11}
+command -v "$PYTHON" >/dev/null 2>&1 || PYTHON=python3
+if [ ! -x .venv/bin/python ]; then
+  "$PYTHON" -m venv .venv
+fi
+stamp=.venv/.lock-sha256
+want=$(sha256sum environment.lock pyproject.toml | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  .venv/bin/python -m pip install --quiet --upgrade "pip>=24"
+  # torch is pinned to the CPU build (2.13.0); elsewhere add: --extra-index-url https://download.pytorch.org/whl/cpu
+  .venv/bin/python -m pip install --quiet -r environment.lock
+  .venv/bin/python -m pip install --quiet --no-deps --no-build-isolation -e .
+  echo "$want" > "$stamp"
+fi
+# evo keeps user settings in ~/.evo; the project sets its backend in code, this only keeps it quiet.
+export MPLBACKEND=Agg
+if [ "${FOD_SYSTEM_PACKAGES:-1}" = "1" ] && ! command -v chromium >/dev/null 2>&1; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+    echo "installing Debian chromium (browser test) ..."
+    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+  else
+    echo "note: chromium not found and not root: the browser test will be skipped" >&2
+  fi
+fi

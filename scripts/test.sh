@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Test job: set up the environment (venv from environment.lock, chromium) and run the whole test suite.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup_env.sh
+export MPLBACKEND=Agg
+exec .venv/bin/python -m pytest -q -p no:cacheprovider --timeout=900 "$@"

@@ -1,0 +1,51 @@
+# Quarto website of the report. Build it with `python -m analysis.report_build`, which executes the
+# notebooks in notebooks/report_plan.yml with papermill into data/executed/, stages this file, a
+# generated index.qmd and the executed notebooks in _build/site/, then renders _site/ with Quarto
+# (execution disabled: the pages ARE the executed notebooks) or, without Quarto on PATH, with the
+# project's offline nbconvert renderer, which reads the navbar below.
+# Navbar hrefs name the notebooks as they appear in the staged folder (notebook file names).
+project:
+  type: website
+  output-dir: _site
+
+execute:
+  enabled: false
+  freeze: false
+
+website:
+  title: "Failure or Drift? — reproduction report"
+  navbar:
+    left:
+      - href: index.qmd
+        text: Home
+      - text: Inputs
+        menu:
+          - href: inputs.ipynb
+            text: "Inputs: the authors' archive"
+      - text: Paper reproduction
+        menu:
+          - href: paper_run_table.ipynb
+            text: Run table
+          - href: paper_statistics.ipynb
+            text: Statistics
+          - href: paper_figures.ipynb
+            text: Figures
+          - href: paper_numbers.ipynb
+            text: Numbers in the text
+          - href: paper_audit.ipynb
+            text: Audit
+      - text: Corruptions
+        menu:
+          - href: corruption_samples.ipynb
+            text: Corruption samples
+          - href: sweep.ipynb
+            text: Corruption sweep
+      - text: Live study
+        menu:
+          - href: live_study.ipynb
+            text: Live study
+
+format:
+  html:
+    toc: true
+    code-fold: true

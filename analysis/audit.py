@@ -1,0 +1,388 @@
+"""Coverage and timestamp audit of the archived runs, and their re-evaluation by frame index."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from evo.core import metrics, sync
+from evo.core.filters import FilterException
+from evo.core.geometry import GeometryException
+from evo.core.trajectory import PoseTrajectory3D
+from tqdm.auto import tqdm
+
+from analysis.trajectory_io import (EmptyTrajectoryError, TrajectoryFormatError, read_tum_array,
+                                    trajectory_from_array)
+from runners.atomic_io import atomic_write_json, sha256_bytes, sha256_file
+from runners.config import cache_dir
+
+FRAME_LIST_NAME = "rgb_exp.txt"
+MAX_DIFF_S = 0.01          # the paper's association window
+STAMP_MATCH_TOL_S = 1e-6   # frame stamps 'equal' the ground truth's within this
+FRAME_MAP_TOL_S = 1e-3     # an estimated pose belongs to the frame whose stamp is this close
+KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
+REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")
+AUDIT_SCHEMA = "failure-or-drift/audit-reevaluation/1"
+
+
+class StampCause(str, Enum):
+    """What the frame timestamps given to a tracker are, relative to the ground truth's."""
+
+    MATCH = "stamps_match_ground_truth"
+    RESYNTHESIZED = "resynthesized_constant_step"
+    OFFSET = "constant_offset"
+    OTHER = "other_mismatch"
+
+
+_FRAME_STEM = re.compile(r"(\d+)$")
+
+
+def read_frame_index(path: str | os.PathLike) -> pd.DataFrame:
+    """``rgb_exp.txt`` as (stamp, frame): the timestamp given to the tracker and the image's frame number."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: frame list does not exist")
+    stamps, frames = [], []
+    for no, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        tokens = line.split()
+        match = _FRAME_STEM.search(Path(tokens[-1]).stem) if len(tokens) == 2 else None
+        if match is None:
+            raise TrajectoryFormatError(path, f"line {no}: expected 'timestamp .../<frame number>.png': {line[:80]!r}")
+        try:
+            stamps.append(float(tokens[0]))
+        except ValueError:
+            raise TrajectoryFormatError(path, f"line {no}: non-numeric timestamp {tokens[0]!r}") from None
+        frames.append(int(match.group(1)))
+    if not stamps:
+        raise EmptyTrajectoryError(path, "frame list has no frames")
+    return pd.DataFrame({"stamp": np.asarray(stamps, dtype=float), "frame": np.asarray(frames, dtype=int)})
+
+
+def audit_frame_stamps(frames: pd.DataFrame, gt_stamps: np.ndarray, max_diff: float = MAX_DIFF_S) -> dict[str, Any]:
+    """Compare the stamps a tracker was given with the ground truth's stamps of the same frames."""
+    gt_stamps = np.asarray(gt_stamps, dtype=float)
+    index = frames["frame"].to_numpy()
+    if (index < 0).any() or (index >= len(gt_stamps)).any():
+        raise ValueError(f"frame numbers {index.min()}..{index.max()} outside the ground truth's 0..{len(gt_stamps) - 1}")
+    given = frames["stamp"].to_numpy()
+    own = gt_stamps[index]
+    offset = given - own
+    steps = np.diff(given)
+    frame_steps = sorted(set(np.diff(index).tolist())) if len(index) > 1 else []
+    # Nearest-time association (what evo does): how many frames land on the right ground-truth pose?
+    nearest = np.clip(np.searchsorted(gt_stamps, given), 1, len(gt_stamps) - 1)
+    left_closer = np.abs(given - gt_stamps[nearest - 1]) <= np.abs(gt_stamps[nearest] - given)
+    nearest = np.where(left_closer, nearest - 1, nearest)
+    matched = np.abs(gt_stamps[nearest] - given) <= max_diff
+    if np.abs(offset).max() <= STAMP_MATCH_TOL_S:
+        cause = StampCause.MATCH
+    elif len(steps) and np.ptp(steps) < 1e-6 and np.ptp(np.diff(own)) > 1e-6:
+        cause = StampCause.RESYNTHESIZED
+    elif np.ptp(offset) <= STAMP_MATCH_TOL_S:
+        cause = StampCause.OFFSET
+    else:
+        cause = StampCause.OTHER
+    return {
+        "n_frames": int(len(frames)), "n_gt": int(len(gt_stamps)),
+        "first_frame": int(index[0]), "last_frame": int(index[-1]),
+        "frame_steps": ",".join(str(s) for s in frame_steps),
+        "subsampled": bool(any(s > 1 for s in frame_steps)),
+        "truncated": bool(index[-1] + 1 < len(gt_stamps) or index[0] > 0),
+        "given_step_s": float(np.median(steps)) if len(steps) else np.nan,
+        "given_step_ptp_s": float(np.ptp(steps)) if len(steps) else np.nan,
+        "gt_step_mean_s": float(np.mean(np.diff(own))) if len(own) > 1 else np.nan,
+        "offset_first_s": float(offset[0]), "offset_last_s": float(offset[-1]),
+        "offset_max_abs_s": float(np.abs(offset).max()),
+        "n_within_own_frame": int((np.abs(offset) <= max_diff).sum()),
+        "n_nearest_matched": int(matched.sum()),
+        "n_nearest_wrong_frame": int((matched & (nearest != index)).sum()),
+        "cause": cause.value,
+    }
+
+
+def map_poses_to_frames(est_stamps: np.ndarray, frames: pd.DataFrame,
+                        tol: float = FRAME_MAP_TOL_S) -> tuple[np.ndarray, np.ndarray]:
+    """Frame number of each estimated pose (the frame whose given stamp is within ``tol``); mask of mapped poses."""
+    given = frames["stamp"].to_numpy()
+    pos = np.clip(np.searchsorted(given, est_stamps), 1, max(len(given) - 1, 1))
+    left_closer = np.abs(est_stamps - given[pos - 1]) <= np.abs(given[np.minimum(pos, len(given) - 1)] - est_stamps)
+    pos = np.where(left_closer, pos - 1, pos) if len(given) > 1 else np.zeros_like(pos)
+    mapped = np.abs(given[pos] - est_stamps) <= tol
+    return frames["frame"].to_numpy()[pos], mapped
+
+
+def index_associated(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray) -> tuple[PoseTrajectory3D, PoseTrajectory3D, int]:
+    """Estimate and ground truth paired by frame number; both carry the ground truth's stamps.
+
+    ``est`` and ``gt`` are ``(n, 8)`` TUM arrays; returns (gt_assoc, est_assoc, number of unmapped poses).
+    """
+    frame_of, mapped = map_poses_to_frames(est[:, 0], frames)
+    keep = mapped & (frame_of < len(gt))
+    frame_of, est_kept = frame_of[keep], est[keep]
+    _, first = np.unique(frame_of, return_index=True)  # one pose per frame
+    frame_of, est_kept = frame_of[first], est_kept[first]
+    gt_rows = gt[frame_of]
+    est_rows = est_kept.copy()
+    est_rows[:, 0] = gt_rows[:, 0]
+    return (trajectory_from_array(gt_rows, "ground truth"), trajectory_from_array(est_rows, "estimate"),
+            int((~keep).sum()))
+
+
+def _metrics(ref: PoseTrajectory3D, est: PoseTrajectory3D, rpe_delta_m: float) -> dict[str, Any]:
+    """The archive's convention on already associated trajectories: Sim(3) alignment, translation RMSE of
+    APE, RPE over consecutive pairs (delta 1 frame) and RPE over all pairs ``rpe_delta_m`` metres apart."""
+    out: dict[str, Any] = {"ape_rmse": np.nan, "rpe_rmse": np.nan, "rpe_m_rmse": np.nan, "n_assoc": int(ref.num_poses),
+                           "associable": False, "error": None}
+    if ref.num_poses < 3:
+        out["error"] = f"only {ref.num_poses} associated pose(s)"
+        return out
+    try:
+        est.align(ref, correct_scale=True)
+    except GeometryException as exc:
+        out["error"] = f"Sim(3) alignment failed: {exc}"
+        return out
+    ape = metrics.APE(metrics.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames, all_pairs=False)
+    rpe.process_data((ref, est))
+    out.update(ape_rmse=float(ape.get_statistic(metrics.StatisticsType.rmse)),
+               rpe_rmse=float(rpe.get_statistic(metrics.StatisticsType.rmse)), associable=True)
+    try:
+        rpe_m = metrics.RPE(metrics.PoseRelation.translation_part, delta=rpe_delta_m, delta_unit=metrics.Unit.meters,
+                            all_pairs=True)
+        rpe_m.process_data((ref, est))
+        out["rpe_m_rmse"] = float(rpe_m.get_statistic(metrics.StatisticsType.rmse))
+    except (FilterException, metrics.MetricsException) as exc:  # associated path shorter than rpe_delta_m
+        out["rpe_m_error"] = str(exc)
+    return out
+
+
+def reevaluate(est_path: str | os.PathLike, frames_path: str | os.PathLike, gt: np.ndarray,
+               rpe_delta_m: float = 100.0) -> dict[str, Any]:
+    """Re-evaluate one run with frame-index association, beside the as-archived time association.
+
+    Both use Sim(3) alignment and translation RMSE; RPE both frame-based (delta 1) and distance-based
+    (``rpe_delta_m`` metres, all pairs). Returns a flat dict (``index_*`` and ``time_*`` keys).
+    """
+    est = read_tum_array(est_path)
+    frames = read_frame_index(frames_path)
+    out: dict[str, Any] = {"n_est": int(len(est)), "n_frames": int(len(frames)), "n_gt": int(len(gt))}
+    gt_idx, est_idx, unmapped = index_associated(est, frames, gt)
+    out["n_unmapped"] = unmapped
+    variants = {"index": (gt_idx, est_idx)}
+    try:
+        variants["time"] = sync.associate_trajectories(trajectory_from_array(gt), trajectory_from_array(est),
+                                                       max_diff=MAX_DIFF_S)
+    except sync.SyncException as exc:
+        out["time_error"] = f"no pose associates within {MAX_DIFF_S} s: {exc}"
+        out.update(time_ape_rmse=np.nan, time_rpe_rmse=np.nan, time_rpe_m_rmse=np.nan, time_n_assoc=0,
+                   time_coverage=0.0, time_associable=False)
+    for prefix, (ref, cand) in variants.items():
+        result = _metrics(ref, cand, rpe_delta_m)
+        out.update({f"{prefix}_{key}": value for key, value in result.items()})
+        out[f"{prefix}_coverage"] = result["n_assoc"] / len(gt) if len(gt) else np.nan
+    return out
+
+
+def _code_version() -> str:
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for name in ("audit.py", "trajectory_io.py"):
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()
+
+
+def _resolve(root: Path, text: object) -> Path | None:
+    if not isinstance(text, str) or not text:
+        return None
+    path = Path(text)
+    return path if path.is_absolute() else root / path
+
+
+def _gt_by_sequence(ground_truths: dict[str, Any]) -> dict[str, np.ndarray]:
+    out = {}
+    for seq, truth in ground_truths.items():
+        data = getattr(truth, "data", truth)
+        if data is not None:
+            out[str(seq)] = np.asarray(data)
+    return out
+
+
+def stamp_audit(table: pd.DataFrame, archive_root: str | os.PathLike, ground_truths: dict[str, Any],
+                progress: bool = True) -> pd.DataFrame:
+    """Per KITTI run with a frame list: the timestamp audit beside the run table's coverage."""
+    root = Path(archive_root)
+    gts = _gt_by_sequence(ground_truths)
+    rows = []
+    kitti = table[table["branch"].isin(KITTI_BRANCHES) & table["run_dir"].notna()]
+    for _, run in tqdm(kitti.iterrows(), total=len(kitti), desc="auditing frame stamps", disable=not progress):
+        frames_path = _resolve(root, run["run_dir"]) / FRAME_LIST_NAME
+        seq = str(run["sequence"])
+        if seq not in gts or not frames_path.is_file():
+            continue
+        record = audit_frame_stamps(read_frame_index(frames_path), gts[seq][:, 0])
+        rows.append({k: run.get(k) for k in ("run_id", "group", "branch", "method", "sequence", "condition",
+                                              "severity", "status", "n_est", "n_assoc", "coverage",
+                                              "archived_coverage_pct")} | record)
+    return pd.DataFrame(rows)
+
+
+def coverage_summary(audit: pd.DataFrame) -> pd.DataFrame:
+    """Per group and method: runs, coverage range, frame-stamp cause counts, truncated and subsampled runs."""
+    grouped = audit.groupby(["group", "method"], observed=True)
+    return pd.DataFrame({
+        "runs": grouped.size(),
+        "archived_coverage_pct_min": grouped["archived_coverage_pct"].min(),
+        "archived_coverage_pct_max": grouped["archived_coverage_pct"].max(),
+        "coverage_min": grouped["coverage"].min(),
+        "coverage_max": grouped["coverage"].max(),
+        "stamps_match": grouped["cause"].apply(lambda c: int((c == StampCause.MATCH.value).sum())),
+        "resynthesized": grouped["cause"].apply(lambda c: int((c == StampCause.RESYNTHESIZED.value).sum())),
+        "given_step_s": grouped["given_step_s"].median(),
+        "gt_step_mean_s": grouped["gt_step_mean_s"].median(),
+        "offset_last_max_s": grouped["offset_max_abs_s"].max(),
+        "truncated": grouped["truncated"].sum().astype(int),
+        "subsampled": grouped["subsampled"].sum().astype(int),
+    }).reset_index()
+
+
+def reevaluate_table(table: pd.DataFrame, archive_root: str | os.PathLike, ground_truths: dict[str, Any],
+                     rpe_delta_m: float = 100.0, cache: bool = True, cache_root: str | os.PathLike | None = None,
+                     progress: bool = True) -> pd.DataFrame:
+    """Re-evaluate every KITTI run with a trajectory (statuses OK / UNASSOCIABLE); one cached JSON per run."""
+    root = Path(archive_root)
+    gts = _gt_by_sequence(ground_truths)
+    cache_folder = Path(cache_root) if cache_root is not None else cache_dir() / "audit"
+    version = _code_version()
+    todo = table[table["branch"].isin(KITTI_BRANCHES) & table["status"].isin(REEVALUATED_STATUSES)
+                 & table["run_dir"].notna()]
+    rows = []
+    for _, run in tqdm(todo.iterrows(), total=len(todo), desc="re-evaluating by frame index", disable=not progress):
+        seq = str(run["sequence"])
+        est_path = _resolve(root, run.get("est_path")) or _resolve(root, run["run_dir"]) / "00000_KeyFrameTrajectory.txt"
+        frames_path = _resolve(root, run["run_dir"]) / FRAME_LIST_NAME
+        if seq not in gts or not frames_path.is_file() or not est_path.is_file():
+            continue
+        key = sha256_bytes(json.dumps({"est": sha256_file(est_path), "frames": sha256_file(frames_path),
+                                       "gt": sha256_bytes(gts[seq].tobytes()), "rpe_delta_m": rpe_delta_m,
+                                       "code": version}, sort_keys=True).encode())
+        record_path = cache_folder / f"{re.sub(r'[^A-Za-z0-9_.+-]+', '__', str(run['run_id']))}--{key[:20]}.json"
+        record = None
+        if cache and record_path.is_file():
+            try:
+                record = json.loads(record_path.read_text())
+                record = record if record.get("key") == key and record.get("schema") == AUDIT_SCHEMA else None
+            except (OSError, json.JSONDecodeError):
+                record = None
+        if record is None:
+            try:
+                result = reevaluate(est_path, frames_path, gts[seq], rpe_delta_m)
+            except (TrajectoryFormatError, ValueError) as exc:
+                result = {"error": f"{est_path}: {exc}"}
+            record = {"schema": AUDIT_SCHEMA, "key": key, "run_id": run["run_id"], "est_path": str(est_path),
+                      "frames_path": str(frames_path), "result": result}
+            if cache:
+                atomic_write_json(record_path, record)
+        rows.append({"run_id": run["run_id"], **record["result"]})
+    return pd.DataFrame(rows)
+
+
+def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:
+    """The run table with re-evaluated KITTI runs' metrics (frame-index association) in ape_rmse / rpe_rmse.
+
+    The as-published values stay in ``ape_rmse_time`` / ``rpe_rmse_time``; a run that now associates becomes
+    valid (status OK); rows not re-evaluated (4Seasons, runs without trajectory, MISSING) are unchanged.
+    """
+    out = table.copy()
+    out["ape_rmse_time"] = out["ape_rmse"]
+    out["rpe_rmse_time"] = out["rpe_rmse"]
+    out["association"] = "time"
+    if reevaluated.empty:
+        return out
+    re_idx = reevaluated.set_index("run_id")
+    hit = out["run_id"].isin(re_idx.index) & out["run_id"].map(
+        lambda r: bool(re_idx.at[r, "index_associable"]) if r in re_idx.index and "index_associable" in re_idx else False)
+    ids = out.loc[hit, "run_id"]
+    out.loc[hit, "ape_rmse"] = ids.map(re_idx["index_ape_rmse"]).to_numpy()
+    out.loc[hit, "rpe_rmse"] = ids.map(re_idx["index_rpe_rmse"]).to_numpy()
+    out.loc[hit, "n_assoc"] = ids.map(re_idx["index_n_assoc"]).to_numpy()
+    out.loc[hit, "coverage"] = ids.map(re_idx["index_coverage"]).to_numpy()
+    out.loc[hit, "association"] = "frame_index"
+    newly = hit & (out["status"] != "OK")
+    out.loc[newly, "status_message"] = "associable by frame index (not by time): " + out.loc[newly, "status"].astype(str)
+    out.loc[newly, "status"] = "OK"
+    out.loc[hit, "valid"] = True
+    return out
+
+
+def rpe_comparison(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:
+    """Per branch and method: median frame-based RPE (delta 1 frame) beside median distance-based RPE."""
+    merged = table[["run_id", "branch", "method"]].merge(reevaluated, on="run_id", how="inner")
+    merged = merged[merged["index_associable"].astype(bool)]
+    grouped = merged.groupby(["branch", "method"], observed=True)
+    return pd.DataFrame({
+        "runs": grouped.size(),
+        "median_poses": grouped["index_n_assoc"].median(),
+        "rpe_1frame_median": grouped["index_rpe_rmse"].median(),
+        "rpe_distance_median": grouped["index_rpe_m_rmse"].median(),
+    }).reset_index()
+
+
+def stamp_findings(audit: pd.DataFrame) -> list[str]:
+    """Sentences stating, per group and method, what the frame-stamp audit found (generated from the values)."""
+    sentences = []
+    for (group, method), rows in audit.groupby(["group", "method"], observed=True, sort=True):
+        resynth = rows[rows["cause"] == StampCause.RESYNTHESIZED.value]
+        match = rows[rows["cause"] == StampCause.MATCH.value]
+        if len(resynth):
+            sentences.append(
+                f"{group}/{method}: {len(resynth)} of {len(rows)} runs were given re-synthesized timestamps with a "
+                f"constant step of {resynth['given_step_s'].median():.5f} s instead of the ground truth's KITTI "
+                f"times (mean step {resynth['gt_step_mean_s'].median():.5f} s); the offset to the same frame's "
+                f"ground-truth stamp grows to {resynth['offset_max_abs_s'].max():.3f} s, so only "
+                f"{int(resynth['n_within_own_frame'].median())} frames lie within {MAX_DIFF_S} s of their own "
+                f"ground-truth pose, and nearest-time association pairs "
+                f"{int(resynth['n_nearest_matched'].min())}-{int(resynth['n_nearest_matched'].max())} frames, "
+                f"{int(resynth['n_nearest_wrong_frame'].min())}-{int(resynth['n_nearest_wrong_frame'].max())} of "
+                f"them with the wrong frame's pose.")
+        if len(match):
+            sentences.append(f"{group}/{method}: {len(match)} of {len(rows)} runs were given the ground truth's own "
+                             f"timestamps (max deviation {match['offset_max_abs_s'].max():.1e} s).")
+        other = rows[~rows["cause"].isin([StampCause.RESYNTHESIZED.value, StampCause.MATCH.value])]
+        if len(other):
+            sentences.append(f"{group}/{method}: {len(other)} runs have other stamp mismatches "
+                             f"({', '.join(sorted(set(other['cause'])))}).")
+        for r in rows[rows["truncated"].astype(bool)].itertuples():
+            sentences.append(f"{group}/{method}: {r.condition} s{r.severity} was given frames {r.first_frame}-"
+                             f"{r.last_frame} only ({r.n_frames} of {r.n_gt}): the input sequence is truncated.")
+        if rows["subsampled"].astype(bool).any():
+            sentences.append(f"{group}/{method}: {int(rows['subsampled'].sum())} runs skip frames (subsampled input).")
+    return sentences
+
+
+def reevaluation_summary(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:
+    """Per group and method: runs re-evaluated, runs whose APE changes, median APE and coverage both ways."""
+    merged = table[["run_id", "group", "method"]].merge(reevaluated, on="run_id", how="inner")
+    merged["ape_changed"] = ~np.isclose(merged["index_ape_rmse"], merged["time_ape_rmse"], rtol=0, atol=1e-9,
+                                        equal_nan=True)
+    grouped = merged.groupby(["group", "method"], observed=True)
+    return pd.DataFrame({
+        "runs": grouped.size(),
+        "ape_changed": grouped["ape_changed"].sum().astype(int),
+        "time_associable": grouped["time_associable"].sum().astype(int),
+        "index_associable": grouped["index_associable"].sum().astype(int),
+        "time_coverage_median": grouped["time_coverage"].median(),
+        "index_coverage_median": grouped["index_coverage"].median(),
+        "time_ape_median": grouped["time_ape_rmse"].median(),
+        "index_ape_median": grouped["index_ape_rmse"].median(),
+        "time_rpe_median": grouped["time_rpe_rmse"].median(),
+        "index_rpe_median": grouped["index_rpe_rmse"].median(),
+    }).reset_index()

@@ -1,0 +1,228 @@
+"""evo evaluation of runs against ground truth (association, Sim(3) alignment, APE/RPE) with a per-run record cache."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MPLBACKEND", "Agg")  # evo imports matplotlib; never depend on user-global settings
+
+import evo
+import numpy as np
+from evo.core import metrics, sync
+from evo.core.geometry import GeometryException
+from evo.core.trajectory import PoseTrajectory3D
+from tqdm.auto import tqdm
+
+from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_tum_array, trajectory_from_array
+from runners.atomic_io import atomic_write_json, sha256_bytes
+from runners.config import cache_dir
+
+RECORD_SCHEMA = "failure-or-drift/evaluation/1"
+# The convention that reproduces the archived Results_Consolidated/*/summary.csv values.
+ARCHIVE_CONVENTION: dict[str, Any] = {
+    "association": "nearest_time", "max_diff": 0.01, "alignment": "sim3",
+    "ape": "translation_part_rmse", "rpe": "translation_part_rmse", "rpe_delta": 1, "rpe_unit": "frames",
+    "rpe_all_pairs": False,
+}
+_EVAL_MODULES = ("evaluate.py", "trajectory_io.py")
+
+
+class Outcome:
+    """Outcome strings of an evaluation record (mapped to run statuses by ``analysis.run_status``)."""
+
+    OK = "OK"
+    EMPTY = "EMPTY"
+    MALFORMED = "MALFORMED"
+    INPUT_MISSING = "INPUT_MISSING"
+    UNASSOCIABLE = "UNASSOCIABLE"
+
+
+def code_version() -> str:
+    """Hash of the evaluation modules' source and the evo version: a change invalidates cached records."""
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256(f"evo={evo.__version__}".encode())
+    for name in _EVAL_MODULES:
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()
+
+
+def _rpe_unit(unit: str) -> metrics.Unit:
+    units = {"frames": metrics.Unit.frames, "meters": metrics.Unit.meters}
+    if unit not in units:
+        raise ValueError(f"rpe_unit must be one of {sorted(units)}, got {unit!r}")
+    return units[unit]
+
+
+def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: float = 0.01, rpe_delta: float = 1,
+                  rpe_unit: str = "frames", rpe_all_pairs: bool = False, correct_scale: bool = True) -> dict:
+    """Associate (nearest time, ``max_diff`` s), align Sim(3) (``correct_scale``), and compute APE/RPE RMSE.
+
+    APE: translation-part RMSE of the aligned estimate; RPE: translation-part RMSE over pose pairs
+    ``rpe_delta`` apart (``rpe_unit`` ``"frames"`` or ``"meters"``), consecutive pairs unless ``rpe_all_pairs``.
+    Neither input is modified. Returns counts, coverage (associated / GT poses), the associated time span
+    and ``associable`` (False with ``error`` when nothing associates or the alignment is degenerate).
+    """
+    unit = _rpe_unit(rpe_unit)
+    out: dict[str, Any] = {"n_gt": int(gt.num_poses), "n_est": int(est.num_poses), "n_assoc": 0,
+                           "coverage": 0.0, "t_first": float("nan"), "t_last": float("nan"),
+                           "time_span_s": float("nan"), "ape_rmse": float("nan"), "rpe_rmse": float("nan"),
+                           "scale": float("nan"), "associable": False, "error": None}
+    try:
+        gt_sync, est_sync = sync.associate_trajectories(gt, est, max_diff=max_diff)
+    except sync.SyncException as exc:
+        out["error"] = f"no pose associates with ground truth within {max_diff} s ({exc})"
+        return out
+    n = int(gt_sync.num_poses)
+    out.update(n_assoc=n, coverage=n / gt.num_poses if gt.num_poses else float("nan"),
+               t_first=float(gt_sync.timestamps[0]), t_last=float(gt_sync.timestamps[-1]),
+               time_span_s=float(gt_sync.timestamps[-1] - gt_sync.timestamps[0]))
+    est_aligned = est_sync  # associate_trajectories returns copies: aligning it leaves ``est`` untouched
+    try:
+        _, _, scale = est_aligned.align(gt_sync, correct_scale=correct_scale)
+    except GeometryException as exc:
+        out["error"] = f"Sim(3) alignment failed on {n} associated pose(s): {exc}"
+        return out
+    ape = metrics.APE(metrics.PoseRelation.translation_part)
+    ape.process_data((gt_sync, est_aligned))
+    out["ape_rmse"] = float(ape.get_statistic(metrics.StatisticsType.rmse))
+    try:
+        rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=rpe_delta, delta_unit=unit,
+                          all_pairs=rpe_all_pairs)
+        rpe.process_data((gt_sync, est_aligned))
+        out["rpe_rmse"] = float(rpe.get_statistic(metrics.StatisticsType.rmse))
+    except metrics.MetricsException as exc:
+        out["rpe_error"] = str(exc)
+    out.update(scale=float(scale), associable=True)
+    return out
+
+
+@dataclass(frozen=True)
+class EvalTask:
+    """One run to evaluate: its estimate file (absolute path + sha256) and the ground-truth key."""
+
+    run_id: str
+    est_path: str
+    est_sha256: str
+    gt_key: str
+    gt_fingerprint: str
+
+
+def record_key(task: EvalTask, convention: dict, version: str) -> str:
+    """Cache key: estimate and ground-truth content, convention and code version."""
+    blob = json.dumps({"est": task.est_sha256, "gt": task.gt_fingerprint, "convention": convention,
+                       "code": version}, sort_keys=True)
+    return sha256_bytes(blob.encode())
+
+
+def record_path(task: EvalTask, key: str, root: Path) -> Path:
+    safe = re.sub(r"[^A-Za-z0-9_.+-]+", "__", task.run_id)
+    return root / f"{safe}--{key[:20]}.json"
+
+
+_WORKER_GT: dict[str, PoseTrajectory3D] = {}
+
+
+def _init_worker(gt_arrays: dict[str, np.ndarray]) -> None:
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    _WORKER_GT.clear()
+    for key, arr in gt_arrays.items():
+        traj = trajectory_from_array(arr, name=key)
+        traj.poses_se3  # convert once per worker: associated copies keep the cached SE(3) matrices
+        _WORKER_GT[key] = traj
+
+
+def _evaluate_task(task: EvalTask, convention: dict) -> dict:
+    """Load, validate and evaluate one run (runs in a worker); every problem becomes the record's outcome."""
+    try:
+        est = trajectory_from_array(read_tum_array(task.est_path), name=task.run_id)
+    except EmptyTrajectoryError as exc:
+        return {"outcome": Outcome.EMPTY, "message": str(exc)}
+    except TrajectoryFormatError as exc:
+        return {"outcome": Outcome.MALFORMED, "message": str(exc)}
+    except FileNotFoundError as exc:
+        return {"outcome": Outcome.INPUT_MISSING, "message": str(exc)}
+    result = evaluate_pair(_WORKER_GT[task.gt_key], est, max_diff=convention["max_diff"],
+                           rpe_delta=convention["rpe_delta"], rpe_unit=convention["rpe_unit"],
+                           rpe_all_pairs=convention["rpe_all_pairs"])
+    if not result["associable"]:
+        return {"outcome": Outcome.UNASSOCIABLE, "message": f"{task.est_path}: {result['error']}",
+                "metrics": result}
+    return {"outcome": Outcome.OK, "message": "", "metrics": result}
+
+
+def _make_record(task: EvalTask, key: str, version: str, convention: dict, body: dict) -> dict:
+    return {"schema": RECORD_SCHEMA, "run_id": task.run_id, "key": key, "code_version": version,
+            "evo_version": evo.__version__, "convention": convention,
+            "inputs": {"estimate": {"path": task.est_path, "sha256": task.est_sha256},
+                       "ground_truth": {"key": task.gt_key, "fingerprint": task.gt_fingerprint}},
+            **body}
+
+
+def _read_cached(path: Path, key: str) -> dict | None:
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None  # absent or half-written by a killed run: recompute
+    return record if record.get("key") == key and record.get("schema") == RECORD_SCHEMA else None
+
+
+def evaluation_cache_dir() -> Path:
+    """Where evaluation records live (``<cache>/evaluation``)."""
+    return cache_dir() / "evaluation"
+
+
+def evaluate_runs(tasks: list[EvalTask], gt_arrays: dict[str, np.ndarray], *, workers: int | None = None,
+                  cache: bool = True, cache_root: str | Path | None = None, convention: dict | None = None,
+                  progress: bool = True) -> dict[str, dict]:
+    """Evaluate every task (process pool of ``workers``, default all CPUs), reusing cached records.
+
+    A record is reused only when its key (estimate sha256, ground-truth fingerprint, convention, code
+    version) matches; new records are written atomically, one JSON per run, as each finishes.
+    """
+    convention = dict(ARCHIVE_CONVENTION if convention is None else convention)
+    version = code_version()
+    root = Path(cache_root) if cache_root is not None else evaluation_cache_dir()
+    records: dict[str, dict] = {}
+    todo: list[tuple[EvalTask, str, Path]] = []
+    for task in tasks:
+        key = record_key(task, convention, version)
+        path = record_path(task, key, root)
+        cached = _read_cached(path, key) if cache else None
+        if cached is not None:
+            records[task.run_id] = cached
+        else:
+            todo.append((task, key, path))
+    if not todo:
+        return records
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+    bar = tqdm(total=len(todo), desc="evaluating runs (evo)", unit="run", disable=not progress)
+
+    def finish(task: EvalTask, key: str, path: Path, body: dict) -> None:
+        record = _make_record(task, key, version, convention, body)
+        if cache:
+            atomic_write_json(path, record)
+        records[task.run_id] = record
+        bar.update()
+
+    try:
+        if workers == 1:
+            _init_worker(gt_arrays)
+            for task, key, path in todo:
+                finish(task, key, path, _evaluate_task(task, convention))
+        else:
+            # Heaviest first so the pool does not end waiting on one long run.
+            todo.sort(key=lambda item: -os.path.getsize(item[0].est_path) if os.path.exists(item[0].est_path) else 0)
+            with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(gt_arrays,)) as pool:
+                futures = {pool.submit(_evaluate_task, task, convention): (task, key, path)
+                           for task, key, path in todo}
+                for future in as_completed(futures):
+                    finish(*futures[future], future.result())
+    finally:
+        bar.close()
+    return records

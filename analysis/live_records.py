@@ -1,0 +1,189 @@
+"""Load the live study's run records (``runs/seq=.../run.json``) into the archive reproduction's run-table schema.
+
+Every complete run folder becomes one row with the same columns as ``analysis.run_table`` (``COLUMNS``),
+evaluated with the same evo convention (``analysis.evaluate``: nearest-time association within 0.01 s,
+Sim(3) alignment, translation RMSE of APE and of RPE at delta 1 frame), plus the live-only columns
+``LIVE_COLUMNS``: seed, temporal mode, the runner's own status, resources and time-supported coverage.
+
+Runner status -> table status: OK -> evaluated (OK / UNASSOCIABLE / EMPTY); EMPTY -> EMPTY; CRASH ->
+CRASH; TIMEOUT and KILLED_MEMORY -> KILLED; SETUP_ERROR (tracker never started) -> MISSING, whose
+validity stays missing. A trajectory with fewer poses than evaluation needs (``MIN_POSES``) is
+UNASSOCIABLE: the tracker returned something, but nothing evaluable. A cell never run has no row.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import pandas as pd
+
+from analysis.evaluate import EvalTask, Outcome, evaluate_runs
+from analysis.run_status import RunStatus as TableStatus
+from analysis.run_status import validity
+from analysis.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS
+from analysis.time_coverage import COVERAGE_COLUMNS, time_coverage
+from analysis.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
+from runners.atomic_io import sha256_bytes, sha256_file
+from runners.corruptions.registry import Branch, branch_of
+from runners.run_paths import CLEAN_CORRUPTION, RUN_RECORD_FILE, iter_complete_runs
+from runners.run_record import TRAJECTORY_FILE, RunStatus, load_run_record
+
+LIVE_GROUP = "live"
+CLEAN_CONDITION = "clean"
+GEOMETRY_AWARE_DEFAULT = frozenset({"fog"})  # 'fog' is geometry-aware in the paper's grid (ImageNet-C fog is not used)
+LIVE_COLUMNS: tuple[str, ...] = ("seed", "temporal", "run_status", "wall_time_s", "peak_rss_bytes",
+                                 "n_frames") + COVERAGE_COLUMNS
+RUNNER_TO_TABLE: dict[RunStatus, TableStatus] = {
+    RunStatus.EMPTY: TableStatus.EMPTY,
+    RunStatus.CRASH: TableStatus.CRASH,
+    RunStatus.TIMEOUT: TableStatus.KILLED,
+    RunStatus.KILLED_MEMORY: TableStatus.KILLED,
+    RunStatus.SETUP_ERROR: TableStatus.MISSING,
+}
+
+
+@dataclass(frozen=True)
+class LiveGroundTruth:
+    """Ground truth of one tracked sequence, cropped to its frames' time span, and its frame times."""
+
+    sequence: str
+    data: np.ndarray          # (n, 8) TUM rows t tx ty tz qx qy qz qw
+    frame_times: np.ndarray
+    path: str
+    fingerprint: str
+
+
+def ground_truth_of(sequence_name: str, sequence_dir: str | Path, *, max_diff: float = 0.01) -> LiveGroundTruth:
+    """Load the sequence (``runners.sequence_io``) and crop its ground truth to the frames' time span."""
+    from runners.sequence_io import load_sequence
+
+    sequence = load_sequence(sequence_dir)
+    trajectory = sequence.groundtruth()
+    if trajectory is None:
+        raise FileNotFoundError(f"{sequence_dir}: sequence {sequence_name!r} has no ground truth to evaluate against")
+    quat_xyzw = np.roll(trajectory.orientations_quat_wxyz, -1, axis=1)
+    data = np.column_stack([trajectory.timestamps, trajectory.positions_xyz, quat_xyzw])
+    start, end = sequence.timestamps[0] - max_diff, sequence.timestamps[-1] + max_diff
+    data = data[(data[:, 0] >= start) & (data[:, 0] <= end)]
+    if len(data) == 0:
+        raise ValueError(f"{sequence.groundtruth_path}: no ground-truth pose within the frames' time span "
+                         f"[{start:.3f}, {end:.3f}] s")
+    fingerprint = sha256_bytes(np.ascontiguousarray(data).tobytes())
+    return LiveGroundTruth(sequence_name, data, np.asarray(sequence.timestamps, dtype=float),
+                           str(sequence.groundtruth_path), fingerprint)
+
+
+def branch_and_condition(corruption: str, parameters: Mapping) -> tuple[str, str]:
+    """(branch, condition) of a run key's corruption string; the record's own ``branch`` wins if present."""
+    if corruption == CLEAN_CORRUPTION:
+        return Branch.CLEAN.value, CLEAN_CONDITION
+    recorded = parameters.get("branch")
+    nested = parameters.get("corruption")
+    if not recorded and isinstance(nested, Mapping):
+        recorded = nested.get("branch")
+    if recorded:
+        return Branch(recorded).value, corruption
+    if corruption in GEOMETRY_AWARE_DEFAULT:
+        return Branch.GEOMETRY_AWARE.value, corruption
+    return branch_of(corruption).value, corruption
+
+
+def _pose_times(path: Path) -> np.ndarray:
+    try:
+        return read_tum_array(path, min_poses=1)[:, 0]
+    except (FileNotFoundError, EmptyTrajectoryError):
+        return np.empty(0)
+
+
+def _base_row(key, folder: Path, record, runs_root: Path, temporal: str) -> dict:
+    branch, condition = branch_and_condition(key.corruption, record.parameters or {})
+    files = [{"path": f"{folder.relative_to(runs_root).as_posix()}/{name}", "sha256": digest, "role": "run_output"}
+             for name, digest in sorted((record.files or {}).items())]
+    files.append({"path": f"{folder.relative_to(runs_root).as_posix()}/{RUN_RECORD_FILE}",
+                  "sha256": sha256_file(folder / RUN_RECORD_FILE), "role": "run_record"})
+    return {
+        "run_id": key.run_id, "group": LIVE_GROUP, "branch": branch, "method": key.tracker,
+        "sequence": key.seq, "condition": condition,
+        "severity": None if key.corruption == CLEAN_CORRUPTION else key.severity,
+        "status_message": record.message or "", "metric_source": "none", "run_dir": str(folder),
+        "source_files": json.dumps(files), "seed": key.seed,
+        "temporal": (record.parameters or {}).get("temporal", temporal), "run_status": record.status.value,
+        "wall_time_s": record.wall_time_s, "peak_rss_bytes": record.peak_rss_bytes,
+        "n_frames": (record.inputs or {}).get("n_frames"),
+    }
+
+
+def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGroundTruth], *,
+                   temporal: str = "per_frame", workers: int | None = None, cache: bool = True,
+                   cache_root: str | Path | None = None, progress: bool = True) -> pd.DataFrame:
+    """One run-table row per complete run under ``runs_root`` (sorted by run id).
+
+    ``ground_truths`` maps each run key's ``seq`` to its ground truth; a run of an unknown sequence is
+    an error naming the run. ``temporal`` labels runs whose record does not say its temporal mode.
+    """
+    runs_root = Path(runs_root)
+    rows: dict[str, dict] = {}
+    tasks: list[EvalTask] = []
+    for key, folder in iter_complete_runs(runs_root):
+        record = load_run_record(folder)
+        if key.seq not in ground_truths:
+            raise KeyError(f"{folder / RUN_RECORD_FILE}: no ground truth given for sequence {key.seq!r}")
+        gt = ground_truths[key.seq]
+        row = _base_row(key, folder, record, runs_root, temporal)
+        est = folder / TRAJECTORY_FILE
+        pose_times = _pose_times(est) if est.is_file() else np.empty(0)
+        row["n_est"] = len(pose_times)
+        if est.is_file():
+            row["est_path"] = str(est)
+        if record.status is RunStatus.OK and len(pose_times) >= MIN_POSES:
+            row.update(status=None, gt_path=gt.path)
+            tasks.append(EvalTask(key.run_id, str(est), sha256_file(est), key.seq, gt.fingerprint))
+        elif record.status is RunStatus.OK and len(pose_times) == 0:
+            row.update(status=TableStatus.EMPTY.value,
+                       status_message=f"{est}: the runner said OK but the trajectory holds no pose")
+        elif record.status is RunStatus.OK:
+            row.update(status=TableStatus.UNASSOCIABLE.value,
+                       status_message=f"{est}: {len(pose_times)} pose(s), at least {MIN_POSES} needed to evaluate")
+        else:
+            row["status"] = RUNNER_TO_TABLE[record.status].value
+        tracked = row["status"] != TableStatus.MISSING.value
+        coverage = time_coverage(pose_times if tracked else [], gt.frame_times).as_dict() if tracked else {}
+        row.update({name: coverage.get(name, np.nan) for name in COVERAGE_COLUMNS})
+        rows[key.run_id] = row
+    gt_arrays = {seq: gt.data for seq, gt in ground_truths.items()}
+    records = evaluate_runs(tasks, gt_arrays, workers=workers, cache=cache, cache_root=cache_root,
+                            progress=progress) if tasks else {}
+    for run_id, evaluation in records.items():
+        _apply_evaluation(rows[run_id], evaluation)
+    return _to_frame(list(rows.values()))
+
+
+def _apply_evaluation(row: dict, evaluation: dict) -> None:
+    outcome, message = evaluation["outcome"], evaluation.get("message", "")
+    metrics = evaluation.get("metrics") or {}
+    for name in ("n_est", "n_gt", "n_assoc", "coverage", "t_first", "t_last", "time_span_s"):
+        if name in metrics:
+            row[name] = metrics[name]
+    if outcome == Outcome.OK:
+        row.update(status=TableStatus.OK.value, ape_rmse=metrics["ape_rmse"], rpe_rmse=metrics["rpe_rmse"],
+                   metric_source="recomputed")
+    else:
+        row.update(status=TableStatus(outcome).value, status_message=message)
+
+
+def _to_frame(rows: list[dict]) -> pd.DataFrame:
+    columns = list(COLUMNS) + [c for c in LIVE_COLUMNS if c not in COLUMNS]
+    table = pd.DataFrame(rows).reindex(columns=columns)
+    if table.empty:
+        return table.astype({"valid": "boolean"})
+    table["status_message"] = table["status_message"].fillna("")
+    table["valid"] = pd.array([validity(TableStatus(s)) for s in table["status"]], dtype="boolean")
+    for name in [*FLOAT_COLUMNS, *COVERAGE_COLUMNS, "wall_time_s"]:
+        if name in table:
+            table[name] = pd.to_numeric(table[name], errors="coerce").astype("float64")
+    for name in [*INT_COLUMNS, "seed", "peak_rss_bytes", "n_frames"]:
+        table[name] = pd.to_numeric(table[name], errors="coerce").astype("Int64")
+    return table.sort_values("run_id").reset_index(drop=True)

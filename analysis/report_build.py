@@ -1,0 +1,271 @@
+"""Build the report: execute the planned notebooks with papermill into data/executed/, then render _site/."""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shlex
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from analysis.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars
+from analysis.site.landing import landing_markdown, placeholder_markdown
+from analysis.site.offline import SitePage, render_offline
+from analysis.site.plan import (PageSpec, PageStatus, ReportPlan, Requirement, load_navbar, load_plan,
+                                nav_sections, nav_titles)
+from analysis.site.quarto import Renderer, choose_renderer, quarto_version, render_quarto, stage_quarto_project
+from runners.atomic_io import atomic_write_json, sha256_bytes
+from runners.config import ARCHIVE_NAME, ENV_VARS, EXECUTED_DIR, FIGURES_DIR, PROJECT_ROOT, SITE_DIR, resolve_inputs, shared_dir
+
+DEFAULT_PLAN = PROJECT_ROOT / "notebooks" / "report_plan.yml"
+DEFAULT_QUARTO = PROJECT_ROOT / "_quarto.yml"
+DEFAULT_INDEX = PROJECT_ROOT / "index.qmd"
+STAGE_DIR = PROJECT_ROOT / "_build" / "site"
+BUILD_RECORD = "build.json"
+KEY_SUFFIX = ".key.json"
+# Kernels inherit the environment: an inherited MPLBACKEND=Agg would hide every inline figure.
+KERNEL_ENV = {"MPLBACKEND": "module://matplotlib_inline.backend_inline"}
+INJECTABLE = (Requirement.ARCHIVE, Requirement.KITTI_POSES, Requirement.SEQUENCES)
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """Everything one build needs; tests point the folders at a temporary directory."""
+
+    plan: Path = DEFAULT_PLAN
+    quarto_config: Path = DEFAULT_QUARTO
+    index: Path = DEFAULT_INDEX
+    executed_dir: Path = EXECUTED_DIR
+    figures_dir: Path = FIGURES_DIR
+    site_dir: Path = SITE_DIR
+    stage_dir: Path = STAGE_DIR
+    renderer: Renderer = Renderer.AUTO
+    only: tuple[str, ...] = ()
+    archive: str | None = None
+    kitti_poses: str | None = None
+    sequences: str | None = None
+    force: bool = False
+    execution_timeout_s: int | None = None
+
+
+def available_inputs(options: BuildOptions) -> dict[Requirement, str | None]:
+    """Location of each requirement, or None when it is not available here."""
+    locations = resolve_inputs(archive=options.archive, kitti_poses=options.kitti_poses, sequences=options.sequences)
+    def existing(path: Path | None) -> str | None:
+        return str(path) if path is not None and path.exists() else None
+    shared = shared_dir()
+    archive = existing(locations.archive)
+    cached_tree = locations.cache / "archive" / ARCHIVE_NAME
+    if archive is None and locations.archive is None and cached_tree.is_dir():
+        archive = str(cached_tree)  # extracted earlier by runners.archive_source (verified when opened)
+    return {Requirement.ARCHIVE: archive, Requirement.KITTI_POSES: existing(locations.kitti_poses),
+            Requirement.SEQUENCES: existing(locations.sequences),
+            Requirement.SHARED: str(shared) if shared is not None else None}
+
+
+def _source_fingerprint() -> str:
+    digest = hashlib.sha256()
+    for package in ("analysis", "runners"):
+        for path in sorted((PROJECT_ROOT / package).rglob("*.py")):
+            digest.update(str(path.relative_to(PROJECT_ROOT)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def execution_key(notebook: Path, parameters: dict[str, Any]) -> str:
+    """Changes whenever the notebook, its parameters or the project's Python sources change."""
+    payload = json.dumps({"notebook": sha256_bytes(notebook.read_bytes()), "parameters": parameters,
+                          "sources": _source_fingerprint()}, sort_keys=True, default=str)
+    return sha256_bytes(payload.encode())
+
+
+def page_parameters(page: PageSpec, notebook: Path, inputs: dict[Requirement, str | None]) -> dict[str, Any]:
+    """Plan parameters plus build-level input locations the notebook declares and the plan does not set."""
+    import papermill
+    declared = papermill.inspect_notebook(str(notebook))
+    parameters = dict(page.parameters)
+    for requirement in INJECTABLE:
+        if requirement.value in declared and requirement.value not in parameters and inputs[requirement]:
+            parameters[requirement.value] = inputs[requirement]
+    return parameters
+
+
+def _error_summary(error: BaseException) -> str:
+    ename, evalue = getattr(error, "ename", type(error).__name__), getattr(error, "evalue", str(error))
+    cell = getattr(error, "exec_count", None)
+    where = f" in cell {cell}" if cell is not None else ""
+    return f"{ename}{where}: {str(evalue)[:500]}"
+
+
+def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], options: BuildOptions) -> dict[str, Any]:
+    """Execute one notebook with papermill (atomically into executed_dir); never raises for notebook errors."""
+    import papermill
+    target = options.executed_dir / page.notebook
+    key_file = options.executed_dir / f"{page.stem}{KEY_SUFFIX}"
+    key = execution_key(notebook, parameters)
+    if not options.force and target.is_file() and key_file.is_file():
+        previous = json.loads(key_file.read_text(encoding="utf-8"))
+        if previous.get("key") == key and previous.get("status") == PageStatus.OK.value:
+            return {"status": PageStatus.CACHED.value, "reason": "up to date, not re-executed",
+                    "executed": str(target), "duration_s": None}
+    target.parent.mkdir(parents=True, exist_ok=True)
+    partial = target.with_name(f".{target.stem}.running.ipynb")
+    kernel_env = {**KERNEL_ENV, EXECUTED_NOTEBOOK_ENV: str(target)}
+    previous_env = {name: os.environ.get(name) for name in kernel_env}
+    os.environ.update(kernel_env)
+    started = time.monotonic()
+    record: dict[str, Any] = {"executed": str(target)}
+    try:
+        papermill.execute_notebook(str(notebook), str(partial), parameters=parameters, kernel_name="python3",
+                                   cwd=str(notebook.parent), progress_bar=False, log_output=False,
+                                   execution_timeout=options.execution_timeout_s)
+        record.update(status=PageStatus.OK.value, reason="")
+    except Exception as error:  # noqa: BLE001 - report every failure, keep building the other pages
+        record.update(status=PageStatus.FAILED.value, reason=_error_summary(error))
+        if not partial.is_file():
+            record["executed"] = None
+            record["traceback"] = traceback.format_exc()[-4000:]
+    finally:
+        for name, value in previous_env.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+    record["duration_s"] = round(time.monotonic() - started, 2)
+    if partial.is_file():
+        os.replace(partial, target)
+    atomic_write_json(key_file, {"key": key, "status": record["status"], "parameters": parameters})
+    return record
+
+
+def _missing_reason(requirement: str) -> str:
+    how = f"set {ENV_VARS[requirement]}"
+    if requirement != Requirement.SHARED.value:
+        how = f"pass --{requirement.replace('_', '-')} PATH or {how}"
+    return f"{requirement} not available ({how})"
+
+
+def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], sections: dict[str, str]) -> list[dict[str, Any]]:
+    """Execute (or skip, with the reason) every plan entry; one record per entry, in plan order."""
+    inputs = available_inputs(options)
+    records: list[dict[str, Any]] = []
+    for page in tqdm(plan.pages, desc="notebooks", unit="nb", file=sys.stderr):
+        notebook = plan.notebook_path(page)
+        record: dict[str, Any] = {"notebook": page.notebook, "stem": page.stem, "title": titles.get(page.stem, page.stem),
+                                  "section": sections.get(page.stem, ""), "parameters": dict(page.parameters),
+                                  "executed": None, "duration_s": None, "reason": ""}
+        missing = [r.value for r in page.requires if not inputs[r]]
+        earlier = options.executed_dir / page.notebook
+        if not notebook.is_file():
+            record.update(status=PageStatus.NOT_PRESENT.value, reason=f"{notebook.name} not present in {plan.notebooks_dir}")
+        elif options.only and page.stem not in options.only and page.notebook not in options.only:
+            record.update(status=PageStatus.NOT_SELECTED.value,
+                          reason="not selected; showing the earlier executed copy" if earlier.is_file() else "not selected",
+                          executed=str(earlier) if earlier.is_file() else None)
+        elif missing:
+            record.update(status=PageStatus.SKIPPED.value, reason="; ".join(_missing_reason(m) for m in missing))
+        else:
+            parameters = page_parameters(page, notebook, inputs)
+            record["parameters"] = parameters
+            record.update(execute_page(page, notebook, parameters, options))
+        records.append(record)
+    return records
+
+
+def site_pages(plan: ReportPlan, records: list[dict[str, Any]]) -> list[SitePage]:
+    """One SitePage per record: the executed notebook, or a placeholder saying why there is none."""
+    return [SitePage(stem=r["stem"], title=r["title"], source_dir=plan.notebooks_dir,
+                     executed_notebook=Path(r["executed"]) if r.get("executed") else None,
+                     markdown=None if r.get("executed") else placeholder_markdown(r["title"], r)) for r in records]
+
+
+def _command_line(argv: list[str] | None) -> str:
+    return "python -m analysis.report_build " + " ".join(shlex.quote(a) for a in (argv or []))
+
+
+def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any]:
+    """Execute and render; return the build record (also written to the site and executed folders)."""
+    plan = load_plan(options.plan)
+    site_title, navbar = load_navbar(options.quarto_config)
+    unknown = set(options.only) - {p.stem for p in plan.pages} - {p.notebook for p in plan.pages}
+    if unknown:
+        raise SystemExit(f"--only {sorted(unknown)}: not in the report plan {plan.path}")
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    records = run_plan(plan, options, nav_titles(navbar), nav_sections(navbar))
+    renderer = choose_renderer(options.renderer)
+    renderer_label = (f"Quarto {quarto_version()}" if renderer is Renderer.QUARTO
+                      else "offline renderer (nbconvert HTML, no Quarto on PATH)")
+    record: dict[str, Any] = {"started": started, "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                              "renderer": renderer.value, "renderer_label": renderer_label, "pages": records,
+                              "code_version": code_version(), "command": _command_line(argv),
+                              "plan": str(plan.path), "render_problems": []}
+    sidecars = load_sidecars(options.figures_dir) if options.figures_dir.is_dir() else {}
+    intro = options.index.read_text(encoding="utf-8") if options.index.is_file() else "---\ntitle: Report\n---\n"
+    title, markdown, qmd = landing_markdown(intro, records, sidecars, record)
+    pages = site_pages(plan, records)
+    if renderer is Renderer.QUARTO:
+        stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir,
+                                     options.site_dir)
+        atomic_write_json(stage / BUILD_RECORD, record)
+        render_quarto(stage)
+    else:
+        record["render_problems"] = render_offline(
+            options.site_dir, pages, landing_title=title, landing_markdown=markdown, site_title=site_title,
+            navbar=navbar, figures_dir=options.figures_dir, renderer_label=renderer_label)
+    atomic_write_json(options.site_dir / BUILD_RECORD, record)
+    atomic_write_json(options.executed_dir / BUILD_RECORD, record)
+    return record
+
+
+def parse_args(argv: list[str] | None) -> BuildOptions:
+    parser = argparse.ArgumentParser(prog="python -m analysis.report_build", description=__doc__, epilog=(
+        "The plan is notebooks/report_plan.yml; the navbar is _quarto.yml's website.navbar. A notebook that fails "
+        "to execute is still rendered (with its error) and makes the build exit 1 after everything else is done."))
+    parser.add_argument("--only", action="append", default=[], metavar="NAME",
+                        help="execute only this notebook (stem or file name; repeatable); others keep earlier copies")
+    parser.add_argument("--renderer", choices=[r.value for r in Renderer], default=Renderer.AUTO.value)
+    parser.add_argument("--archive", help="authors' archive (tarball or extracted tree)")
+    parser.add_argument("--kitti-poses", help="folder with KITTI odometry NN.txt poses")
+    parser.add_argument("--sequences", help="folder with image sequences")
+    parser.add_argument("--plan", type=Path, default=DEFAULT_PLAN, help="report plan YAML")
+    parser.add_argument("--quarto-config", type=Path, default=DEFAULT_QUARTO)
+    parser.add_argument("--index", type=Path, default=DEFAULT_INDEX, help="landing page intro (.qmd)")
+    parser.add_argument("--executed-dir", type=Path, default=EXECUTED_DIR)
+    parser.add_argument("--figures-dir", type=Path, default=FIGURES_DIR)
+    parser.add_argument("--site-dir", type=Path, default=SITE_DIR)
+    parser.add_argument("--force", action="store_true", help="re-execute notebooks even when up to date")
+    parser.add_argument("--execution-timeout", type=int, default=None, help="per-cell timeout in seconds")
+    args = parser.parse_args(argv)
+    return BuildOptions(plan=args.plan.resolve(), quarto_config=args.quarto_config.resolve(), index=args.index.resolve(),
+                        executed_dir=args.executed_dir.resolve(), figures_dir=args.figures_dir.resolve(),
+                        site_dir=args.site_dir.resolve(), renderer=Renderer(args.renderer), only=tuple(args.only),
+                        archive=args.archive, kitti_poses=args.kitti_poses, sequences=args.sequences,
+                        force=args.force, execution_timeout_s=args.execution_timeout)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    options = parse_args(argv)
+    record = build(options, argv)
+    width = max((len(p["stem"]) for p in record["pages"]), default=10)
+    for page in record["pages"]:
+        print(f"  {page['stem']:<{width}}  {page['status']:<12}  {page['reason']}")
+    for problem in record["render_problems"]:
+        print(f"  render problem: {problem}")
+    failed = [p["stem"] for p in record["pages"] if p["status"] == PageStatus.FAILED.value]
+    print(f"Site rendered with {record['renderer_label']} into {options.site_dir}")
+    if failed or record["render_problems"]:
+        print(f"Build FAILED: notebooks that raised: {failed or 'none'}; render problems: {len(record['render_problems'])}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

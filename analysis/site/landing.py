@@ -1,0 +1,77 @@
+"""Landing page source (index.qmd): the intro text plus generated lists of pages, build status and figures."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from analysis.site.plan import PageStatus
+from analysis.site.quarto_compat import strip_front_matter
+
+PLACEHOLDER_TEXT = {
+    PageStatus.SKIPPED: "This page was not built: {reason}.",
+    PageStatus.NOT_PRESENT: "This page's notebook `{notebook}` does not exist yet in this checkout.",
+    PageStatus.NOT_SELECTED: "This page was not selected for this build (`--only`) and has no earlier executed copy.",
+}
+
+
+def _cell(text: Any) -> str:
+    return str(text if text is not None else "").replace("|", "\\|").replace("\n", " ")
+
+
+def placeholder_markdown(title: str, record: Mapping[str, Any]) -> str:
+    """Body of the page standing in for a notebook that was not executed, saying why."""
+    status = PageStatus(record["status"])
+    template = PLACEHOLDER_TEXT.get(status, "This page has no executed notebook ({reason}).")
+    return f"# {title}\n\n" + template.format(reason=record.get("reason") or status.value,
+                                              notebook=record.get("notebook", "")) + "\n"
+
+
+def page_table(records: Iterable[Mapping[str, Any]]) -> str:
+    """Markdown table: one row per plan entry with section, link, status and notes."""
+    rows = ["| Section | Page | Status | Notes |", "|---|---|---|---|"]
+    for record in records:
+        link = f"[{_cell(record['title'])}]({record['stem']}.html)"
+        notes = record.get("reason") or ""
+        if record.get("duration_s") is not None:
+            notes = f"{notes} ({record['duration_s']:.1f} s)".strip()
+        rows.append(f"| {_cell(record.get('section'))} | {link} | {_cell(record['status'])} | {_cell(notes)} |")
+    return "\n".join(rows)
+
+
+def figure_table(sidecars: Mapping[str, Mapping[str, Any]], rendered_stems: set[str]) -> str:
+    """Markdown table of every saved figure/table with links to the cell that made it and its sidecar."""
+    if not sidecars:
+        return "No figure or table was saved with a provenance sidecar in this build."
+    rows = ["| Id | Kind | Caption | Made by | Files |", "|---|---|---|---|---|"]
+    for artifact_id, sidecar in sorted(sidecars.items()):
+        stem = Path(sidecar.get("notebook", "")).stem
+        cell = sidecar.get("cell")
+        made_by = (f"[{stem}, cell {cell}]({stem}.html#cell-{cell})" if stem in rendered_stems
+                   else f"{stem}, cell {cell} (page not rendered)")
+        files = " · ".join(f"[{fmt}](figures/{artifact_id}.{fmt})" for fmt in sidecar.get("outputs", {}))
+        files = f"{files} · [provenance](figures/{artifact_id}.json)"
+        rows.append(f"| {artifact_id} | {_cell(sidecar.get('kind'))} | {_cell(sidecar.get('caption'))} | "
+                    f"{made_by} | {files} |")
+    return "\n".join(rows)
+
+
+def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars: Mapping[str, Mapping[str, Any]],
+                     build: Mapping[str, Any]) -> tuple[str, str, str]:
+    """(title, markdown body without front matter, full .qmd text) of the landing page."""
+    fields, intro = strip_front_matter(intro_qmd)
+    title = fields.get("title", "Report")
+    counts: dict[str, int] = {}
+    for record in records:
+        counts[record["status"]] = counts.get(record["status"], 0) + 1
+    summary = ", ".join(f"{n} {status}" for status, n in sorted(counts.items())) or "no pages"
+    version = build.get("code_version") or {}
+    code = version.get("commit") or f"package {version.get('version')}"
+    if version.get("dirty"):
+        code += " (with uncommitted changes)"
+    rendered = {r["stem"] for r in records if r.get("executed")}
+    body = (f"{intro.rstrip()}\n\n## Build\n\n"
+            f"- Renderer: **{build['renderer_label']}**\n- Built: {build['finished']}\n- Code version: {code}\n"
+            f"- Pages: {summary}\n- Command: `{build['command']}`\n\n"
+            f"## Pages\n\n{page_table(records)}\n\n## Figures and tables\n\n{figure_table(sidecars, rendered)}\n")
+    qmd = f"---\ntitle: \"{title}\"\n---\n\n{body}"
+    return title, f"# {title}\n\n{body}", qmd

@@ -1,0 +1,132 @@
+"""Validated reading of TUM trajectories and frame lists: every problem is an error naming the file and line."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from evo.core.trajectory import PoseTrajectory3D
+
+TUM_COLUMNS = ("t", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
+MIN_POSES = 3
+
+
+class TrajectoryFormatError(ValueError):
+    """A trajectory or frame list is malformed; ``path`` and ``problem`` say where and what."""
+
+    def __init__(self, path: str | Path, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{path}: {problem}")
+
+
+class EmptyTrajectoryError(TrajectoryFormatError):
+    """The file has no poses (0 bytes or only blank/comment lines): the run returned nothing."""
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _data_lines(path: Path) -> list[tuple[int, str]]:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise TrajectoryFormatError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+    return [(no, line.strip()) for no, line in enumerate(text.splitlines(), start=1)
+            if line.strip() and not line.lstrip().startswith("#")]
+
+
+def read_tum_array(path: str | Path, *, header: tuple[str, ...] | None = None,
+                   min_poses: int = MIN_POSES) -> np.ndarray:
+    """Read a TUM file (``t tx ty tz qx qy qz qw``) into an ``(n, 8)`` float64 array, validating it.
+
+    ``header``: the exact tokens of an uncommented first line the file is known to carry (it is skipped);
+    any other non-numeric line is an error. Raises ``FileNotFoundError`` when absent,
+    ``EmptyTrajectoryError`` when it holds no poses and ``TrajectoryFormatError`` for a header line,
+    a wrong column count, NaN/inf, non-increasing or duplicate timestamps, or fewer than ``min_poses`` poses.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: trajectory file does not exist")
+    lines = _data_lines(path)
+    if header is not None and lines:
+        no, first = lines[0]
+        if tuple(first.split()) != tuple(header):
+            raise TrajectoryFormatError(path, f"line {no}: expected header {' '.join(header)!r}, found {first[:80]!r}")
+        lines = lines[1:]
+    if not lines:
+        raise EmptyTrajectoryError(path, "no poses (empty file): the run returned nothing")
+    rows: list[list[str]] = []
+    for no, line in lines:
+        tokens = line.split()
+        if len(tokens) != len(TUM_COLUMNS):
+            kind = "header line" if not _is_number(tokens[0]) else "line"
+            raise TrajectoryFormatError(path, f"{kind} {no}: {len(tokens)} columns, expected "
+                                              f"{len(TUM_COLUMNS)} ({' '.join(TUM_COLUMNS)}): {line[:80]!r}")
+        rows.append(tokens)
+    try:
+        data = np.array(rows).astype(float)  # the same parse as evo's read_tum_trajectory_file
+    except ValueError:
+        for (no, line), tokens in zip(lines, rows):
+            if not all(_is_number(t) for t in tokens):
+                kind = "header line" if no == lines[0][0] else "line"
+                raise TrajectoryFormatError(path, f"{kind} {no}: non-numeric value: {line[:80]!r}") from None
+        raise
+    finite = np.isfinite(data)
+    if not finite.all():
+        bad = int(np.argwhere(~finite.all(axis=1))[0][0])
+        raise TrajectoryFormatError(path, f"line {lines[bad][0]}: NaN or inf value: {lines[bad][1][:80]!r}")
+    stamps = data[:, 0]
+    steps = np.diff(stamps)
+    if (steps <= 0).any():
+        bad = int(np.argwhere(steps <= 0)[0][0]) + 1
+        kind = "duplicate" if steps[bad - 1] == 0 else "non-monotonic (decreasing)"
+        raise TrajectoryFormatError(path, f"line {lines[bad][0]}: {kind} timestamp {stamps[bad]!r} after "
+                                          f"{stamps[bad - 1]!r}")
+    quat_norm = np.linalg.norm(data[:, 4:8], axis=1)
+    if (quat_norm < 1e-9).any():
+        bad = int(np.argwhere(quat_norm < 1e-9)[0][0])
+        raise TrajectoryFormatError(path, f"line {lines[bad][0]}: zero quaternion")
+    if len(data) < min_poses:
+        raise TrajectoryFormatError(path, f"only {len(data)} pose(s), at least {min_poses} needed to evaluate")
+    return data
+
+
+def trajectory_from_array(data: np.ndarray, name: str | None = None) -> PoseTrajectory3D:
+    """An ``(n, 8)`` TUM array as an evo trajectory (quaternion reordered to w-first, as evo's reader does)."""
+    traj = PoseTrajectory3D(data[:, 1:4], np.roll(data[:, 4:8], 1, axis=1), data[:, 0])
+    if name:
+        traj.name = name
+    return traj
+
+
+def read_tum_trajectory(path: str | Path, *, header: tuple[str, ...] | None = None,
+                        min_poses: int = MIN_POSES) -> PoseTrajectory3D:
+    """Validated TUM trajectory as an evo ``PoseTrajectory3D`` (see ``read_tum_array`` for the checks)."""
+    return trajectory_from_array(read_tum_array(path, header=header, min_poses=min_poses), name=Path(path).name)
+
+
+def read_frame_list(path: str | Path) -> np.ndarray:
+    """Timestamps of a ``rgb_exp.txt`` frame list (``t image_path`` per line), validated, as float64."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: frame list does not exist")
+    lines = _data_lines(path)
+    if not lines:
+        raise EmptyTrajectoryError(path, "frame list has no frames")
+    stamps = np.empty(len(lines))
+    for i, (no, line) in enumerate(lines):
+        tokens = line.split()
+        if len(tokens) != 2 or not _is_number(tokens[0]):
+            raise TrajectoryFormatError(path, f"line {no}: expected 'timestamp image_path': {line[:80]!r}")
+        stamps[i] = float(tokens[0])
+    if not np.isfinite(stamps).all():
+        raise TrajectoryFormatError(path, "NaN or inf timestamp")
+    if (np.diff(stamps) <= 0).any():
+        bad = int(np.argwhere(np.diff(stamps) <= 0)[0][0]) + 1
+        raise TrajectoryFormatError(path, f"line {lines[bad][0]}: timestamps not strictly increasing")
+    return stamps

@@ -1,0 +1,121 @@
+"""Benchmark corrupted-sequence generation (frames/s per family) against plain imagecorruptions.corrupt calls.
+
+For the paper's 23 families x severities, runs ``generate_variant`` (fast backend, process pool) on the first
+``--frames`` frames of a sequence (default: KITTI 07 head from ../shared). For the 13 image-space families the
+baseline, measured in the same run, is a plain single-process loop: cv2.imread -> imagecorruptions.corrupt ->
+cv2.imwrite per frame. Prints per-family frames/s and the ratio, and the overall ratio (total times).
+
+    .venv/bin/python benchmarks/bench_corruptions.py --frames 8 --severities 1 5
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import cv2  # noqa: E402
+
+from runners.config import resolve_inputs  # noqa: E402
+from runners.corruptions.generate import generate_variant  # noqa: E402
+from runners.corruptions.imagecorruptions_compat import library_versions, load_imagecorruptions  # noqa: E402
+from runners.corruptions.registry import Branch, paper_conditions  # noqa: E402
+from runners.sequence_io import load_sequence  # noqa: E402
+
+
+def baseline_seconds(frame_paths: list[Path], family: str, severity: int, out_dir: Path) -> float:
+    """Plain per-frame imagecorruptions.corrupt in one process, with the same read and write work."""
+    import numpy as np
+
+    package = load_imagecorruptions()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    for k, path in enumerate(frame_paths):
+        frame = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        np.random.seed(k)
+        corrupted = package.corrupt(frame, severity=severity, corruption_name=family)
+        cv2.imwrite(str(out_dir / f"{k:06d}.png"), cv2.cvtColor(corrupted, cv2.COLOR_RGB2BGR))
+    return time.perf_counter() - started
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sequence", default=None, help="sequence folder (default: ../shared KITTI 07 head)")
+    parser.add_argument("--frames", type=int, default=160, help="frames of the sequence to use")
+    parser.add_argument("--severities", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--families", nargs="*", default=None, help="restrict to these family config strings")
+    parser.add_argument("--skip-geometry", action="store_true", help="only the image-space families")
+    args = parser.parse_args(argv)
+
+    if args.sequence is None:
+        sequences = resolve_inputs().sequences
+        if sequences is None:
+            parser.error("no --sequence given and ../shared/sequences not found")
+        args.sequence = sequences / "kitti_07_head160"
+    sequence = load_sequence(args.sequence).head(args.frames)
+    print(f"sequence {sequence.root} ({len(sequence)} frames, {sequence.intrinsics.width}x"
+          f"{sequence.intrinsics.height}), workers={args.workers}, cpu_count={os.cpu_count()}")
+    print("versions:", library_versions())
+    conditions = [c for c in paper_conditions(tuple(args.severities))
+                  if (args.families is None or not args.families or c.family in args.families)
+                  and not (args.skip_geometry and c.branch is not Branch.IMAGE_SPACE)]
+
+    depth_provider = None
+    with tempfile.TemporaryDirectory(prefix="bench_corruptions_") as tmp:
+        tmp_path = Path(tmp)
+        if any(c.branch is not Branch.IMAGE_SPACE for c in conditions) and sequence.depth_paths is None:
+            from runners.corruptions.depth import CachedDepth
+            from runners.corruptions.plane_sweep import PlaneSweepDepth
+
+            depth_provider = CachedDepth(PlaneSweepDepth(), root=tmp_path / "depth_cache")
+            started = time.perf_counter()
+            for index in range(len(sequence)):
+                depth_provider.depth(sequence, index)
+            depth_s = time.perf_counter() - started
+            print(f"plane-sweep depth (computed once, cached, excluded from per-family times): "
+                  f"{len(sequence) / depth_s:.2f} frames/s")
+
+        rows = []
+        for condition in conditions:
+            out = tmp_path / "ours" / condition.branch.value / condition.family / str(condition.severity)
+            started = time.perf_counter()
+            generate_variant(sequence, condition.family, condition.severity, out, branch=condition.branch,
+                             workers=args.workers, depth_provider=depth_provider, progress=False)
+            ours_s = time.perf_counter() - started
+            base_s = None
+            if condition.branch is Branch.IMAGE_SPACE:
+                base_s = baseline_seconds(sequence.frame_paths, condition.family, condition.severity,
+                                          tmp_path / "baseline" / condition.family / str(condition.severity))
+            rows.append((condition, ours_s, base_s))
+            ratio = f"{base_s / ours_s:6.1f}x" if base_s else "   n/a"
+            base = f"{len(sequence) / base_s:8.2f}" if base_s else "     n/a"
+            print(f"{condition.label:38s} ours {len(sequence) / ours_s:8.2f} fps  baseline {base} fps  {ratio}",
+                  flush=True)
+
+    families = sorted({(c.branch.value, c.family) for c, _, _ in rows})
+    print("\nper family (all severities):")
+    total_ours = total_base = 0.0
+    for branch, family in families:
+        ours = sum(o for c, o, _ in rows if c.family == family and c.branch.value == branch)
+        base = [b for c, _, b in rows if c.family == family and c.branch.value == branch and b is not None]
+        n = len(sequence) * sum(1 for c, _, _ in rows if c.family == family and c.branch.value == branch)
+        if base:
+            total_ours += ours
+            total_base += sum(base)
+            print(f"  {branch:15s} {family:22s} ours {n / ours:8.2f} fps  baseline {n / sum(base):8.2f} fps  "
+                  f"ratio {sum(base) / ours:6.1f}x")
+        else:
+            print(f"  {branch:15s} {family:22s} ours {n / ours:8.2f} fps")
+    if total_ours:
+        print(f"\noverall image-space ratio (total baseline time / total ours): {total_base / total_ours:.1f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

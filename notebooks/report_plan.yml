@@ -1,0 +1,35 @@
+# Report plan: the notebooks `python -m analysis.report_build` executes, in this order.
+# notebook:   file in this folder; one that does not exist yet is listed as "not present".
+# parameters: papermill parameters (literals) for this page.
+# requires:   inputs that must be available, else the page is skipped with the reason:
+#             archive (the authors' archive), shared (../shared), kitti_poses, sequences.
+# Build-level values (archive, kitti_poses, sequences) are injected into a notebook only when its
+# parameters cell declares a parameter of that name and the build was given / found a location.
+pages:
+  - notebook: inputs.ipynb
+    requires: [archive]
+    parameters: {}
+  - notebook: paper_run_table.ipynb
+    requires: [archive]
+    parameters: {}
+  - notebook: paper_statistics.ipynb
+    requires: [archive]
+    parameters: {}
+  - notebook: paper_figures.ipynb
+    requires: [archive]
+    parameters: {}
+  - notebook: paper_numbers.ipynb
+    requires: [archive]
+    parameters: {}
+  - notebook: paper_audit.ipynb
+    requires: [archive]
+    parameters: {}
+  - notebook: corruption_samples.ipynb
+    requires: [sequences]
+    parameters: {}
+  - notebook: sweep.ipynb
+    requires: [sequences]
+    parameters: {}
+  - notebook: live_study.ipynb
+    requires: [sequences]
+    parameters: {}

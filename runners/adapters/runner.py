@@ -1,0 +1,111 @@
+"""The runner interface: one tracker on one sequence folder -> one complete run record (or none)."""
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from runners.adapters.base import SetupError, TrackerSpec, classify
+from runners.adapters.registry import make_adapter
+from runners.adapters.staging import input_digest, load_checked_sequence
+from runners.process_runner import MemoryLimitMode, run_process
+from runners.run_paths import RunKey, is_complete, run_dir
+from runners.run_record import (STDERR_FILE, STDOUT_FILE, TRACKER_OUTPUT_DIR, RunRecord, RunStatus, TrajectoryError,
+                                commit_run, load_run_record, new_staging_dir, utc_now, write_trajectory)
+
+_LOG_READ_LIMIT = 64 * 2**20
+
+
+@dataclass(frozen=True)
+class RunLimits:
+    """Resource limits of one run."""
+
+    timeout_s: float | None = None
+    memory_limit_bytes: int | None = None
+    memory_mode: MemoryLimitMode = MemoryLimitMode.RSS_POLL
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"timeout_s": self.timeout_s, "memory_limit_bytes": self.memory_limit_bytes,
+                "memory_mode": MemoryLimitMode(self.memory_mode).value}
+
+
+def _read_log(path: Path) -> str:
+    if not path.is_file():
+        return ""
+    with open(path, "rb") as handle:
+        data = handle.read(_LOG_READ_LIMIT)
+    return data.decode("utf-8", errors="replace")
+
+
+def _copy_outputs(paths: list[Path], target: Path) -> None:
+    for path in paths:
+        if path.is_file():
+            target.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, target / path.name)
+
+
+def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_root: str | Path, *,
+                limits: RunLimits = RunLimits(), digest: dict[str, Any] | None = None, replace: bool = False,
+                extra_parameters: dict[str, Any] | None = None) -> RunRecord:
+    """Run ``spec`` on ``sequence_dir`` and commit the record at ``runs_root/<key path>``.
+
+    An existing complete record is returned untouched unless ``replace``. Every outcome (including bad input
+    and an absent tracker, status ``SETUP_ERROR``) leaves one complete record; an interruption leaves none
+    (only a hidden staging folder that ``remove_stale_temp_dirs`` deletes).
+    """
+    if key.tracker != spec.name:
+        raise ValueError(f"run key tracker {key.tracker!r} differs from the tracker spec {spec.name!r}")
+    final = run_dir(runs_root, key)
+    if is_complete(final) and not replace:
+        return load_run_record(final)
+    adapter = make_adapter(spec)
+    record = RunRecord(key=key, tracker={"name": spec.name, "adapter": spec.kind.value, "version": None,
+                                         "options": {k: str(v) if isinstance(v, Path) else v
+                                                     for k, v in spec.options.items()}},
+                       parameters={"seed": key.seed, **(extra_parameters or {})}, status=RunStatus.SETUP_ERROR,
+                       message="", limits=limits.as_dict(), started_at=utc_now())
+    staging = new_staging_dir(final)
+    work = staging / "_work"
+    try:
+        record.tracker["version"] = adapter.version()
+        try:
+            adapter.check_installation()
+            sequence = load_checked_sequence(sequence_dir)
+            record.inputs = digest if digest is not None else input_digest(sequence)
+            work.mkdir()
+            prepared = adapter.prepare(sequence, work, key.seed)
+        except SetupError as error:
+            record.message = str(error)
+            record.inputs = record.inputs or {"sequence_dir": str(sequence_dir)}
+            record.finished_at = utc_now()
+            shutil.rmtree(work, ignore_errors=True)
+            return record if commit_run(staging, final, record, replace=replace) else load_run_record(final)
+        record.command = list(prepared.command)
+        record.parameters.update(prepared.parameters)
+        result = run_process(prepared.command, stdout_path=staging / STDOUT_FILE, stderr_path=staging / STDERR_FILE,
+                             cwd=prepared.cwd, env=prepared.env, timeout_s=limits.timeout_s,
+                             memory_limit_bytes=limits.memory_limit_bytes, memory_mode=MemoryLimitMode(limits.memory_mode))
+        record.started_at, record.finished_at = result.started_at, result.finished_at
+        record.exit_code, record.signal = result.exit_code, result.signal
+        record.wall_time_s, record.peak_rss_bytes = result.wall_time_s, result.peak_rss_bytes
+        if result.launch_error is not None:
+            record.status, record.message = RunStatus.SETUP_ERROR, result.launch_error
+        else:
+            diagnostics = adapter.parse_log(_read_log(staging / STDOUT_FILE) + "\n" + _read_log(staging / STDERR_FILE))
+            poses, trajectory_error = None, None
+            try:
+                poses = adapter.read_trajectory(prepared)
+            except (TrajectoryError, OSError) as error:
+                trajectory_error = str(error)
+            record.status, record.message = classify(result, diagnostics, poses, trajectory_error,
+                                                     adapter.ended_normally(diagnostics))
+            record.diagnostics = diagnostics
+            if poses is not None and poses.shape[0] > 0 and trajectory_error is None:
+                record.trajectory = write_trajectory(staging, poses)
+            _copy_outputs([prepared.raw_trajectory, *prepared.keep_files], staging / TRACKER_OUTPUT_DIR)
+        shutil.rmtree(work, ignore_errors=True)
+        return record if commit_run(staging, final, record, replace=replace) else load_run_record(final)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise

@@ -1,0 +1,118 @@
+"""Input staging shared by adapters: frame links, frame lists, calibration text, input hashes."""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from runners.adapters.base import SetupError
+from runners.atomic_io import atomic_write_text, sha256_file
+from runners.sequence_io import Intrinsics, Sequence, SequenceError, load_sequence
+
+
+def load_checked_sequence(sequence_dir: str | Path) -> Sequence:
+    """Load a sequence and check every listed frame exists and is non-empty; ``SetupError`` otherwise."""
+    try:
+        sequence = load_sequence(sequence_dir)
+    except (SequenceError, OSError, ValueError) as error:
+        raise SetupError(f"bad input sequence: {error}") from error
+    if len(sequence) == 0:
+        raise SetupError(f"bad input sequence: {sequence_dir} lists no frames")
+    missing = [path for path in sequence.frame_paths if not path.is_file()]
+    if missing:
+        raise SetupError(f"bad input sequence: {len(missing)} of {len(sequence)} frames are missing, "
+                         f"first {missing[0]}")
+    if str(getattr(sequence.layout, "value", sequence.layout)) == "kitti":
+        _check_kitti_numbering(sequence)
+    empty = [path for path in sequence.frame_paths if path.stat().st_size == 0]
+    if empty:
+        raise SetupError(f"bad input sequence: {len(empty)} frames are empty files, first {empty[0]}")
+    stamps = np.asarray(sequence.timestamps, dtype=np.float64)
+    if stamps.size != len(sequence) or not np.all(np.isfinite(stamps)) or np.any(np.diff(stamps) <= 0):
+        raise SetupError(f"bad input sequence: {sequence_dir} timestamps are not finite and strictly increasing")
+    return sequence
+
+
+def _check_kitti_numbering(sequence: Sequence) -> None:
+    """KITTI frames are numbered 000000, 000001, ...: a gap means a missing frame (times would shift)."""
+    for position, path in enumerate(sequence.frame_paths):
+        if not path.stem.isdigit() or int(path.stem) != position:
+            expected = f"{position:06d}{path.suffix}"
+            raise SetupError(f"bad input sequence: frame {path.parent / expected} is missing "
+                             f"(found {path.name} at position {position} of image_0/)")
+
+
+def link_frames(sequence: Sequence, folder: Path, stem_width: int = 6) -> list[str]:
+    """Symlink the frames into ``folder`` as ``000000.png, 000001.png, ...`` (sorted = frame order).
+
+    Returns the link names. Trackers that list a folder (DPVO, DROID-SLAM) then see exactly the sequence's
+    frames in order, and an index maps back to the sequence's own timestamp.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    names = []
+    for index, source in enumerate(sequence.frame_paths):
+        name = f"{index:0{stem_width}d}{source.suffix.lower()}"
+        target = folder / name
+        try:
+            os.symlink(Path(source).resolve(), target)
+        except OSError:
+            shutil.copyfile(source, target)
+        names.append(name)
+    return names
+
+
+def format_time(t: float) -> str:
+    """A timestamp as text that reads back to the same float64."""
+    return repr(float(t))
+
+
+def write_frame_list(path: Path, times: Iterable[float], names: Iterable[str], header: Iterable[str] = ()) -> Path:
+    """``timestamp name`` lines (TUM ``rgb.txt`` style), optional header lines first."""
+    lines = list(header) + [f"{format_time(t)} {name}" for t, name in zip(times, names)]
+    return atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def write_pinhole_calib_txt(intrinsics: Intrinsics, path: Path) -> Path:
+    """DPVO / DROID-SLAM ``calib.txt``: ``fx fy cx cy [k1 k2 p1 p2 [k3]]`` on one line, space-separated."""
+    values = [intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, *intrinsics.distortion]
+    return atomic_write_text(path, " ".join(repr(float(v)) for v in values) + "\n")
+
+
+def frame_rate(sequence: Sequence) -> float:
+    """Frames per second from the median frame interval."""
+    stamps = np.asarray(sequence.timestamps, dtype=np.float64)
+    if stamps.size < 2:
+        return 10.0
+    return float(1.0 / np.median(np.diff(stamps)))
+
+
+def input_digest(sequence: Sequence, hash_frame_content: bool = False) -> dict[str, Any]:
+    """Hashes that identify a run's input: frame list (names, sizes, times), metadata files, optional content.
+
+    Content hashing reads every frame (slow for long sequences): the sweep computes this once per sequence.
+    """
+    manifest = hashlib.sha256()
+    content = hashlib.sha256()
+    for path, t in zip(sequence.frame_paths, np.asarray(sequence.timestamps, dtype=np.float64)):
+        manifest.update(f"{path.relative_to(sequence.root).as_posix()}\t{path.stat().st_size}\t{t!r}\n".encode())
+        if hash_frame_content:
+            content.update(sha256_file(path).encode())
+    intr = sequence.intrinsics
+    return {
+        "sequence_dir": str(sequence.root),
+        "sequence_name": sequence.name,
+        "layout": str(getattr(sequence.layout, "value", sequence.layout)),
+        "n_frames": len(sequence),
+        "t_first": float(sequence.timestamps[0]),
+        "t_last": float(sequence.timestamps[-1]),
+        "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width,
+                       "height": intr.height, "distortion": list(intr.distortion)},
+        "frame_manifest_sha256": manifest.hexdigest(),
+        "frame_content_sha256": content.hexdigest() if hash_frame_content else None,
+        "metadata_sha256": {path.relative_to(sequence.root).as_posix(): sha256_file(path)
+                            for path in sorted(sequence.metadata_files) if path.is_file()},
+    }

@@ -1,0 +1,1 @@
+"""Corruptions of image sequences: image-space (imagecorruptions), geometry-aware, compound; generation."""

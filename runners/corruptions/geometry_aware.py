@@ -1,0 +1,378 @@
+"""Geometry-aware corruptions (3D Common Corruptions style): fog, focus, flash, rain driven by metric depth; sensor noise."""
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from runners.corruptions.depth import MissingDepthError
+from runners.corruptions.geometry_params import (
+    FlashParameters,
+    FocusParameters,
+    FogParameters,
+    GeometryFamily,
+    IsoNoiseParameters,
+    LowLightParameters,
+    RainParameters,
+    family_of,
+    parameters_for,
+)
+
+TEMPORAL_RHO = 0.9            # AR(1) frame-to-frame correlation of the noise field in temporal mode
+FOCUS_EMA = 0.8               # weight of the previous focus distance / flash power in temporal mode
+FOG_DRIFT_SIGMA = 0.03        # log-step of the fog density random walk in temporal mode
+FOG_DRIFT_BOUNDS = (0.8, 1.25)
+DEFAULT_FRAME_INTERVAL_S = 0.1  # KITTI 10 Hz; pass frame_interval_s for other rates
+RAIN_MARGIN = 0.1             # drops are spawned this fraction of the image size beyond every border
+RAIN_LAYERS = 12              # geometric depth layers between z_near and z_far
+RAIN_ANGLE_JITTER_DEG = 2.0
+
+
+def _validate_image(image: np.ndarray) -> None:
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        got = getattr(image, "shape", None), getattr(image, "dtype", type(image))
+        raise ValueError(f"image must be an HxWx3 uint8 RGB array, got shape/dtype {got}")
+
+
+def camera_of(intrinsics: Any, shape: tuple[int, int]) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) from a tuple (fx, fy, cx, cy[, w, h]), an object with those attributes, or None.
+
+    With ``None`` the camera is assumed to have fx = fy = image width (a ~53 degree field of view), centred.
+    """
+    height, width = shape
+    if intrinsics is None:
+        return float(width), float(width), width / 2.0, height / 2.0
+    if all(hasattr(intrinsics, k) for k in ("fx", "fy", "cx", "cy")):
+        return float(intrinsics.fx), float(intrinsics.fy), float(intrinsics.cx), float(intrinsics.cy)
+    values = list(intrinsics)
+    if len(values) < 4:
+        raise ValueError(f"intrinsics must give fx, fy, cx, cy; got {intrinsics!r}")
+    return tuple(float(v) for v in values[:4])  # type: ignore[return-value]
+
+
+def prepare_depth(depth_m: np.ndarray | None, shape: tuple[int, int], family: GeometryFamily,
+                  frame_index: int) -> np.ndarray:
+    """Validated float32 metric depth; unknown pixels (NaN, <= 0, inf) filled smoothly in inverse depth (push-pull)."""
+    where = f"frame {frame_index} ({family.value})"
+    if depth_m is None:
+        raise MissingDepthError(f"{where}: family {family.value!r} needs metric depth but none was given")
+    depth = np.asarray(depth_m, dtype=np.float32)
+    if depth.shape != tuple(shape):
+        raise ValueError(f"{where}: depth shape {depth.shape} does not match image shape {tuple(shape)}")
+    known = np.isfinite(depth) & (depth > 0)
+    if not known.any():
+        raise MissingDepthError(f"{where}: depth map has no valid pixel (all NaN/0)")
+    if known.all():
+        return depth
+    inverse = np.where(known, 1.0 / np.where(known, depth, 1.0), 0.0).astype(np.float32)
+    filled = push_pull_fill(inverse, known.astype(np.float32))
+    return (1.0 / np.maximum(filled, 1e-6)).astype(np.float32)
+
+
+def push_pull_fill(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Fill pixels of zero weight smoothly from their surroundings (push-pull / pyramid normalised convolution).
+
+    Known pixels keep their values; holes take the weight-averaged value of the coarsest pyramid level that sees
+    known pixels around them, blended across levels so the fill is smooth instead of Voronoi-blocky.
+    """
+    if min(values.shape) <= 2 or weights.all():
+        return np.where(weights > 0, values, values[weights > 0].mean() if weights.any() else 0.0)
+    small_w = cv2.resize(weights, (max(1, values.shape[1] // 2), max(1, values.shape[0] // 2)),
+                         interpolation=cv2.INTER_AREA)
+    small_v = cv2.resize(values * weights, small_w.shape[::-1], interpolation=cv2.INTER_AREA)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        small_v = np.where(small_w > 0, small_v / small_w, 0.0).astype(np.float32)
+    coarse = push_pull_fill(small_v, np.minimum(small_w * 4.0, 1.0).astype(np.float32))
+    coarse = cv2.resize(coarse, values.shape[::-1], interpolation=cv2.INTER_LINEAR)
+    return (weights * values + (1.0 - weights) * coarse).astype(np.float32)
+
+
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] to linear radiance."""
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    """Linear radiance in [0, 1] to sRGB-encoded values."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.0031308, x * 12.92, 1.055 * np.power(x, 1 / 2.4) - 0.055).astype(np.float32)
+
+
+def _to_uint8(x: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(x * 255.0), 0, 255).astype(np.uint8)
+
+
+# --- fog -------------------------------------------------------------------------------------------------------
+
+def fog_transmittance(depth: np.ndarray, beta_per_m: float) -> np.ndarray:
+    """Beer-Lambert transmittance t = exp(-beta * d): 1 at the camera, falling with metric depth."""
+    return np.exp(-beta_per_m * depth).astype(np.float32)
+
+
+def _fog(img: np.ndarray, depth: np.ndarray, p: FogParameters, state: dict | None,
+         rng: np.random.Generator) -> np.ndarray:
+    beta = p.beta_per_m
+    if state is not None:
+        drift = state.get("beta_factor", 1.0) * float(np.exp(rng.normal(0.0, FOG_DRIFT_SIGMA)))
+        state["beta_factor"] = float(np.clip(drift, *FOG_DRIFT_BOUNDS))
+        beta *= state["beta_factor"]
+    t = fog_transmittance(depth, beta)[..., None]
+    return img * t + p.airlight * (1.0 - t)
+
+
+# --- focus -----------------------------------------------------------------------------------------------------
+
+def circle_of_confusion_px(depth: np.ndarray, focus_m: float, aperture_m: float, fx: float) -> np.ndarray:
+    """Thin-lens blur-circle diameter in pixels, A * fx * |1/s - 1/d| (focal length << focus distance)."""
+    return (aperture_m * fx * np.abs(1.0 / focus_m - 1.0 / depth)).astype(np.float32)
+
+
+def _disk_blur(img: np.ndarray, diameter_px: float) -> np.ndarray:
+    if diameter_px < 1.0:
+        return img
+    radius = diameter_px / 2.0
+    size = int(np.ceil(radius)) * 2 + 1
+    yy, xx = np.mgrid[:size, :size] - size // 2
+    kernel = np.clip(radius + 0.5 - np.hypot(xx, yy), 0.0, 1.0).astype(np.float32)  # anti-aliased disk
+    kernel /= kernel.sum()
+    return cv2.filter2D(img, -1, kernel, borderType=cv2.BORDER_REFLECT)
+
+
+def _focus(img: np.ndarray, depth: np.ndarray, p: FocusParameters, fx: float, state: dict | None) -> np.ndarray:
+    focus = float(np.quantile(depth, p.focus_quantile))
+    if state is not None and "focus_m" in state:  # EMA in inverse depth (diopters), the lens's own coordinate
+        inv = FOCUS_EMA / state["focus_m"] + (1.0 - FOCUS_EMA) / focus
+        focus = 1.0 / inv
+    if state is not None:
+        state["focus_m"] = focus
+    coc = np.minimum(circle_of_confusion_px(depth, focus, p.aperture_m, fx), p.max_coc_px)
+    top = float(coc.max())
+    if top < 1.0:
+        return img
+    diameters = np.linspace(0.0, top, p.layers)
+    position = coc / diameters[1] if p.layers > 1 else np.zeros_like(coc)
+    lower = np.clip(np.floor(position).astype(int), 0, p.layers - 1)
+    weight = (position - lower)[..., None]
+    out = np.zeros_like(img)
+    blurred_prev = None
+    for k, d in enumerate(diameters):
+        blurred = _disk_blur(img, d)
+        mask_lower = (lower == k)[..., None]
+        out += np.where(mask_lower, blurred * (1.0 - weight), 0.0)
+        if blurred_prev is not None:
+            mask_upper = (lower == k - 1)[..., None]
+            out += np.where(mask_upper, blurred * weight, 0.0)
+        blurred_prev = blurred
+    return out
+
+
+# --- flash -----------------------------------------------------------------------------------------------------
+
+def _ray_cosine(shape: tuple[int, int], camera: tuple[float, float, float, float]) -> np.ndarray:
+    fx, fy, cx, cy = camera
+    v, u = np.mgrid[: shape[0], : shape[1]].astype(np.float32)
+    return 1.0 / np.sqrt(1.0 + ((u - cx) / fx) ** 2 + ((v - cy) / fy) ** 2)
+
+
+def flash_irradiance(depth: np.ndarray, camera: tuple[float, float, float, float], equal_light_m: float,
+                     beam_exponent: float) -> np.ndarray:
+    """Flash irradiance relative to ambient: (d_eq / range)^2 * cos(theta)^n, range = depth / cos(theta)."""
+    cos = _ray_cosine(depth.shape, camera)
+    distance = depth / cos
+    return ((equal_light_m / distance) ** 2 * cos ** beam_exponent).astype(np.float32)
+
+
+def _flash(img: np.ndarray, depth: np.ndarray, p: FlashParameters, camera, state: dict | None) -> np.ndarray:
+    equal_light = p.equal_light_depth_fraction * float(np.median(depth))
+    if state is not None and "equal_light_m" in state:
+        equal_light = FOCUS_EMA * state["equal_light_m"] + (1.0 - FOCUS_EMA) * equal_light
+    if state is not None:
+        state["equal_light_m"] = equal_light
+    lin = srgb_to_linear(img)
+    light = p.ambient + flash_irradiance(depth, camera, equal_light, p.beam_exponent)[..., None]
+    return linear_to_srgb(lin * light)
+
+
+# --- sensor noise ----------------------------------------------------------------------------------------------
+
+def _sensor_noise(lin: np.ndarray, electrons_at_white: float, read_noise_e: float, state: dict | None,
+                  rng: np.random.Generator) -> np.ndarray:
+    """Photo-electrons with Poisson shot noise and Gaussian read noise, returned as linear radiance."""
+    signal = np.clip(lin, 0.0, 1.0) * electrons_at_white
+    if state is None:
+        electrons = rng.poisson(signal).astype(np.float32) + rng.normal(0.0, read_noise_e, lin.shape)
+    else:  # Gaussian approximation of the shot noise so that the field can evolve as AR(1)
+        fresh = rng.standard_normal(lin.shape).astype(np.float32)
+        previous = state.get("noise_field")
+        if previous is None or previous.shape != lin.shape:
+            field = fresh
+        else:
+            field = TEMPORAL_RHO * previous + np.sqrt(1.0 - TEMPORAL_RHO ** 2) * fresh
+        state["noise_field"] = field
+        electrons = signal + np.sqrt(signal + read_noise_e ** 2) * field
+    return (electrons / electrons_at_white).astype(np.float32)
+
+
+def _iso_noise(img: np.ndarray, p: IsoNoiseParameters, state: dict | None, rng: np.random.Generator) -> np.ndarray:
+    return linear_to_srgb(_sensor_noise(srgb_to_linear(img), p.electrons_at_white, p.read_noise_e, state, rng))
+
+
+def _low_light(img: np.ndarray, p: LowLightParameters, state: dict | None, rng: np.random.Generator) -> np.ndarray:
+    dark = srgb_to_linear(img) * p.exposure_factor
+    noisy = _sensor_noise(dark, p.electrons_at_white, p.read_noise_e, state, rng)
+    return linear_to_srgb(noisy) ** p.gamma
+
+
+# --- rain ------------------------------------------------------------------------------------------------------
+
+def _frustum_volume(z_near: float, z_far: float, shape, camera) -> float:
+    fx, fy, _, _ = camera
+    return (shape[1] / fx) * (shape[0] / fy) * (z_far ** 3 - z_near ** 3) / 3.0
+
+
+def _sample_drop_depths(count: int, p: RainParameters, rng: np.random.Generator) -> np.ndarray:
+    """Depths uniform in frustum volume (pdf proportional to z^2)."""
+    u = rng.random(count)
+    return np.cbrt(p.z_near_m ** 3 + u * (p.z_far_m ** 3 - p.z_near_m ** 3))
+
+
+def _spawn_drops(count: int, p: RainParameters, shape, camera, rng: np.random.Generator,
+                 above_view: bool = False) -> np.ndarray:
+    """Drops as rows (X, Y, Z) in camera coordinates [m], uniform over the (margin-extended) view or just above it."""
+    fx, fy, cx, cy = camera
+    z = _sample_drop_depths(count, p, rng)
+    u = rng.uniform(-RAIN_MARGIN * shape[1], (1 + RAIN_MARGIN) * shape[1], count)
+    top = -RAIN_MARGIN * shape[0]
+    v = rng.uniform(top - 0.3 * shape[0], top, count) if above_view else rng.uniform(top, (1 + RAIN_MARGIN) * shape[0],
+                                                                                        count)
+    return np.stack([(u - cx) * z / fx, (v - cy) * z / fy, z], axis=1)
+
+
+def _rain_drops(p: RainParameters, shape, camera, state: dict | None, rng: np.random.Generator,
+                frame_interval_s: float) -> np.ndarray:
+    margin_area = (1 + 2 * RAIN_MARGIN) ** 2  # drops are spawned over the view plus a margin on every side
+    count_expected = p.drops_per_m3 * _frustum_volume(p.z_near_m, p.z_far_m, shape, camera) * margin_area
+    if state is None or "drops" not in state:
+        drops = _spawn_drops(int(rng.poisson(count_expected)), p, shape, camera, rng)
+    else:
+        drops = state["drops"].copy()
+        fall = p.fall_speed_m_s * frame_interval_s
+        drops[:, 1] += fall
+        drops[:, 0] += fall * np.tan(np.radians(p.wind_angle_deg))
+        fx, fy, cx, cy = camera
+        v = drops[:, 1] * fy / drops[:, 2] + cy
+        left = v > shape[0] * (1 + RAIN_MARGIN)
+        drops[left] = _spawn_drops(int(left.sum()), p, shape, camera, rng, above_view=True)
+    if state is not None:
+        state["drops"] = drops
+    return drops
+
+
+def _line_kernel(length_px: float, width_px: float, angle_rad: float) -> np.ndarray:
+    """Unnormalised streak kernel: a line of ones (anti-aliased) from the origin along the fall direction."""
+    reach = int(np.ceil(length_px + width_px)) + 1
+    kernel = np.zeros((2 * reach + 1, 2 * reach + 1), np.float32)
+    end = (reach + length_px * np.sin(angle_rad), reach + length_px * np.cos(angle_rad))
+    cv2.line(kernel, (reach * 16, reach * 16), (int(round(end[0] * 16)), int(round(end[1] * 16))), 1.0,
+             max(1, int(round(width_px))), cv2.LINE_AA, shift=4)
+    return kernel
+
+
+def render_rain_layers(drops: np.ndarray, p: RainParameters, shape, camera,
+                       rng: np.random.Generator) -> list[tuple[float, np.ndarray]]:
+    """Streak opacity maps per depth layer as (layer depth [m], HxW alpha), farthest first.
+
+    Per layer, drops are splatted at their projected positions and convolved with a streak kernel of length
+    v*T*fx/z (motion during the exposure) and width D*fx/z; thin far streaks are fainter (alpha scales with
+    width below 1 px) and near ones are defocused (sigma = blur_px_at_1m / z): long, wide, soft streaks near the
+    camera, short faint ones far away. Layers are spaced geometrically so length varies little inside a layer.
+    """
+    fx, fy, cx, cy = camera
+    height, width = shape
+    edges = np.geomspace(p.z_near_m, p.z_far_m, RAIN_LAYERS + 1)
+    layers: list[tuple[float, np.ndarray]] = []
+    u = np.rint(drops[:, 0] * fx / drops[:, 2] + cx).astype(np.int64)
+    v = np.rint(drops[:, 1] * fy / drops[:, 2] + cy).astype(np.int64)
+    for lo, hi in zip(edges[::-1][1:], edges[::-1][:-1]):
+        mid = float(np.sqrt(lo * hi))
+        length = p.fall_speed_m_s * p.exposure_s * fx / mid
+        width_px = p.drop_diameter_m * fx / mid
+        reach = int(np.ceil(length + width_px)) + 1
+        inside = (drops[:, 2] >= lo) & (drops[:, 2] < hi) & (u >= -reach) & (u < width + reach) & \
+            (v >= -reach) & (v < height + reach)
+        if not inside.any():
+            continue
+        pad = np.zeros((height + 2 * reach, width + 2 * reach), np.float32)
+        np.add.at(pad, (v[inside] + reach, u[inside] + reach), p.streak_alpha * min(1.0, width_px))
+        angle = np.radians(p.wind_angle_deg + rng.normal(0.0, RAIN_ANGLE_JITTER_DEG))
+        kernel = _line_kernel(length, width_px, angle)
+        streaks = cv2.filter2D(pad, -1, kernel, borderType=cv2.BORDER_CONSTANT)[reach:-reach, reach:-reach]
+        sigma = p.blur_px_at_1m / mid
+        if sigma > 0.3:
+            streaks = cv2.GaussianBlur(streaks, (0, 0), sigma)
+        layers.append((mid, np.clip(streaks, 0.0, 1.0)))
+    return layers
+
+
+def rain_veil(img: np.ndarray, depth: np.ndarray, p: RainParameters) -> np.ndarray:
+    """The rain's attenuation (fog-like extinction toward the veil airlight) and global contrast loss, no streaks."""
+    t = fog_transmittance(depth, p.attenuation_beta_per_m)[..., None]
+    veiled = img * t + p.veil_airlight * (1.0 - t)
+    mean = float(veiled.mean())
+    return mean + (veiled - mean) * p.contrast
+
+
+def _rain(img: np.ndarray, depth: np.ndarray, p: RainParameters, camera, state: dict | None,
+          rng: np.random.Generator, frame_interval_s: float) -> np.ndarray:
+    out = rain_veil(img, depth, p)
+    drops = _rain_drops(p, depth.shape, camera, state, rng, frame_interval_s)
+    for layer_depth, alpha in render_rain_layers(drops, p, depth.shape, camera, rng):
+        visible = (alpha * (depth > layer_depth))[..., None]  # the scene occludes drops behind it
+        out = out * (1.0 - visible) + p.streak_value * visible
+    return out
+
+
+# --- entry point -----------------------------------------------------------------------------------------------
+
+def _rng(seed: int, frame_index: int, family: GeometryFamily, state: dict | None) -> np.random.Generator:
+    code = list(GeometryFamily).index(family)
+    if state is None:
+        return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(frame_index), code])
+    if "rng" not in state:  # temporal mode: one stream per family, started from the seed, consumed in frame order
+        state["rng"] = np.random.default_rng([int(seed) & 0xFFFFFFFF, code])
+    return state["rng"]
+
+
+def apply_geometry(family: str, image: np.ndarray, severity: int, depth_m: np.ndarray | None, seed: int, *,
+                   frame_index: int = 0, temporal_state: dict | None = None, intrinsics: Any = None,
+                   frame_interval_s: float = DEFAULT_FRAME_INTERVAL_S) -> np.ndarray:
+    """Apply one geometry-aware corruption to an HxWx3 uint8 RGB image and return a new uint8 image.
+
+    ``depth_m`` is HxW metric depth (NaN/0 unknown; filled smoothly from known pixels) and may be None for
+    families that do not use depth (iso_noise, low_light). Without ``temporal_state`` every frame is drawn
+    independently from (seed, frame_index, family); with a dict carried by the caller across frames in order,
+    the effect evolves coherently (see ``geometry_params.TEMPORAL_BEHAVIOUR``). The dict holds one entry per family.
+    """
+    fam = family_of(family)
+    params = parameters_for(fam, severity)
+    _validate_image(image)
+    shape = image.shape[:2]
+    state = None if temporal_state is None else temporal_state.setdefault(fam.value, {})
+    rng = _rng(seed, frame_index, fam, state)
+    img = image.astype(np.float32) / 255.0
+    camera = camera_of(intrinsics, shape)
+    depth = prepare_depth(depth_m, shape, fam, frame_index) if fam.needs_depth else None
+    if fam is GeometryFamily.FOG:
+        out = _fog(img, depth, params, state, rng)
+    elif fam in (GeometryFamily.NEAR_FOCUS, GeometryFamily.FAR_FOCUS):
+        out = _focus(img, depth, params, camera[0], state)
+    elif fam is GeometryFamily.FLASH:
+        out = _flash(img, depth, params, camera, state)
+    elif fam is GeometryFamily.ISO_NOISE:
+        out = _iso_noise(img, params, state, rng)
+    elif fam is GeometryFamily.LOW_LIGHT:
+        out = _low_light(img, params, state, rng)
+    else:
+        out = _rain(img, depth, params, camera, state, rng, frame_interval_s)
+    return _to_uint8(out)

@@ -1,0 +1,399 @@
+"""The live study of one sequence: plan the grid, then corrupt -> track -> evaluate, resumably.
+
+Sequences: the embedded procedural courtyard (``runners.synthetic_scene``, needs no download), the KITTI 07
+head and the TUM fr1_xyz head of ``../shared/sequences``. Grid: clean + the paper's 23 families
+(13 image-space, 7 geometry-aware, 3 compound) x the planned severities, both embedded trackers, the
+planned seeds. A seed fixes the tracker's RANSAC draws *and*, for corruptions that are stochastic on
+this sequence (probed: two repeats of frame 0 differ), the corruption repeat, so both trackers of one
+seed see the same corrupted frames (the pairing the bootstrap keeps). Deterministic corruptions are
+generated once and tracked with every seed.
+
+Layout under ``<live root>/<study id>/`` (study id = sequence + what changes the input frames):
+``sequence/<name>/`` the tracked base sequence, ``variants/...`` corrupted copies
+(``generate.variant_dir``), ``depth/`` cached depth, ``runs/<temporal>/seq=.../`` run records
+(``runners.sweep``), ``run_table_<temporal>.csv`` the evaluated table, ``plan_<temporal>.json``.
+Every step skips finished work, so an interrupted study resumes where it stopped.
+"""
+from __future__ import annotations
+
+import io
+import shutil
+import tempfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from enum import Enum
+from pathlib import Path
+from typing import Any, Mapping
+
+import pandas as pd
+from tqdm.auto import tqdm
+
+from runners.atomic_io import atomic_write_bytes, atomic_write_json
+from runners.config import DATA_DIR, resolve_inputs
+from runners.corruptions.registry import (
+    PAPER_COMPOUND, PAPER_GEOMETRY_AWARE, PAPER_IMAGE_SPACE, Branch, Condition, TemporalMode,
+)
+from runners.synthetic_scene import DEFAULT_SEQUENCE_NAME, SceneConfig, write_sequence
+
+LIVE_ROOT = DATA_DIR / "live"
+DEFAULT_TRACKERS: tuple[str, ...] = ("sparse_vo", "flow_vo")
+PROBE_SEVERITY = 3
+
+
+class LiveSequence(str, Enum):
+    """Sequences the live study knows; values are the config strings (and shared folder names)."""
+
+    SYNTHETIC = DEFAULT_SEQUENCE_NAME
+    KITTI_07_HEAD = "kitti_07_head160"
+    TUM_FR1_XYZ_HEAD = "tum_fr1_xyz_head90"
+
+
+# Families of the temporal-coherence comparison: noise, blur and weather (branch, family).
+COHERENCE_FAMILIES: dict[str, tuple[tuple[str, str], ...]] = {
+    "noise": (("image_space", "gaussian_noise"), ("image_space", "shot_noise"), ("image_space", "impulse_noise"),
+              ("geometry_aware", "iso_noise"), ("geometry_aware", "low_light")),
+    "blur": (("image_space", "motion_blur"), ("geometry_aware", "near_focus"), ("geometry_aware", "far_focus")),
+    "weather": (("image_space", "snow"), ("image_space", "frost"), ("geometry_aware", "rain"),
+                ("geometry_aware", "fog"), ("compound", "rain+contrast"), ("compound", "fog+contrast")),
+}
+
+
+def paper_families() -> tuple[tuple[str, str], ...]:
+    """The paper's 23 families as (branch, family)."""
+    return tuple([(Branch.IMAGE_SPACE.value, f.value) for f in PAPER_IMAGE_SPACE]
+                 + [(Branch.GEOMETRY_AWARE.value, f) for f in PAPER_GEOMETRY_AWARE]
+                 + [(Branch.COMPOUND.value, f) for f in PAPER_COMPOUND])
+
+
+def coherence_families(groups: tuple[str, ...] = tuple(COHERENCE_FAMILIES)) -> tuple[tuple[str, str], ...]:
+    """(branch, family) of the named coherence groups, in group order."""
+    unknown = [g for g in groups if g not in COHERENCE_FAMILIES]
+    if unknown:
+        raise ValueError(f"unknown coherence group(s) {unknown}; known: {sorted(COHERENCE_FAMILIES)}")
+    return tuple(pair for group in groups for pair in COHERENCE_FAMILIES[group])
+
+
+@dataclass(frozen=True)
+class LivePlan:
+    """Everything that defines one live study (notebook parameters map 1:1 onto these fields)."""
+
+    sequence: str = LiveSequence.SYNTHETIC.value
+    n_frames: int | None = None                 # head of a shared sequence (None: all its frames)
+    scene: Mapping[str, Any] = field(default_factory=dict)  # SceneConfig overrides for the synthetic sequence
+    families: tuple[tuple[str, str], ...] = field(default_factory=paper_families)
+    severities: tuple[int, ...] = (1, 2, 3, 4, 5)
+    trackers: tuple[str, ...] = DEFAULT_TRACKERS
+    tracker_config: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # per-tracker parameters
+    seeds: tuple[int, ...] = (0, 1, 2)
+    temporal: str = TemporalMode.PER_FRAME.value
+    include_clean: bool = True
+    timeout_s: float | None = 300.0
+    memory_limit_mb: int | None = 4096
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "families", tuple((str(b), str(f)) for b, f in self.families))
+        object.__setattr__(self, "severities", tuple(int(s) for s in self.severities))
+        object.__setattr__(self, "seeds", tuple(sorted({int(s) for s in self.seeds})))
+        object.__setattr__(self, "trackers", tuple(self.trackers))
+        TemporalMode(self.temporal)
+        if not self.seeds or not self.trackers:
+            raise ValueError("LivePlan: needs at least one seed and one tracker")
+        bad = [s for s in self.severities if s not in (1, 2, 3, 4, 5)]
+        if bad:
+            raise ValueError(f"LivePlan: severities must be in 1..5, got {bad}")
+        for branch, _ in self.families:
+            Branch(branch)
+        if self.sequence == LiveSequence.SYNTHETIC.value:
+            self.scene_config()  # validates the overrides
+
+    def scene_config(self) -> SceneConfig:
+        return SceneConfig(**dict(self.scene))
+
+    @property
+    def study_id(self) -> str:
+        """Folder name: the sequence plus what changes its frames (resolution, length, scene seed)."""
+        if self.sequence == LiveSequence.SYNTHETIC.value:
+            c = self.scene_config()
+            return f"{self.sequence}__{c.width}x{c.height}_f{c.n_frames}_seed{c.seed}"
+        return f"{self.sequence}__f{self.n_frames}" if self.n_frames else f"{self.sequence}__all"
+
+    def conditions(self) -> list[Condition]:
+        """Clean (if planned) then every family x severity, in plan order."""
+        out = [Condition(Branch.CLEAN, "clean", 0)] if self.include_clean else []
+        out += [Condition(Branch(b), f, s) for b, f in self.families for s in self.severities]
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["families"] = [list(pair) for pair in self.families]
+        return data
+
+    @classmethod
+    def from_parameters(cls, **parameters: Any) -> "LivePlan":
+        """Build from notebook literals (families as [[branch, family], ...] or 'paper' / a coherence group)."""
+        families = parameters.pop("families", "paper")
+        if families == "paper":
+            families = paper_families()
+        elif isinstance(families, str):
+            families = coherence_families(tuple(g.strip() for g in families.split(",")))
+        return cls(families=tuple(tuple(pair) for pair in families), **parameters)
+
+
+@dataclass(frozen=True)
+class StudyPaths:
+    """Where one study keeps its inputs and outputs."""
+
+    root: Path
+    temporal: str
+
+    @property
+    def sequence_root(self) -> Path:
+        return self.root / "sequence"
+
+    @property
+    def variants(self) -> Path:
+        return self.root / "variants"
+
+    @property
+    def depth(self) -> Path:
+        return self.root / "depth"
+
+    @property
+    def runs(self) -> Path:
+        return self.root / "runs" / self.temporal
+
+    @property
+    def run_table(self) -> Path:
+        return self.root / f"run_table_{self.temporal}.csv"
+
+    @property
+    def plan(self) -> Path:
+        return self.root / f"plan_{self.temporal}.json"
+
+
+def study_paths(plan: LivePlan, live_root: str | Path = LIVE_ROOT) -> StudyPaths:
+    return StudyPaths(Path(live_root) / plan.study_id, plan.temporal)
+
+
+# ------------------------------------------------------------------------------------------ base sequence
+def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str | Path | None = None,
+                          progress: bool = True) -> Path:
+    """Render (synthetic) or copy the head of a shared sequence into ``paths.sequence_root/<name>``."""
+    from runners.sequence_io import copy_sequence, load_sequence
+
+    target = paths.sequence_root / plan.sequence
+    if plan.sequence == LiveSequence.SYNTHETIC.value:
+        return write_sequence(target, plan.scene_config(), progress=progress)
+    marker = target / ".live_base.json"
+    if marker.is_file():
+        return target
+    source_root = Path(sequences_dir) if sequences_dir else resolve_inputs().sequences
+    if source_root is None or not (Path(source_root) / plan.sequence).is_dir():
+        raise FileNotFoundError(f"sequence {plan.sequence!r} not found under {source_root} (give sequences_dir, "
+                                "set FOD_SEQUENCES, or use the embedded synthetic sequence)")
+    source = load_sequence(Path(source_root) / plan.sequence)
+    head = source.head(plan.n_frames) if plan.n_frames else source
+    if target.exists():
+        shutil.rmtree(target)  # an interrupted copy (no marker): start it again
+    copy_sequence(head, target)
+    atomic_write_json(marker, {"source": str(source.root), "n_frames": len(head)})
+    return target
+
+
+def depth_provider_for(sequence, depth_root: str | Path):
+    """The sequence's own depth when it has some, else a plane sweep from ground-truth poses, cached on disk."""
+    from runners.corruptions.depth import CachedDepth, DatasetDepth, PlaneSweepDepth
+
+    if sequence.depth_paths is not None:
+        return DatasetDepth()
+    return CachedDepth(PlaneSweepDepth(), root=depth_root)
+
+
+class _ProbeDepth:
+    """A constant 10 m depth: enough to ask whether a family's output depends on its seed."""
+
+    name = "probe_constant"
+
+    def parameters(self) -> dict[str, Any]:
+        return {"provider": self.name, "depth_m": 10.0}
+
+    def depth(self, sequence, frame_index: int):
+        import numpy as np
+
+        return np.full((sequence.intrinsics.height, sequence.intrinsics.width), 10.0, np.float32)
+
+
+# ------------------------------------------------------------------------------------------ variants
+def _variant_folder(plan: LivePlan, paths: StudyPaths, condition: Condition, repeat: int) -> Path:
+    from runners.corruptions.generate import variant_dir
+
+    return variant_dir(paths.variants, plan.sequence, condition.branch, condition.family, condition.severity,
+                       plan.temporal, repeat)
+
+
+def _generate(base: str, family: str, branch: str, severity: int, out_dir: str, temporal: str, repeat: int,
+              sequence_id: str, depth_root: str) -> tuple[str, str]:
+    """One variant (runs in a worker process); returns (folder, generation status)."""
+    from runners.corruptions.generate import generate_variant
+    from runners.sequence_io import load_sequence
+
+    sequence = load_sequence(base)
+    provider = depth_provider_for(sequence, depth_root) \
+        if branch in (Branch.GEOMETRY_AWARE.value, Branch.COMPOUND.value) else None
+    result = generate_variant(sequence, family, severity, out_dir, branch=branch, temporal=temporal,
+                              repeat=repeat, sequence_id=sequence_id, depth_provider=provider, progress=False)
+    return out_dir, result.status
+
+
+def probe_stochastic(plan: LivePlan, base: Path, paths: StudyPaths) -> dict[tuple[str, str], bool]:
+    """Per planned family: do two corruption repeats of the first two frames differ on this sequence?
+
+    Depth is a constant stand-in here (the question is only whether the seed matters), so the probe is
+    cheap and never writes the study's depth cache.
+    """
+    from runners.corruptions.generate import generate_variant
+    from runners.sequence_io import load_sequence, read_image
+
+    sequence = load_sequence(base).head(2)
+    found: dict[tuple[str, str], bool] = {}
+    with tempfile.TemporaryDirectory(prefix="live-probe-") as scratch:
+        for branch, family in plan.families:
+            frames = []
+            for repeat in (0, 1):
+                out = Path(scratch) / f"{branch}-{family}-{repeat}"
+                generate_variant(sequence, family, PROBE_SEVERITY, out, branch=branch, temporal=plan.temporal,
+                                 repeat=repeat, sequence_id=plan.sequence, depth_provider=_ProbeDepth(),
+                                 progress=False)
+                frames.append([read_image(out / sequence.relative_frame_path(i).with_suffix(".png"), "unchanged")
+                               .tobytes() for i in range(len(sequence))])
+            found[(branch, family)] = frames[0] != frames[1]
+    return found
+
+
+@dataclass(frozen=True)
+class PlannedVariant:
+    """One input folder of the grid: a condition, the corruption repeat and the seeds tracked on it."""
+
+    condition: Condition
+    repeat: int
+    seeds: tuple[int, ...]
+    folder: Path
+
+
+def plan_variants(plan: LivePlan, base: Path, paths: StudyPaths,
+                  stochastic: Mapping[tuple[str, str], bool]) -> list[PlannedVariant]:
+    """Clean uses the base folder; a stochastic family gets one repeat per seed, a deterministic one repeat 0."""
+    planned = []
+    for condition in plan.conditions():
+        if condition.branch is Branch.CLEAN:
+            planned.append(PlannedVariant(condition, 0, plan.seeds, base))
+        elif stochastic[(condition.branch.value, condition.family)]:
+            planned += [PlannedVariant(condition, seed, (seed,), _variant_folder(plan, paths, condition, seed))
+                        for seed in plan.seeds]
+        else:
+            planned.append(PlannedVariant(condition, 0, plan.seeds, _variant_folder(plan, paths, condition, 0)))
+    return planned
+
+
+def generate_variants(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant],
+                      progress: bool = True) -> pd.DataFrame:
+    """Generate (or reuse) every corrupted folder, ``plan.workers`` variants at a time; one row per variant."""
+    todo = [v for v in variants if v.condition.branch is not Branch.CLEAN]
+    rows = []
+    with ProcessPoolExecutor(max_workers=max(1, plan.workers)) as pool:
+        futures = {pool.submit(_generate, str(base), v.condition.family, v.condition.branch.value,
+                               v.condition.severity, str(v.folder), plan.temporal, v.repeat, plan.sequence,
+                               str(paths.depth)): v for v in todo}
+        for future in tqdm(as_completed(futures), total=len(futures), desc="corrupting", unit="variant",
+                           disable=not progress):
+            variant = futures[future]
+            _, status = future.result()
+            rows.append({"branch": variant.condition.branch.value, "condition": variant.condition.family,
+                         "severity": variant.condition.severity, "repeat": variant.repeat,
+                         "folder": str(variant.folder), "status": status})
+    return pd.DataFrame(rows, columns=["branch", "condition", "severity", "repeat", "folder", "status"])
+
+
+# ------------------------------------------------------------------------------------------ tracking
+def tracker_specs(plan: LivePlan) -> list:
+    """Embedded-adapter specs of the planned trackers (one cv2 thread each; the pool gives parallelism)."""
+    from runners.adapters.base import TrackerSpec
+
+    return [TrackerSpec(name, "embedded", {"threads": 1, **({"config": dict(plan.tracker_config[name])}
+                                                             if plan.tracker_config.get(name) else {})})
+            for name in plan.trackers]
+
+
+def build_live_grid(plan: LivePlan, variants: list[PlannedVariant]) -> list:
+    """Sweep entries: each variant x tracker x the seeds tracked on it (run keys are unique)."""
+    from runners.run_paths import CLEAN_CORRUPTION
+    from runners.sweep import Variant, build_grid
+
+    grid = []
+    for variant in variants:
+        clean = variant.condition.branch is Branch.CLEAN
+        sweep_variant = Variant(variant.folder, plan.sequence, CLEAN_CORRUPTION if clean else variant.condition.family,
+                                0 if clean else variant.condition.severity)
+        grid += build_grid([sweep_variant], tracker_specs(plan), variant.seeds)
+    keys = [entry.key for entry in grid]
+    if len(set(keys)) != len(keys):
+        raise ValueError("live grid: two entries share a run key (a family planned twice?)")
+    return sorted(grid, key=lambda entry: entry.key)
+
+
+def run_live_study(plan: LivePlan, live_root: str | Path = LIVE_ROOT, *, sequences_dir: str | Path | None = None,
+                   progress: bool = True, evaluate: bool = True) -> dict[str, Any]:
+    """Corrupt -> track -> evaluate the whole plan (resuming finished work); returns paths, tables, timings."""
+    import time
+
+    from runners.adapters.runner import RunLimits
+    from runners.sweep import run_sweep
+
+    paths = study_paths(plan, live_root)
+    timings: dict[str, float] = {}
+    started = time.perf_counter()
+    base = prepare_base_sequence(plan, paths, sequences_dir, progress)
+    timings["base_s"] = time.perf_counter() - started
+    atomic_write_json(paths.plan, {"plan": plan.as_dict(), "study_id": plan.study_id, "base": str(base)})
+    step = time.perf_counter()
+    stochastic = probe_stochastic(plan, base, paths)
+    variants = plan_variants(plan, base, paths, stochastic)
+    generated = generate_variants(plan, base, paths, variants, progress)
+    timings["corrupt_s"] = time.perf_counter() - step
+    step = time.perf_counter()
+    limits = RunLimits(timeout_s=plan.timeout_s,
+                       memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
+    sweep = run_sweep(build_live_grid(plan, variants), paths.runs, workers=plan.workers, limits=limits,
+                      progress=progress)
+    timings["track_s"] = time.perf_counter() - step
+    result = {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,
+              "timings": timings}
+    if evaluate:
+        step = time.perf_counter()
+        result["table"] = evaluate_live_study(plan, live_root, workers=plan.workers, progress=progress)
+        timings["evaluate_s"] = time.perf_counter() - step
+    timings["total_s"] = time.perf_counter() - started
+    return result
+
+
+def evaluate_live_study(plan: LivePlan, live_root: str | Path = LIVE_ROOT, *, workers: int | None = None,
+                        progress: bool = True, cache_root: str | Path | None = None) -> pd.DataFrame:
+    """Evaluate every finished run of the study into the run-table schema and save it as CSV (atomically)."""
+    from analysis.live_records import ground_truth_of, load_live_runs
+
+    paths = study_paths(plan, live_root)
+    base = paths.sequence_root / plan.sequence
+    truths = {plan.sequence: ground_truth_of(plan.sequence, base)}
+    table = load_live_runs(paths.runs, truths, temporal=plan.temporal, workers=workers, progress=progress,
+                           cache_root=cache_root if cache_root is not None else paths.root / "evaluation")
+    buffer = io.StringIO()
+    table.to_csv(buffer, index=False)
+    atomic_write_bytes(paths.run_table, buffer.getvalue().encode())
+    return table
+
+
+def with_temporal(plan: LivePlan, temporal: str, families: tuple[tuple[str, str], ...] | None = None) -> LivePlan:
+    """The same study with another temporal mode (and optionally other families); clean is not repeated."""
+    return replace(plan, temporal=TemporalMode(temporal).value, include_clean=False,
+                   families=plan.families if families is None else families)

@@ -1,0 +1,639 @@
+"""Read and write monocular image sequences in VSLAM-LAB, raw KITTI odometry and raw TUM RGB-D layouts."""
+from __future__ import annotations
+
+import re
+import shutil
+import struct
+from dataclasses import dataclass, field, replace
+from enum import Enum
+from pathlib import Path
+from typing import Iterable
+
+import cv2
+import numpy as np
+
+from runners.atomic_io import atomic_write_bytes, atomic_write_text
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+JPEG_END = b"\xff\xd9"
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+TUM_DEPTH_ASSOCIATION_MAX_DIFF_S = 0.02  # VSLAM-LAB's TIME_DIFF_THRESH for TUM rgb/depth association
+TUM_DEPTH_SCALE = 5000.0  # TUM RGB-D: 5000 depth units = 1 m
+# TUM RGB-D per-camera intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), as published by TUM and VSLAM-LAB.
+TUM_CAMERA_DEFAULTS: dict[str, tuple[float, ...]] = {
+    "freiburg1": (517.306408, 516.469215, 318.643040, 255.313989, 0.262383, -0.953104, -0.005358, 0.002628, 1.163314),
+    "freiburg2": (520.908620, 521.007327, 325.141443, 249.701764, 0.231222, -0.784899, -0.003257, -0.000105, 0.917205),
+    "freiburg3": (535.4, 539.2, 320.1, 247.6, 0.0, 0.0, 0.0, 0.0, 0.0),
+}
+
+
+class SequenceError(ValueError):
+    """A sequence file is missing, unreadable, truncated or inconsistent (the message names the file)."""
+
+
+class SequenceLayout(str, Enum):
+    """On-disk layouts understood by :func:`load_sequence`; values are the config strings."""
+
+    VSLAMLAB_OLD = "vslamlab_old"   # rgb/ + rgb.txt + calibration.yaml (+ groundtruth.txt)
+    VSLAMLAB = "vslamlab"           # rgb_0/ + rgb.csv + calibration.yaml (+ groundtruth.csv)
+    KITTI = "kitti"                 # image_0/ + times.txt + calib.txt (+ poses/NN.txt)
+    TUM = "tum"                     # rgb/ + rgb.txt (+ depth.txt, groundtruth.txt), no calibration.yaml
+
+
+@dataclass
+class Intrinsics:
+    """Pinhole intrinsics in pixels plus OpenCV radtan distortion (k1, k2, p1, p2[, k3]) if any."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    distortion: tuple[float, ...] = ()
+
+    def matrix(self) -> np.ndarray:
+        """The 3x3 camera matrix K."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass
+class Sequence:
+    """A monocular sequence: frame files, timestamps (s), intrinsics, optional depth and ground truth."""
+
+    root: Path
+    name: str
+    layout: str
+    frame_paths: list[Path]
+    timestamps: np.ndarray
+    intrinsics: Intrinsics
+    depth_paths: list[Path | None] | None = None
+    depth_scale: float | None = None
+    groundtruth_path: Path | None = None
+    metadata_files: list[Path] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.frame_paths)
+
+    def head(self, n_frames: int) -> "Sequence":
+        """The first ``n_frames`` frames of this sequence (same root, same metadata)."""
+        n = min(int(n_frames), len(self))
+        return replace(self, frame_paths=self.frame_paths[:n], timestamps=self.timestamps[:n].copy(),
+                       depth_paths=None if self.depth_paths is None else self.depth_paths[:n])
+
+    def read_frame(self, index: int, mode: str = "gray") -> np.ndarray:
+        """Frame ``index`` as uint8: HxW for ``mode='gray'``, HxWx3 RGB for ``mode='rgb'``."""
+        path = self.frame_paths[index]
+        image = read_image(path, mode)
+        expected = (self.intrinsics.height, self.intrinsics.width)
+        if image.shape[:2] != expected:
+            raise SequenceError(f"{path}: frame is {image.shape[1]}x{image.shape[0]}, "
+                                f"sequence is {expected[1]}x{expected[0]}")
+        return image
+
+    def iter_frames(self, mode: str = "gray") -> Iterable[np.ndarray]:
+        """Yield every frame in order (one in memory at a time)."""
+        for index in range(len(self)):
+            yield self.read_frame(index, mode)
+
+    def read_depth(self, index: int) -> np.ndarray | None:
+        """Depth of frame ``index`` in metres (float32, NaN where the sensor gave nothing), or None."""
+        if self.depth_paths is None or self.depth_scale is None:
+            return None
+        path = self.depth_paths[index]
+        if path is None:
+            return None
+        raw = read_image(path, "unchanged")
+        if raw.ndim != 2:
+            raise SequenceError(f"{path}: depth image has {raw.shape[2]} channels, expected 1")
+        depth = raw.astype(np.float32) / np.float32(self.depth_scale)
+        depth[raw == 0] = np.nan
+        return depth
+
+    def groundtruth(self):
+        """Ground truth as an evo ``PoseTrajectory3D`` (timestamps in s), or None when there is none."""
+        if self.groundtruth_path is None:
+            return None
+        if self.layout == SequenceLayout.KITTI:
+            return _kitti_poses_to_trajectory(self.groundtruth_path, self.timestamps, self.root)
+        return read_tum_like_trajectory(self.groundtruth_path)
+
+    def relative_frame_path(self, index: int) -> Path:
+        """Path of frame ``index`` relative to the sequence root (kept identical in written copies)."""
+        return self.frame_paths[index].relative_to(self.root)
+
+
+# ----------------------------------------------------------------------------------------------- reading images
+def check_image_complete(path: Path, data: bytes) -> None:
+    """Raise :class:`SequenceError` if a PNG/JPEG byte stream is empty or truncated."""
+    if not data:
+        raise SequenceError(f"{path}: file is empty")
+    suffix = path.suffix.lower()
+    if suffix == ".png":
+        if not data.startswith(PNG_SIGNATURE):
+            raise SequenceError(f"{path}: not a PNG file (bad signature)")
+        if PNG_IEND not in data[-64:]:
+            raise SequenceError(f"{path}: truncated PNG (no IEND chunk at the end, {len(data)} bytes)")
+    elif suffix in (".jpg", ".jpeg"):
+        if not data.startswith(b"\xff\xd8"):
+            raise SequenceError(f"{path}: not a JPEG file (bad SOI marker)")
+        if JPEG_END not in data[-16:]:
+            raise SequenceError(f"{path}: truncated JPEG (no EOI marker, {len(data)} bytes)")
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from a PNG header without decoding the image."""
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(24)
+    except OSError as error:
+        raise SequenceError(f"{path}: cannot read ({error})") from error
+    if len(head) < 24 or not head.startswith(PNG_SIGNATURE) or head[12:16] != b"IHDR":
+        raise SequenceError(f"{path}: not a readable PNG header")
+    width, height = struct.unpack(">II", head[16:24])
+    return int(width), int(height)
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of an image file (header only for PNG)."""
+    if path.suffix.lower() == ".png":
+        return png_size(path)
+    image = read_image(path, "unchanged")
+    return int(image.shape[1]), int(image.shape[0])
+
+
+_MODES = {"gray": cv2.IMREAD_GRAYSCALE, "rgb": cv2.IMREAD_COLOR, "unchanged": cv2.IMREAD_UNCHANGED}
+
+
+def read_image(path: Path, mode: str = "gray") -> np.ndarray:
+    """Decode one image file, refusing missing, truncated or undecodable files with a clear error."""
+    if mode not in _MODES:
+        raise ValueError(f"mode must be one of {sorted(_MODES)}, got {mode!r}")
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as error:
+        raise SequenceError(f"{path}: frame file is missing") from error
+    except OSError as error:
+        raise SequenceError(f"{path}: cannot read ({error})") from error
+    check_image_complete(path, data)
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), _MODES[mode])
+    if image is None or image.size == 0:
+        raise SequenceError(f"{path}: OpenCV could not decode the image")
+    if mode == "rgb":
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    elif mode == "unchanged" and image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB if image.shape[2] == 3 else cv2.COLOR_BGRA2RGBA)
+    return image
+
+
+def encode_png(image: np.ndarray, path: Path | str = "<memory>") -> bytes:
+    """PNG bytes of a uint8/uint16 gray (HxW) or RGB (HxWx3) array."""
+    if image.dtype not in (np.uint8, np.uint16):
+        raise SequenceError(f"{path}: refusing to write {image.dtype} image, expected uint8 or uint16")
+    if image.ndim == 3 and image.shape[2] == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    elif image.ndim != 2:
+        raise SequenceError(f"{path}: refusing to write image of shape {image.shape}")
+    ok, buffer = cv2.imencode(".png", image)
+    if not ok:
+        raise SequenceError(f"{path}: OpenCV could not encode the image")
+    return buffer.tobytes()
+
+
+def write_frame(path: Path, image: np.ndarray) -> Path:
+    """Atomically write one frame as PNG (RGB arrays are stored as RGB; gray as 8-bit gray)."""
+    return atomic_write_bytes(path, encode_png(image, path))
+
+
+# ---------------------------------------------------------------------------------------------- text formats
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError as error:
+        raise SequenceError(f"{path}: file is missing") from error
+    except (OSError, UnicodeDecodeError) as error:
+        raise SequenceError(f"{path}: cannot read ({error})") from error
+
+
+def _data_rows(path: Path, *, separator: str | None = None) -> list[list[str]]:
+    """Non-empty, non-comment rows whose first field is numeric (drops '#' comments and header lines)."""
+    rows = []
+    for line in _read_text(path).splitlines():
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        fields = [f.strip() for f in (stripped.split(separator) if separator else stripped.split())]
+        try:
+            float(fields[0])
+        except ValueError:
+            continue  # header line
+        rows.append(fields)
+    return rows
+
+
+def read_timestamped_list(path: Path) -> tuple[np.ndarray, list[str]]:
+    """TUM-style ``timestamp filename`` list (rgb.txt, depth.txt): (float64 seconds, relative paths)."""
+    rows = _data_rows(path)
+    if any(len(row) < 2 for row in rows):
+        raise SequenceError(f"{path}: every line must be 'timestamp filename'")
+    return np.array([float(row[0]) for row in rows], dtype=np.float64), [row[1] for row in rows]
+
+
+def parse_opencv_yaml(path: Path) -> dict[str, str]:
+    """Flat ``key: value`` pairs of an OpenCV/ORB-SLAM style YAML (``%YAML:1.0``), values as strings."""
+    pairs: dict[str, str] = {}
+    for line in _read_text(path).splitlines():
+        match = re.match(r"^\s*([A-Za-z_][\w.]*)\s*:\s*([^#]*?)\s*(#.*)?$", line)
+        if match and match.group(2):
+            pairs[match.group(1)] = match.group(2)
+    return pairs
+
+
+def _intrinsics_from_opencv_yaml(path: Path, width: int, height: int) -> Intrinsics:
+    pairs = parse_opencv_yaml(path)
+    try:
+        fx, fy, cx, cy = (float(pairs[f"Camera.{k}"]) for k in ("fx", "fy", "cx", "cy"))
+    except (KeyError, ValueError) as error:
+        raise SequenceError(f"{path}: missing or invalid Camera.fx/fy/cx/cy ({error})") from error
+    distortion = tuple(float(pairs[f"Camera.{k}"]) for k in ("k1", "k2", "p1", "p2", "k3")
+                       if f"Camera.{k}" in pairs)
+    if distortion and not any(distortion):
+        distortion = ()
+    w = int(float(pairs.get("Camera.w", pairs.get("Camera.width", width))))
+    h = int(float(pairs.get("Camera.h", pairs.get("Camera.height", height))))
+    return Intrinsics(fx, fy, cx, cy, w, h, distortion)
+
+
+def _intrinsics_from_vslamlab_yaml(path: Path, width: int, height: int) -> tuple[Intrinsics, float | None]:
+    """VSLAM-LAB calibration.yaml: ``cameras: [{cam_name: rgb_0, focal_length, principal_point, ...}]``."""
+    import yaml
+
+    text = _read_text(path)
+    if text.lstrip().startswith("%YAML:1.0"):
+        return _intrinsics_from_opencv_yaml(path, width, height), None
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as error:
+        raise SequenceError(f"{path}: invalid YAML ({error})") from error
+    cameras = data.get("cameras") or []
+    camera = next((c for c in cameras if c.get("cam_name") == "rgb_0"), cameras[0] if cameras else None)
+    if camera is None:
+        raise SequenceError(f"{path}: no 'cameras' entry")
+    try:
+        fx, fy = (float(v) for v in camera["focal_length"])
+        cx, cy = (float(v) for v in camera["principal_point"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise SequenceError(f"{path}: camera needs focal_length [fx, fy] and principal_point [cx, cy]") from error
+    w, h = (int(v) for v in camera.get("image_dimension", [width, height]))
+    if (w, h) == (0, 0):
+        w, h = width, height
+    distortion = tuple(float(v) for v in camera.get("distortion_coefficients", []) or [])
+    depth_factor = camera.get("depth_factor")
+    return Intrinsics(fx, fy, cx, cy, w, h, distortion), (float(depth_factor) if depth_factor else None)
+
+
+# --------------------------------------------------------------------------------------------- ground truth
+def read_tum_like_trajectory(path: Path):
+    """TUM ``t tx ty tz qx qy qz qw`` file (space or comma separated, '#' comments, header tolerated).
+
+    A ``groundtruth.csv`` (VSLAM-LAB, ``ts (ns)`` first column) has its timestamps converted to seconds.
+    """
+    from evo.core.trajectory import PoseTrajectory3D
+
+    path = Path(path)
+    is_csv = path.suffix.lower() == ".csv"
+    rows = _data_rows(path, separator="," if is_csv else None)
+    if not rows:
+        raise SequenceError(f"{path}: no poses")
+    try:
+        table = np.array([[float(v) for v in row[:8]] for row in rows], dtype=np.float64)
+    except ValueError as error:
+        raise SequenceError(f"{path}: non-numeric pose value ({error})") from error
+    if table.shape[1] != 8:
+        raise SequenceError(f"{path}: expected 8 columns 't tx ty tz qx qy qz qw', found {table.shape[1]}")
+    header = _read_text(path).splitlines()[0] if is_csv else ""
+    stamps = table[:, 0] / 1e9 if "(ns)" in header else table[:, 0]
+    quat_wxyz = np.roll(table[:, 4:8], 1, axis=1)
+    return PoseTrajectory3D(positions_xyz=table[:, 1:4], orientations_quat_wxyz=quat_wxyz, timestamps=stamps)
+
+
+def _kitti_poses_to_trajectory(poses_path: Path, timestamps: np.ndarray, root: Path):
+    """KITTI 3x4 camera-0 poses, first ``len(timestamps)`` rows, stamped with the frame timestamps."""
+    from evo.core.trajectory import PoseTrajectory3D
+
+    rows = _data_rows(poses_path)
+    n = len(timestamps)
+    if len(rows) < n:
+        raise SequenceError(f"{poses_path}: {len(rows)} poses for {n} frames in {root}")
+    poses = []
+    for line_no, row in enumerate(rows[:n], start=1):
+        if len(row) != 12:
+            raise SequenceError(f"{poses_path}: row {line_no} has {len(row)} values, expected 12")
+        pose = np.eye(4)
+        pose[:3, :] = np.array([float(v) for v in row]).reshape(3, 4)
+        poses.append(pose)
+    return PoseTrajectory3D(poses_se3=poses, timestamps=np.asarray(timestamps, dtype=np.float64))
+
+
+# ------------------------------------------------------------------------------------------ layout detection
+def detect_layout(root: Path) -> SequenceLayout:
+    """Which layout a folder uses (raises :class:`SequenceError` if none fits)."""
+    if (root / "rgb.csv").is_file() and (root / "rgb_0").is_dir():
+        return SequenceLayout.VSLAMLAB
+    if (root / "image_0").is_dir() and (root / "times.txt").is_file():
+        return SequenceLayout.KITTI
+    if (root / "rgb.txt").is_file() and (root / "rgb").is_dir():
+        return SequenceLayout.VSLAMLAB_OLD if (root / "calibration.yaml").is_file() else SequenceLayout.TUM
+    raise SequenceError(f"{root}: not a known sequence layout (expected rgb_0/+rgb.csv, rgb/+rgb.txt "
+                        f"or image_0/+times.txt)")
+
+
+def _frame_files(folder: Path) -> list[Path]:
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+    if not files:
+        raise SequenceError(f"{folder}: no image files")
+    return files
+
+
+def _load_kitti(root: Path) -> Sequence:
+    frames = _frame_files(root / "image_0")
+    times = [float(row[0]) for row in _data_rows(root / "times.txt")]
+    if len(times) < len(frames):
+        raise SequenceError(f"{root / 'times.txt'}: {len(times)} timestamps for {len(frames)} frames")
+    width, height = image_size(frames[0])
+    calib = root / "calib.txt"
+    p0 = None
+    for line in _read_text(calib).splitlines():
+        if line.startswith("P0:"):
+            p0 = [float(v) for v in line.split()[1:]]
+    if p0 is None or len(p0) != 12:
+        raise SequenceError(f"{calib}: no 'P0:' row with 12 numbers")
+    intrinsics = Intrinsics(p0[0], p0[5], p0[2], p0[6], width, height)
+    poses = sorted((root / "poses").glob("*.txt")) if (root / "poses").is_dir() else []
+    gt = poses[0] if len(poses) == 1 else (root / "poses" / f"{root.name}.txt" if poses else None)
+    if gt is not None and not gt.is_file():
+        gt = None
+    metadata = [root / "times.txt", calib] + poses
+    return Sequence(root, root.name, SequenceLayout.KITTI.value, frames, np.array(times[:len(frames)]),
+                    intrinsics, groundtruth_path=gt, metadata_files=metadata)
+
+
+def _associate_nearest(stamps: np.ndarray, candidates: np.ndarray, max_diff: float) -> list[int | None]:
+    """For each stamp, the index of the nearest candidate stamp within ``max_diff`` seconds (else None)."""
+    if len(candidates) == 0:
+        return [None] * len(stamps)
+    order = np.argsort(candidates)
+    sorted_c = candidates[order]
+    pos = np.clip(np.searchsorted(sorted_c, stamps), 1, len(sorted_c) - 1) if len(sorted_c) > 1 else None
+    result: list[int | None] = []
+    for k, stamp in enumerate(stamps):
+        if pos is None:
+            best = 0
+        else:
+            left, right = pos[k] - 1, pos[k]
+            best = left if abs(stamp - sorted_c[left]) <= abs(sorted_c[right] - stamp) else right
+        result.append(int(order[best]) if abs(sorted_c[best] - stamp) <= max_diff else None)
+    return result
+
+
+def _tum_intrinsics(root: Path, width: int, height: int) -> Intrinsics:
+    for pattern in ("intrinsics*/*Monocular*.yaml", "intrinsics*/*.yaml", "*.yaml"):
+        for candidate in sorted(root.glob(pattern)):
+            pairs = parse_opencv_yaml(candidate)
+            if "Camera.fx" in pairs:
+                return _intrinsics_from_opencv_yaml(candidate, width, height)
+    camera = next((c for c in TUM_CAMERA_DEFAULTS if c in root.name.replace("fr", "freiburg")), "freiburg1")
+    fx, fy, cx, cy, *dist = TUM_CAMERA_DEFAULTS[camera]
+    return Intrinsics(fx, fy, cx, cy, width, height, tuple(dist) if any(dist) else ())
+
+
+def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
+    stamps, names = read_timestamped_list(root / "rgb.txt")
+    if not names:
+        raise SequenceError(f"{root / 'rgb.txt'}: lists no frames")
+    frames = [root / name for name in names]
+    width, height = image_size(frames[0])
+    depth_paths, depth_scale, gt = None, None, None
+    metadata = [root / "rgb.txt"]
+    if layout == SequenceLayout.VSLAMLAB_OLD:
+        intrinsics, depth_scale = _intrinsics_from_vslamlab_yaml(root / "calibration.yaml", width, height)
+        metadata.append(root / "calibration.yaml")
+        pairs = parse_opencv_yaml(root / "calibration.yaml")
+        if "depth_factor" in pairs:
+            depth_scale = float(pairs["depth_factor"])
+    else:
+        intrinsics = _tum_intrinsics(root, width, height)
+        metadata += sorted(p for p in root.glob("intrinsics*/*") if p.is_file())
+        metadata += [p for p in (root / "accelerometer.txt",) if p.is_file()]
+    if (root / "depth.txt").is_file():
+        depth_stamps, depth_names = read_timestamped_list(root / "depth.txt")
+        matches = _associate_nearest(stamps, depth_stamps, TUM_DEPTH_ASSOCIATION_MAX_DIFF_S)
+        depth_paths = [None if m is None else root / depth_names[m] for m in matches]
+        depth_scale = depth_scale or TUM_DEPTH_SCALE
+        metadata.append(root / "depth.txt")
+    if (root / "groundtruth.txt").is_file():
+        gt = root / "groundtruth.txt"
+        metadata.append(gt)
+    return Sequence(root, root.name, layout.value, frames, stamps, intrinsics, depth_paths, depth_scale, gt,
+                    metadata)
+
+
+def _load_vslamlab(root: Path) -> Sequence:
+    import csv
+
+    csv_path = root / "rgb.csv"
+    with open(csv_path, newline="", encoding="utf-8") as handle:
+        rows = list(csv.reader(handle))
+    if len(rows) < 2:
+        raise SequenceError(f"{csv_path}: no frames listed")
+    header = [h.strip() for h in rows[0]]
+    ts_col = next((i for i, h in enumerate(header) if h.startswith("ts_rgb") and h.split()[0] in
+                   ("ts_rgb_0", "ts_rgb0")), None)
+    path_col = next((i for i, h in enumerate(header) if h in ("path_rgb_0", "path_rgb0")), None)
+    if ts_col is None or path_col is None:
+        raise SequenceError(f"{csv_path}: header needs ts_rgb_0 and path_rgb_0 columns, got {header}")
+    scale = 1e-9 if "(ns)" in header[ts_col] else 1.0
+    depth_col = next((i for i, h in enumerate(header) if h in ("path_depth_0", "path_depth0")), None)
+    body = [r for r in rows[1:] if r]
+    try:
+        stamps = np.array([float(r[ts_col]) * scale for r in body], dtype=np.float64)
+    except (ValueError, IndexError) as error:
+        raise SequenceError(f"{csv_path}: bad timestamp ({error})") from error
+    frames = [root / r[path_col].strip() for r in body]
+    width, height = image_size(frames[0])
+    intrinsics, depth_scale = _intrinsics_from_vslamlab_yaml(root / "calibration.yaml", width, height)
+    depth_paths = [root / r[depth_col].strip() for r in body] if depth_col is not None else None
+    if depth_paths is not None and depth_scale is None:
+        depth_scale = TUM_DEPTH_SCALE
+    gt = root / "groundtruth.csv" if (root / "groundtruth.csv").is_file() else None
+    metadata = [csv_path, root / "calibration.yaml"] + ([gt] if gt else [])
+    return Sequence(root, root.name, SequenceLayout.VSLAMLAB.value, frames, stamps, intrinsics,
+                    depth_paths, depth_scale if depth_paths else None, gt, metadata)
+
+
+def load_sequence(path: str | Path) -> Sequence:
+    """Load a sequence folder, detecting its layout (VSLAM-LAB old/current, raw KITTI, raw TUM RGB-D)."""
+    root = Path(path).expanduser().resolve()
+    if not root.is_dir():
+        raise SequenceError(f"{root}: sequence folder does not exist")
+    layout = detect_layout(root)
+    if layout == SequenceLayout.KITTI:
+        return _load_kitti(root)
+    if layout == SequenceLayout.VSLAMLAB:
+        return _load_vslamlab(root)
+    return _load_rgb_txt(root, layout)
+
+
+# ---------------------------------------------------------------------------------------------- writing
+def output_frame_path(sequence: Sequence, out_dir: Path, index: int) -> Path:
+    """Where frame ``index`` goes in a copy of ``sequence`` under ``out_dir`` (same relative path, .png)."""
+    return Path(out_dir) / sequence.relative_frame_path(index).with_suffix(".png")
+
+
+def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bool = True) -> list[Path]:
+    """Write everything of ``sequence`` except its frames into ``out_dir``, in the same layout.
+
+    Frame lists are rewritten for exactly the frames of ``sequence`` (so a ``head()`` stays consistent);
+    calibration and ground-truth files are copied byte for byte. Returns the files written.
+    """
+    out_dir = Path(out_dir)
+    written: list[Path] = []
+    rel = [output_frame_path(sequence, out_dir, i).relative_to(out_dir).as_posix() for i in range(len(sequence))]
+    layout = SequenceLayout(sequence.layout)
+    frame_list_names = {"rgb.txt", "rgb.csv", "depth.txt"}
+    if layout in (SequenceLayout.TUM, SequenceLayout.VSLAMLAB_OLD):
+        lines = ["# color images", "# timestamp filename"] if layout == SequenceLayout.TUM else []
+        lines += [f"{_format_seconds(t)} {name}" for t, name in zip(sequence.timestamps, rel)]
+        written.append(atomic_write_text(out_dir / "rgb.txt", "\n".join(lines) + "\n"))
+    elif layout == SequenceLayout.VSLAMLAB:
+        header = "ts_rgb_0 (ns),path_rgb_0"
+        depth_rel = None
+        if sequence.depth_paths is not None and copy_depth:
+            header += ",ts_depth_0 (ns),path_depth_0"
+            depth_rel = [p.relative_to(sequence.root).as_posix() if p else "" for p in sequence.depth_paths]
+        lines = [header]
+        for i, (t, name) in enumerate(zip(sequence.timestamps, rel)):
+            ns = int(round(t * 1e9))
+            lines.append(f"{ns},{name}" + (f",{ns},{depth_rel[i]}" if depth_rel else ""))
+        written.append(atomic_write_text(out_dir / "rgb.csv", "\n".join(lines) + "\n"))
+    if sequence.depth_paths is not None and copy_depth:
+        if layout != SequenceLayout.VSLAMLAB and (sequence.root / "depth.txt").is_file():
+            used = sorted({p for p in sequence.depth_paths if p is not None})
+            stamps = [p.stem for p in used]
+            lines = ["# depth maps", "# timestamp filename"] + [
+                f"{s} {p.relative_to(sequence.root).as_posix()}" for s, p in zip(stamps, used)]
+            written.append(atomic_write_text(out_dir / "depth.txt", "\n".join(lines) + "\n"))
+        for p in sorted({p for p in sequence.depth_paths if p is not None}):
+            written.append(atomic_write_bytes(out_dir / p.relative_to(sequence.root), p.read_bytes()))
+    for source in sequence.metadata_files:
+        if source.name in frame_list_names:
+            continue
+        target = out_dir / source.relative_to(sequence.root)
+        written.append(atomic_write_bytes(target, source.read_bytes()))
+    return written
+
+
+def _format_seconds(t: float) -> str:
+    return f"{t:.6f}" if abs(t) > 1e5 else repr(float(t))
+
+
+def write_sequence_layout(sequence: Sequence, out_dir: Path, frames: Iterable[np.ndarray], *,
+                          copy_depth: bool = True) -> Path:
+    """Write a full copy of ``sequence`` with ``frames`` (one array per frame, in order) replacing its images."""
+    out_dir = Path(out_dir)
+    count = 0
+    for index, image in enumerate(frames):
+        if index >= len(sequence):
+            raise SequenceError(f"{out_dir}: more frames given than the sequence has ({len(sequence)})")
+        write_frame(output_frame_path(sequence, out_dir, index), image)
+        count += 1
+    if count != len(sequence):
+        raise SequenceError(f"{out_dir}: {count} frames given for a sequence of {len(sequence)}")
+    write_sequence_metadata(sequence, out_dir, copy_depth=copy_depth)
+    return out_dir
+
+
+def copy_sequence(sequence: Sequence, out_dir: Path) -> Path:
+    """Byte-for-byte copy of a sequence's frames and metadata into ``out_dir`` (same layout)."""
+    out_dir = Path(out_dir)
+    for path in sequence.frame_paths:
+        target = out_dir / path.relative_to(sequence.root)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, target)
+    write_sequence_metadata(sequence, out_dir)
+    return out_dir
+
+
+# ------------------------------------------------------------------------------------- synthetic sequences
+def write_synthetic_sequence(out_dir: Path, layout: SequenceLayout | str = SequenceLayout.KITTI, *,
+                             n_frames: int = 8, width: int = 96, height: int = 64, seed: int = 0,
+                             with_depth: bool = False, rgb: bool = False) -> Path:
+    """Write a tiny textured sequence (camera moving along x) in ``layout``, for tests of any consumer."""
+    layout = SequenceLayout(layout)
+    out_dir = Path(out_dir)
+    rng = np.random.default_rng(seed)
+    texture = cv2.GaussianBlur(rng.integers(0, 256, (height, width + 4 * n_frames, 3)).astype(np.uint8),
+                               (5, 5), 1.5)
+    fx = fy = 0.8 * width
+    cx, cy = width / 2.0, height / 2.0
+    stamps = np.arange(n_frames) * 0.1
+    folder = {"kitti": "image_0", "vslamlab": "rgb_0"}.get(layout.value, "rgb")
+    names = []
+    for i in range(n_frames):
+        image = texture[:, 4 * i:4 * i + width]
+        image = image if rgb else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+        name = f"{folder}/{i:06d}.png" if layout in (SequenceLayout.KITTI, SequenceLayout.VSLAMLAB) \
+            else f"{folder}/{1000 + stamps[i]:.6f}.png"
+        write_frame(out_dir / name, image)
+        names.append(name)
+    positions = np.column_stack([stamps * 1.0, np.zeros(n_frames), np.zeros(n_frames)])
+    if layout == SequenceLayout.KITTI:
+        atomic_write_text(out_dir / "times.txt", "".join(f"{t:.6e}\n" for t in stamps))
+        p0 = f"{fx:.6e} 0 {cx:.6e} 0 0 {fy:.6e} {cy:.6e} 0 0 0 1 0"
+        atomic_write_text(out_dir / "calib.txt", f"P0: {p0}\n")
+        atomic_write_text(out_dir / "poses" / f"{out_dir.name}.txt",
+                          "".join(f"1 0 0 {x:.6f} 0 1 0 0 0 0 1 0\n" for x in positions[:, 0]))
+        return out_dir
+    t_abs = 1000 + stamps if layout != SequenceLayout.VSLAMLAB else stamps
+    gt_lines = [f"{t:.6f} {x:.6f} 0 0 0 0 0 1" for t, x in zip(t_abs, positions[:, 0])]
+    depth_names = []
+    if with_depth:
+        for i in range(n_frames):
+            depth = (rng.uniform(1.0, 5.0, (height, width)) * TUM_DEPTH_SCALE).astype(np.uint16)
+            depth[0, 0] = 0
+            depth_names.append(f"depth{'_0' if layout == SequenceLayout.VSLAMLAB else ''}/{t_abs[i] + 0.004:.6f}.png")
+            write_frame(out_dir / depth_names[-1], depth)
+    if layout == SequenceLayout.VSLAMLAB:
+        header = "ts_rgb_0 (ns),path_rgb_0" + (",ts_depth_0 (ns),path_depth_0" if with_depth else "")
+        rows = [f"{int(round(t * 1e9))},{n}" + (f",{int(round(t * 1e9))},{depth_names[i]}" if with_depth else "")
+                for i, (t, n) in enumerate(zip(t_abs, names))]
+        atomic_write_text(out_dir / "rgb.csv", "\n".join([header] + rows) + "\n")
+        depth_line = f"     depth_name: depth_0,\n     depth_factor: {TUM_DEPTH_SCALE},\n" if with_depth else ""
+        atomic_write_text(out_dir / "calibration.yaml", (
+            "%YAML 1.2\n---\ncameras:\n"
+            f"  - {{cam_name: rgb_0,\n     cam_type: {'rgb+depth' if with_depth else 'gray'},\n{depth_line}"
+            f"     cam_model: pinhole,\n     focal_length: [{fx}, {fy}],\n     principal_point: [{cx}, {cy}],\n"
+            f"     image_dimension: [{width}, {height}],\n     fps: 10.0,\n"
+            "     T_BS: [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1] # Sensor extrinsics wrt. the body-frame.\n"
+            "    }\n"))
+        gt_csv = ["ts (ns),tx (m),ty (m),tz (m),qx,qy,qz,qw"] + [
+            f"{int(round(t * 1e9))},{x:.6f},0,0,0,0,0,1" for t, x in zip(t_abs, positions[:, 0])]
+        atomic_write_text(out_dir / "groundtruth.csv", "\n".join(gt_csv) + "\n")
+        return out_dir
+    atomic_write_text(out_dir / "rgb.txt", "".join(f"{t:.6f} {n}\n" for t, n in zip(t_abs, names)))
+    atomic_write_text(out_dir / "groundtruth.txt", "# timestamp tx ty tz qx qy qz qw\n" + "\n".join(gt_lines) + "\n")
+    if with_depth:
+        atomic_write_text(out_dir / "depth.txt", "".join(f"{t + 0.004:.6f} {n}\n" for t, n in zip(t_abs, depth_names)))
+    if layout == SequenceLayout.VSLAMLAB_OLD:
+        atomic_write_text(out_dir / "calibration.yaml", (
+            "%YAML:1.0\n\nCamera.model: Pinhole\n\n"
+            f"Camera.fx: {fx}\nCamera.fy: {fy}\nCamera.cx: {cx}\nCamera.cy: {cy}\n\n"
+            "Camera.k1: 0.0\nCamera.k2: 0.0\nCamera.p1: 0.0\nCamera.p2: 0.0\nCamera.k3: 0.0\n\n"
+            f"Camera.w: {width}\nCamera.h: {height}\n\n# Camera frames per second\nCamera.fps: 10.0\n"
+            + (f"\n#Depth map parameters\ndepth_factor: {TUM_DEPTH_SCALE}\n" if with_depth else "")))
+    else:
+        intr = out_dir / "intrinsics" / "Monocular_synthetic.yaml"
+        atomic_write_text(intr, f"%YAML:1.0\nCamera.fx: {fx}\nCamera.fy: {fy}\nCamera.cx: {cx}\nCamera.cy: {cy}\n")
+    return out_dir

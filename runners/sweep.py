@@ -1,0 +1,325 @@
+"""Resumable sweeps: sequences x variants x trackers x seeds, run by a local process pool or Dask.
+
+A grid entry is (variant folder, tracker, seed); its run record lives at the self-describing path of its
+``RunKey``. Finished runs are skipped on re-execution; a sweep killed at any moment (even ``kill -9``)
+resumes with no finished run lost or duplicated, because a record only appears by renaming a complete
+staging folder (``runners.run_record.commit_run``). Generation of corrupted variants is separate: pass
+already generated folders (e.g. from ``runners.corruptions.generate.generate_variant``).
+
+Command line: ``python -m runners.sweep SPEC.json [--runs-root DIR] [--executor local|dask|serial]
+[--workers N] [--dask-address tcp://...]``; the spec is the dict ``SweepSpec.from_dict`` reads.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Sequence
+
+import pandas as pd
+from tqdm.auto import tqdm
+
+from runners.adapters.base import SetupError, TrackerSpec
+from runners.adapters.runner import RunLimits, run_tracker
+from runners.adapters.staging import input_digest, load_checked_sequence
+from runners.process_runner import MemoryLimitMode
+from runners.run_paths import CLEAN_CORRUPTION, DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
+from runners.run_record import RunStatus, load_run_record, remove_stale_temp_dirs
+
+
+class ExecutorKind(str, Enum):
+    """Where grid entries run."""
+
+    LOCAL = "local"    # concurrent.futures process pool on this machine (default)
+    DASK = "dask"      # a dask.distributed cluster (LocalCluster, SLURMCluster, ...) via a Client
+    SERIAL = "serial"  # in this process, one after another (debugging)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One input folder: a clean sequence or a corrupted copy of it."""
+
+    sequence_dir: Path
+    seq: str
+    corruption: str = CLEAN_CORRUPTION
+    severity: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "sequence_dir", Path(self.sequence_dir))
+        RunKey(seq=self.seq, corruption=self.corruption, severity=int(self.severity), tracker="check")
+
+
+@dataclass(frozen=True)
+class GridEntry:
+    """One run of the grid."""
+
+    variant: Variant
+    tracker: TrackerSpec
+    seed: int
+
+    @property
+    def key(self) -> RunKey:
+        return RunKey(seq=self.variant.seq, corruption=self.variant.corruption, severity=int(self.variant.severity),
+                      tracker=self.tracker.name, seed=int(self.seed))
+
+
+def build_grid(variants: Iterable[Variant], trackers: Iterable[TrackerSpec], seeds: Iterable[int]) -> list[GridEntry]:
+    """Every (variant, tracker, seed), sorted by run key; two variants claiming the same key are an error."""
+    variants, trackers, seeds = list(variants), list(trackers), sorted({int(s) for s in seeds})
+    names = [t.name for t in trackers]
+    if len(set(names)) != len(names):
+        raise ValueError(f"tracker names must be unique in a sweep, got {names}")
+    claimed: dict[tuple[str, str, int], Path] = {}
+    for variant in variants:
+        label = (variant.seq, variant.corruption, int(variant.severity))
+        if label in claimed and claimed[label] != variant.sequence_dir:
+            raise ValueError(f"variant {label} given twice with different folders: {claimed[label]} and "
+                             f"{variant.sequence_dir}")
+        claimed[label] = variant.sequence_dir
+    unique = {(v.seq, v.corruption, int(v.severity)): v for v in variants}
+    grid = [GridEntry(v, t, s) for v in unique.values() for t in trackers for s in seeds]
+    return sorted(grid, key=lambda entry: entry.key)
+
+
+@dataclass
+class SweepSpec:
+    """A sweep as data (JSON / notebook parameters): variants, trackers, seeds, limits, executor."""
+
+    variants: list[Variant]
+    trackers: list[TrackerSpec]
+    seeds: list[int] = field(default_factory=lambda: [0])
+    limits: RunLimits = field(default_factory=RunLimits)
+    executor: ExecutorKind = ExecutorKind.LOCAL
+    workers: int | None = None
+    dask_address: str | None = None
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], origin: str = "sweep spec") -> "SweepSpec":
+        try:
+            variants = [Variant(Path(v["path"]), v["seq"], v.get("corruption", CLEAN_CORRUPTION),
+                                int(v.get("severity", 0))) for v in data["variants"]]
+            trackers = [TrackerSpec(t["name"], t["kind"], t.get("options", {})) for t in data["trackers"]]
+            memory_mb = data.get("memory_limit_mb")
+            limits = RunLimits(timeout_s=data.get("timeout_s"),
+                               memory_limit_bytes=int(memory_mb * 2**20) if memory_mb else None,
+                               memory_mode=MemoryLimitMode(data.get("memory_mode", MemoryLimitMode.RSS_POLL.value)))
+            return cls(variants=variants, trackers=trackers, seeds=[int(s) for s in data.get("seeds", [0])],
+                       limits=limits, executor=ExecutorKind(data.get("executor", ExecutorKind.LOCAL.value)),
+                       workers=data.get("workers"), dask_address=data.get("dask_address"))
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{origin}: invalid sweep spec ({type(error).__name__}: {error})") from error
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> "SweepSpec":
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as error:
+            raise ValueError(f"{path}: cannot read sweep spec ({error})") from error
+        return cls.from_dict(data, origin=str(path))
+
+    def grid(self) -> list[GridEntry]:
+        return build_grid(self.variants, self.trackers, self.seeds)
+
+
+@dataclass(frozen=True)
+class _Task:
+    sequence_dir: str
+    tracker: TrackerSpec
+    key: RunKey
+    runs_root: str
+    limits: RunLimits
+    digest: dict[str, Any] | None
+    replace: bool
+
+
+def _summary(key: RunKey, record, action: str) -> dict[str, Any]:
+    return {**key.as_dict(), "run_id": key.run_id, "status": record.status.value, "message": record.message,
+            "wall_time_s": record.wall_time_s, "peak_rss_bytes": record.peak_rss_bytes,
+            "n_poses": (record.trajectory or {}).get("n_poses", 0), "action": action}
+
+
+def execute_task(task: _Task) -> dict[str, Any]:
+    """Run one grid entry (in a worker process or thread) and return its summary row."""
+    record = run_tracker(task.sequence_dir, task.tracker, task.key, task.runs_root, limits=task.limits,
+                         digest=task.digest, replace=task.replace)
+    return _summary(task.key, record, "ran")
+
+
+def _digests(entries: Sequence[GridEntry], hash_frame_content: bool) -> dict[Path, dict[str, Any] | None]:
+    """Input hashes once per input folder (None where the folder is bad: the run records the error)."""
+    digests: dict[Path, dict[str, Any] | None] = {}
+    for folder in sorted({entry.variant.sequence_dir for entry in entries}):
+        try:
+            digests[folder] = input_digest(load_checked_sequence(folder), hash_frame_content)
+        except SetupError:
+            digests[folder] = None
+    return digests
+
+
+def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: bool = True
+         ) -> tuple[list[GridEntry], list[dict[str, Any]]]:
+    """Split the grid into entries still to run and summary rows of complete records (skipped)."""
+    pending, done = [], []
+    for entry in grid:
+        folder = run_dir(runs_root, entry.key)
+        if not is_complete(folder):
+            pending.append(entry)
+            continue
+        record = load_run_record(folder)
+        if retry_setup_errors and record.status is RunStatus.SETUP_ERROR:
+            pending.append(entry)
+        else:
+            done.append(_summary(entry.key, record, "skipped"))
+    return pending, done
+
+
+def _iter_local(tasks: list[_Task], workers: int | None) -> Iterator[dict[str, Any]]:
+    context = multiprocessing.get_context("forkserver")  # no fork of a threaded parent (kernels, Dask clients)
+    with ProcessPoolExecutor(max_workers=workers or max(1, (os.cpu_count() or 2) // 2), mp_context=context) as pool:
+        futures = [pool.submit(execute_task, task) for task in tasks]
+        for future in as_completed(futures):
+            yield future.result()
+
+
+def _iter_dask(tasks: list[_Task], client=None, address: str | None = None) -> Iterator[dict[str, Any]]:
+    try:
+        from distributed import Client, as_completed as dask_as_completed
+    except ImportError as error:  # pragma: no cover - distributed is in the project's environment
+        raise RuntimeError("the Dask executor needs 'distributed' (pip install distributed)") from error
+    own = client is None
+    if own:
+        if not address:
+            raise ValueError("the Dask executor needs a dask_client or a dask_address (scheduler address)")
+        client = Client(address)
+    try:
+        futures = client.map(execute_task, tasks, pure=False, key=[f"run-{t.key.run_id}" for t in tasks])
+        for future in dask_as_completed(futures):
+            yield future.result()
+    finally:
+        if own:
+            client.close()
+
+
+def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_ROOT, *,
+              executor: ExecutorKind | str = ExecutorKind.LOCAL, workers: int | None = None,
+              limits: RunLimits = RunLimits(), dask_client=None, dask_address: str | None = None,
+              retry_setup_errors: bool = True, hash_frame_content: bool = False, progress: bool = True,
+              on_result: Callable[[dict[str, Any]], None] | None = None) -> pd.DataFrame:
+    """Run every grid entry without a complete record; return one summary row per grid entry.
+
+    ``retry_setup_errors`` re-runs entries whose record says the tracker never started (fixed installs).
+    The progress bar counts runs done and failed (any status but OK) and those remaining, with an ETA.
+    """
+    executor = ExecutorKind(executor)
+    runs_root = Path(runs_root)
+    remove_stale_temp_dirs(runs_root)
+    pending, rows = plan(grid, runs_root, retry_setup_errors)
+    digests = _digests(pending, hash_frame_content)
+    tasks = [_Task(str(e.variant.sequence_dir), e.tracker, e.key, str(runs_root), limits,
+                   digests[e.variant.sequence_dir], replace=is_complete(run_dir(runs_root, e.key)))
+             for e in pending]
+    if executor is ExecutorKind.SERIAL:
+        results: Iterable[dict[str, Any]] = (execute_task(task) for task in tasks)
+    elif executor is ExecutorKind.LOCAL:
+        results = _iter_local(tasks, workers)
+    else:
+        results = _iter_dask(tasks, dask_client, dask_address)
+    failed = 0
+    with tqdm(total=len(tasks), desc="runs", unit="run", disable=not progress or not tasks) as bar:
+        bar.set_postfix(done=0, failed=0, remaining=len(tasks), skipped=len(rows))
+        for row in results:
+            rows.append(row)
+            failed += row["status"] != RunStatus.OK.value
+            done = bar.n + 1
+            bar.set_postfix(done=done, failed=failed, remaining=len(tasks) - done, skipped=len(rows) - done,
+                            refresh=False)
+            bar.update(1)
+            if on_result is not None:
+                on_result(row)
+    columns = ["run_id", "seq", "corruption", "severity", "tracker", "seed", "status", "message", "n_poses",
+               "wall_time_s", "peak_rss_bytes", "action"]
+    return pd.DataFrame(rows, columns=columns).sort_values("run_id", ignore_index=True)
+
+
+def run_sweep_spec(spec: SweepSpec, runs_root: str | Path = DEFAULT_RUNS_ROOT, **kwargs: Any) -> pd.DataFrame:
+    """``run_sweep`` of a ``SweepSpec`` (its executor, workers, limits and Dask address)."""
+    kwargs.setdefault("executor", spec.executor)
+    kwargs.setdefault("workers", spec.workers)
+    kwargs.setdefault("dask_address", spec.dask_address)
+    return run_sweep(spec.grid(), runs_root, limits=spec.limits, **kwargs)
+
+
+def spec_from_parameters(sequence_names: Sequence[str], sequences_dir: str, variant_dirs: Sequence[Sequence[Any]],
+                         trackers: Sequence[dict[str, Any]], seeds: Sequence[int], executor: str = "local",
+                         workers: int | None = None, timeout_s: float | None = None,
+                         memory_limit_mb: float | None = None, dask_address: str = "") -> SweepSpec:
+    """A ``SweepSpec`` from notebook parameters (literals only).
+
+    ``sequence_names`` are clean sequences under ``sequences_dir`` (empty: ``resolve_inputs().sequences``);
+    ``variant_dirs`` lists already generated corrupted folders as ``[seq, corruption, severity, path]``.
+    """
+    from runners.config import resolve_inputs
+
+    root = Path(sequences_dir) if sequences_dir else resolve_inputs().sequences
+    if sequence_names and root is None:
+        raise ValueError("no sequences folder: pass sequences_dir or set $FOD_SEQUENCES")
+    variants = [{"path": str(Path(root) / name), "seq": name} for name in sequence_names]
+    variants += [{"seq": str(seq), "corruption": str(corruption), "severity": int(severity), "path": str(path)}
+                 for seq, corruption, severity, path in variant_dirs]
+    return SweepSpec.from_dict({"variants": variants, "trackers": list(trackers), "seeds": list(seeds),
+                                "executor": executor, "workers": workers, "timeout_s": timeout_s,
+                                "memory_limit_mb": memory_limit_mb, "dask_address": dask_address or None},
+                               origin="notebook parameters")
+
+
+def grid_table(grid: Sequence[GridEntry]) -> pd.DataFrame:
+    """One row per grid entry: its run key fields, input folder and tracker adapter."""
+    return pd.DataFrame([{**entry.key.as_dict(), "adapter": entry.tracker.kind.value,
+                          "input": str(entry.variant.sequence_dir)} for entry in grid],
+                        columns=["seq", "corruption", "severity", "tracker", "seed", "adapter", "input"])
+
+
+def status_counts(table: pd.DataFrame) -> pd.DataFrame:
+    """Runs per (tracker, corruption, severity) and status, from a sweep's summary table."""
+    if table.empty:
+        return pd.DataFrame()
+    counts = table.pivot_table(index=["tracker", "corruption", "severity"], columns="status", values="run_id",
+                               aggfunc="count", fill_value=0)
+    counts.columns.name = None
+    return counts.reset_index()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Run (or resume) a sweep described by a JSON spec.")
+    parser.add_argument("spec", help="JSON sweep spec (variants, trackers, seeds, timeout_s, memory_limit_mb)")
+    parser.add_argument("--runs-root", default=str(DEFAULT_RUNS_ROOT))
+    parser.add_argument("--executor", choices=[kind.value for kind in ExecutorKind], default=None)
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--dask-address", default=None)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        spec = SweepSpec.from_json(args.spec)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    options: dict[str, Any] = {"progress": not args.no_progress}
+    for name in ("executor", "workers", "dask_address"):
+        if getattr(args, name) is not None:
+            options[name] = getattr(args, name)
+    table = run_sweep_spec(spec, args.runs_root, **options)
+    counts = table["status"].value_counts().to_dict()
+    print(json.dumps({"runs": len(table), "status_counts": counts,
+                      "ran": int((table["action"] == "ran").sum())}, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,26 @@
+"""Embedded CPU trackers: a sparse keyframe ORB VO (explicit failure) and a flow VO (silent drift)."""
+from __future__ import annotations
+
+from enum import Enum
+
+TRACKERS_VERSION = "0.1.0"
+
+
+class TrackerName(str, Enum):
+    """Embedded tracker names (the values are the config / CLI strings)."""
+
+    SPARSE_VO = "sparse_vo"
+    FLOW_VO = "flow_vo"
+
+
+class TrackingState(str, Enum):
+    """Per-frame tracking state written to ``tracking_state.csv``."""
+
+    INIT = "INIT"
+    OK = "OK"
+    LOST = "LOST"
+    RELOC = "RELOC"
+    MOTION_MODEL = "MOTION_MODEL"
+
+
+__all__ = ["TRACKERS_VERSION", "TrackerName", "TrackingState"]

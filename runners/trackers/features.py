@@ -1,0 +1,142 @@
+"""ORB extraction with grid bucketing and Hamming-distance matching helpers (vectorised numpy + cv2)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from runners.trackers.geometry import PinholeCamera
+
+_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+
+
+@dataclass
+class FrameFeatures:
+    """Keypoints of one frame: ideal (undistorted) pixels, ORB descriptors, pyramid octave."""
+
+    pixels: np.ndarray       # (N,2) float64, undistorted pixel coordinates
+    descriptors: np.ndarray  # (N,32) uint8
+    octaves: np.ndarray      # (N,) int
+
+    def __len__(self) -> int:
+        return len(self.pixels)
+
+    def subset(self, index: np.ndarray) -> "FrameFeatures":
+        return FrameFeatures(self.pixels[index], self.descriptors[index], self.octaves[index])
+
+
+class GridOrbExtractor:
+    """ORB keypoints spread over the image: detect many, keep the strongest per grid cell, describe."""
+
+    def __init__(self, n_features: int = 2000, n_levels: int = 6, scale_factor: float = 1.2,
+                 fast_threshold: int = 12, cell_size: int = 48, oversample: float = 2.0):
+        self.n_features = n_features
+        self.cell_size = cell_size
+        self._orb = cv2.ORB_create(nfeatures=int(n_features * oversample), nlevels=n_levels,
+                                   scaleFactor=scale_factor, fastThreshold=fast_threshold,
+                                   edgeThreshold=19, patchSize=31)
+
+    def _bucket(self, keypoints: list, width: int, height: int) -> list:
+        if len(keypoints) <= self.n_features:
+            return keypoints
+        xy = np.array([kp.pt for kp in keypoints])
+        response = np.array([kp.response for kp in keypoints])
+        n_cols = max(1, int(np.ceil(width / self.cell_size)))
+        n_rows = max(1, int(np.ceil(height / self.cell_size)))
+        cell = (np.minimum(xy[:, 1] // self.cell_size, n_rows - 1) * n_cols
+                + np.minimum(xy[:, 0] // self.cell_size, n_cols - 1)).astype(np.int64)
+        order = np.lexsort((-response, cell))  # by cell, strongest first
+        sorted_cells = cell[order]
+        first = np.r_[0, np.flatnonzero(np.diff(sorted_cells)) + 1]
+        rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
+        # round-robin over cells: rank 0 of every cell first, then rank 1, ... until the budget is used
+        pick_order = order[np.lexsort((-response[order], rank))]
+        chosen = np.sort(pick_order[: self.n_features])
+        return [keypoints[i] for i in chosen]
+
+    def extract(self, gray: np.ndarray, camera: PinholeCamera) -> FrameFeatures:
+        keypoints = self._orb.detect(gray, None)
+        keypoints = self._bucket(list(keypoints), gray.shape[1], gray.shape[0])
+        keypoints, descriptors = self._orb.compute(gray, keypoints)
+        if descriptors is None or len(keypoints) == 0:
+            return FrameFeatures(np.zeros((0, 2)), np.zeros((0, 32), np.uint8), np.zeros(0, int))
+        raw = np.array([kp.pt for kp in keypoints], dtype=np.float64)
+        octaves = np.array([kp.octave for kp in keypoints], dtype=int)
+        return FrameFeatures(camera.undistort_points(raw), descriptors, octaves)
+
+
+def hamming_rows(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
+    """Hamming distance between paired rows of two (N,32) uint8 descriptor arrays."""
+    return _POPCOUNT[np.bitwise_xor(desc_a, desc_b)].sum(axis=1, dtype=np.int32)
+
+
+def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray,
+                      max_distance: int, ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """From candidate (query, train, distance) triples keep, per query, the best passing the ratio
+    test, then resolve train conflicts by keeping the smallest distance."""
+    if len(query) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, empty
+    order = np.lexsort((distance, query))
+    q, t, d = query[order], train[order], distance[order]
+    first = np.r_[True, q[1:] != q[:-1]]
+    idx_first = np.flatnonzero(first)
+    counts = np.diff(np.r_[idx_first, len(q)])
+    second = np.full(len(idx_first), np.iinfo(np.int32).max, dtype=np.int64)
+    has_second = counts > 1
+    second[has_second] = d[idx_first[has_second] + 1]
+    best_q, best_t, best_d = q[idx_first], t[idx_first], d[idx_first]
+    keep = (best_d <= max_distance) & (best_d < ratio * second)
+    best_q, best_t, best_d = best_q[keep], best_t[keep], best_d[keep]
+    order = np.lexsort((best_d, best_t))
+    best_q, best_t, best_d = best_q[order], best_t[order], best_d[order]
+    unique = np.r_[True, best_t[1:] != best_t[:-1]]
+    return best_q[unique], best_t[unique], best_d[unique]
+
+
+def match_by_projection(projected: np.ndarray, map_descriptors: np.ndarray, frame: FrameFeatures,
+                        radius: float, max_distance: int = 64, ratio: float = 0.9,
+                        max_candidates: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Match projected map points (M,2) to the ``max_candidates`` nearest frame keypoints within
+    ``radius`` px by descriptor.
+
+    Returns (map_index, keypoint_index) arrays of one-to-one matches."""
+    if len(projected) == 0 or len(frame) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
+    tree = cKDTree(frame.pixels)
+    _, neighbours = tree.query(projected, k=min(max_candidates, len(frame)), distance_upper_bound=radius)
+    neighbours = neighbours.reshape(len(projected), -1)
+    valid = neighbours < len(frame)
+    if not valid.any():
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
+    query = np.nonzero(valid)[0]
+    train = neighbours[valid].astype(np.int64)
+    distance = hamming_rows(map_descriptors[query], frame.descriptors[train])
+    q, t, _ = best_unique_pairs(query, train, distance, max_distance, ratio)
+    return q, t
+
+
+def match_brute_force(desc_a: np.ndarray, desc_b: np.ndarray, max_distance: int = 64,
+                      ratio: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+    """Mutual-unique brute-force Hamming matching with Lowe's ratio test (cv2.BFMatcher)."""
+    if len(desc_a) < 2 or len(desc_b) < 2:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
+    matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+    knn = matcher.knnMatch(desc_a, desc_b, k=2)
+    query, train, distance = [], [], []
+    for pair in knn:
+        if len(pair) < 2:
+            continue
+        best, second = pair
+        if best.distance <= max_distance and best.distance < ratio * second.distance:
+            query.append(best.queryIdx)
+            train.append(best.trainIdx)
+            distance.append(best.distance)
+    q, t, _ = best_unique_pairs(np.asarray(query, dtype=np.int64), np.asarray(train, dtype=np.int64),
+                                np.asarray(distance, dtype=np.int64), max_distance, 1.0)
+    return q, t

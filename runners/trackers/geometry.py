@@ -1,0 +1,92 @@
+"""Pinhole camera and rigid-pose helpers shared by the embedded trackers (poses are 4x4 T_cw)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """Intrinsics of an (undistorted) pinhole camera plus optional OpenCV distortion coefficients."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    distortion: tuple[float, ...] = ()
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def has_distortion(self) -> bool:
+        return any(abs(c) > 0.0 for c in self.distortion)
+
+    def undistort_points(self, pixels: np.ndarray) -> np.ndarray:
+        """Map distorted pixel coordinates (N,2) to ideal pinhole pixel coordinates."""
+        if not self.has_distortion or len(pixels) == 0:
+            return pixels.astype(np.float64)
+        und = cv2.undistortPoints(pixels.reshape(-1, 1, 2).astype(np.float64), self.K,
+                                  np.asarray(self.distortion, dtype=np.float64), P=self.K)
+        return und.reshape(-1, 2)
+
+    def project(self, points_cam: np.ndarray) -> np.ndarray:
+        """Project camera-frame points (N,3) to pixels (N,2)."""
+        z = points_cam[:, 2]
+        return np.stack([self.fx * points_cam[:, 0] / z + self.cx,
+                         self.fy * points_cam[:, 1] / z + self.cy], axis=1)
+
+
+def make_pose(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = rotation
+    pose[:3, 3] = np.asarray(translation).reshape(3)
+    return pose
+
+
+def invert_pose(pose: np.ndarray) -> np.ndarray:
+    rotation = pose[:3, :3]
+    return make_pose(rotation.T, -rotation.T @ pose[:3, 3])
+
+
+def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 pose to (N,3) points."""
+    return points @ pose[:3, :3].T + pose[:3, 3]
+
+
+def pose_to_rvec_tvec(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    rvec, _ = cv2.Rodrigues(pose[:3, :3])
+    return rvec.reshape(3, 1), pose[:3, 3].reshape(3, 1).copy()
+
+
+def rvec_tvec_to_pose(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    rotation, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+    return make_pose(rotation, np.asarray(tvec, dtype=np.float64).reshape(3))
+
+
+def triangulate(pose_a: np.ndarray, pose_b: np.ndarray, camera: PinholeCamera,
+                pixels_a: np.ndarray, pixels_b: np.ndarray) -> np.ndarray:
+    """Linear triangulation of pixel correspondences seen from two T_cw poses; world points (N,3)."""
+    K = camera.K
+    homog = cv2.triangulatePoints(K @ pose_a[:3], K @ pose_b[:3],
+                                  pixels_a.T.astype(np.float64), pixels_b.T.astype(np.float64))
+    w = homog[3]
+    w = np.where(np.abs(w) < 1e-12, 1e-12, w)
+    return (homog[:3] / w).T
+
+
+def parallax_degrees(center_a: np.ndarray, center_b: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Angle (deg) between the two viewing rays of each world point."""
+    ray_a = points - center_a
+    ray_b = points - center_b
+    cos = np.sum(ray_a * ray_b, axis=1) / (np.linalg.norm(ray_a, axis=1) * np.linalg.norm(ray_b, axis=1) + 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def camera_center(pose: np.ndarray) -> np.ndarray:
+    return -pose[:3, :3].T @ pose[:3, 3]

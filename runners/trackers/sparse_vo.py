@@ -1,0 +1,399 @@
+"""Sparse keyframe monocular VO on grid-bucketed ORB features; declares LOST when support collapses.
+
+Pipeline: essential-matrix initialisation with a parallax check, PnP tracking against the points of
+the last keyframes (projection-guided matching, RANSAC, LM refinement), keyframe insertion with
+triangulation of new points and windowed bundle adjustment, relocalisation attempts after LOST.
+Run: ``python -m runners.trackers.sparse_vo --sequence DIR --out DIR [--max-frames N] [--seed S]``."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from runners.trackers import TrackingState
+from runners.trackers.bundle_adjustment import BundleSolver, local_bundle_adjustment
+from runners.trackers.features import (FrameFeatures, GridOrbExtractor, match_brute_force,
+                                       match_by_projection)
+from runners.trackers.geometry import (PinholeCamera, camera_center, invert_pose, make_pose,
+                                       parallax_degrees, pose_to_rvec_tvec, rvec_tvec_to_pose,
+                                       transform_points, triangulate)
+from runners.trackers.local_map import Keyframe, PointMap, points_of
+from runners.trackers.trajectory_writer import FrameRecord
+
+
+@dataclass
+class SparseVOConfig:
+    """Parameters of the sparse VO (all overridable from ``--config JSON``)."""
+
+    n_features: int = 2000
+    n_levels: int = 6
+    scale_factor: float = 1.2
+    fast_threshold: int = 12
+    cell_size: int = 48
+    init_min_matches: int = 100
+    init_min_parallax_deg: float = 1.0
+    init_min_points: int = 80
+    init_max_frames: int = 20
+    search_radius_px: float = 15.0
+    wide_search_radius_px: float = 60.0
+    refine_radius_px: float = 6.0
+    match_max_distance: int = 64
+    match_ratio: float = 0.9
+    pnp_reprojection_px: float = 3.0
+    pnp_iterations: int = 100
+    min_tracking_inliers: int = 30
+    reloc_min_inliers: int = 50
+    keyframe_max_interval: int = 5
+    keyframe_min_ratio: float = 0.6
+    keyframe_min_inliers: int = 100
+    local_map_keyframes: int = 8
+    triangulation_keyframes: int = 2
+    triangulation_min_parallax_deg: float = 0.5
+    triangulation_max_reprojection_px: float = 2.0
+    ba_window: int = 5
+    ba_fixed: int = 2
+    ba_max_iterations: int = 10
+    ba_solver: str = BundleSolver.SCHUR_LM.value
+    cull_min_found_ratio: float = 0.25
+
+
+@dataclass
+class _Tracked:
+    reference: Keyframe
+    relative: np.ndarray  # T_cw(frame) @ inv(T_cw(reference)): the frame pose follows its keyframe
+
+
+class SparseVO:
+    """Frame-by-frame sparse VO; ``process`` one grayscale frame at a time, then ``records()``."""
+
+    name = "sparse_vo"
+
+    def __init__(self, camera: PinholeCamera, config: SparseVOConfig | None = None, seed: int = 0):
+        self.camera = camera
+        self.config = config or SparseVOConfig()
+        self.seed = seed
+        c = self.config
+        self.extractor = GridOrbExtractor(c.n_features, c.n_levels, c.scale_factor, c.fast_threshold,
+                                          c.cell_size)
+        self.point_map = PointMap()
+        self.keyframes: list[Keyframe] = []
+        self.state = TrackingState.INIT
+        self._records: list[FrameRecord] = []
+        self._tracked: dict[int, _Tracked] = {}
+        self._init_frames: list[tuple[int, FrameFeatures]] = []
+        self._last_pose: np.ndarray | None = None
+        self._velocity = np.eye(4)
+        self._frames_since_keyframe = 0
+
+    # ------------------------------------------------------------------ public
+    def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
+        cv2.setRNGSeed(self.seed * 100003 + frame_index)
+        features = self.extractor.extract(gray, self.camera)
+        if self.state == TrackingState.INIT:
+            record = self._initialise(frame_index, timestamp, features)
+        elif self.state in (TrackingState.OK, TrackingState.RELOC):
+            record = self._track(frame_index, timestamp, features)
+        else:
+            record = self._relocalise(frame_index, timestamp, features)
+        self._records.append(record)
+        return record
+
+    def records(self) -> list[FrameRecord]:
+        """Per-frame records with final poses (each tracked frame follows its bundle-adjusted keyframe)."""
+        out = []
+        for record in self._records:
+            tracked = self._tracked.get(record.frame_index)
+            pose_wc = None
+            if tracked is not None:
+                pose_wc = invert_pose(tracked.relative @ tracked.reference.pose)
+            out.append(FrameRecord(record.frame_index, record.timestamp, record.state, record.n_inliers,
+                                   record.n_map_points, record.is_keyframe, pose_wc))
+        return out
+
+    # ------------------------------------------------------------------ initialisation
+    def _initialise(self, index: int, timestamp: float, features: FrameFeatures) -> FrameRecord:
+        c = self.config
+        record = FrameRecord(index, timestamp, TrackingState.INIT, 0, 0, False, None)
+        if not self._init_frames:
+            if len(features) >= c.init_min_matches:
+                self._init_frames.append((index, features))
+            return record
+        ref_index, ref = self._init_frames[0]
+        qi, ti = match_brute_force(ref.descriptors, features.descriptors, c.match_max_distance, 0.8)
+        if len(qi) < c.init_min_matches:
+            if len(self._init_frames) > c.init_max_frames or len(qi) < c.init_min_matches // 2:
+                self._init_frames = [(index, features)] if len(features) >= c.init_min_matches else []
+            else:
+                self._init_frames.append((index, features))
+            return record
+        K = self.camera.K
+        p_ref, p_cur = ref.pixels[qi], features.pixels[ti]
+        E, mask = cv2.findEssentialMat(p_ref, p_cur, K, cv2.RANSAC, 0.999, 1.0)
+        if E is None or E.shape != (3, 3):
+            self._init_frames.append((index, features))
+            return record
+        _, R, t, mask = cv2.recoverPose(E, p_ref, p_cur, K, mask=mask)
+        inlier = mask.ravel() > 0
+        pose_ref, pose_cur = np.eye(4), make_pose(R, t.ravel())
+        points = triangulate(pose_ref, pose_cur, self.camera, p_ref, p_cur)
+        good = inlier & self._triangulation_ok(points, pose_ref, pose_cur, p_ref, p_cur, ref, features,
+                                               qi, ti, c.triangulation_min_parallax_deg)
+        parallax = parallax_degrees(camera_center(pose_ref), camera_center(pose_cur), points)
+        if np.sum(good & (parallax >= c.init_min_parallax_deg)) < c.init_min_points:
+            self._init_frames.append((index, features))
+            if len(self._init_frames) > c.init_max_frames:
+                self._init_frames = self._init_frames[-1:]
+            return record
+        kf_ref = Keyframe(ref_index, pose_ref, ref)
+        kf_cur = Keyframe(index, pose_cur, features)
+        ids = self.point_map.add(points[good], features.descriptors[ti[good]])
+        kf_ref.point_ids[qi[good]] = ids
+        kf_cur.point_ids[ti[good]] = ids
+        self.keyframes = [kf_ref, kf_cur]
+        local_bundle_adjustment(self.keyframes, self.point_map, self.camera, n_window=2, n_fixed=1,
+                                max_iterations=c.ba_max_iterations, scale_factor=c.scale_factor,
+                                solver=c.ba_solver)
+        self._normalise_scale()
+        self._tracked[ref_index] = _Tracked(kf_ref, np.eye(4))
+        self._tracked[index] = _Tracked(kf_cur, np.eye(4))
+        for record_old in self._records:
+            if record_old.frame_index == ref_index:
+                record_old.state, record_old.is_keyframe = TrackingState.OK, True
+        self._retro_track(self._init_frames[1:])
+        self._init_frames = []
+        self.state = TrackingState.OK
+        self._last_pose = kf_cur.pose.copy()
+        self._velocity = np.eye(4)
+        self._frames_since_keyframe = 0
+        return FrameRecord(index, timestamp, TrackingState.OK, int(good.sum()), self.point_map.n_alive,
+                           True, None)
+
+    def _normalise_scale(self) -> None:
+        """Scale the initial map so that the median point depth in the first keyframe is 1."""
+        ids = points_of(self.keyframes, self.point_map)
+        depth = transform_points(self.keyframes[0].pose, self.point_map.positions[ids])[:, 2]
+        scale = 1.0 / max(float(np.median(depth)), 1e-9)
+        self.point_map.positions[ids] *= scale
+        for kf in self.keyframes:
+            kf.pose[:3, 3] *= scale
+
+    def _retro_track(self, frames: list[tuple[int, FrameFeatures]]) -> None:
+        """Give the frames buffered between the two initial keyframes a pose by PnP on the new map."""
+        ids = points_of(self.keyframes, self.point_map)
+        by_index = {r.frame_index: r for r in self._records}
+        for index, features in frames:
+            pose, inliers = self._pnp_global(features, ids)
+            record = by_index.get(index)
+            if pose is not None and record is not None and len(inliers) >= self.config.min_tracking_inliers:
+                self._tracked[index] = _Tracked(self.keyframes[0], pose @ invert_pose(self.keyframes[0].pose))
+                record.state, record.n_inliers = TrackingState.OK, len(inliers)
+                record.n_map_points = self.point_map.n_alive
+
+    def _triangulation_ok(self, points: np.ndarray, pose_a: np.ndarray, pose_b: np.ndarray,
+                          px_a: np.ndarray, px_b: np.ndarray, feats_a: FrameFeatures,
+                          feats_b: FrameFeatures, ia: np.ndarray, ib: np.ndarray,
+                          min_parallax: float) -> np.ndarray:
+        c = self.config
+        cam_a, cam_b = transform_points(pose_a, points), transform_points(pose_b, points)
+        ok = (cam_a[:, 2] > 1e-6) & (cam_b[:, 2] > 1e-6) & np.all(np.isfinite(points), axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            err_a = np.linalg.norm(self.camera.project(cam_a) - px_a, axis=1)
+            err_b = np.linalg.norm(self.camera.project(cam_b) - px_b, axis=1)
+        sigma_a = c.scale_factor ** feats_a.octaves[ia]
+        sigma_b = c.scale_factor ** feats_b.octaves[ib]
+        ok &= (err_a < c.triangulation_max_reprojection_px * sigma_a)
+        ok &= (err_b < c.triangulation_max_reprojection_px * sigma_b)
+        parallax = parallax_degrees(camera_center(pose_a), camera_center(pose_b), points)
+        return ok & (parallax >= min_parallax)
+
+    # ------------------------------------------------------------------ tracking
+    def _pnp(self, world: np.ndarray, pixels: np.ndarray, guess: np.ndarray | None,
+             iterations: int) -> tuple[np.ndarray | None, np.ndarray]:
+        c = self.config
+        if len(world) < 6:
+            return None, np.zeros(0, dtype=np.int64)
+        K = self.camera.K
+        if guess is not None:
+            rvec, tvec = pose_to_rvec_tvec(guess)
+            ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+                world, pixels, K, None, rvec, tvec, useExtrinsicGuess=True, iterationsCount=iterations,
+                reprojectionError=c.pnp_reprojection_px, confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
+        else:
+            ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+                world, pixels, K, None, iterationsCount=iterations,
+                reprojectionError=c.pnp_reprojection_px, confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
+        if not ok or inliers is None or len(inliers) < 6:
+            return None, np.zeros(0, dtype=np.int64)
+        inliers = inliers.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(world[inliers], pixels[inliers], K, None, rvec, tvec)
+        pose = rvec_tvec_to_pose(rvec, tvec)
+        cam = transform_points(pose, world)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            err = np.linalg.norm(self.camera.project(cam) - pixels, axis=1)
+        inliers = np.flatnonzero((cam[:, 2] > 0) & (err < c.pnp_reprojection_px))
+        return pose, inliers
+
+    def _pnp_global(self, features: FrameFeatures, ids: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+        qi, ti = match_brute_force(self.point_map.descriptors[ids], features.descriptors,
+                                   self.config.match_max_distance, 0.8)
+        pose, inliers = self._pnp(self.point_map.positions[ids[qi]], features.pixels[ti], None, 300)
+        return pose, inliers
+
+    def _project_match(self, pose: np.ndarray, ids: np.ndarray, features: FrameFeatures,
+                       radius: float) -> tuple[np.ndarray, np.ndarray]:
+        cam = transform_points(pose, self.point_map.positions[ids])
+        front = cam[:, 2] > 1e-6
+        px = np.full((len(ids), 2), -1e9)
+        px[front] = self.camera.project(cam[front])
+        visible = front & (px[:, 0] >= 0) & (px[:, 0] < self.camera.width) \
+            & (px[:, 1] >= 0) & (px[:, 1] < self.camera.height)
+        vis = np.flatnonzero(visible)
+        q, t = match_by_projection(px[vis], self.point_map.descriptors[ids[vis]], features, radius,
+                                   self.config.match_max_distance, self.config.match_ratio)
+        return ids[vis[q]], t
+
+    def _track_against_map(self, features: FrameFeatures, guess: np.ndarray,
+                           ids: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        c = self.config
+        pose = None
+        for radius in (c.search_radius_px, c.wide_search_radius_px):
+            mids, kps = self._project_match(guess, ids, features, radius)
+            pose, inliers = self._pnp(self.point_map.positions[mids], features.pixels[kps], guess,
+                                      c.pnp_iterations)
+            if pose is not None and len(inliers) >= c.min_tracking_inliers:
+                break
+        if pose is None or len(inliers) < c.min_tracking_inliers:
+            pose, inliers = self._pnp_global(features, ids)
+            if pose is None or len(inliers) < c.min_tracking_inliers:
+                return None, np.zeros(0, np.int64), np.zeros(0, np.int64)
+        # second, tight pass with the refined pose: more matches, final refinement
+        mids, kps = self._project_match(pose, ids, features, c.refine_radius_px)
+        refined, inliers = self._pnp(self.point_map.positions[mids], features.pixels[kps], pose, 30)
+        if refined is None or len(inliers) < c.min_tracking_inliers:
+            return None, np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return refined, mids[inliers], kps[inliers]
+
+    def _track(self, index: int, timestamp: float, features: FrameFeatures) -> FrameRecord:
+        c = self.config
+        ids = points_of(self.keyframes[-c.local_map_keyframes:], self.point_map)
+        guess = self._velocity @ self._last_pose
+        pose, mids, kps = self._track_against_map(features, guess, ids)
+        if pose is None:
+            self.state = TrackingState.LOST
+            return FrameRecord(index, timestamp, TrackingState.LOST, 0, self.point_map.n_alive, False, None)
+        self._update_visibility(pose, ids, mids)
+        state = TrackingState.OK
+        self.state = TrackingState.OK
+        self._velocity = pose @ invert_pose(self._last_pose)
+        self._last_pose = pose
+        self._frames_since_keyframe += 1
+        is_keyframe = self._need_keyframe(len(mids))
+        if is_keyframe:
+            self._insert_keyframe(index, pose, features, mids, kps)
+        else:
+            ref = self.keyframes[-1]
+            self._tracked[index] = _Tracked(ref, pose @ invert_pose(ref.pose))
+        return FrameRecord(index, timestamp, state, len(mids), self.point_map.n_alive, is_keyframe, None)
+
+    def _update_visibility(self, pose: np.ndarray, ids: np.ndarray, found: np.ndarray) -> None:
+        cam = transform_points(pose, self.point_map.positions[ids])
+        front = cam[:, 2] > 1e-6
+        px = np.full((len(ids), 2), -1.0)
+        px[front] = self.camera.project(cam[front])
+        visible = front & (px[:, 0] >= 0) & (px[:, 0] < self.camera.width) \
+            & (px[:, 1] >= 0) & (px[:, 1] < self.camera.height)
+        self.point_map.n_visible[ids[visible]] += 1
+        self.point_map.n_found[found] += 1
+
+    def _need_keyframe(self, n_inliers: int) -> bool:
+        c = self.config
+        ref = self.keyframes[-1]
+        n_ref = int(np.sum(ref.point_ids >= 0))
+        return (self._frames_since_keyframe >= c.keyframe_max_interval
+                or n_inliers < c.keyframe_min_ratio * n_ref
+                or n_inliers < c.keyframe_min_inliers)
+
+    # ------------------------------------------------------------------ mapping
+    def _insert_keyframe(self, index: int, pose: np.ndarray, features: FrameFeatures,
+                         mids: np.ndarray, kps: np.ndarray) -> None:
+        c = self.config
+        keyframe = Keyframe(index, pose.copy(), features)
+        keyframe.point_ids[kps] = mids
+        self.point_map.descriptors[mids] = features.descriptors[kps]
+        for previous in self.keyframes[-c.triangulation_keyframes:]:
+            self._triangulate_new(previous, keyframe)
+        self.keyframes.append(keyframe)
+        self._cull_points()
+        local_bundle_adjustment(self.keyframes, self.point_map, self.camera, n_window=c.ba_window,
+                                n_fixed=c.ba_fixed, max_iterations=c.ba_max_iterations,
+                                scale_factor=c.scale_factor, solver=c.ba_solver)
+        self._tracked[index] = _Tracked(keyframe, np.eye(4))
+        self._last_pose = keyframe.pose.copy()
+        self._frames_since_keyframe = 0
+
+    def _triangulate_new(self, kf_a: Keyframe, kf_b: Keyframe) -> None:
+        c = self.config
+        free_a = np.flatnonzero(kf_a.point_ids < 0)
+        free_b = np.flatnonzero(kf_b.point_ids < 0)
+        qa, qb = match_brute_force(kf_a.features.descriptors[free_a], kf_b.features.descriptors[free_b],
+                                   c.match_max_distance, 0.8)
+        if len(qa) == 0:
+            return
+        ia, ib = free_a[qa], free_b[qb]
+        px_a, px_b = kf_a.features.pixels[ia], kf_b.features.pixels[ib]
+        # epipolar constraint from the relative pose
+        relative = kf_b.pose @ invert_pose(kf_a.pose)
+        R, t = relative[:3, :3], relative[:3, 3]
+        tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+        Kinv = np.linalg.inv(self.camera.K)
+        F = Kinv.T @ tx @ R @ Kinv
+        ha = np.c_[px_a, np.ones(len(px_a))]
+        hb = np.c_[px_b, np.ones(len(px_b))]
+        lines = ha @ F.T
+        dist = np.abs(np.sum(lines * hb, axis=1)) / (np.linalg.norm(lines[:, :2], axis=1) + 1e-12)
+        sigma_b = c.scale_factor ** kf_b.features.octaves[ib]
+        epi = dist < 1.96 * sigma_b
+        ia, ib, px_a, px_b = ia[epi], ib[epi], px_a[epi], px_b[epi]
+        if len(ia) == 0:
+            return
+        points = triangulate(kf_a.pose, kf_b.pose, self.camera, px_a, px_b)
+        good = self._triangulation_ok(points, kf_a.pose, kf_b.pose, px_a, px_b, kf_a.features,
+                                      kf_b.features, ia, ib, c.triangulation_min_parallax_deg)
+        if not np.any(good):
+            return
+        ids = self.point_map.add(points[good], kf_b.features.descriptors[ib[good]])
+        kf_a.point_ids[ia[good]] = ids
+        kf_b.point_ids[ib[good]] = ids
+
+    def _cull_points(self) -> None:
+        pm = self.point_map
+        ids = points_of(self.keyframes[-self.config.local_map_keyframes:], pm)
+        ratio = pm.n_found[ids] / np.maximum(pm.n_visible[ids], 1)
+        bad = ids[(pm.n_visible[ids] >= 4) & (ratio < self.config.cull_min_found_ratio)]
+        pm.kill(bad, self.keyframes[-2 * self.config.local_map_keyframes:])
+
+    # ------------------------------------------------------------------ relocalisation
+    def _relocalise(self, index: int, timestamp: float, features: FrameFeatures) -> FrameRecord:
+        c = self.config
+        ids = points_of(self.keyframes[-c.local_map_keyframes:], self.point_map)
+        pose, inliers = self._pnp_global(features, ids) if len(features) else (None, [])
+        if pose is None or len(inliers) < c.reloc_min_inliers:
+            return FrameRecord(index, timestamp, TrackingState.LOST, len(inliers), self.point_map.n_alive,
+                               False, None)
+        self.state = TrackingState.RELOC
+        self._last_pose = pose
+        self._velocity = np.eye(4)
+        ref = self.keyframes[-1]
+        self._tracked[index] = _Tracked(ref, pose @ invert_pose(ref.pose))
+        return FrameRecord(index, timestamp, TrackingState.RELOC, len(inliers), self.point_map.n_alive,
+                           False, None)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from runners.trackers.tracker_cli import run_cli
+    return run_cli(argv, SparseVO, SparseVOConfig, "Sparse keyframe ORB VO (explicit failure).")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,95 @@
+"""generate_variant on tiny generated sequences: layout, manifest, reuse, resume, refusal, parallel, dispatch."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from runners.corruptions.generate import GenerationError, generate_variant, variant_dir
+from runners.sequence_io import SequenceError, load_sequence, write_synthetic_sequence
+
+
+@pytest.fixture()
+def kitti_like(tmp_path):
+    return load_sequence(write_synthetic_sequence(tmp_path / "kitti_like", "kitti", n_frames=6, width=96, height=64))
+
+
+def _manifest(out):
+    return json.loads((out / "manifest.json").read_text())
+
+
+def test_generates_same_layout_with_complete_manifest(kitti_like, tmp_path):
+    out = tmp_path / "out"
+    result = generate_variant(kitti_like, "gaussian_noise", 3, out, progress=False)
+    assert result.status == "generated" and result.frames_written == 6
+    copy = load_sequence(out)
+    assert copy.layout == "kitti" and len(copy) == 6 and copy.intrinsics == kitti_like.intrinsics
+    assert copy.read_frame(2, "rgb").shape == (64, 96, 3)
+    assert copy.groundtruth().num_poses == 6
+    manifest = _manifest(out)
+    assert manifest["complete"] and manifest["parameters"]["family"] == "gaussian_noise"
+    assert manifest["parameters"]["severity"] == 3 and manifest["parameters"]["seed_policy"] == "sha256"
+    assert "imagecorruptions" in manifest["library_versions"] and len(manifest["output_sha256"]) == 6
+    assert len(manifest["input"]["frame_sha256"]) == 6 and len(set(manifest["seeds"])) == 6
+
+
+def test_reuse_resume_and_refusal(kitti_like, tmp_path):
+    out = tmp_path / "out"
+    first = generate_variant(kitti_like, "snow", 2, out, progress=False)
+    frame3 = (out / "image_0" / "000003.png").read_bytes()
+    assert generate_variant(kitti_like, "snow", 2, out, progress=False).status == "reused"
+    # Interrupted run: a frame missing and the manifest not complete -> only that frame is redone.
+    (out / "image_0" / "000003.png").unlink()
+    manifest = _manifest(out)
+    manifest["complete"] = False
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    resumed = generate_variant(kitti_like, "snow", 2, out, progress=False)
+    assert resumed.status == "completed" and resumed.frames_written == 1
+    assert (out / "image_0" / "000003.png").read_bytes() == frame3  # same seed -> same frame
+    # A tampered output frame breaks the recorded hash: never taken as complete.
+    (out / "image_0" / "000001.png").write_bytes(b"\x89PNG\r\n\x1a\ntruncated")
+    redone = generate_variant(kitti_like, "snow", 2, out, progress=False)
+    assert redone.status == "completed" and redone.frames_written == 1
+    with pytest.raises(GenerationError, match="different variant"):
+        generate_variant(kitti_like, "snow", 3, out, progress=False)
+    assert first.manifest_path == out / "manifest.json"
+
+
+def test_parallel_equals_sequential(kitti_like, tmp_path):
+    a = generate_variant(kitti_like, "glass_blur", 1, tmp_path / "a", workers=1, progress=False)
+    b = generate_variant(kitti_like, "glass_blur", 1, tmp_path / "b", workers=2, progress=False)
+    assert _manifest(a.out_dir)["output_sha256"] == _manifest(b.out_dir)["output_sha256"]
+
+
+def test_fixed_temporal_mode_uses_one_seed(kitti_like, tmp_path):
+    result = generate_variant(kitti_like, "frost", 4, tmp_path / "f", temporal="fixed", progress=False)
+    assert len(set(_manifest(result.out_dir)["seeds"])) == 1
+
+
+def test_bad_input_frame_names_it_and_leaves_manifest_incomplete(tmp_path):
+    root = write_synthetic_sequence(tmp_path / "seq", "kitti", n_frames=4)
+    bad = root / "image_0" / "000002.png"
+    bad.write_bytes(bad.read_bytes()[:50])
+    with pytest.raises(SequenceError, match=r"000002\.png"):
+        generate_variant(root, "contrast", 1, tmp_path / "out", progress=False)
+    assert _manifest(tmp_path / "out")["complete"] is False
+
+
+def test_geometry_dispatch_with_dataset_depth(tmp_path):
+    seq = load_sequence(write_synthetic_sequence(tmp_path / "tum", "tum", n_frames=3, with_depth=True, rgb=True))
+    result = generate_variant(seq, "fog", 3, tmp_path / "fog", branch="geometry_aware", progress=False)
+    manifest = _manifest(result.out_dir)
+    assert manifest["parameters"]["branch"] == "geometry_aware"
+    assert manifest["parameters"]["depth_source"]["provider"] == "dataset"
+    copy = load_sequence(result.out_dir)
+    assert copy.layout == "tum" and copy.read_depth(0) is not None
+    assert not np.array_equal(copy.read_frame(1, "rgb"), seq.read_frame(1, "rgb"))
+    with pytest.raises(ValueError, match="ambiguous"):
+        generate_variant(seq, "fog", 3, tmp_path / "x", progress=False)
+
+
+def test_variant_dir_is_self_describing(tmp_path):
+    path = variant_dir(tmp_path, "kitti_07_head160", "image_space", "fog", 3)
+    assert path.relative_to(tmp_path).as_posix() == (
+        "seq=kitti_07_head160/branch=image_space/corruption=fog/severity=3/temporal=per_frame/repeat=0")

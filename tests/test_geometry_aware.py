@@ -1,0 +1,287 @@
+"""Geometry-aware corruptions on a real TUM frame and depth: shapes, physics, structure, seeding, temporal mode."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from runners.corruptions.depth import DatasetDepth, MissingDepthError, PlaneSweepDepth
+from runners.corruptions.geometry_aware import (
+    apply_geometry,
+    camera_of,
+    fog_transmittance,
+    linear_to_srgb,
+    prepare_depth,
+    rain_veil,
+    render_rain_layers,
+    srgb_to_linear,
+)
+from runners.corruptions.geometry_params import (
+    SEVERITIES,
+    TEMPORAL_BEHAVIOUR,
+    GeometryFamily,
+    parameters_for,
+    severity_parameters,
+)
+from runners.sequence_io import load_sequence
+
+FAMILIES = [f.value for f in GeometryFamily]
+
+
+@pytest.fixture(scope="module")
+def tum(shared):
+    """(sequence, frame index, full RGB, full depth [m]) of TUM fr1_xyz frame 40."""
+    sequence = load_sequence(shared / "sequences" / "tum_fr1_xyz_head90")
+    index = 40
+    return sequence, index, sequence.read_frame(index, "rgb"), DatasetDepth().depth(sequence, index)
+
+
+@pytest.fixture(scope="module")
+def tum_small(tum):
+    """The same frame at quarter size (160x120) with scaled intrinsics, for the full family x severity grid."""
+    sequence, index, rgb, depth = tum
+    small = cv2.resize(rgb, (160, 120), interpolation=cv2.INTER_AREA)
+    small_depth = cv2.resize(depth, (160, 120), interpolation=cv2.INTER_NEAREST)
+    k = sequence.intrinsics
+    return small, small_depth, (k.fx / 4, k.fy / 4, k.cx / 4, k.cy / 4)
+
+
+def _contrast(image: np.ndarray) -> float:
+    return float(image.astype(np.float64).std())
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_every_family_and_severity_returns_uint8_rgb_of_input_shape(tum_small, family):
+    image, depth, camera = tum_small
+    for severity in SEVERITIES:
+        out = apply_geometry(family, image, severity, depth, seed=1, intrinsics=camera)
+        assert out.shape == image.shape and out.dtype == np.uint8
+        assert not np.array_equal(out, image), f"{family} s{severity} left the image unchanged"
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_severity_table_has_five_numeric_rows(family):
+    table = severity_parameters(family)
+    assert isinstance(table, pd.DataFrame)
+    assert list(table.index) == list(SEVERITIES) and table.index.name == "severity"
+    assert table.shape[1] >= 3 and all(pd.api.types.is_numeric_dtype(t) for t in table.dtypes)
+    assert family in {f.value for f in TEMPORAL_BEHAVIOUR}
+
+
+def test_physical_parameters_grow_with_severity():
+    assert severity_parameters("fog")["beta_per_m"].is_monotonic_increasing
+    assert severity_parameters("fog")["visibility_m"].is_monotonic_decreasing
+    assert severity_parameters("rain")["drops_per_m3"].is_monotonic_increasing
+    assert severity_parameters("near_focus")["aperture_m"].is_monotonic_increasing
+    assert severity_parameters("low_light")["exposure_factor"].is_monotonic_decreasing
+    assert severity_parameters("iso_noise")["electrons_at_white"].is_monotonic_decreasing
+    assert severity_parameters("flash")["equal_light_depth_fraction"].is_monotonic_increasing
+
+
+@pytest.mark.parametrize("family", ["fog", "low_light", "near_focus", "rain"])
+def test_image_contrast_drops_monotonically_with_severity(tum_small, family):
+    image, depth, camera = tum_small
+    contrast = [_contrast(apply_geometry(family, image, s, depth, seed=2, intrinsics=camera)) for s in SEVERITIES]
+    assert all(a > b for a, b in zip(contrast, contrast[1:])), contrast
+    assert contrast[0] < _contrast(image)
+
+
+def test_fog_transmittance_falls_as_real_metric_depth_grows(tum):
+    sequence, index, rgb, depth = tum
+    params = parameters_for("fog", 5)
+    out = apply_geometry("fog", rgb, 5, depth, seed=0, frame_index=index).astype(np.float64) / 255
+    clean = rgb.astype(np.float64) / 255
+    known = np.isfinite(depth) & (depth > 0)
+    denominator = params.airlight - clean
+    usable = known[..., None] & (np.abs(denominator) > 0.2)
+    t_hat = (params.airlight - out) / np.where(usable, denominator, 1.0)  # I = J t + A (1 - t)
+    d = np.broadcast_to(depth[..., None], t_hat.shape)[usable]
+    t = t_hat[usable]
+    rho = stats.spearmanr(d, t).statistic
+    print(f"fog s5 on TUM depth {np.nanmin(depth):.2f}-{np.nanmax(depth):.2f} m: Spearman(depth, t) = {rho:.3f}")
+    assert rho < -0.8
+    bins = np.quantile(d, np.linspace(0, 1, 6))
+    medians = [np.median(t[(d >= lo) & (d <= hi)]) for lo, hi in zip(bins, bins[1:])]
+    assert all(a > b for a, b in zip(medians, medians[1:])), medians
+    assert np.allclose(np.median(t[np.abs(d - 1.0) < 0.02]), np.exp(-params.beta_per_m * 1.0), atol=0.02)
+    assert np.all(np.diff(fog_transmittance(np.linspace(0.1, 100, 50), params.beta_per_m)) < 0)
+
+
+def _structure_coherence(field: np.ndarray) -> tuple[float, float]:
+    """Coherence (0 isotropic .. 1 one orientation) and dominant line angle from vertical [deg] of a 2D field."""
+    gx = cv2.Sobel(field, cv2.CV_64F, 1, 0, ksize=3)
+    gy = cv2.Sobel(field, cv2.CV_64F, 0, 1, ksize=3)
+    jxx, jyy, jxy = (gx * gx).sum(), (gy * gy).sum(), (gx * gy).sum()
+    root = np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2)
+    coherence = root / (jxx + jyy)
+    gradient_angle = 0.5 * np.degrees(np.arctan2(2 * jxy, jxx - jyy))  # from the x axis
+    return float(coherence), float(-gradient_angle)  # lines run perpendicular to the gradient
+
+
+@pytest.fixture(scope="module")
+def kitti(shared):
+    """(sequence, frame index, RGB, plane-sweep depth [m]) of KITTI 07 frame 50 (a street with ~50 m of free space)."""
+    sequence = load_sequence(shared / "sequences" / "kitti_07_head160")
+    index = 50
+    return sequence, index, sequence.read_frame(index, "rgb"), PlaneSweepDepth().depth(sequence, index)
+
+
+def test_rain_is_oriented_streaks_not_noise(kitti):
+    sequence, index, rgb, depth = kitti
+    params = parameters_for("rain", 5)
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float64)
+    filled = prepare_depth(depth, depth.shape, GeometryFamily.RAIN, index)
+    veil = rain_veil(rgb.astype(np.float32) / 255, filled, params).mean(axis=2) * 255
+    rain = apply_geometry("rain", rgb, 5, depth, seed=3, intrinsics=sequence.intrinsics).mean(axis=2)
+    noise = cv2.cvtColor(apply_geometry("iso_noise", rgb, 5, depth, seed=3), cv2.COLOR_RGB2GRAY).astype(np.float64)
+    rain_coherence, rain_angle = _structure_coherence(rain - veil)
+    noise_coherence, _ = _structure_coherence(noise - gray)
+    print(f"structure-tensor coherence of the added layer: rain {rain_coherence:.2f} (lines {rain_angle:.1f} deg "
+          f"from vertical, wind {params.wind_angle_deg} deg), iso noise {noise_coherence:.2f}")
+    assert np.abs(rain - veil).mean() > 1.0
+    assert rain_coherence > 0.4 and noise_coherence < 0.1
+    assert abs(abs(rain_angle) - params.wind_angle_deg) < 6.0
+
+
+def test_rain_streaks_are_longer_and_softer_near_the_camera(tum):
+    sequence, _, rgb, _ = tum
+    params = parameters_for("rain", 3)
+    camera = camera_of(sequence.intrinsics, rgb.shape[:2])
+    rng = np.random.default_rng(0)
+    drops = np.array([[0.0, 0.0, 0.6], [0.0, 0.0, 6.0]])  # one near and one far drop on the optical axis
+    layers = render_rain_layers(drops, params, rgb.shape[:2], camera, rng)
+    (far_depth, far), (near_depth, near) = layers
+    assert far_depth > near_depth
+    extent = [np.ptp(np.nonzero(a > 0.01)[0]) for a in (near, far)]
+    assert extent[0] > 5 * extent[1], extent   # length ~ 1/z
+    assert near.max() < params.streak_alpha  # defocused near drop spreads its opacity
+
+
+def test_scene_occludes_rain_behind_it(tum_small):
+    image, _, camera = tum_small
+    wall = np.full(image.shape[:2], 0.2, np.float32)  # a surface nearer than every drop
+    open_air = np.full(image.shape[:2], 50.0, np.float32)
+    behind = apply_geometry("rain", image, 5, wall, seed=4, intrinsics=camera).astype(float)
+    free = apply_geometry("rain", image, 5, open_air, seed=4, intrinsics=camera).astype(float)
+    params = parameters_for("rain", 5)
+    base = image.astype(float) / 255
+    veil = base * np.exp(-params.attenuation_beta_per_m * 0.2) + params.veil_airlight * (
+        1 - np.exp(-params.attenuation_beta_per_m * 0.2))
+    expected = (veil.mean() + (veil - veil.mean()) * params.contrast) * 255
+    assert np.abs(behind - expected).max() <= 1.0  # no streak drawn in front of the wall
+    assert np.abs(free - behind).mean() > 2.0
+
+
+def test_same_seed_reproduces_and_other_seed_differs(tum_small):
+    image, depth, camera = tum_small
+    for family in FAMILIES:
+        a = apply_geometry(family, image, 3, depth, seed=11, frame_index=5, intrinsics=camera)
+        b = apply_geometry(family, image, 3, depth, seed=11, frame_index=5, intrinsics=camera)
+        assert np.array_equal(a, b), family
+    for family in ("rain", "iso_noise", "low_light"):
+        a = apply_geometry(family, image, 3, depth, seed=11, frame_index=5, intrinsics=camera)
+        assert not np.array_equal(a, apply_geometry(family, image, 3, depth, seed=12, frame_index=5,
+                                                    intrinsics=camera)), family
+        assert not np.array_equal(a, apply_geometry(family, image, 3, depth, seed=11, frame_index=6,
+                                                    intrinsics=camera)), family
+
+
+def _noise_correlation(image, depth, family, temporal: bool) -> float:
+    """Correlation between the noise residuals (output minus the noise-free output) of two consecutive frames."""
+    clean = image.astype(np.float64)
+    if family == "low_light":
+        p = parameters_for(family, 4)
+        dark = linear_to_srgb(srgb_to_linear(image.astype(np.float32) / 255) * p.exposure_factor) ** p.gamma
+        clean = np.clip(np.rint(dark * 255), 0, 255)
+    state = {} if temporal else None
+    residuals = []
+    for frame in range(2):
+        out = apply_geometry(family, image, 4, depth, seed=5, frame_index=frame, temporal_state=state)
+        residuals.append(out.astype(np.float64) - clean)
+    return float(np.corrcoef(residuals[0].ravel(), residuals[1].ravel())[0, 1])
+
+
+@pytest.mark.parametrize("family", ["iso_noise", "low_light"])
+def test_temporal_state_makes_noise_evolve_slowly(tum_small, family):
+    image, depth, _ = tum_small
+    redraw, coherent = (_noise_correlation(image, depth, family, t) for t in (False, True))
+    print(f"{family}: frame-to-frame noise residual correlation redraw {redraw:.2f}, temporal {coherent:.2f}")
+    assert abs(redraw) < 0.25  # only rounding and clipping at black/white correlate independent draws
+    assert coherent > redraw + 0.3
+
+
+def test_temporal_rain_drops_fall_consistently(kitti):
+    sequence, index, rgb, depth = kitti
+    image = cv2.resize(rgb, (rgb.shape[1] // 2, rgb.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    depth = prepare_depth(cv2.resize(depth, image.shape[1::-1], interpolation=cv2.INTER_NEAREST), image.shape[:2],
+                          GeometryFamily.RAIN, index)
+    k = sequence.intrinsics
+    camera = (k.fx / 2, k.fy / 2, k.cx / 2, k.cy / 2)
+    params = parameters_for("rain", 4)
+    veil = rain_veil(image.astype(np.float32) / 255, depth, params) * 255
+    state: dict = {}
+    dt = 0.0005  # drops move a few pixels between the two frames
+
+    def coherent(frame: int) -> np.ndarray:
+        return apply_geometry("rain", image, 4, depth, seed=6, frame_index=frame, temporal_state=state,
+                              intrinsics=camera, frame_interval_s=dt)
+
+    outs = [coherent(0), coherent(1)]
+    first = state["rain"]["drops"].copy()
+    coherent(2)
+    second = state["rain"]["drops"]
+    stayed = np.isclose(second[:, 2], first[:, 2])  # respawned drops get a new depth
+    assert stayed.mean() > 0.9
+    assert np.allclose(second[stayed, 1] - first[stayed, 1], params.fall_speed_m_s * dt)
+    redraw = [apply_geometry("rain", image, 4, depth, seed=6, frame_index=f, intrinsics=camera) for f in range(2)]
+
+    def streaks(out: np.ndarray) -> np.ndarray:  # the added layer, minus its smooth mean (occlusion pattern)
+        layer = (out.astype(np.float64) - veil).mean(axis=2)
+        return (layer - cv2.GaussianBlur(layer, (0, 0), 4.0)).ravel()
+
+    corr = [np.corrcoef(streaks(a), streaks(b))[0, 1] for a, b in (outs, redraw)]
+    print(f"rain: consecutive-frame streak-layer correlation temporal {corr[0]:.2f}, redraw {corr[1]:.2f}")
+    assert corr[0] > 0.8
+    assert corr[0] > corr[1] + 0.3
+
+
+def test_temporal_focus_does_not_jump_with_depth(tum_small):
+    image, depth, camera = tum_small
+    state: dict = {}
+    apply_geometry("near_focus", image, 3, depth, seed=0, frame_index=0, temporal_state=state, intrinsics=camera)
+    before = state["near_focus"]["focus_m"]
+    apply_geometry("near_focus", image, 3, depth * 2, seed=0, frame_index=1, temporal_state=state, intrinsics=camera)
+    after = state["near_focus"]["focus_m"]
+    assert before < after < 2 * before * 0.8  # moves toward, but not all the way to, the doubled focus distance
+
+
+def test_missing_depth_raises_naming_the_frame(tum_small):
+    image, depth, camera = tum_small
+    with pytest.raises(MissingDepthError, match=r"frame 7 .*fog"):
+        apply_geometry("fog", image, 2, None, seed=0, frame_index=7)
+    with pytest.raises(MissingDepthError, match="frame 3"):
+        apply_geometry("rain", image, 2, np.full(depth.shape, np.nan, np.float32), seed=0, frame_index=3)
+    for family in ("iso_noise", "low_light"):  # sensor effects need no depth
+        assert apply_geometry(family, image, 2, None, seed=0).shape == image.shape
+
+
+def test_bad_inputs_are_refused_clearly(tum_small):
+    image, depth, _ = tum_small
+    with pytest.raises(ValueError, match="unknown geometry-aware corruption family 'haze'"):
+        apply_geometry("haze", image, 1, depth, seed=0)
+    with pytest.raises(ValueError, match="severity"):
+        apply_geometry("fog", image, 6, depth, seed=0)
+    with pytest.raises(ValueError, match="HxWx3 uint8"):
+        apply_geometry("fog", image[..., 0], 1, depth, seed=0)
+    with pytest.raises(ValueError, match="depth shape"):
+        apply_geometry("fog", image, 1, depth[:10], seed=0)
+
+
+def test_unknown_depth_is_filled_between_known_values():
+    depth = np.full((40, 40), np.nan, np.float32)
+    depth[:, :10], depth[:, 30:] = 2.0, 4.0
+    filled = prepare_depth(depth, depth.shape, GeometryFamily.FOG, 0)
+    assert np.isfinite(filled).all() and np.all(filled[:, :10] == 2.0) and np.all(filled[:, 30:] == 4.0)
+    assert 2.0 <= filled[:, 10:30].min() and filled[:, 10:30].max() <= 4.0

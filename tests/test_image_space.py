@@ -1,0 +1,114 @@
+"""Image-space corruptions: fast paths vs library, the paper's samples, seeds, temporal modes, registry."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from runners.corruptions.fast_paths import FAST_PATHS
+from runners.corruptions.image_space import apply_image_space, image_space_seed
+from runners.corruptions.registry import (
+    PAPER_IMAGE_SPACE, STOCHASTIC, Branch, Condition, Family, TemporalMode, archive_run_name, branch_of,
+    frame_seed, paper_conditions,
+)
+from runners.sequence_io import read_image
+
+DETERMINISTIC_SAMPLES = ("brightness", "contrast", "defocus_blur", "jpeg_compression", "pixelate", "zoom_blur")
+
+
+@pytest.fixture(scope="module")
+def kitti_crop(shared):
+    from runners.sequence_io import load_sequence
+
+    return load_sequence(shared / "sequences" / "kitti_07_head160").read_frame(5)[100:260, 300:700]
+
+
+@pytest.mark.parametrize("family", sorted(FAST_PATHS))
+def test_fast_path_agrees_with_library(kitti_crop, family):
+    image = kitti_crop[:96, :200] if family == "glass_blur" else kitti_crop
+    for severity in (1, 3, 5):
+        library = apply_image_space(image, family, severity, 21, backend="library").astype(int)
+        fast = apply_image_space(image, family, severity, 21, backend="fast").astype(int)
+        diff = np.abs(library - fast)
+        within_one = float(np.mean(diff <= 1))
+        print(f"{family} s{severity}: identical {np.mean(diff == 0):.6f}, within +-1 {within_one:.6f}, "
+              f"max |diff| {diff.max()}")
+        assert within_one >= 0.999
+
+
+def test_fast_lut_falls_back_for_colour(kitti_crop):
+    rng = np.random.default_rng(0)
+    colour = rng.integers(0, 256, kitti_crop.shape + (3,), dtype=np.uint8)
+    assert np.array_equal(apply_image_space(colour, "brightness", 3, 0, backend="fast"),
+                          apply_image_space(colour, "brightness", 3, 0, backend="library"))
+
+
+@pytest.mark.parametrize("family", DETERMINISTIC_SAMPLES)
+@pytest.mark.parametrize("severity", [1, 5])
+def test_deterministic_families_reproduce_paper_samples_exactly(shared, family, severity):
+    samples = shared / "corruption_samples"
+    clean = read_image(samples / "KITTI_CLEAN" / "00" / "00_clean_00_000000.png", "gray")
+    folder = samples / "KITTI_CORRUPTED_2D" / f"00_{family}_s{severity}"
+    published = read_image(folder / f"00_{family}_s{severity}_00_000000.png", "rgb")
+    for backend in ("library", "fast"):
+        ours = apply_image_space(clean, family, severity, seed=0, backend=backend)
+        mismatched = int(np.count_nonzero(ours != published))
+        print(f"{family} s{severity} [{backend}]: {mismatched} of {published.size} values differ")
+        assert mismatched == 0
+
+
+@pytest.mark.parametrize("family,tolerance", [("gaussian_noise", 0.02), ("shot_noise", 0.02),
+                                              ("impulse_noise", 0.02), ("snow", 0.05),
+                                              ("elastic_transform", 0.12)])
+def test_stochastic_families_match_paper_samples_in_distribution(shared, family, tolerance):
+    # The authors' seeds are unknown (not 0..200000 for gaussian_noise): compare the mean absolute change.
+    samples = shared / "corruption_samples"
+    clean = read_image(samples / "KITTI_CLEAN" / "00" / "00_clean_00_000000.png", "gray")
+    for severity in (1, 5):
+        published = read_image(samples / "KITTI_CORRUPTED_2D" / f"00_{family}_s{severity}" /
+                               f"00_{family}_s{severity}_00_000000.png", "rgb")
+        ours = apply_image_space(clean, family, severity, seed=3)
+        change_published = np.abs(published.astype(float) - clean[..., None]).mean()
+        change_ours = np.abs(ours.astype(float) - clean[..., None]).mean()
+        print(f"{family} s{severity}: mean |change| published {change_published:.3f}, ours {change_ours:.3f}")
+        assert change_ours == pytest.approx(change_published, rel=tolerance)
+        assert not np.array_equal(ours, published)
+
+
+def test_frame_seed_is_stable_and_coherent_option_drops_frame():
+    a = frame_seed("kitti_07", "fog", 3, 10)
+    assert a == frame_seed("kitti_07", Family.FOG, 3, 10) and 0 <= a < 2**32
+    assert a != frame_seed("kitti_07", "fog", 3, 11) != frame_seed("kitti_07", "fog", 4, 10)
+    assert a != frame_seed("kitti_07", "fog", 3, 10, repeat=1)
+    assert frame_seed("kitti_07", "fog", 3, 1, coherent=True) == frame_seed("kitti_07", "fog", 3, 99, coherent=True)
+    assert image_space_seed("s", "snow", 2, 4, temporal="fixed") == image_space_seed("s", "snow", 2, 7, temporal="fixed")
+
+
+def test_fixed_temporal_mode_freezes_the_noise_field(kitti_crop):
+    frame_a, frame_b = kitti_crop, np.roll(kitti_crop, 17, axis=1)
+    seeds = [image_space_seed("seq", "gaussian_noise", 2, i, temporal=TemporalMode.FIXED) for i in (0, 1)]
+    noise = [apply_image_space(f, "gaussian_noise", 2, s).astype(float)[..., 0] - f for f, s in zip((frame_a, frame_b), seeds)]
+    inside = (frame_a > 60) & (frame_a < 190) & (frame_b > 60) & (frame_b < 190)  # away from clipping
+    assert np.mean(np.abs(noise[0] - noise[1])[inside] <= 1.0) > 0.98  # the rest: clipped at 0 or 255
+    per_frame = [image_space_seed("seq", "gaussian_noise", 2, i) for i in (0, 1)]
+    redrawn = [apply_image_space(f, "gaussian_noise", 2, s).astype(float)[..., 0] - f for f, s in zip((frame_a, frame_b), per_frame)]
+    assert np.abs(redrawn[0] - redrawn[1])[inside].mean() > 10.0
+
+
+def test_gray_output_option(kitti_crop):
+    gray = apply_image_space(kitti_crop, "contrast", 2, 0, output="gray")
+    assert gray.shape == kitti_crop.shape and gray.dtype == np.uint8
+
+
+def test_registry_names_and_conditions():
+    conditions = paper_conditions()
+    assert len(conditions) == 115 and len(PAPER_IMAGE_SPACE) == 13
+    assert sum(c.branch is Branch.IMAGE_SPACE for c in conditions) == 65
+    assert branch_of("zoom_blur") is Branch.IMAGE_SPACE and branch_of("rain") is Branch.GEOMETRY_AWARE
+    assert branch_of("rain+contrast") is Branch.COMPOUND
+    with pytest.raises(ValueError, match="ambiguous"):
+        branch_of("fog")
+    assert branch_of("fog", "geometry_aware") is Branch.GEOMETRY_AWARE
+    assert archive_run_name(Condition(Branch.IMAGE_SPACE, "snow", 5)) == "00_snow_s5"
+    assert archive_run_name(Condition(Branch.GEOMETRY_AWARE, "fog", 1)) == "fog_00_1"
+    assert archive_run_name(Condition(Branch.COMPOUND, "fog+contrast", 5)) == "mix_fog_contrast_00_5"
+    assert Family.GLASS_BLUR in STOCHASTIC and Family.ZOOM_BLUR not in STOCHASTIC

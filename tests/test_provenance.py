@@ -1,0 +1,150 @@
+"""Figure/table provenance sidecars: files written, hashes, command line, cell number under papermill."""
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import nbformat  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+
+from analysis import provenance  # noqa: E402
+from runners.atomic_io import sha256_file  # noqa: E402
+
+
+def _figure():
+    fig, ax = plt.subplots(figsize=(2, 2))
+    ax.plot([0, 1, 2], [2, 0, 1])
+    return fig
+
+
+def test_save_figure_writes_png_svg_and_sidecar(tmp_path):
+    data_file = tmp_path / "inputs" / "a.txt"
+    data_file.parent.mkdir()
+    data_file.write_text("alpha\n")
+    folder = tmp_path / "inputs" / "tree"
+    (folder / "sub").mkdir(parents=True)
+    (folder / "x.csv").write_text("1,2\n")
+    (folder / "sub" / "y.csv").write_text("3,4\n")
+
+    sidecar = provenance.save_figure(_figure(), "fig-unit-test", notebook="notebooks/demo.ipynb",
+                                     parameters={"seq": "00", "severity": 3, "scale": 0.5, "families": ["fog"]},
+                                     inputs=[data_file, folder], caption="A test", out_dir=tmp_path / "figs",
+                                     display=False)
+    png, svg, side = (tmp_path / "figs" / f"fig-unit-test.{ext}" for ext in ("png", "svg", "json"))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert b"<svg" in svg.read_bytes()
+    on_disk = json.loads(side.read_text())
+    assert on_disk == json.loads(json.dumps(sidecar))
+    assert on_disk["id"] == "fig-unit-test" and on_disk["kind"] == "figure" and on_disk["caption"] == "A test"
+    assert on_disk["outputs"]["png"]["sha256"] == sha256_file(png)
+    assert on_disk["outputs"]["svg"]["sha256"] == sha256_file(svg)
+    file_record, folder_record = on_disk["inputs"]
+    assert file_record["kind"] == "file" and file_record["sha256"] == sha256_file(data_file)
+    assert folder_record["kind"] == "folder" and folder_record["n_files"] == 2
+    assert {e["path"]: e["sha256"] for e in folder_record["files"]} == {
+        "x.csv": sha256_file(folder / "x.csv"), os.path.join("sub", "y.csv"): sha256_file(folder / "sub" / "y.csv")}
+    assert on_disk["parameters"] == {"seq": "00", "severity": 3, "scale": 0.5, "families": ["fog"]}
+    assert on_disk["code_version"]["source"] in {"git", "package"}
+    assert on_disk["cell"] is None  # not inside a kernel
+    assert on_disk["created"].endswith("+00:00")
+    assert not list((tmp_path / "figs").glob("*.tmp")), "no temporary files left behind"
+
+
+def test_command_line_types_parameters_for_papermill():
+    command = provenance.papermill_command("notebooks/demo.ipynb",
+                                           {"seq": "05", "severity": 3, "enabled": True, "grid": [1, 2], "none": None})
+    words = shlex.split(command)
+    assert words[0] == "papermill" and words[1].endswith("demo.ipynb") and words[2].endswith("demo.ipynb")
+    pairs = {tuple(words[i:i + 3]) for i in range(len(words) - 2)}
+    assert ("-r", "seq", "05") in pairs, "strings go through -r so '05' stays a string"
+    assert ("-p", "severity", "3") in pairs and ("-p", "enabled", "True") in pairs and ("-p", "none", "None") in pairs
+    assert "-y" in words and "grid: [1, 2]" in words
+
+
+def test_figure_id_must_be_a_quarto_label(tmp_path):
+    with pytest.raises(ValueError, match="Quarto label"):
+        provenance.save_figure(_figure(), "Validity Plot", notebook="n.ipynb", parameters={}, inputs=[],
+                               out_dir=tmp_path, display=False)
+    with pytest.raises(ValueError, match="tbl-"):
+        provenance.save_table(pd.DataFrame({"a": [1]}), "fig-not-a-table", notebook="n.ipynb", parameters={},
+                              inputs=[], out_dir=tmp_path)
+
+
+def test_missing_input_is_a_clear_error(tmp_path):
+    missing = tmp_path / "nope.txt"
+    with pytest.raises(FileNotFoundError, match="nope.txt"):
+        provenance.save_figure(_figure(), "fig-x", notebook="n.ipynb", parameters={}, inputs=[missing],
+                               out_dir=tmp_path, display=False)
+
+
+def test_save_table_and_load_sidecars(tmp_path):
+    table = pd.DataFrame({"method": ["orb", "dpvo"], "runs": [3, 4]})
+    sidecar = provenance.save_table(table, "tbl-runs", notebook="n.ipynb", parameters={"g": "kitti"}, inputs=[],
+                                    caption="Runs", out_dir=tmp_path)
+    assert pd.read_csv(tmp_path / "tbl-runs.csv").equals(table)
+    assert sidecar["outputs"]["csv"]["sha256"] == sha256_file(tmp_path / "tbl-runs.csv")
+    (tmp_path / "other.json").write_text('{"not": "a sidecar"}')
+    assert set(provenance.load_sidecars(tmp_path)) == {"tbl-runs"}
+    (tmp_path / "broken.json").write_text("{")
+    with pytest.raises(ValueError, match="broken.json"):
+        provenance.load_sidecars(tmp_path)
+
+
+def _papermill_notebook(path: Path) -> None:
+    v4 = nbformat.v4
+    nb = v4.new_notebook(cells=[
+        v4.new_markdown_cell("# Provenance probe"),
+        v4.new_code_cell('out_dir = "figs"\npoints = 2', metadata={"tags": ["parameters"]}),
+        v4.new_code_cell("import matplotlib.pyplot as plt\nfrom analysis.provenance import save_figure"),
+        v4.new_code_cell("fig, ax = plt.subplots()\nax.plot(range(points))\n"
+                         "record = save_figure(fig, 'fig-probe', notebook='probe.ipynb', "
+                         "parameters={'out_dir': out_dir, 'points': points}, inputs=[], out_dir=out_dir)"),
+    ])
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nbformat.write(nb, path)
+
+
+def test_sidecar_cell_is_the_code_cell_ordinal_and_command_regenerates(tmp_path):
+    import papermill
+    source = tmp_path / "probe.ipynb"
+    _papermill_notebook(source)
+    executed = tmp_path / "executed" / "probe.ipynb"
+    executed.parent.mkdir()
+    env_before = os.environ.get(provenance.EXECUTED_NOTEBOOK_ENV)
+    os.environ[provenance.EXECUTED_NOTEBOOK_ENV] = str(executed)
+    try:
+        papermill.execute_notebook(str(source), str(executed), parameters={"points": 4}, kernel_name="python3",
+                                   cwd=str(tmp_path), progress_bar=False)
+    finally:
+        if env_before is None:
+            os.environ.pop(provenance.EXECUTED_NOTEBOOK_ENV, None)
+        else:
+            os.environ[provenance.EXECUTED_NOTEBOOK_ENV] = env_before
+    sidecar = json.loads((tmp_path / "figs" / "fig-probe.json").read_text())
+    nb = nbformat.read(executed, as_version=4)
+    code_cells = [c for c in nb.cells if c.cell_type == "code"]
+    # parameters, injected-parameters, import, figure: the figure is the 4th code cell
+    assert sidecar["cell"] == 4 == code_cells[3].execution_count
+    assert sidecar["executed_notebook"] == str(executed)
+    assert sidecar["parameters"] == {"out_dir": "figs", "points": 4}
+    tagged = [o for o in code_cells[3].outputs if provenance.PROVENANCE_METADATA_KEY in o.get("metadata", {})]
+    assert len(tagged) == 1 and "image/png" in tagged[0]["data"], "the saved figure is displayed once, tagged"
+    assert not any("image/png" in o.get("data", {}) for o in code_cells[3].outputs if o not in tagged), \
+        "the inline backend must not show the saved figure a second time"
+
+    (tmp_path / "figs" / "fig-probe.json").unlink()
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    done = subprocess.run(sidecar["command"], shell=True, cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    regenerated = json.loads((tmp_path / "figs" / "fig-probe.json").read_text())
+    assert regenerated["parameters"] == sidecar["parameters"] and regenerated["cell"] == 4

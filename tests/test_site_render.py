@@ -1,0 +1,201 @@
+"""Report build on a generated demo project: execution records, offline pages, provenance links, Quarto staging."""
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import nbformat
+import pytest
+import yaml
+from bs4 import BeautifulSoup
+
+from analysis import report_build
+from analysis.site import quarto as quarto_site
+from analysis.site.demo import DEMO_FIGURE_ID, write_demo_project
+from analysis.site.plan import PageStatus, load_navbar, load_plan, nav_hrefs
+from analysis.site.quarto_compat import degrade_markdown
+from runners.config import PROJECT_ROOT
+
+
+def _options(demo, **changes) -> report_build.BuildOptions:
+    options = report_build.BuildOptions(
+        plan=demo.plan, quarto_config=demo.quarto_config, index=demo.index, executed_dir=demo.executed_dir,
+        figures_dir=demo.figures_dir, site_dir=demo.site_dir, stage_dir=demo.root / "_build" / "site",
+        renderer=quarto_site.Renderer.OFFLINE, archive=str(demo.root / "no-archive-here"))
+    return replace(options, **changes)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    # Pin the source fingerprint so edits to the project's code during the test cannot change cache keys.
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(report_build, "_source_fingerprint", lambda: "fixed-for-test")
+        demo = write_demo_project(tmp_path_factory.mktemp("demo"))
+        record = report_build.build(_options(demo))
+        yield demo, record
+
+
+def _soup(path: Path) -> BeautifulSoup:
+    return BeautifulSoup(path.read_text(encoding="utf-8"), "html.parser")
+
+
+def _statuses(record) -> dict[str, str]:
+    return {page["stem"]: page["status"] for page in record["pages"]}
+
+
+def test_every_plan_entry_is_accounted_for(built):
+    demo, record = built
+    assert _statuses(record) == {"alpha": "ok", "beta": "failed", "gamma": "not present", "delta": "skipped"}
+    pages = {page["stem"]: page for page in record["pages"]}
+    assert "demo failure" in pages["beta"]["reason"]
+    assert "archive not available" in pages["delta"]["reason"]
+    assert pages["alpha"]["parameters"] == {"n_points": 7, "label": "demo", "figures_dir": "../figures"}
+    assert record["renderer"] == "offline" and record["render_problems"] == []
+    assert json.loads((demo.site_dir / "build.json").read_text())["pages"] == record["pages"]
+    assert (demo.executed_dir / "alpha.ipynb").is_file() and (demo.executed_dir / "beta.ipynb").is_file()
+
+
+def test_landing_page_links_every_page_with_status_and_renderer(built):
+    demo, record = built
+    index = _soup(demo.site_dir / "index.html")
+    rows = {tr.find("a").get("href"): tr.get_text(" ", strip=True) for tr in index.select("table tr") if tr.find("a")}
+    for stem, status in _statuses(record).items():
+        assert f"{stem}.html" in rows and status in rows[f"{stem}.html"]
+        assert (demo.site_dir / f"{stem}.html").is_file()
+    assert "offline renderer" in index.get_text() and "offline renderer" in index.find("footer").get_text()
+    assert index.find("a", href=f"figures/{DEMO_FIGURE_ID}.json") is not None
+
+
+def test_figures_link_to_their_cell_and_sidecar(built):
+    demo, _ = built
+    page = _soup(demo.site_dir / "alpha.html")
+    sidecar = json.loads((demo.site_dir / "figures" / f"{DEMO_FIGURE_ID}.json").read_text())
+    block = page.find(id=DEMO_FIGURE_ID)
+    assert block is not None and "A demo line" in block.get_text()
+    hrefs = [a["href"] for a in block.find_all("a")]
+    assert f"alpha.html#cell-{sidecar['cell']}" in hrefs and f"figures/{DEMO_FIGURE_ID}.json" in hrefs
+    assert "executed/alpha.ipynb" in hrefs and (demo.site_dir / "executed" / "alpha.ipynb").is_file()
+    anchor = page.find("a", id=f"cell-{sidecar['cell']}")
+    assert anchor is not None and "save_figure" in anchor.find_next_sibling("div").get_text()
+    untagged = [d for d in page.select(".fod-provenance") if d.get("id") != DEMO_FIGURE_ID]
+    assert len(untagged) == 1 and "alpha.html#cell-5" in [a["href"] for a in untagged[0].find_all("a")]
+    assert len(page.select(".jp-OutputArea-output img")) == 2
+
+
+def test_every_referenced_image_exists_and_nothing_is_fetched_online(built):
+    demo, _ = built
+    for html_file in demo.site_dir.glob("*.html"):
+        page = _soup(html_file)
+        for image in page.find_all("img"):
+            src = image["src"]
+            assert src.startswith("data:") or (demo.site_dir / src).is_file(), f"{html_file.name}: {src}"
+        assert not [s for s in page.find_all("script") if s.get("src")], f"{html_file.name} loads remote scripts"
+        assert page.find("nav", class_="fod-navbar") is not None
+
+
+def test_quarto_only_markdown_degrades_offline(built):
+    demo, _ = built
+    page = _soup(demo.site_dir / "alpha.html")
+    text = str(page)
+    assert "{{<" not in text and ":::" not in text
+    callout = page.select_one(".callout.callout-note")
+    assert callout is not None and "About" in callout.get_text() and "This is a callout." in callout.get_text()
+    assert page.find("a", href=f"#{DEMO_FIGURE_ID}") is not None, "cross-reference becomes a link"
+    embed = page.select_one("figure.fod-embed img")
+    assert embed is not None and embed["src"] == f"figures/{DEMO_FIGURE_ID}.png"
+
+
+def test_failed_and_missing_pages_say_why(built):
+    demo, _ = built
+    assert "demo failure" in (demo.site_dir / "beta.html").read_text()
+    assert "does not exist yet" in _soup(demo.site_dir / "gamma.html").get_text()
+    assert "archive not available" in _soup(demo.site_dir / "delta.html").get_text()
+
+
+def test_rebuild_reuses_up_to_date_pages_and_exits_nonzero_on_failure(built, capsys):
+    demo, _ = built
+    options = _options(demo, only=("alpha",))
+    record = report_build.build(options)
+    statuses = _statuses(record)
+    assert statuses["alpha"] == PageStatus.CACHED.value
+    assert statuses["beta"] == PageStatus.NOT_SELECTED.value
+    assert "earlier executed copy" in next(p["reason"] for p in record["pages"] if p["stem"] == "beta")
+    argv = ["--plan", str(demo.plan), "--quarto-config", str(demo.quarto_config), "--index", str(demo.index),
+            "--executed-dir", str(demo.executed_dir), "--figures-dir", str(demo.figures_dir),
+            "--site-dir", str(demo.site_dir), "--renderer", "offline", "--archive", str(demo.root / "none"),
+            "--only", "beta"]
+    assert report_build.main(argv) == 1
+    out = capsys.readouterr().out
+    assert "Build FAILED" in out and "offline renderer" in out
+    with pytest.raises(SystemExit, match="not in the report plan"):
+        report_build.build(_options(demo, only=("nonexistent",)))
+
+
+def test_quarto_staging_disables_execution(built, monkeypatch):
+    demo, record = built
+    pages = report_build.site_pages(load_plan(demo.plan), record["pages"])
+    stage = quarto_site.stage_quarto_project(demo.root / "stage", demo.quarto_config, pages, "---\ntitle: T\n---\n",
+                                             demo.figures_dir, demo.root / "quarto_site")
+    config = yaml.safe_load((stage / "_quarto.yml").read_text())
+    assert config["execute"]["enabled"] is False
+    assert config["project"]["output-dir"] == str((demo.root / "quarto_site").resolve())
+    assert set(config["project"]["render"]) == {"index.qmd", "alpha.ipynb", "beta.ipynb", "gamma.qmd", "delta.qmd"}
+    staged = nbformat.read(stage / "alpha.ipynb", as_version=4)
+    html_outputs = [o["data"]["text/html"] for c in staged.cells if c.cell_type == "code"
+                    for o in c.outputs if "text/html" in o.get("data", {})]
+    assert any('id="cell-4"' in h for h in html_outputs) and any(DEMO_FIGURE_ID in h for h in html_outputs)
+    assert (stage / "figures" / f"{DEMO_FIGURE_ID}.json").is_file()
+    monkeypatch.setattr(quarto_site, "quarto_version", lambda: None)
+    assert quarto_site.choose_renderer("auto") is quarto_site.Renderer.OFFLINE
+    with pytest.raises(RuntimeError, match="no working `quarto`"):
+        quarto_site.choose_renderer("quarto")
+
+
+def test_degrade_markdown_units():
+    assert degrade_markdown("See @fig-a-b, and mail x@fig-c.") == "See [Figure a-b](#fig-a-b), and mail x@fig-c."
+    assert degrade_markdown("a {{< pagebreak >}} b") == "a  b"
+    missing = degrade_markdown("{{< embed nb.ipynb#fig-z >}}")
+    assert "not produced" in missing and 'href="nb.html"' in missing
+    nested = degrade_markdown("::: {.callout-warning}\nTake care\n:::\n::: {#fig-q}\nplain\n:::")
+    assert 'class="callout callout-warning"' in nested and "plain" in nested and ":::" not in nested
+
+
+def test_plan_errors_name_the_file(tmp_path):
+    bad = tmp_path / "plan.yml"
+    bad.write_text("pages:\n  - notebook: a.ipynb\n    requires: [moon]\n")
+    with pytest.raises(ValueError, match=r"plan\.yml.*moon"):
+        load_plan(bad)
+    bad.write_text("pages:\n  - notebook: a.ipynb\n  - notebook: a.ipynb\n")
+    with pytest.raises(ValueError, match="listed twice"):
+        load_plan(bad)
+    bad.write_text("pages: 3\n")
+    with pytest.raises(ValueError, match="'pages:' list"):
+        load_plan(bad)
+
+
+def test_project_plan_and_navbar_agree():
+    plan = load_plan(PROJECT_ROOT / "notebooks" / "report_plan.yml")
+    _, navbar = load_navbar(PROJECT_ROOT / "_quarto.yml")
+    in_navbar = {Path(h).name for h in nav_hrefs(navbar)} - {"index.qmd"}
+    assert {page.notebook for page in plan.pages} == in_navbar
+    assert (PROJECT_ROOT / "notebooks" / "inputs.ipynb").is_file()
+
+
+def test_execution_key_tracks_notebook_and_parameters(tmp_path):
+    notebook = tmp_path / "n.ipynb"
+    notebook.write_text("{}")
+    first = report_build.execution_key(notebook, {"a": 1})
+    assert first == report_build.execution_key(notebook, {"a": 1})
+    assert first != report_build.execution_key(notebook, {"a": 2})
+    notebook.write_text('{"changed": true}')
+    assert first != report_build.execution_key(notebook, {"a": 1})
+
+
+def test_quarto_staging_keeps_quarto_markdown(built):
+    demo, record = built
+    pages = report_build.site_pages(load_plan(demo.plan), record["pages"])
+    stage = quarto_site.stage_quarto_project(demo.root / "stage2", demo.quarto_config, pages, "---\ntitle: T\n---\n",
+                                             demo.figures_dir, demo.root / "quarto_site2")
+    staged = nbformat.read(stage / "alpha.ipynb", as_version=4)
+    assert "::: {.callout-note" in staged.cells[0].source and "{{< embed" in staged.cells[0].source

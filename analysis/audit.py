@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import os
 import re
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -193,11 +195,15 @@ def reevaluate(est_path: str | os.PathLike, frames_path: str | os.PathLike, gt: 
 
 
 def _code_version() -> str:
-    here = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for name in ("audit.py", "trajectory_io.py"):
-        digest.update((here / name).read_bytes())
+    """Hash of the functions that compute a re-evaluation record and of the evo version (cache key part)."""
+    import evo
+    digest = hashlib.sha256(f"evo={evo.__version__}".encode())
+    for function in (read_frame_index, map_poses_to_frames, index_associated, _metrics, reevaluate, read_tum_array):
+        digest.update(inspect.getsource(function).encode())
     return digest.hexdigest()
+
+
+RECORD_CODE_VERSION = _code_version()  # fixed at import: what computed this session's records
 
 
 def _resolve(root: Path, text: object) -> Path | None:
@@ -231,7 +237,7 @@ def stamp_audit(table: pd.DataFrame, archive_root: str | os.PathLike, ground_tru
         record = audit_frame_stamps(read_frame_index(frames_path), gts[seq][:, 0])
         rows.append({k: run.get(k) for k in ("run_id", "group", "branch", "method", "sequence", "condition",
                                               "severity", "status", "n_est", "n_assoc", "coverage",
-                                              "archived_coverage_pct")} | record)
+                                              "time_span_s", "archived_coverage_pct")} | record)
     return pd.DataFrame(rows)
 
 
@@ -244,6 +250,8 @@ def coverage_summary(audit: pd.DataFrame) -> pd.DataFrame:
         "archived_coverage_pct_max": grouped["archived_coverage_pct"].max(),
         "coverage_min": grouped["coverage"].min(),
         "coverage_max": grouped["coverage"].max(),
+        "time_span_s_min": grouped["time_span_s"].min(),
+        "time_span_s_max": grouped["time_span_s"].max(),
         "stamps_match": grouped["cause"].apply(lambda c: int((c == StampCause.MATCH.value).sum())),
         "resynthesized": grouped["cause"].apply(lambda c: int((c == StampCause.RESYNTHESIZED.value).sum())),
         "given_step_s": grouped["given_step_s"].median(),
@@ -254,45 +262,76 @@ def coverage_summary(audit: pd.DataFrame) -> pd.DataFrame:
     }).reset_index()
 
 
+def _reevaluate_safely(est_path: str, frames_path: str, gt: np.ndarray, rpe_delta_m: float) -> dict[str, Any]:
+    try:
+        return reevaluate(est_path, frames_path, gt, rpe_delta_m)
+    except (TrajectoryFormatError, ValueError) as exc:
+        return {"error": f"{est_path}: {exc}"}
+
+
 def reevaluate_table(table: pd.DataFrame, archive_root: str | os.PathLike, ground_truths: dict[str, Any],
                      rpe_delta_m: float = 100.0, cache: bool = True, cache_root: str | os.PathLike | None = None,
-                     progress: bool = True) -> pd.DataFrame:
-    """Re-evaluate every KITTI run with a trajectory (statuses OK / UNASSOCIABLE); one cached JSON per run."""
+                     progress: bool = True, workers: int = 1) -> pd.DataFrame:
+    """Re-evaluate every KITTI run with a trajectory (statuses OK / UNASSOCIABLE); one cached JSON per run.
+
+    A record is reused when its key (sha256 of estimate, frame list and ground truth, ``rpe_delta_m``, code
+    version) matches, so an interrupted pass resumes; new records are written atomically as each finishes.
+    """
     root = Path(archive_root)
     gts = _gt_by_sequence(ground_truths)
     cache_folder = Path(cache_root) if cache_root is not None else cache_dir() / "audit"
-    version = _code_version()
-    todo = table[table["branch"].isin(KITTI_BRANCHES) & table["status"].isin(REEVALUATED_STATUSES)
-                 & table["run_dir"].notna()]
-    rows = []
-    for _, run in tqdm(todo.iterrows(), total=len(todo), desc="re-evaluating by frame index", disable=not progress):
-        seq = str(run["sequence"])
+    chosen = table[table["branch"].isin(KITTI_BRANCHES) & table["status"].isin(REEVALUATED_STATUSES)
+                   & table["run_dir"].notna()]
+    records: dict[str, dict] = {}
+    todo: list[tuple[str, str, Path, Path, str, Path]] = []
+    for _, run in chosen.iterrows():
+        seq, run_id = str(run["sequence"]), str(run["run_id"])
         est_path = _resolve(root, run.get("est_path")) or _resolve(root, run["run_dir"]) / "00000_KeyFrameTrajectory.txt"
         frames_path = _resolve(root, run["run_dir"]) / FRAME_LIST_NAME
         if seq not in gts or not frames_path.is_file() or not est_path.is_file():
             continue
         key = sha256_bytes(json.dumps({"est": sha256_file(est_path), "frames": sha256_file(frames_path),
                                        "gt": sha256_bytes(gts[seq].tobytes()), "rpe_delta_m": rpe_delta_m,
-                                       "code": version}, sort_keys=True).encode())
-        record_path = cache_folder / f"{re.sub(r'[^A-Za-z0-9_.+-]+', '__', str(run['run_id']))}--{key[:20]}.json"
-        record = None
-        if cache and record_path.is_file():
-            try:
-                record = json.loads(record_path.read_text())
-                record = record if record.get("key") == key and record.get("schema") == AUDIT_SCHEMA else None
-            except (OSError, json.JSONDecodeError):
-                record = None
-        if record is None:
-            try:
-                result = reevaluate(est_path, frames_path, gts[seq], rpe_delta_m)
-            except (TrajectoryFormatError, ValueError) as exc:
-                result = {"error": f"{est_path}: {exc}"}
-            record = {"schema": AUDIT_SCHEMA, "key": key, "run_id": run["run_id"], "est_path": str(est_path),
-                      "frames_path": str(frames_path), "result": result}
-            if cache:
-                atomic_write_json(record_path, record)
-        rows.append({"run_id": run["run_id"], **record["result"]})
-    return pd.DataFrame(rows)
+                                       "code": RECORD_CODE_VERSION}, sort_keys=True).encode())
+        record_path = cache_folder / f"{re.sub(r'[^A-Za-z0-9_.+-]+', '__', run_id)}--{key[:20]}.json"
+        cached = _read_record(record_path, key) if cache else None
+        if cached is not None:
+            records[run_id] = cached
+        else:
+            todo.append((run_id, seq, est_path, frames_path, key, record_path))
+    bar = tqdm(total=len(todo), desc="re-evaluating by frame index", unit="run", disable=not progress)
+
+    def finish(item: tuple, result: dict) -> None:
+        run_id, _, est_path, frames_path, key, record_path = item
+        record = {"schema": AUDIT_SCHEMA, "key": key, "run_id": run_id, "est_path": str(est_path),
+                  "frames_path": str(frames_path), "result": result}
+        if cache:
+            atomic_write_json(record_path, record)
+        records[run_id] = record
+        bar.update()
+
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            for item in todo:
+                finish(item, _reevaluate_safely(str(item[2]), str(item[3]), gts[item[1]], rpe_delta_m))
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(_reevaluate_safely, str(item[2]), str(item[3]), gts[item[1]], rpe_delta_m): item
+                           for item in todo}
+                for future in as_completed(futures):
+                    finish(futures[future], future.result())
+    finally:
+        bar.close()
+    order = [str(r) for r in chosen["run_id"] if str(r) in records]
+    return pd.DataFrame([{"run_id": r, **dict(sorted(records[r]["result"].items()))} for r in order])
+
+
+def _read_record(path: Path, key: str) -> dict | None:
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None  # absent or half-written: recompute
+    return record if record.get("key") == key and record.get("schema") == AUDIT_SCHEMA else None
 
 
 def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:
@@ -308,8 +347,8 @@ def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.Da
     if reevaluated.empty:
         return out
     re_idx = reevaluated.set_index("run_id")
-    hit = out["run_id"].isin(re_idx.index) & out["run_id"].map(
-        lambda r: bool(re_idx.at[r, "index_associable"]) if r in re_idx.index and "index_associable" in re_idx else False)
+    associable = re_idx["index_associable"] if "index_associable" in re_idx else pd.Series(dtype=object)
+    hit = out["run_id"].map(associable).eq(True)
     ids = out.loc[hit, "run_id"]
     out.loc[hit, "ape_rmse"] = ids.map(re_idx["index_ape_rmse"]).to_numpy()
     out.loc[hit, "rpe_rmse"] = ids.map(re_idx["index_rpe_rmse"]).to_numpy()
@@ -326,7 +365,7 @@ def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.Da
 def rpe_comparison(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:
     """Per branch and method: median frame-based RPE (delta 1 frame) beside median distance-based RPE."""
     merged = table[["run_id", "branch", "method"]].merge(reevaluated, on="run_id", how="inner")
-    merged = merged[merged["index_associable"].astype(bool)]
+    merged = merged[merged["index_associable"].eq(True)]
     grouped = merged.groupby(["branch", "method"], observed=True)
     return pd.DataFrame({
         "runs": grouped.size(),
@@ -338,7 +377,11 @@ def rpe_comparison(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFra
 
 def stamp_findings(audit: pd.DataFrame) -> list[str]:
     """Sentences stating, per group and method, what the frame-stamp audit found (generated from the values)."""
-    sentences = []
+    resynthesized = audit["cause"] == StampCause.RESYNTHESIZED.value
+    sentences = [f"Across {len(audit)} KITTI runs with a frame list, {int(audit['subsampled'].sum())} skip frames "
+                 f"(subsampled input), {int(audit['truncated'].sum())} are truncated, and "
+                 f"{int(resynthesized.sum())} were given timestamps that differ from the ground truth's "
+                 f"(groups: {', '.join(sorted(set(audit.loc[resynthesized, 'group']))) or 'none'})."]
     for (group, method), rows in audit.groupby(["group", "method"], observed=True, sort=True):
         resynth = rows[rows["cause"] == StampCause.RESYNTHESIZED.value]
         match = rows[rows["cause"] == StampCause.MATCH.value]
@@ -386,3 +429,20 @@ def reevaluation_summary(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.D
         "time_rpe_median": grouped["time_rpe_rmse"].median(),
         "index_rpe_median": grouped["index_rpe_rmse"].median(),
     }).reset_index()
+
+
+def rpe_findings(comparison: pd.DataFrame, rpe_delta_m: float) -> list[str]:
+    """Sentences contrasting frame-based and distance-based RPE per branch (generated from ``rpe_comparison``)."""
+    sentences = []
+    for branch, rows in comparison.groupby("branch", sort=False):
+        by = rows.set_index("method")
+        if "orb" not in by.index:
+            continue
+        learned = [m for m in ("dpvo", "droid") if m in by.index]
+        frame_text = ", ".join(f"{m} {by.loc[m, 'rpe_1frame_median']:.2f} m" for m in ["orb"] + learned)
+        dist_text = ", ".join(f"{m} {by.loc[m, 'rpe_distance_median']:.2f} m" for m in ["orb"] + learned)
+        poses = ", ".join(f"{m} {int(by.loc[m, 'median_poses'])}" for m in ["orb"] + learned)
+        sentences.append(f"{branch}: median RPE with delta 1 frame is {frame_text}, but consecutive poses are "
+                         f"keyframes for ORB-SLAM2 and frames for the learned methods (median poses: {poses}); "
+                         f"over all pose pairs {rpe_delta_m:g} m apart the medians are {dist_text}.")
+    return sentences

@@ -164,6 +164,14 @@ def _make_record(task: EvalTask, key: str, version: str, convention: dict, body:
             **body}
 
 
+def _evaluate_and_store(task: EvalTask, key: str, path: Path, version: str, convention: dict, cache: bool) -> dict:
+    """Evaluate one task and (``cache``) write its record atomically, in the worker: writes overlap compute."""
+    record = _make_record(task, key, version, convention, _evaluate_task(task, convention))
+    if cache:
+        atomic_write_json(path, record)
+    return record
+
+
 def _read_cached(path: Path, key: str) -> dict | None:
     try:
         record = json.loads(path.read_text())
@@ -203,26 +211,22 @@ def evaluate_runs(tasks: list[EvalTask], gt_arrays: dict[str, np.ndarray], *, wo
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
     bar = tqdm(total=len(todo), desc="evaluating runs (evo)", unit="run", disable=not progress)
 
-    def finish(task: EvalTask, key: str, path: Path, body: dict) -> None:
-        record = _make_record(task, key, version, convention, body)
-        if cache:
-            atomic_write_json(path, record)
-        records[task.run_id] = record
-        bar.update()
-
     try:
         if workers == 1:
             _init_worker(gt_arrays)
             for task, key, path in todo:
-                finish(task, key, path, _evaluate_task(task, convention))
+                records[task.run_id] = _evaluate_and_store(task, key, path, version, convention, cache)
+                bar.update()
         else:
             # Heaviest first so the pool does not end waiting on one long run.
             todo.sort(key=lambda item: -os.path.getsize(item[0].est_path) if os.path.exists(item[0].est_path) else 0)
             with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(gt_arrays,)) as pool:
-                futures = {pool.submit(_evaluate_task, task, convention): (task, key, path)
-                           for task, key, path in todo}
+                futures = [pool.submit(_evaluate_and_store, task, key, path, version, convention, cache)
+                           for task, key, path in todo]
                 for future in as_completed(futures):
-                    finish(*futures[future], future.result())
+                    record = future.result()
+                    records[record["run_id"]] = record
+                    bar.update()
     finally:
         bar.close()
     return records

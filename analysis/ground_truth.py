@@ -13,7 +13,8 @@ from evo.core import transformations
 
 from analysis.archive_layout import FRAME_LIST_NAME, KITTI_CLEAN_SEQUENCES, Method, RunLocation
 from analysis.trajectory_io import TrajectoryFormatError, read_frame_list, read_tum_array
-from runners.atomic_io import sha256_bytes, sha256_file
+from runners.atomic_io import atomic_write_bytes, sha256_bytes, sha256_file
+from runners.config import cache_dir
 
 KITTI00_GT_GLOB = "VSLAM-LAB-Evaluation/*/KITTI_3D_CORRUPTED/*/vslamlab_evaluation/00000_gt.tum"
 KITTI00_GT_HEADER = ("ts", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
@@ -106,11 +107,12 @@ def read_kitti_poses(path: str | Path) -> np.ndarray:
 
 
 def kitti_ground_truth(sequence: str, kitti_poses: str | Path | None, frame_lists: list[Path],
-                       archive_root: str | Path) -> GroundTruth:
+                       archive_root: str | Path, *, cache: bool = True) -> GroundTruth:
     """KITTI 01-10: ``<kitti_poses>/NN.txt`` with the frame timestamps of the clean runs' ``rgb_exp.txt``.
 
     All given frame lists must agree (same count as poses, identical timestamps); otherwise the ground
-    truth is unavailable with a message naming the disagreeing file.
+    truth is unavailable with a message naming the disagreeing file. ``cache``: reuse / store the
+    converted array under ``<cache>/ground_truth/<fingerprint>.npy`` (fingerprint = the inputs' sha256).
     """
     root = Path(archive_root)
     src = GroundTruthSource.KITTI_ODOMETRY_POSES
@@ -124,12 +126,17 @@ def kitti_ground_truth(sequence: str, kitti_poses: str | Path | None, frame_list
     if not frame_lists:
         return GroundTruth(sequence, src, None, files, label,
                            f"no clean run of KITTI {sequence} has an {FRAME_LIST_NAME} for the frame timestamps")
+    files += [{"path": _rel(f, root), "sha256": sha256_file(f), "role": "ground_truth_timestamps"}
+              for f in frame_lists]
+    truth = GroundTruth(sequence, src, None, files, label)
+    cached = _cached_array(truth.fingerprint) if cache else None
+    if cached is not None:
+        truth.data = cached
+        return truth
     try:
         poses = read_kitti_poses(pose_path)
         stamps = None
         for frame_list in frame_lists:
-            files.append({"path": _rel(frame_list, root), "sha256": sha256_file(frame_list),
-                          "role": "ground_truth_timestamps"})
             these = read_frame_list(frame_list)
             if len(these) != len(poses):
                 raise TrajectoryFormatError(frame_list, f"{len(these)} frames but {pose_path.name} has "
@@ -138,8 +145,31 @@ def kitti_ground_truth(sequence: str, kitti_poses: str | Path | None, frame_list
                 raise TrajectoryFormatError(frame_list, "frame timestamps differ from the other clean runs'")
             stamps = these
     except (TrajectoryFormatError, FileNotFoundError) as exc:
-        return GroundTruth(sequence, src, None, files, label, str(exc))
-    return GroundTruth(sequence, src, kitti_poses_to_tum(poses, stamps), files, label)
+        truth.problem = str(exc)
+        return truth
+    truth.data = kitti_poses_to_tum(poses, stamps)
+    if cache:
+        _store_array(truth.fingerprint, truth.data)
+    return truth
+
+
+def _ground_truth_cache() -> Path:
+    return cache_dir() / "ground_truth"
+
+
+def _cached_array(fingerprint: str) -> np.ndarray | None:
+    """A converted ground truth stored under its inputs' fingerprint, or None (absent or unreadable)."""
+    path = _ground_truth_cache() / f"{fingerprint}.npy"
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError):
+        return None
+
+
+def _store_array(fingerprint: str, data: np.ndarray) -> None:
+    buffer = io.BytesIO()
+    np.save(buffer, data, allow_pickle=False)
+    atomic_write_bytes(_ground_truth_cache() / f"{fingerprint}.npy", buffer.getvalue())
 
 
 def fourseasons_reference_ground_truth(archive_root: str | Path) -> GroundTruth:
@@ -187,13 +217,13 @@ def clean_frame_lists(archive_root: str | Path, locations: dict[str, RunLocation
 
 
 def load_ground_truths(archive_root: str | Path, kitti_poses: str | Path | None,
-                       locations: dict[str, RunLocation]) -> dict[str, GroundTruth]:
+                       locations: dict[str, RunLocation], *, cache: bool = True) -> dict[str, GroundTruth]:
     """Ground truth for every sequence that has one here (KITTI 00-10, 4Seasons neighborhood 2), by sequence."""
     truths = {"00": kitti00_ground_truth(archive_root),
               FOURSEASONS_REFERENCE: fourseasons_reference_ground_truth(archive_root)}
     for seq in KITTI_CLEAN_SEQUENCES[1:]:
         truths[seq] = kitti_ground_truth(seq, kitti_poses, clean_frame_lists(archive_root, locations, seq),
-                                         archive_root)
+                                         archive_root, cache=cache)
     return truths
 
 

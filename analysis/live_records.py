@@ -8,7 +8,8 @@ Sim(3) alignment, translation RMSE of APE and of RPE at delta 1 frame), plus the
 Runner status -> table status: OK -> evaluated (OK / UNASSOCIABLE / EMPTY); EMPTY -> EMPTY; CRASH ->
 CRASH; TIMEOUT and KILLED_MEMORY -> KILLED; SETUP_ERROR (tracker never started) -> MISSING, whose
 validity stays missing. A trajectory with fewer poses than evaluation needs (``MIN_POSES``) is
-UNASSOCIABLE: the tracker returned something, but nothing evaluable. A cell never run has no row.
+UNASSOCIABLE: the tracker returned something, but nothing evaluable. An unreadable trajectory file is
+MALFORMED (no verdict, validity missing). A cell never run has no row.
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from analysis.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFo
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.corruptions.registry import Branch, branch_of
 from runners.run_paths import CLEAN_CORRUPTION, RUN_RECORD_FILE, iter_complete_runs
-from runners.run_record import TRAJECTORY_FILE, RunStatus, load_run_record
+from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, RunStatus, load_run_record
 
 LIVE_GROUP = "live"
 CLEAN_CONDITION = "clean"
@@ -98,6 +99,14 @@ def _pose_times(path: Path) -> np.ndarray:
         return np.empty(0)
 
 
+def _trajectory_file(folder: Path) -> Path | None:
+    """The run's committed trajectory, else the tracker's raw one (a 0-byte file for an EMPTY run), else None."""
+    for candidate in (folder / TRAJECTORY_FILE, folder / TRACKER_OUTPUT_DIR / TRAJECTORY_FILE):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
 def _base_row(key, folder: Path, record, runs_root: Path, temporal: str) -> dict:
     branch, condition = branch_and_condition(key.corruption, record.parameters or {})
     files = [{"path": f"{folder.relative_to(runs_root).as_posix()}/{name}", "sha256": digest, "role": "run_output"}
@@ -133,14 +142,24 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
             raise KeyError(f"{folder / RUN_RECORD_FILE}: no ground truth given for sequence {key.seq!r}")
         gt = ground_truths[key.seq]
         row = _base_row(key, folder, record, runs_root, temporal)
-        est = folder / TRAJECTORY_FILE
-        pose_times = _pose_times(est) if est.is_file() else np.empty(0)
+        est = _trajectory_file(folder)
+        malformed = None
+        try:
+            pose_times = _pose_times(est) if est is not None else np.empty(0)
+        except TrajectoryFormatError as error:
+            pose_times, malformed = np.empty(0), str(error)
         row["n_est"] = len(pose_times)
-        if est.is_file():
+        if est is not None:
             row["est_path"] = str(est)
-        if record.status is RunStatus.OK and len(pose_times) >= MIN_POSES:
+        committed = est is not None and est == folder / TRAJECTORY_FILE
+        if malformed is not None:
+            row.update(status=TableStatus.MALFORMED.value, status_message=malformed)
+        elif record.status is RunStatus.OK and committed and len(pose_times) >= MIN_POSES:
             row.update(status=None, gt_path=gt.path)
             tasks.append(EvalTask(key.run_id, str(est), sha256_file(est), key.seq, gt.fingerprint))
+        elif record.status is RunStatus.OK and not committed:
+            row.update(status=TableStatus.INPUT_MISSING.value,
+                       status_message=f"{folder / TRAJECTORY_FILE}: the runner said OK but wrote no trajectory")
         elif record.status is RunStatus.OK and len(pose_times) == 0:
             row.update(status=TableStatus.EMPTY.value,
                        status_message=f"{est}: the runner said OK but the trajectory holds no pose")
@@ -149,7 +168,7 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
                        status_message=f"{est}: {len(pose_times)} pose(s), at least {MIN_POSES} needed to evaluate")
         else:
             row["status"] = RUNNER_TO_TABLE[record.status].value
-        tracked = row["status"] != TableStatus.MISSING.value
+        tracked = row["status"] not in (TableStatus.MISSING.value, TableStatus.MALFORMED.value)
         coverage = time_coverage(pose_times if tracked else [], gt.frame_times).as_dict() if tracked else {}
         row.update({name: coverage.get(name, np.nan) for name in COVERAGE_COLUMNS})
         rows[key.run_id] = row

@@ -142,7 +142,7 @@ def result_boxes(reproduced: dict[str, Any]) -> list[str]:
 
     clean_all = all(str(r.get(f"clean_valid_{m.value}", "")).split("/")[0] == str(r.get(f"clean_valid_{m.value}", "")).split("/")[-1]
                     for m in st.Method)
-    box1 = (f"Clean data: {'all three systems return' if clean_all else 'not all systems return'} evaluable trajectories "
+    box1 = (f"{'All three systems return' if clean_all else 'Not all systems return'} evaluable trajectories "
             f"on clean KITTI (ORB-SLAM2 {r.get('clean_valid_orb')}, DPVO {r.get('clean_valid_dpvo')}, "
             f"DROID-SLAM {r.get('clean_valid_droid')}), with route-dependent error (median APE "
             f"{num('clean_median_orb')} / {num('clean_median_dpvo')} / {num('clean_median_droid')} m; ORB-SLAM2 reaches "
@@ -150,23 +150,23 @@ def result_boxes(reproduced: dict[str, Any]) -> list[str]:
             f"{r.get('orb_valid_image_space')} image-space, {r.get('orb_valid_geometry_aware')} geometry-aware and "
             f"{r.get('orb_valid_compound')} compound attempts, while DPVO and DROID-SLAM "
             f"{'remain valid in every archived synthetic attempt' if r.get('learned_all_valid_synthetic') else 'do not remain valid in every archived synthetic attempt'}.")
-    box2 = (f"Corruption fidelity and the preferred tracker: DPVO has lower APE in {r.get('wins_image_space')} paired "
+    box2 = (f"DPVO has lower APE in {r.get('wins_image_space')} paired "
             f"image-space settings, DROID-SLAM in {r.get('wins_geometry_aware')} geometry-aware and "
             f"{r.get('wins_compound')} compound settings (settings favoring DPVO in the compound branch: "
             f"{r.get('reversal_compound') or 'none'}).")
-    box3 = (f"Across proxy layers: Spearman rho between geometry-aware and compound severity curves is "
+    box3 = (f"Spearman rho between geometry-aware and compound severity curves is "
             f"{num('rho_dpvo_low_light', 2)} / {num('rho_dpvo_rain', 2)} / {num('rho_dpvo_fog', 2)} for DPVO and "
             f"{num('rho_droid_low_light', 2)} / {num('rho_droid_rain', 2)} / {num('rho_droid_fog', 2)} for DROID-SLAM "
             f"(low light / rain / fog); under geometry-aware rain DROID-SLAM APE goes from {num('rain_droid_s1')} m at "
             f"severity 1 to {num('rain_droid_s5')} m at severity 5 while DPVO stays between {num('rain_dpvo_min')} and "
             f"{num('rain_dpvo_max')} m.")
-    box4 = (f"Transfer to real conditions: the compound-proxy ordering holds on real data in "
+    box4 = (f"The compound-proxy ordering holds on real data in "
             f"{r.get('transfer_same_sign')} adverse conditions (rain+contrast {num('margin_rain_contrast', 2)} m vs rainy "
             f"{num('margin_rainy', 2)} m; fog+contrast {num('margin_fog_contrast', 2)} m vs winter "
             f"{num('margin_winter', 2)} m; brightness+contrast {num('margin_brightness_contrast', 2)} m vs evening "
             f"{num('margin_evening', 2)} m; positive favors DROID-SLAM).")
-    box5 = ("Overall: " + ("image-space effects mostly favor DPVO" if _majority(r.get("wins_image_space"))
-                           else "image-space effects do not mostly favor DPVO")
+    box5 = (("Image-space effects mostly favor DPVO" if _majority(r.get("wins_image_space"))
+             else "Image-space effects do not mostly favor DPVO")
             + ", while geometry-aware and compound effects "
             + ("mostly favor DROID-SLAM" if _majority(r.get("wins_geometry_aware")) and _majority(r.get("wins_compound"))
                else "do not both mostly favor DROID-SLAM") + ".")
@@ -207,3 +207,8 @@ def survival_sentences(table: pd.DataFrame, reference: str, corrected: str) -> l
         sentences.append(f"{r.statement}: published {r.published}, reproduced as published "
                          f"{getattr(r, reference)}, after correction {getattr(r, corrected)} ({r.verdict}).")
     return sentences
+
+
+def bullets(sentences: list[str]) -> str:
+    """Sentences as a Markdown bullet list."""
+    return "\n".join(f"- {sentence}" for sentence in sentences)

@@ -14,7 +14,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from analysis import statistics as st  # noqa: E402
+from analysis.ground_truth import KITTI_POSES_LABEL  # noqa: E402
+from runners.config import resolve_inputs  # noqa: E402
 
 METHOD_LABEL = {"orb": "ORB-SLAM2", "dpvo": "DPVO", "droid": "DROID-SLAM"}
 METHOD_COLOR = {"orb": "tab:green", "dpvo": "tab:blue", "droid": "tab:orange"}
@@ -44,10 +45,11 @@ def draw_valid_rate(ax: plt.Axes, rates: pd.DataFrame,
             ax.annotate(f"{int(row['n_valid'])}/{int(row['n_attempts'])}", (bar.get_x() + bar.get_width() / 2,
                         bar.get_height()), ha="center", va="bottom", fontsize=6, rotation=90)
     ax.set_xticks(np.arange(len(branches)), [BRANCH_LABEL[b] for b in branches], rotation=20)
-    ax.set_ylim(0, 1.25)
+    ax.set_ylim(0, 1.4)
+    ax.set_yticks(np.linspace(0, 1, 6))
     ax.set_ylabel("valid-run rate")
     ax.set_title("(a) valid runs / archived attempts")
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper center", ncol=3)
 
 
 def draw_clean_ape(ax: plt.Axes, per_sequence: pd.DataFrame) -> None:
@@ -172,17 +174,19 @@ FIGURE_INPUT_ROLES: tuple[str, ...] = ("trajectory", "ground_truth", "ground_tru
 
 
 def run_input_files(rows: pd.DataFrame, root: str | os.PathLike | None = None,
-                    roles: Iterable[str] = FIGURE_INPUT_ROLES, archived_metric_role: str = "reference_metrics"
-                    ) -> list[Path]:
+                    roles: Iterable[str] = FIGURE_INPUT_ROLES, archived_metric_role: str = "reference_metrics",
+                    kitti_poses: str | os.PathLike | None = None) -> list[Path]:
     """The trajectory and ground-truth files of the given runs, from the run table's ``source_files``.
 
     ``source_files`` is the JSON list of ``{path, sha256, role}`` records; relative paths are taken relative
-    to ``root`` (the archive's top folder), ``container!member`` entries are covered by their container. A
+    to ``root`` (the archive's top folder), except ``kitti_odometry_poses/NN.txt``, taken from ``kitti_poses``
+    (default ``runners.config.resolve_inputs().kitti_poses``); ``container!member`` entries are covered by their container. A
     run whose metrics are archived (``metric_source == "archived"``) also lists its ``reference_metrics``
     table. A listed file that does not exist raises ``FileNotFoundError`` naming the run.
     """
     wanted = set(roles)
     found: dict[str, Path] = {}
+    poses_dir = Path(kitti_poses) if kitti_poses else None
     for _, row in rows.iterrows():
         records = row.get("source_files")
         if not isinstance(records, str) or not records:
@@ -193,7 +197,14 @@ def run_input_files(rows: pd.DataFrame, root: str | os.PathLike | None = None,
             if record.get("role") not in take or not text or "!" in text:
                 continue
             path = Path(text)
-            if not path.is_absolute() and root is not None:
+            if not path.is_absolute() and path.parts[0] == KITTI_POSES_LABEL:
+                if poses_dir is None:
+                    poses_dir = resolve_inputs().kitti_poses
+                if poses_dir is None:
+                    raise FileNotFoundError(f"run {row.get('run_id', '?')}: {text} needs the KITTI poses folder "
+                                            f"(set $FOD_KITTI_POSES or pass kitti_poses)")
+                path = Path(poses_dir).joinpath(*path.parts[1:])
+            elif not path.is_absolute() and root is not None:
                 path = Path(root) / path
             if not path.is_file():
                 raise FileNotFoundError(f"run {row.get('run_id', '?')}: input file {path} does not exist")

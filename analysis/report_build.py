@@ -6,6 +6,7 @@ import hashlib
 import json
 import os
 import shlex
+import subprocess
 import sys
 import time
 import traceback
@@ -71,6 +72,15 @@ def available_inputs(options: BuildOptions) -> dict[Requirement, str | None]:
             Requirement.SHARED: str(shared) if shared is not None else None}
 
 
+def input_environment(options: BuildOptions) -> dict[str, str]:
+    """Input locations given on the command line, as the environment variables runners.config reads.
+
+    Kernels inherit them, so notebooks that take no location parameter still use the build's inputs.
+    """
+    given = {"archive": options.archive, "kitti_poses": options.kitti_poses, "sequences": options.sequences}
+    return {ENV_VARS[key]: str(Path(value).expanduser().resolve()) for key, value in given.items() if value}
+
+
 def _source_fingerprint() -> str:
     digest = hashlib.sha256()
     for package in ("analysis", "runners"):
@@ -79,10 +89,11 @@ def _source_fingerprint() -> str:
     return digest.hexdigest()
 
 
-def execution_key(notebook: Path, parameters: dict[str, Any]) -> str:
-    """Changes whenever the notebook, its parameters or the project's Python sources change."""
+def execution_key(notebook: Path, parameters: dict[str, Any], environment: dict[str, str] | None = None) -> str:
+    """Changes whenever the notebook, its parameters, the input locations or the project's Python sources change."""
     payload = json.dumps({"notebook": sha256_bytes(notebook.read_bytes()), "parameters": parameters,
-                          "sources": _source_fingerprint()}, sort_keys=True, default=str)
+                          "environment": environment or {}, "sources": _source_fingerprint()},
+                         sort_keys=True, default=str)
     return sha256_bytes(payload.encode())
 
 
@@ -109,7 +120,7 @@ def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], opt
     import papermill
     target = options.executed_dir / page.notebook
     key_file = options.executed_dir / f"{page.stem}{KEY_SUFFIX}"
-    key = execution_key(notebook, parameters)
+    key = execution_key(notebook, parameters, input_environment(options))
     if not options.force and target.is_file() and key_file.is_file():
         previous = json.loads(key_file.read_text(encoding="utf-8"))
         if previous.get("key") == key and previous.get("status") == PageStatus.OK.value:
@@ -117,7 +128,7 @@ def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], opt
                     "executed": str(target), "duration_s": None}
     target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_name(f".{target.stem}.running.ipynb")
-    kernel_env = {**KERNEL_ENV, EXECUTED_NOTEBOOK_ENV: str(target)}
+    kernel_env = {**KERNEL_ENV, **input_environment(options), EXECUTED_NOTEBOOK_ENV: str(target)}
     previous_env = {name: os.environ.get(name) for name in kernel_env}
     os.environ.update(kernel_env)
     started = time.monotonic()
@@ -211,11 +222,19 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
     title, markdown, qmd = landing_markdown(intro, records, sidecars, record)
     pages = site_pages(plan, records)
     if renderer is Renderer.QUARTO:
-        stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir,
-                                     options.site_dir)
+        stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir)
         atomic_write_json(stage / BUILD_RECORD, record)
-        render_quarto(stage)
-    else:
+        try:
+            render_quarto(stage, options.site_dir)
+        except (RuntimeError, OSError, subprocess.TimeoutExpired) as error:
+            if Renderer(options.renderer) is not Renderer.AUTO:
+                raise
+            # auto: a broken Quarto install must not cost the whole site; say so on the pages and in the record
+            renderer = Renderer.OFFLINE
+            renderer_label = "offline renderer (nbconvert HTML; Quarto on PATH failed, see build.json)"
+            record.update(renderer=renderer.value, renderer_label=renderer_label, quarto_error=str(error)[-4000:])
+            title, markdown, qmd = landing_markdown(intro, records, sidecars, record)
+    if renderer is Renderer.OFFLINE:
         record["render_problems"] = render_offline(
             options.site_dir, pages, landing_title=title, landing_markdown=markdown, site_title=site_title,
             navbar=navbar, figures_dir=options.figures_dir, renderer_label=renderer_label)

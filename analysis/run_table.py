@@ -23,11 +23,12 @@ COLUMNS = [
     "time_span_s", "archived_ape", "archived_rpe", "archived_coverage_pct", "run_dir", "est_path", "gt_path",
     "source_files",
     # extra evidence columns (after the agreed schema)
-    "archived_status", "consolidation_status", "exp_log", "alternatives", "frame_times_max_dev_s", "gt_source",
+    "archived_status", "consolidation_status", "exp_log", "alternatives", "n_frames", "frame_times_max_dev_s",
+    "gt_source",
 ]
 FLOAT_COLUMNS = ["ape_rmse", "rpe_rmse", "coverage", "t_first", "t_last", "time_span_s", "archived_ape",
                  "archived_rpe", "archived_coverage_pct", "frame_times_max_dev_s"]
-INT_COLUMNS = ["severity", "n_est", "n_gt", "n_assoc"]
+INT_COLUMNS = ["severity", "n_est", "n_gt", "n_assoc", "n_frames"]
 SUMMARY_GLOB = "Results_Consolidated/*/*/summary.csv"
 
 
@@ -120,18 +121,20 @@ def _integrity_verdict(loc: RunLocation, hashed: list[dict], expected: dict[str,
     return None
 
 
-def _frame_time_deviation(root: Path, loc: RunLocation, gt: GroundTruth | None) -> float:
-    """Max |frame-list timestamp - GT timestamp| by frame index, when both list the same number of frames."""
-    if gt is None or not gt.available or loc.run_dir is None:
-        return float("nan")
-    path = root / loc.run_dir / FRAME_LIST_NAME
+def _frame_list_facts(root: Path, loc: RunLocation, gt: GroundTruth | None) -> dict:
+    """Frames given to the tracker (``rgb_exp.txt``) and, when their count equals the GT's, the largest
+    |frame timestamp - GT timestamp| by frame index (large values explain low time-association coverage)."""
+    facts = {"n_frames": None, "frame_times_max_dev_s": float("nan")}
+    if loc.run_dir is None:
+        return facts
     try:
-        stamps = read_frame_list(path)
+        stamps = read_frame_list(root / loc.run_dir / FRAME_LIST_NAME)
     except (FileNotFoundError, TrajectoryFormatError):
-        return float("nan")
-    if len(stamps) != len(gt.data):
-        return float("nan")
-    return float(np.max(np.abs(stamps - gt.data[:, 0])))
+        return facts
+    facts["n_frames"] = len(stamps)
+    if gt is not None and gt.available and len(stamps) == len(gt.data):
+        facts["frame_times_max_dev_s"] = float(np.max(np.abs(stamps - gt.data[:, 0])))
+    return facts
 
 
 def _base_row(loc: RunLocation) -> dict:
@@ -168,7 +171,7 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
     if kitti_poses is None:
         kitti_poses = resolve_inputs().kitti_poses
     locations = locate_runs(root)
-    truths = load_ground_truths(root, kitti_poses, locations)
+    truths = load_ground_truths(root, kitti_poses, locations, cache=cache)
     summaries = read_archived_summaries(root)
     expected = manifest_checksums(manifest)
     hasher = _Hasher(root)
@@ -185,7 +188,7 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
         est_rel = f"{loc.run_dir}/{TRAJECTORY_NAME}" if loc.run_dir else None
         if est_rel and (root / est_rel).is_file():
             row["est_path"] = est_rel
-        row["frame_times_max_dev_s"] = _frame_time_deviation(root, loc, gt)
+        row.update(_frame_list_facts(root, loc, gt))
         if verdict.status is None and gt is not None and gt.available:
             hashed += [f for f in gt.files]
             row.update(gt_path=gt.path, gt_source=gt.source.value)
@@ -202,8 +205,13 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
     records = evaluate_runs(tasks, {k: gt.data for k, gt in truths.items() if gt.available}, workers=workers,
                             cache=cache, cache_root=cache_root, progress=progress)
     for run_id, record in records.items():
-        _apply_record(rows[run_id], record)
-        rows[run_id]["status_message"] = rows[run_id]["status_message"].replace(f"{root}/", "")
+        row = rows[run_id]
+        _apply_record(row, record)
+        row["status_message"] = row["status_message"].replace(f"{root}/", "")
+        deviation = row.get("frame_times_max_dev_s", np.nan)
+        if row["status"] == RunStatus.UNASSOCIABLE.value and deviation > ARCHIVE_CONVENTION["max_diff"]:
+            row["status_message"] += (f"; note: this run's frame times ({FRAME_LIST_NAME}) deviate up to "
+                                      f"{deviation:.4g} s from the ground truth's, by frame index")
     table = _to_frame(list(rows.values()))
     if cache:
         buffer = io.StringIO()

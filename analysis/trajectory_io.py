@@ -36,8 +36,8 @@ def _data_lines(path: Path) -> list[tuple[int, str]]:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
         raise TrajectoryFormatError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
-    return [(no, line.strip()) for no, line in enumerate(text.splitlines(), start=1)
-            if line.strip() and not line.lstrip().startswith("#")]
+    stripped = (line.strip() for line in text.splitlines())
+    return [(no, line) for no, line in enumerate(stripped, start=1) if line and line[0] != "#"]
 
 
 def read_tum_array(path: str | Path, *, header: tuple[str, ...] | None = None,
@@ -110,23 +110,40 @@ def read_tum_trajectory(path: str | Path, *, header: tuple[str, ...] | None = No
     return trajectory_from_array(read_tum_array(path, header=header, min_poses=min_poses), name=Path(path).name)
 
 
+def _fast_frame_stamps(path: Path) -> np.ndarray | None:
+    """Timestamps of a plain two-column frame list in one vectorised pass, else None (use the slow path)."""
+    text = path.read_text(encoding="utf-8-sig", errors="replace")
+    if "#" in text:
+        return None
+    tokens = text.split()
+    n_lines = sum(1 for line in text.splitlines() if line.strip())
+    if n_lines == 0 or len(tokens) != 2 * n_lines:
+        return None
+    try:
+        return np.array(tokens[0::2]).astype(float)
+    except ValueError:
+        return None
+
+
 def read_frame_list(path: str | Path) -> np.ndarray:
     """Timestamps of a ``rgb_exp.txt`` frame list (``t image_path`` per line), validated, as float64."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: frame list does not exist")
-    lines = _data_lines(path)
-    if not lines:
-        raise EmptyTrajectoryError(path, "frame list has no frames")
-    stamps = np.empty(len(lines))
-    for i, (no, line) in enumerate(lines):
-        tokens = line.split()
-        if len(tokens) != 2 or not _is_number(tokens[0]):
-            raise TrajectoryFormatError(path, f"line {no}: expected 'timestamp image_path': {line[:80]!r}")
-        stamps[i] = float(tokens[0])
+    stamps = _fast_frame_stamps(path)
+    if stamps is None:  # comments, odd column counts or bad numbers: check line by line for the message
+        lines = _data_lines(path)
+        if not lines:
+            raise EmptyTrajectoryError(path, "frame list has no frames")
+        for no, line in lines:
+            parts = line.split()
+            if len(parts) != 2 or not _is_number(parts[0]):
+                raise TrajectoryFormatError(path, f"line {no}: expected 'timestamp image_path': {line[:80]!r}")
+        stamps = np.array([line.split()[0] for _, line in lines]).astype(float)
     if not np.isfinite(stamps).all():
         raise TrajectoryFormatError(path, "NaN or inf timestamp")
     if (np.diff(stamps) <= 0).any():
         bad = int(np.argwhere(np.diff(stamps) <= 0)[0][0]) + 1
-        raise TrajectoryFormatError(path, f"line {lines[bad][0]}: timestamps not strictly increasing")
+        line_no = _data_lines(path)[bad][0]
+        raise TrajectoryFormatError(path, f"line {line_no}: timestamps not strictly increasing")
     return stamps

@@ -62,7 +62,7 @@ def main() -> None:
     frames = list(range(args.step // 2, len(tum), args.step))
     table = accuracy(tum, frames)
     pd.set_option("display.width", 160)
-    print(table.pivot(index="frame", columns="method", values=["abs_rel", "delta_1.25", "coverage"]).round(3))
+    print(table.drop(columns=["pixels"]).round(3).to_string(index=False))
     summary = table.groupby("method")[["abs_rel", "rmse_m", "delta_1.25", "coverage"]].mean()
     print("\nmean over frames (errors on the plane sweep's valid pixels for both methods):")
     print(summary.round(3))

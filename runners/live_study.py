@@ -172,8 +172,27 @@ class StudyPaths:
         return self.root / f"plan_{self.temporal}.json"
 
 
-def study_paths(plan: LivePlan, live_root: str | Path = LIVE_ROOT) -> StudyPaths:
-    return StudyPaths(Path(live_root) / plan.study_id, plan.temporal)
+def study_paths(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT) -> StudyPaths:
+    """The study's folders under ``live_root`` (empty / None: ``data/live``)."""
+    return StudyPaths(Path(live_root or LIVE_ROOT) / plan.study_id, plan.temporal)
+
+
+def plan_summary(plan: LivePlan) -> pd.DataFrame:
+    """The plan as a one-column table (what a page states about its grid, from the plan itself)."""
+    conditions = plan.conditions()
+    frames = plan.scene_config().n_frames if plan.sequence == LiveSequence.SYNTHETIC.value else plan.n_frames
+    rows = {
+        "sequence": plan.sequence, "study id": plan.study_id, "frames tracked": frames or "all",
+        "families": len(plan.families), "severities": ", ".join(map(str, plan.severities)),
+        "conditions (incl. clean)": len(conditions), "trackers": ", ".join(plan.trackers),
+        "seeds": ", ".join(map(str, plan.seeds)), "temporal mode": plan.temporal,
+        "runs planned": len(conditions) * len(plan.trackers) * len(plan.seeds),
+        "workers": plan.workers, "timeout per run [s]": plan.timeout_s,
+    }
+    if plan.sequence == LiveSequence.SYNTHETIC.value:
+        config = plan.scene_config()
+        rows["resolution"] = f"{config.width}x{config.height} at {config.fps:g} Hz"
+    return pd.DataFrame({"value": [str(v) for v in rows.values()]}, index=list(rows))
 
 
 # ------------------------------------------------------------------------------------------ base sequence
@@ -342,7 +361,8 @@ def build_live_grid(plan: LivePlan, variants: list[PlannedVariant]) -> list:
     return sorted(grid, key=lambda entry: entry.key)
 
 
-def run_live_study(plan: LivePlan, live_root: str | Path = LIVE_ROOT, *, sequences_dir: str | Path | None = None,
+def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
+                   sequences_dir: str | Path | None = None,
                    progress: bool = True, evaluate: bool = True) -> dict[str, Any]:
     """Corrupt -> track -> evaluate the whole plan (resuming finished work); returns paths, tables, timings."""
     import time
@@ -353,7 +373,7 @@ def run_live_study(plan: LivePlan, live_root: str | Path = LIVE_ROOT, *, sequenc
     paths = study_paths(plan, live_root)
     timings: dict[str, float] = {}
     started = time.perf_counter()
-    base = prepare_base_sequence(plan, paths, sequences_dir, progress)
+    base = prepare_base_sequence(plan, paths, sequences_dir or None, progress)
     timings["base_s"] = time.perf_counter() - started
     atomic_write_json(paths.plan, {"plan": plan.as_dict(), "study_id": plan.study_id, "base": str(base)})
     step = time.perf_counter()
@@ -377,7 +397,7 @@ def run_live_study(plan: LivePlan, live_root: str | Path = LIVE_ROOT, *, sequenc
     return result
 
 
-def evaluate_live_study(plan: LivePlan, live_root: str | Path = LIVE_ROOT, *, workers: int | None = None,
+def evaluate_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *, workers: int | None = None,
                         progress: bool = True, cache_root: str | Path | None = None) -> pd.DataFrame:
     """Evaluate every finished run of the study into the run-table schema and save it as CSV (atomically)."""
     from analysis.live_records import ground_truth_of, load_live_runs

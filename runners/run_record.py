@@ -6,17 +6,21 @@ import os
 import platform
 import shutil
 import socket
+import subprocess
 import sys
 import uuid
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from enum import Enum
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import psutil
 
 from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_bytes, sha256_file
+from runners.config import PROJECT_ROOT
 from runners.run_paths import RUN_RECORD_FILE, RunKey
 
 SCHEMA = "fod.run/1"
@@ -59,6 +63,21 @@ def utc_now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
 
 
+@lru_cache(maxsize=1)
+def project_code_version() -> dict[str, Any]:
+    """Git commit (and dirty flag) of this project's checkout that produced the record, if it is one."""
+    def git(*args: str) -> str | None:
+        try:
+            done = subprocess.run(["git", *args], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit, "dirty": bool(status) if status is not None else None}
+
+
 def host_info() -> dict[str, Any]:
     return {"hostname": socket.gethostname(), "platform": platform.platform(), "python": sys.version.split()[0],
             "cpu_count": os.cpu_count()}
@@ -79,7 +98,8 @@ def read_raw_trajectory(path: str | Path) -> np.ndarray:
                 header_seen = True
                 continue  # a header line such as 'ts tx ty tz qx qy qz qw' (the archive's ground truth)
             if len(fields) != 8:
-                raise TrajectoryError(f"{path}:{line_no}: expected 8 numbers (t tx ty tz qx qy qz qw), got {len(fields)}")
+                raise TrajectoryError(
+                    f"{path}:{line_no}: expected 8 numbers (t tx ty tz qx qy qz qw), got {len(fields)}")
             try:
                 rows.append([float(value) for value in fields])
             except ValueError as error:
@@ -158,6 +178,7 @@ class RunRecord:
     diagnostics: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
     host: dict[str, Any] = field(default_factory=host_info)
+    code: dict[str, Any] = field(default_factory=project_code_version)
 
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
@@ -268,12 +289,11 @@ def _owner_alive(name: str) -> bool:
     if not pid_text.isdigit():
         return False
     try:
-        os.kill(int(pid_text), 0)
-    except ProcessLookupError:
+        return psutil.Process(int(pid_text)).status() != psutil.STATUS_ZOMBIE  # a killed, unreaped owner is dead
+    except psutil.NoSuchProcess:
         return False
-    except PermissionError:
+    except psutil.Error:
         return True
-    return True
 
 
 def remove_stale_temp_dirs(runs_root: str | Path) -> list[Path]:

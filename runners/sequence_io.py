@@ -119,6 +119,16 @@ class Sequence:
             return _kitti_poses_to_trajectory(self.groundtruth_path, self.timestamps, self.root)
         return read_tum_like_trajectory(self.groundtruth_path)
 
+    @property
+    def is_gray(self) -> bool:
+        """True when the frames are single-channel images (PNG colour type 0 in the first frame's header)."""
+        path = self.frame_paths[0]
+        if path.suffix.lower() != ".png":
+            return read_image(path, "unchanged").ndim == 2
+        with open(path, "rb") as handle:
+            head = handle.read(26)
+        return len(head) == 26 and head[25] == 0
+
     def relative_frame_path(self, index: int) -> Path:
         """Path of frame ``index`` relative to the sequence root (kept identical in written copies)."""
         return self.frame_paths[index].relative_to(self.root)

@@ -16,6 +16,7 @@ import json
 import multiprocessing
 import os
 import sys
+import uuid
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from enum import Enum
@@ -145,10 +146,22 @@ def _summary(key: RunKey, record, action: str) -> dict[str, Any]:
             "n_poses": (record.trajectory or {}).get("n_poses", 0), "action": action}
 
 
+NOT_RECORDED = "NOT_RECORDED"  # summary-only status: the runner itself failed, no record was written (retried later)
+
+
+def _not_recorded(key: RunKey, error: BaseException) -> dict[str, Any]:
+    return {**key.as_dict(), "run_id": key.run_id, "status": NOT_RECORDED,
+            "message": f"runner error, no record written: {type(error).__name__}: {error}", "wall_time_s": None,
+            "peak_rss_bytes": None, "n_poses": 0, "action": "ran"}
+
+
 def execute_task(task: _Task) -> dict[str, Any]:
     """Run one grid entry (in a worker process or thread) and return its summary row."""
-    record = run_tracker(task.sequence_dir, task.tracker, task.key, task.runs_root, limits=task.limits,
-                         digest=task.digest, replace=task.replace)
+    try:
+        record = run_tracker(task.sequence_dir, task.tracker, task.key, task.runs_root, limits=task.limits,
+                             digest=task.digest, replace=task.replace)
+    except Exception as error:  # e.g. disk full: this run stays absent, the sweep goes on
+        return _not_recorded(task.key, error)
     return _summary(task.key, record, "ran")
 
 
@@ -183,9 +196,12 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
 def _iter_local(tasks: list[_Task], workers: int | None) -> Iterator[dict[str, Any]]:
     context = multiprocessing.get_context("forkserver")  # no fork of a threaded parent (kernels, Dask clients)
     with ProcessPoolExecutor(max_workers=workers or max(1, (os.cpu_count() or 2) // 2), mp_context=context) as pool:
-        futures = [pool.submit(execute_task, task) for task in tasks]
+        futures = {pool.submit(execute_task, task): task for task in tasks}
         for future in as_completed(futures):
-            yield future.result()
+            try:
+                yield future.result()
+            except Exception as error:  # a worker process died (e.g. the kernel's OOM killer)
+                yield _not_recorded(futures[future].key, error)
 
 
 def _iter_dask(tasks: list[_Task], client=None, address: str | None = None) -> Iterator[dict[str, Any]]:
@@ -199,9 +215,14 @@ def _iter_dask(tasks: list[_Task], client=None, address: str | None = None) -> I
             raise ValueError("the Dask executor needs a dask_client or a dask_address (scheduler address)")
         client = Client(address)
     try:
-        futures = client.map(execute_task, tasks, pure=False, key=[f"run-{t.key.run_id}" for t in tasks])
+        batch = uuid.uuid4().hex[:8]
+        futures = client.map(execute_task, tasks, pure=False, key=[f"run-{t.key.run_id}-{batch}" for t in tasks])
+        by_future = dict(zip(futures, tasks))
         for future in dask_as_completed(futures):
-            yield future.result()
+            try:
+                yield future.result()
+            except Exception as error:  # a worker was lost
+                yield _not_recorded(by_future[future].key, error)
     finally:
         if own:
             client.close()
@@ -243,6 +264,7 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
             bar.update(1)
             if on_result is not None:
                 on_result(row)
+    remove_stale_temp_dirs(runs_root)  # staging left by runs killed in an earlier session, whose owners are gone now
     columns = ["run_id", "seq", "corruption", "severity", "tracker", "seed", "status", "message", "n_poses",
                "wall_time_s", "peak_rss_bytes", "action"]
     return pd.DataFrame(rows, columns=columns).sort_values("run_id", ignore_index=True)

@@ -432,5 +432,5 @@ def write_sequence(out_dir: str | Path, config: SceneConfig = SceneConfig(), *, 
     atomic_write_text(out / "groundtruth.csv", GROUNDTRUTH_CSV_HEADER + "\n" + "\n".join(gt_lines) + "\n")
     atomic_write_text(out / "calibration.yaml", calibration_yaml_text(config))
     atomic_write_json(marker, {"generator": GENERATOR_VERSION, "config": asdict(config),
-                               "sequence_name": out.name, "n_surfaces": len(build_scene(config).surfaces)})
+                               "sequence_name": out.name, "n_surfaces": len(scene.surfaces)})
     return out

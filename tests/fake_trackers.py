@@ -59,7 +59,8 @@ print("Images in the sequence: %d" % len(stamps))
 print("New Map created with 156 points")
 mode = os.environ.get("FAKE_ORB_MODE", "ok")
 if mode == "crash":
-    print("terminate called after throwing an instance of 'std::length_error'\n  what():  cannot create std::vector larger than max_size()")
+    print("terminate called after throwing an instance of 'std::length_error'")
+    print("  what():  cannot create std::vector larger than max_size()")
     sys.exit(134)
 with open("KeyFrameTrajectory.txt", "w") as f:
     for i, t in enumerate(stamps[::2]):

@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fake_trackers import (DPVO_DEMO_FAKE, DROID_MODULE_FAKE, EMBEDDED_FAKE, MONO_TUM_FAKE, PIXI_FAKE, write_kitti_sequence,
-                           write_script)
+from fake_trackers import (DPVO_DEMO_FAKE, DROID_MODULE_FAKE, EMBEDDED_FAKE, MONO_TUM_FAKE, PIXI_FAKE,
+                           write_kitti_sequence, write_script)
 from runners.adapters import RunLimits, TrackerSpec, make_adapter, run_tracker
 from runners.adapters.dpvo import SEED_BOOTSTRAP
 from runners.adapters.droid_slam import WRAPPER
@@ -245,7 +245,8 @@ def test_recorded_std_length_error_and_track_loss_are_parsed(shared):
 
 
 @pytest.mark.parametrize("experiment, baseline", [("exp_droid_kitti_clean_10seq", "droidslam"),
-                                                  ("exp_4seasons_part1", "dpvo"), ("exp_droid", "droidslam")])
+                                                  ("exp_kitti3d_dpvo", "dpvo"), ("exp_4seasons_part1", "dpvo"),
+                                                  ("exp_droid", "droidslam")])
 def test_recorded_learned_tracker_runs_map_onto_their_frames(shared, experiment, baseline):
     from runners.archive_source import open_archive
 

@@ -95,3 +95,17 @@ def test_malformed_names_are_refused():
     for bad in ("fog", "fog+", "fog+contrast+rain"):
         with pytest.raises(ValueError, match="first\\+second"):
             parse_compound(bad)
+
+
+def test_world_fixed_rain_in_a_compound_follows_the_camera_pose(frame):
+    rgb, depth, camera = frame
+    state: dict = {}
+    pose = np.eye(4)
+    for index, forward in enumerate((0.0, 0.3)):
+        pose[2, 3] = forward
+        out = apply_compound("rain+contrast", rgb, 3, depth, 5, frame_index=index, temporal_state=state,
+                             intrinsics=camera, camera_pose=pose.copy())
+        assert out.shape == rgb.shape and out.dtype == np.uint8
+    assert np.allclose(state["rain"]["pose"], pose)  # the rain stage got the pose and keeps world-fixed drops
+    with pytest.raises(ValueError, match="needs camera_pose"):
+        apply_compound("rain+contrast", rgb, 3, depth, 5, frame_index=2, temporal_state=state, intrinsics=camera)

@@ -18,8 +18,8 @@ def test_dask_local_cluster_runs_grid_and_skips_finished(tmp_path):
     trackers = [TrackerSpec("fake", "embedded", {"script": str(script)}),
                 TrackerSpec("crashy", "embedded", {"script": str(script), "config": {"mode": "crash"}})]
     grid = build_grid([Variant(seq, "tiny")], trackers, [0, 1])
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
+    cluster_options = {"n_workers": 1, "threads_per_worker": 2, "processes": False, "dashboard_address": None}
+    with distributed.LocalCluster(**cluster_options) as cluster, distributed.Client(cluster) as client:
         table = run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.DASK, dask_client=client,
                           limits=RunLimits(timeout_s=30), progress=False)
         assert table.set_index("run_id")["status"].to_dict() == {

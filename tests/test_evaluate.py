@@ -12,7 +12,7 @@ from evo.core.trajectory import PoseTrajectory3D
 from analysis import evaluate
 from analysis.archive_layout import locate_runs
 from analysis.evaluate import EvalTask, evaluate_pair, evaluate_runs
-from analysis.ground_truth import load_ground_truths
+from analysis.ground_truth import kitti_ground_truth, load_ground_truths
 from analysis.trajectory_io import read_tum_trajectory, trajectory_from_array
 from runners.atomic_io import sha256_file
 
@@ -78,7 +78,7 @@ def archive_root(shared):
 
 @pytest.fixture(scope="module")
 def truths(archive_root, shared):
-    return load_ground_truths(archive_root, shared / "kitti_odometry_poses", locate_runs(archive_root))
+    return load_ground_truths(archive_root, shared / "kitti_odometry_poses", locate_runs(archive_root), cache=False)
 
 
 # One run per ground-truth source and trajectory kind (dense DPVO/DROID, ORB keyframes, uniform-time 2D runs).
@@ -167,3 +167,21 @@ def test_process_pool_matches_inline(tmp_path, truths):
     inline = evaluate_runs(tasks, arrays, workers=1, cache=False, progress=False)
     pooled = evaluate_runs(tasks, arrays, workers=2, cache=False, progress=False)
     assert {k: v.get("metrics") for k, v in inline.items()} == {k: v.get("metrics") for k, v in pooled.items()}
+
+
+def test_ground_truth_sources(truths):
+    assert truths["00"].available and truths["00"].data.shape == (4541, 8)  # header line skipped
+    assert truths["00"].source.value == "archive_tum"
+    assert truths["05"].available and truths["05"].source.value == "kitti_odometry_poses"
+    assert truths["neighborhood_2_train"].path.startswith("ape_results.zip!")
+    assert truths["neighborhood_2_train"].data[0, 0] > 1e9  # Unix-epoch stamps kept as float64
+
+
+def test_kitti_ground_truth_rejects_disagreeing_frame_list(tmp_path, shared):
+    frames = tmp_path / "rgb_exp.txt"
+    frames.write_text("".join(f"{0.1 * i:.4f} rgb/{i:06d}.png\n" for i in range(10)))
+    truth = kitti_ground_truth("03", shared / "kitti_odometry_poses", [frames], tmp_path, cache=False)
+    assert not truth.available and "10 frames but 03.txt has 801 poses" in truth.problem
+    assert str(frames) in truth.problem
+    missing = kitti_ground_truth("03", tmp_path / "nowhere", [frames], tmp_path, cache=False)
+    assert not missing.available and "does not exist" in missing.problem

@@ -93,3 +93,16 @@ def test_variant_dir_is_self_describing(tmp_path):
     path = variant_dir(tmp_path, "kitti_07_head160", "image_space", "fog", 3)
     assert path.relative_to(tmp_path).as_posix() == (
         "seq=kitti_07_head160/branch=image_space/corruption=fog/severity=3/temporal=per_frame/repeat=0")
+
+
+def test_compound_dispatch_without_depth(kitti_like, tmp_path):
+    result = generate_variant(kitti_like, "brightness+contrast", 2, tmp_path / "bc", progress=False)
+    assert _manifest(result.out_dir)["parameters"]["branch"] == "compound"
+    frame = load_sequence(result.out_dir).read_frame(0, "rgb").astype(float)
+    assert frame.std() < kitti_like.read_frame(0, "rgb").astype(float).std()  # contrast reduced
+
+
+def test_clean_branch_copies_frames(kitti_like, tmp_path):
+    result = generate_variant(kitti_like, "clean", 0, tmp_path / "clean", progress=False)
+    copy = load_sequence(result.out_dir)
+    assert np.array_equal(copy.read_frame(3), kitti_like.read_frame(3))

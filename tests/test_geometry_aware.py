@@ -22,8 +22,10 @@ from runners.corruptions.geometry_params import (
     SEVERITIES,
     TEMPORAL_BEHAVIOUR,
     GeometryFamily,
+    parameter_table,
     parameters_for,
     severity_parameters,
+    temporal_behaviour_table,
 )
 from runners.sequence_io import load_sequence
 
@@ -285,3 +287,170 @@ def test_unknown_depth_is_filled_between_known_values():
     filled = prepare_depth(depth, depth.shape, GeometryFamily.FOG, 0)
     assert np.isfinite(filled).all() and np.all(filled[:, :10] == 2.0) and np.all(filled[:, 30:] == 4.0)
     assert 2.0 <= filled[:, 10:30].min() and filled[:, 10:30].max() <= 4.0
+
+
+def test_long_parameter_table_and_temporal_statements_cover_every_family():
+    table = parameter_table()
+    assert set(table["family"]) == set(FAMILIES) and set(table["severity"]) == set(SEVERITIES)
+    assert not table["value"].isna().any()
+    fog = table[(table.family == "fog") & (table.parameter == "beta_per_m")].set_index("severity")["value"]
+    assert fog.to_dict() == severity_parameters("fog")["beta_per_m"].to_dict()
+    assert set(temporal_behaviour_table().index) == set(FAMILIES)
+
+
+def _sharpness(gray: np.ndarray, mask: np.ndarray) -> float:
+    return float(np.abs(cv2.Laplacian(gray.astype(np.float64), cv2.CV_64F))[mask].mean())
+
+
+@pytest.mark.parametrize("family, sharp_side", [("near_focus", "near"), ("far_focus", "far")])
+def test_focus_keeps_its_focal_plane_sharp_and_blurs_the_other_depths(tum, family, sharp_side):
+    sequence, index, rgb, depth = tum
+    known = np.isfinite(depth) & (depth > 0)
+    near = known & (depth < np.nanquantile(depth, 0.2))
+    far = known & (depth > np.nanquantile(depth, 0.8))
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    out = cv2.cvtColor(apply_geometry(family, rgb, 4, depth, 0, intrinsics=sequence.intrinsics), cv2.COLOR_RGB2GRAY)
+    kept = {side: _sharpness(out, m) / _sharpness(gray, m) for side, m in (("near", near), ("far", far))}
+    other = "far" if sharp_side == "near" else "near"
+    print(f"{family}: Laplacian energy kept near {kept['near']:.2f}, far {kept['far']:.2f}")
+    assert kept[sharp_side] > 2 * kept[other]
+
+
+def test_flash_brightens_near_surfaces_more_than_far_ones(tum):
+    sequence, index, rgb, depth = tum
+    known = np.isfinite(depth) & (depth > 0)
+    lin_in = srgb_to_linear(rgb.astype(np.float32) / 255).mean(axis=2)
+    means = []
+    for severity in SEVERITIES:
+        out = apply_geometry("flash", rgb, severity, depth, 0, intrinsics=sequence.intrinsics)
+        means.append(out.mean())
+        if severity == 2:
+            gain = srgb_to_linear(out.astype(np.float32) / 255).mean(axis=2) / np.maximum(lin_in, 1e-3)
+            usable = known & (lin_in > 0.02) & (out.max(axis=2) < 250)
+            rho = stats.spearmanr(depth[usable], gain[usable]).statistic
+            print(f"flash s2: Spearman(depth, brightness gain) = {rho:.3f}")
+            assert rho < -0.7
+    assert all(a < b for a, b in zip(means, means[1:])), means
+
+
+# --- rain fixed in the world (temporal_state + camera_pose) ----------------------------------------------------
+
+def _pose(translation=(0.0, 0.0, 0.0), roll_deg: float = 0.0) -> np.ndarray:
+    """Camera-to-world pose: a roll about the optical axis and a translation (camera axes x right, y down, z ahead)."""
+    c, s = np.cos(np.radians(roll_deg)), np.sin(np.radians(roll_deg))
+    pose = np.eye(4)
+    pose[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    pose[:3, 3] = translation
+    return pose
+
+
+def _project(points: np.ndarray, camera) -> np.ndarray:
+    fx, fy, cx, cy = camera
+    return np.stack([points[:, 0] * fx / points[:, 2] + cx, points[:, 1] * fy / points[:, 2] + cy], axis=1)
+
+
+def test_world_fixed_rain_expands_from_the_principal_point_under_forward_motion(tum_small):
+    image, _, camera = tum_small
+    open_air = np.full(image.shape[:2], 50.0, np.float32)  # nothing occludes the drops
+    params, dt, forward = parameters_for("rain", 3), 0.0005, 0.4
+    world: dict = {}
+    fixed: dict = {}
+    for frame, z in enumerate((0.0, forward)):
+        for state, pose in ((world, _pose((0, 0, z))), (fixed, None)):
+            apply_geometry("rain", image, 3, open_air, seed=9, frame_index=frame, temporal_state=state,
+                           intrinsics=camera, frame_interval_s=dt, camera_pose=pose)
+        if frame == 0:
+            first_world = world["rain"]["drops_world"].copy()
+            first_ids = world["rain"]["drop_ids"].copy()
+            first_fixed = fixed["rain"]["drops"].copy()
+    rain = world["rain"]
+    ids, before_index, after_index = np.intersect1d(first_ids, rain["drop_ids"], return_indices=True)
+    assert len(ids) > 0.5 * len(first_ids)
+    step = params.fall_speed_m_s * dt * rain["fall_unit_world"]
+    assert np.allclose(rain["drops_world"][after_index], first_world[before_index] + step)  # fixed in the world
+    centre = np.array(camera[2:4])
+    before = _project(first_world[before_index], camera) - centre
+    after = _project(rain["drops_world"][after_index] - [0, 0, forward], camera) - centre
+    radial_growth = np.linalg.norm(after, axis=1) / np.linalg.norm(before, axis=1)
+    outward = np.sum(after * before, axis=1) / np.linalg.norm(before, axis=1) ** 2  # projection on the old ray
+    print(f"forward {forward} m: median radial growth of persisting drops x{np.median(radial_growth):.3f} "
+          f"({(radial_growth > 1).mean():.1%} moved outward)")
+    assert (radial_growth > 1.0).mean() > 0.97 and np.median(outward) > 1.02
+    z_before = first_world[before_index, 2]
+    expected = z_before / (z_before - forward)  # pinhole: image radius scales with 1/z
+    assert np.allclose(np.median(radial_growth / expected), 1.0, atol=0.01)
+    moved_fixed = fixed["rain"]["drops"]  # camera-fixed drops (respawned in place) ignore the camera's motion
+    same = np.isclose(moved_fixed[:, 2], first_fixed[:, 2])
+    growth = np.linalg.norm(_project(moved_fixed[same], camera) - centre, axis=1) / \
+        np.linalg.norm(_project(first_fixed[same], camera) - centre, axis=1)
+    assert same.mean() > 0.9 and abs(np.median(growth) - 1.0) < 0.01
+
+
+def test_world_fixed_rain_keeps_its_density_and_enters_where_space_becomes_visible(tum_small):
+    image, _, camera = tum_small
+    open_air = np.full(image.shape[:2], 50.0, np.float32)
+    params = parameters_for("rain", 2)
+    state: dict = {}
+    counts, entered_far = [], []
+    for frame in range(5):
+        apply_geometry("rain", image, 2, open_air, seed=2, frame_index=frame, temporal_state=state,
+                       intrinsics=camera, frame_interval_s=0.05, camera_pose=_pose((0, 0, 0.5 * frame)))
+        rain = state["rain"]
+        counts.append(len(rain["drop_ids"]))
+        if frame:
+            new = rain["drop_ids"] >= previous_next
+            cam = rain["drops_world"][new] - [0, 0, 0.5 * frame]
+            uv = _project(cam, camera)
+            interior = (uv[:, 0] > 0.2 * image.shape[1]) & (uv[:, 0] < 0.8 * image.shape[1]) & \
+                (uv[:, 1] > 0.2 * image.shape[0]) & (uv[:, 1] < 0.8 * image.shape[0])
+            entered_far.append(np.mean(cam[interior, 2] > params.z_far_m - 0.6))  # the camera moved 0.5 m
+        previous_next = rain["next_drop_id"]
+    print(f"drop counts over 5 frames moving 0.5 m/frame: {counts}; share of new interior drops entering far: "
+          f"{np.round(entered_far, 3)}")
+    assert max(counts) / min(counts) < 1.1  # a Poisson process of constant density, not accumulating or draining
+    assert min(entered_far) > 0.95  # moving forward, new drops appear far away, not in front of the lens
+
+
+def test_world_fixed_rain_streaks_turn_with_the_camera_roll(kitti):
+    sequence, index, rgb, depth = kitti
+    image = cv2.resize(rgb, (rgb.shape[1] // 2, rgb.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    depth = prepare_depth(cv2.resize(depth, image.shape[1::-1], interpolation=cv2.INTER_NEAREST), image.shape[:2],
+                          GeometryFamily.RAIN, index)
+    k = sequence.intrinsics
+    camera = (k.fx / 2, k.fy / 2, k.cx / 2, k.cy / 2)
+    params = parameters_for("rain", 5)
+    veil = rain_veil(image.astype(np.float32) / 255, depth, params).mean(axis=2) * 255
+    angles = []
+    for roll in (0.0, 30.0):
+        state: dict = {}
+        apply_geometry("rain", image, 5, depth, seed=3, frame_index=0, temporal_state=state, intrinsics=camera,
+                       camera_pose=_pose())
+        out = apply_geometry("rain", image, 5, depth, seed=3, frame_index=1, temporal_state=state,
+                             intrinsics=camera, camera_pose=_pose(roll_deg=roll))
+        angles.append(_structure_coherence(out.mean(axis=2) - veil)[1])
+    print(f"streak angle from vertical: camera upright {angles[0]:.1f} deg, rolled 30 deg {angles[1]:.1f} deg")
+    assert abs(abs(angles[0]) - params.wind_angle_deg) < 6.0
+    # rolling the camera by +30 deg about its optical axis turns the world-vertical fall by +30 deg in the image
+    # (the structure-tensor angle carries a few degrees of bias from the per-layer angle jitter and occlusions)
+    assert abs(angles[1] - angles[0] - 30.0) < 8.0
+
+
+def test_camera_pose_leaves_the_default_unchanged_and_is_checked(tum_small):
+    image, depth, camera = tum_small
+    plain = apply_geometry("rain", image, 2, depth, seed=1, intrinsics=camera)
+    posed = apply_geometry("rain", image, 2, depth, seed=1, intrinsics=camera, camera_pose=_pose((1, 2, 3)))
+    assert np.array_equal(plain, posed)  # without temporal_state every frame is redrawn: the pose is irrelevant
+    assert np.array_equal(apply_geometry("fog", image, 2, depth, seed=1, temporal_state={}, camera_pose=_pose()),
+                          apply_geometry("fog", image, 2, depth, seed=1, temporal_state={}))
+    state: dict = {}
+    apply_geometry("rain", image, 2, depth, seed=1, temporal_state=state, intrinsics=camera, camera_pose=_pose())
+    with pytest.raises(ValueError, match="frame 1 .*needs camera_pose"):
+        apply_geometry("rain", image, 2, depth, seed=1, frame_index=1, temporal_state=state, intrinsics=camera)
+    with pytest.raises(ValueError, match="4x4 camera-to-world"):
+        apply_geometry("rain", image, 2, depth, seed=1, frame_index=2, temporal_state=state, intrinsics=camera,
+                       camera_pose=np.eye(3))
+    camera_fixed: dict = {}
+    apply_geometry("rain", image, 2, depth, seed=1, temporal_state=camera_fixed, intrinsics=camera)
+    with pytest.raises(ValueError, match="camera-fixed drops"):
+        apply_geometry("rain", image, 2, depth, seed=1, frame_index=1, temporal_state=camera_fixed,
+                       intrinsics=camera, camera_pose=_pose())

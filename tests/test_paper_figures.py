@@ -34,7 +34,7 @@ def table():
         rows += [_row("image_space", "dpvo", "brightness", k, 89.5 + k), _row("image_space", "droid", "brightness", k, 95.0),
                  _row("image_space", "orb", "brightness", k, 5.0 if k < 3 else np.nan, "OK" if k < 3 else "EMPTY"),
                  _row("geometry_aware", "dpvo", "rain", k, 125.0 + k), _row("geometry_aware", "droid", "rain", k, 112.0 - 5 * k),
-                 _row("geometry_aware", "dpvo", "low_light", k, 121.0 - k), _row("geometry_aware", "droid", "low_light", k, 115.0),
+                 _row("geometry_aware", "dpvo", "low_light", k, 121.0 - k), _row("geometry_aware", "droid", "low_light", k, 115.0 - 0.1 * k),
                  _row("compound", "dpvo", "rain+contrast", k, 126.0 - k), _row("compound", "droid", "rain+contrast", k, 110.0 - k),
                  _row("compound", "dpvo", "brightness+contrast", k, 122.0 - k), _row("compound", "droid", "brightness+contrast", k, 111.0 + k)]
     rows += [_row("real", "dpvo", "rainy", None, 121.0, sequence="n3"), _row("real", "droid", "rainy", None, 104.6, sequence="n3"),
@@ -90,8 +90,10 @@ def test_figure_transfer_ladder_and_rho_markers(table):
     evening = [ln for ln in ax_a.lines if ln.get_label().startswith("evening")][0]
     ys = evening.get_ydata()
     assert np.isclose(ys[3], 96.3 - 107.2) and np.isclose(ys[2], np.mean([(122 - k) - (111 + k) for k in range(1, 6)]))
-    assert np.isclose(ys[1], np.mean([(121 - k) - 115 for k in range(1, 6)]))  # low-light rung
-    assert np.isnan(ys[0])  # no contrast runs here: the image-space rung stays missing
+    assert np.isclose(ys[1], np.mean([(121 - k) - (115 - 0.1 * k) for k in range(1, 6)]))  # low-light rung
+    assert np.isclose(ys[0], np.mean([(89.5 + k) - 95.0 for k in range(1, 6)]))  # brightness rung
+    winter = [ln for ln in ax_a.lines if ln.get_label().startswith("winter")][0]
+    assert np.isnan(winter.get_ydata()[:3]).all()  # no contrast/fog runs here: those rungs stay missing
     assert len(ax_b.collections) == 2
     dpvo, droid = ax_b.collections
     assert np.allclose(dpvo.get_facecolors()[0], to_rgba("tab:blue"))

@@ -68,6 +68,8 @@ def test_statuses_agree_with_the_authors_evaluation(built):
     assert set(table.loc[table["archived_status"] == "FAIL_EMPTY", "status"]) == {"EMPTY"}
     assert set(table.loc[table["archived_status"].fillna("").str.startswith("FAIL_SYNC"), "status"]) \
         == {"UNASSOCIABLE"}
+    unassociable = table.set_index("run_id").loc["kitti_2d/orb/00_gaussian_noise_s1"]
+    assert unassociable["status"] == "UNASSOCIABLE" and "deviate up to 0.4434 s" in unassociable["status_message"]
     archived = table[table["metric_source"] == "archived"]
     assert sorted(archived["sequence"].unique()) == ["neighborhood_3_train", "neighborhood_4_train",
                                                      "neighborhood_6_train"]
@@ -105,7 +107,10 @@ def test_low_coverage_of_image_space_runs_is_explained_by_frame_times(built):
     table = built[0]
     dense_2d = table[(table["group"] == "kitti_2d") & (table["method"] != "orb") & (table["status"] == "OK")]
     assert (dense_2d["coverage"] < 0.25).all()
-    assert (dense_2d["frame_times_max_dev_s"] > 0.4).all()
+    # Frame times drift up to ~0.44 s from KITTI's; where the frame count differs, no by-index comparison.
+    comparable = dense_2d["n_frames"] == 4541
+    assert comparable.sum() >= 100 and (dense_2d.loc[comparable, "frame_times_max_dev_s"] > 0.4).all()
+    assert dense_2d.loc[~comparable, "frame_times_max_dev_s"].isna().all()
     dense_3d = table[(table["group"] == "kitti_3d") & (table["method"] != "orb") & (table["status"] == "OK")]
     assert (dense_3d["coverage"] == 1.0).all() and (dense_3d["frame_times_max_dev_s"] < 1e-9).all()
 

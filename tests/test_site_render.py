@@ -136,10 +136,10 @@ def test_quarto_staging_disables_execution(built, monkeypatch):
     demo, record = built
     pages = report_build.site_pages(load_plan(demo.plan), record["pages"])
     stage = quarto_site.stage_quarto_project(demo.root / "stage", demo.quarto_config, pages, "---\ntitle: T\n---\n",
-                                             demo.figures_dir, demo.root / "quarto_site")
+                                             demo.figures_dir)
     config = yaml.safe_load((stage / "_quarto.yml").read_text())
     assert config["execute"]["enabled"] is False
-    assert config["project"]["output-dir"] == str((demo.root / "quarto_site").resolve())
+    assert config["project"]["output-dir"] == "_site"
     assert set(config["project"]["render"]) == {"index.qmd", "alpha.ipynb", "beta.ipynb", "gamma.qmd", "delta.qmd"}
     staged = nbformat.read(stage / "alpha.ipynb", as_version=4)
     html_outputs = [o["data"]["text/html"] for c in staged.cells if c.cell_type == "code"
@@ -196,6 +196,50 @@ def test_quarto_staging_keeps_quarto_markdown(built):
     demo, record = built
     pages = report_build.site_pages(load_plan(demo.plan), record["pages"])
     stage = quarto_site.stage_quarto_project(demo.root / "stage2", demo.quarto_config, pages, "---\ntitle: T\n---\n",
-                                             demo.figures_dir, demo.root / "quarto_site2")
+                                             demo.figures_dir)
     staged = nbformat.read(stage / "alpha.ipynb", as_version=4)
     assert "::: {.callout-note" in staged.cells[0].source and "{{< embed" in staged.cells[0].source
+
+
+def test_auto_falls_back_to_offline_when_quarto_fails(built, monkeypatch):
+    demo, _ = built
+    monkeypatch.setattr(report_build, "choose_renderer", lambda requested: quarto_site.Renderer.QUARTO)
+    monkeypatch.setattr(report_build, "quarto_version", lambda: "0.0-test")
+
+    def broken_quarto(stage, site_dir):
+        raise RuntimeError("quarto render failed (exit 1): simulated")
+
+    monkeypatch.setattr(report_build, "render_quarto", broken_quarto)
+    record = report_build.build(_options(demo, renderer=quarto_site.Renderer.AUTO, only=("alpha",)))
+    assert record["renderer"] == "offline" and "simulated" in record["quarto_error"]
+    assert "Quarto on PATH failed" in (demo.site_dir / "index.html").read_text()
+    with pytest.raises(RuntimeError, match="simulated"):
+        report_build.build(_options(demo, renderer=quarto_site.Renderer.QUARTO, only=("alpha",)))
+
+
+def test_quarto_renderer_plumbing_with_a_stand_in_quarto(built, tmp_path, monkeypatch):
+    """A stand-in `quarto` on PATH checks the command line the build uses and writes the site Quarto would."""
+    demo, _ = built
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    fake = bin_dir / "quarto"
+    fake.write_text("#!/bin/sh\n"
+                    "if [ \"$1\" = \"--version\" ]; then echo 9.9.9; exit 0; fi\n"
+                    "[ \"$1\" = render ] && [ \"$3\" = --no-execute ] || exit 3\n"
+                    "grep -q 'enabled: false' \"$2/_quarto.yml\" || exit 4\n"
+                    "mkdir -p \"$2/_site\" && echo '<html>quarto</html>' > \"$2/_site/index.html\"\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}:{__import__('os').environ['PATH']}")
+    site = tmp_path / "quarto_site"
+    record = report_build.build(_options(demo, renderer=quarto_site.Renderer.AUTO, only=("alpha",), site_dir=site,
+                                         stage_dir=tmp_path / "stage"))
+    assert record["renderer"] == "quarto" and record["renderer_label"] == "Quarto 9.9.9"
+    assert (site / "index.html").read_text().strip() == "<html>quarto</html>"
+    assert json.loads((site / "build.json").read_text())["renderer"] == "quarto"
+    assert "Quarto 9.9.9" in (tmp_path / "stage" / "index.qmd").read_text()
+
+
+def test_command_line_inputs_reach_every_kernel_through_the_environment(tmp_path):
+    options = report_build.BuildOptions(archive=str(tmp_path / "a.tar.xz"), sequences=str(tmp_path / "seq"))
+    env = report_build.input_environment(options)
+    assert env == {"FOD_ARCHIVE": str(tmp_path / "a.tar.xz"), "FOD_SEQUENCES": str(tmp_path / "seq")}

@@ -139,3 +139,25 @@ def test_sweep_notebook_runs_and_resumes(tmp_path, fake_script):
                        if c.cell_type == "code" for o in c.get("outputs", []))
         assert ("ran" if attempt == 0 else "skipped") in text and ("skipped" if attempt == 0 else " ran") not in text
     assert len(list(iter_complete_runs(tmp_path / "runs"))) == 2
+
+
+def test_runner_error_leaves_the_run_absent_and_the_sweep_goes_on(tmp_path, fake_script, monkeypatch):
+    import runners.sweep as sweep
+
+    seq = write_kitti_sequence(tmp_path / "seq", n_frames=4)
+    grid = build_grid([Variant(seq, "tiny")], [_fake("fake", fake_script)], [0, 1])
+    real = sweep.run_tracker
+
+    def disk_full_for_seed_0(sequence_dir, spec, key, runs_root, **kwargs):
+        if key.seed == 0:
+            raise OSError(28, "No space left on device")
+        return real(sequence_dir, spec, key, runs_root, **kwargs)
+
+    monkeypatch.setattr(sweep, "run_tracker", disk_full_for_seed_0)
+    table = run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.SERIAL, progress=False).set_index("seed")
+    assert table.loc[0, "status"] == sweep.NOT_RECORDED and "No space left" in table.loc[0, "message"]
+    assert table.loc[1, "status"] == "OK"
+    assert [k.seed for k, _ in iter_complete_runs(tmp_path / "runs")] == [1]
+    monkeypatch.setattr(sweep, "run_tracker", real)
+    again = run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.SERIAL, progress=False).set_index("seed")
+    assert again["action"].to_dict() == {0: "ran", 1: "skipped"} and set(again["status"]) == {"OK"}

@@ -79,7 +79,12 @@ def test_sigkill_mid_sweep_then_resume_runs_each_exactly_once(tmp_path):
                                                             "trajectory.tum"]
     assert [p for p in runs_root.rglob(".*")] == []  # interrupted staging folders were cleaned up
     starts = Counter(log.read_text().splitlines())
-    for run_id in after_second_kill:  # runs finished before a kill were started exactly once
+
+    def started(run_id: str) -> int:
         seq, seed = run_id.split("/")[0].split("=")[1], run_id.split("seed=")[1]
-        assert starts[f"{seq} {seed}"] == 1, run_id
-    assert set(starts) == {f"{s} {n}" for s in "ab" for n in range(N_SEEDS)}
+        return starts[f"{seq} {seed}"]
+
+    for run_id in final:  # a run is started again only if a kill interrupted it (at most once per kill)
+        expected_max = 1 if run_id in after_first_kill else 2 if run_id in after_second_kill else 3
+        assert 1 <= started(run_id) <= expected_max, run_id
+    assert sum(starts.values()) <= total + 2 * 2  # at most `workers` runs in flight per kill

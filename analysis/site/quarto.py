@@ -14,6 +14,9 @@ from analysis.provenance import load_sidecars
 from analysis.site.plan import load_quarto_config
 
 
+STAGED_OUTPUT = "_site"
+
+
 class Renderer(str, enum.Enum):
     """How the site is rendered; ``auto`` picks Quarto when it is on PATH."""
 
@@ -51,13 +54,13 @@ def choose_renderer(requested: Renderer | str) -> Renderer:
 
 
 def stage_quarto_project(stage_dir: Path, quarto_config: Path, pages: list[SitePage], landing_qmd: str,
-                         figures_dir: Path | None, site_dir: Path) -> Path:
-    """Write a Quarto project in ``stage_dir``: config (output to ``site_dir``), index.qmd, decorated executed notebooks."""
+                         figures_dir: Path | None) -> Path:
+    """Write a Quarto project in ``stage_dir``: config, index.qmd, placeholders and decorated executed notebooks."""
     shutil.rmtree(stage_dir, ignore_errors=True)
     stage_dir.mkdir(parents=True)
     config = load_quarto_config(quarto_config)
     project = dict(config.get("project") or {})
-    project["output-dir"] = str(site_dir.resolve())
+    project["output-dir"] = STAGED_OUTPUT  # relative: Quarto joins it to the project folder; moved to site_dir after
     project["render"] = ["index.qmd"] + [f"{page.stem}.{'ipynb' if page.executed_notebook else 'qmd'}" for page in pages]
     project["resources"] = [f"{SITE_FIGURES}/*", f"{SITE_EXECUTED}/*", "build.json"]
     config["project"] = project
@@ -84,8 +87,8 @@ def stage_quarto_project(stage_dir: Path, quarto_config: Path, pages: list[SiteP
     return stage_dir
 
 
-def render_quarto(stage_dir: Path, timeout_s: int = 1800) -> subprocess.CompletedProcess[str]:
-    """Run ``quarto render`` on the staged project (raises with Quarto's output on failure)."""
+def render_quarto(stage_dir: Path, site_dir: Path, timeout_s: int = 1800) -> subprocess.CompletedProcess[str]:
+    """Run ``quarto render`` on the staged project, then swap its output in as ``site_dir`` (raises on failure)."""
     executable = quarto_executable()
     if executable is None:
         raise RuntimeError("quarto is not on PATH")
@@ -93,4 +96,13 @@ def render_quarto(stage_dir: Path, timeout_s: int = 1800) -> subprocess.Complete
                           timeout=timeout_s)
     if done.returncode != 0:
         raise RuntimeError(f"quarto render {stage_dir} failed (exit {done.returncode}):\n{done.stderr[-4000:]}")
+    rendered = stage_dir / STAGED_OUTPUT
+    if not (rendered / "index.html").is_file():
+        raise RuntimeError(f"quarto render {stage_dir} produced no {rendered / 'index.html'}")
+    previous = site_dir.with_name(f".{site_dir.name}.previous")
+    shutil.rmtree(previous, ignore_errors=True)
+    if site_dir.exists():
+        site_dir.rename(previous)
+    shutil.move(str(rendered), str(site_dir))
+    shutil.rmtree(previous, ignore_errors=True)
     return done

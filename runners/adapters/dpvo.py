@@ -80,7 +80,8 @@ class DpvoAdapter(TrackerAdapter):
         if opts:
             args += ["--opts", *opts]
         seeded = bool(self.options.get("seed_bootstrap", True))
-        command = [python, "-c", SEED_BOOTSTRAP, str(int(seed)), str(demo), *args] if seeded else [python, str(demo), *args]
+        command = ([python, "-c", SEED_BOOTSTRAP, str(int(seed)), str(demo), *args] if seeded
+                   else [python, str(demo), *args])
         times = np.asarray(sequence.timestamps, dtype=np.float64)[::stride]
         parameters = {"stride": stride, "opts": opts, "config_file": str(config), "seed": int(seed),
                       "seed_applied": seeded}

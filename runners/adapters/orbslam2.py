@@ -91,6 +91,7 @@ def parse_orbslam2_log(text: str) -> dict[str, Any]:
         "loops_detected": text.count("Loop detected!"),
         "images_in_sequence": int(images.group(1)) if images else None,
         "trajectory_saved": "trajectory saved!" in text,
+        "image_load_failures": text.count("Failed to load image"),
     }
 
 

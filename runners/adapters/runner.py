@@ -85,7 +85,8 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
         record.parameters.update(prepared.parameters)
         result = run_process(prepared.command, stdout_path=staging / STDOUT_FILE, stderr_path=staging / STDERR_FILE,
                              cwd=prepared.cwd, env=prepared.env, timeout_s=limits.timeout_s,
-                             memory_limit_bytes=limits.memory_limit_bytes, memory_mode=MemoryLimitMode(limits.memory_mode))
+                             memory_limit_bytes=limits.memory_limit_bytes,
+                             memory_mode=MemoryLimitMode(limits.memory_mode))
         record.started_at, record.finished_at = result.started_at, result.finished_at
         record.exit_code, record.signal = result.exit_code, result.signal
         record.wall_time_s, record.peak_rss_bytes = result.wall_time_s, result.peak_rss_bytes

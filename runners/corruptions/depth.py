@@ -23,11 +23,13 @@ class MissingWeightsError(FileNotFoundError):
 
 @runtime_checkable
 class DepthProvider(Protocol):
-    """Anything that returns HxW float32 metric depth (NaN = unknown) for a frame of a sequence."""
+    """Anything that returns HxW float32 metric depth (NaN = unknown) for a frame; ``parameters()`` keys its cache."""
 
     name: str
 
     def depth(self, sequence: Any, frame_index: int) -> np.ndarray: ...
+
+    def parameters(self) -> dict[str, Any]: ...
 
 
 def _frame_label(sequence: Any, frame_index: int) -> str:

@@ -80,8 +80,14 @@ def _zoom_layer(channel: np.ndarray, zoom_factor: float) -> np.ndarray:
     # scipy.ndimage.zoom (grid_mode=False) maps output o to input o * (n_in - 1) / (n_out - 1).
     matrix = np.array([[(ch1 - 1) / (out1 - 1), 0.0, top1], [0.0, (ch0 - 1) / (out0 - 1), top0]])
     size = (min(width, out1), min(height, out0))
-    return cv2.warpAffine(channel, matrix, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                          borderMode=cv2.BORDER_REPLICATE)
+    layer = cv2.warpAffine(channel, matrix, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                           borderMode=cv2.BORDER_REPLICATE)
+    # scipy's mode='constant' gives cval 0 where rounding puts o * zoom just past the last input sample.
+    rows_out = np.arange(size[1]) * ((ch0 - 1) / (out0 - 1)) > ch0 - 1
+    cols_out = np.arange(size[0]) * ((ch1 - 1) / (out1 - 1)) > ch1 - 1
+    layer[rows_out, :] = 0
+    layer[:, cols_out] = 0
+    return layer
 
 
 def _zoom_blur(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:

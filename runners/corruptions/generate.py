@@ -72,7 +72,12 @@ def _needs_depth(job: _Job) -> bool:
         from runners.corruptions.geometry_params import GeometryFamily
 
         return bool(GeometryFamily(job.family).needs_depth)
-    return job.branch is Branch.COMPOUND
+    if job.branch is Branch.COMPOUND:
+        from runners.corruptions.compound import parse_compound
+
+        needs = parse_compound(job.family).needs_depth
+        return bool(needs() if callable(needs) else needs)
+    return False
 
 
 def corrupt_frame(job: _Job, index: int, temporal_state: dict | None = None) -> np.ndarray:
@@ -81,8 +86,9 @@ def corrupt_frame(job: _Job, index: int, temporal_state: dict | None = None) -> 
     if job.branch is Branch.CLEAN:
         image = job.sequence.read_frame(index, "rgb")
     elif job.branch is Branch.IMAGE_SPACE:
-        # "rgb" decodes a gray PNG as three identical channels: the paper's stacking policy.
-        image = apply_image_space(job.sequence.read_frame(index, "rgb"), job.family, job.severity, seed,
+        # A gray frame is stacked to three identical channels inside (the paper's channel policy).
+        mode = "gray" if job.sequence.is_gray else "rgb"
+        image = apply_image_space(job.sequence.read_frame(index, mode), job.family, job.severity, seed,
                                   backend=job.backend)
     else:
         rgb = job.sequence.read_frame(index, "rgb")
@@ -271,3 +277,28 @@ def variant_dir(root: str | Path, sequence_id: str, branch: Branch | str, family
     """Self-describing output folder: ``<root>/seq=<id>/branch=<b>/corruption=<f>/severity=<s>/...``."""
     return (Path(root) / f"seq={sequence_id}" / f"branch={Branch(branch).value}" / f"corruption={family}"
             / f"severity={int(severity)}" / f"temporal={TemporalMode(temporal).value}" / f"repeat={int(repeat)}")
+
+
+def corrupt_single_frame(sequence: Sequence, family: str, severity: int, frame_index: int, *,
+                         branch: Branch | str | None = None, temporal: TemporalMode | str = TemporalMode.PER_FRAME,
+                         backend: Backend | str = Backend.FAST, depth_provider: Any = None, repeat: int = 0,
+                         sequence_id: str | None = None) -> np.ndarray:
+    """Exactly the frame :func:`generate_variant` would write for ``frame_index`` (same seed; RGB uint8).
+
+    Stateful temporal modes of geometry-aware/compound families depend on earlier frames, so only the
+    per-frame (and image-space fixed) modes are available for a single frame.
+    """
+    family = getattr(family, "value", family)
+    resolved = branch_of(family, branch)
+    mode = TemporalMode(temporal)
+    if mode is not TemporalMode.PER_FRAME and resolved in (Branch.GEOMETRY_AWARE, Branch.COMPOUND):
+        raise ValueError(f"{resolved.value}/{family}: temporal mode {mode.value!r} needs the preceding frames; "
+                         f"use generate_variant")
+    if depth_provider is None and sequence.depth_paths is not None and resolved in (Branch.GEOMETRY_AWARE,
+                                                                                    Branch.COMPOUND):
+        from runners.corruptions.depth import DatasetDepth
+
+        depth_provider = DatasetDepth()
+    job = _Job(sequence, Path("."), resolved, family, int(severity), sequence_id or sequence.name, mode,
+               int(repeat), Backend(backend), OutputChannels.RGB, depth_provider)
+    return corrupt_frame(job, frame_index)

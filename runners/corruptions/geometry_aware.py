@@ -21,6 +21,7 @@ from runners.corruptions.geometry_params import (
 
 TEMPORAL_RHO = 0.9            # AR(1) frame-to-frame correlation of the noise field in temporal mode
 FOCUS_EMA = 0.8               # weight of the previous focus distance / flash power in temporal mode
+DISK_FULL_RES_MAX_PX = 6.0     # disks wider than twice this are blurred on a downsampled image
 FOG_DRIFT_SIGMA = 0.03        # log-step of the fog density random walk in temporal mode
 FOG_DRIFT_BOUNDS = (0.8, 1.25)
 DEFAULT_FRAME_INTERVAL_S = 0.1  # KITTI 10 Hz; pass frame_interval_s for other rates
@@ -129,8 +130,15 @@ def circle_of_confusion_px(depth: np.ndarray, focus_m: float, aperture_m: float,
 
 
 def _disk_blur(img: np.ndarray, diameter_px: float) -> np.ndarray:
+    """Uniform (pillbox) blur of a given diameter; wide disks are applied at reduced resolution (same look, ~k^2 faster)."""
     if diameter_px < 1.0:
         return img
+    factor = int(diameter_px // DISK_FULL_RES_MAX_PX)
+    if factor >= 2:
+        height, width = img.shape[:2]
+        small = cv2.resize(img, (max(1, width // factor), max(1, height // factor)), interpolation=cv2.INTER_AREA)
+        blurred = _disk_blur(small, diameter_px / factor)
+        return cv2.resize(blurred, (width, height), interpolation=cv2.INTER_LINEAR)
     radius = diameter_px / 2.0
     size = int(np.ceil(radius)) * 2 + 1
     yy, xx = np.mgrid[:size, :size] - size // 2
@@ -153,17 +161,18 @@ def _focus(img: np.ndarray, depth: np.ndarray, p: FocusParameters, fx: float, st
     diameters = np.linspace(0.0, top, p.layers)
     position = coc / diameters[1] if p.layers > 1 else np.zeros_like(coc)
     lower = np.clip(np.floor(position).astype(int), 0, p.layers - 1)
-    weight = (position - lower)[..., None]
-    out = np.zeros_like(img)
-    blurred_prev = None
-    for k, d in enumerate(diameters):
-        blurred = _disk_blur(img, d)
-        mask_lower = (lower == k)[..., None]
-        out += np.where(mask_lower, blurred * (1.0 - weight), 0.0)
-        if blurred_prev is not None:
-            mask_upper = (lower == k - 1)[..., None]
-            out += np.where(mask_upper, blurred * weight, 0.0)
-        blurred_prev = blurred
+    weight = np.clip(position - lower, 0.0, 1.0)
+    out = np.empty_like(img)
+    previous = None
+    for k, diameter in enumerate(diameters):  # pixel blur = linear blend of the two bracketing blur layers
+        blurred = _disk_blur(img, diameter)
+        if previous is not None:
+            here = lower == k - 1
+            w = weight[here][:, None]
+            out[here] = previous[here] * (1.0 - w) + blurred[here] * w
+        previous = blurred
+    top_layer = lower == p.layers - 1
+    out[top_layer] = previous[top_layer]
     return out
 
 
@@ -269,6 +278,69 @@ def _rain_drops(p: RainParameters, shape, camera, state: dict | None, rng: np.ra
     return drops
 
 
+def _checked_pose(camera_pose: Any, frame_index: int) -> np.ndarray:
+    pose = np.asarray(camera_pose, dtype=np.float64)
+    if pose.shape != (4, 4) or not np.isfinite(pose).all():
+        raise ValueError(f"frame {frame_index} (rain): camera_pose must be a finite 4x4 camera-to-world matrix, "
+                         f"got shape {pose.shape}")
+    return pose
+
+
+def world_to_camera(points_world: np.ndarray, camera_to_world: np.ndarray) -> np.ndarray:
+    """Rows (X, Y, Z) in the world frame expressed in the camera of a 4x4 camera-to-world pose."""
+    return (points_world - camera_to_world[:3, 3]) @ camera_to_world[:3, :3]
+
+
+def camera_to_world(points_camera: np.ndarray, camera_to_world_pose: np.ndarray) -> np.ndarray:
+    """Rows (X, Y, Z) in a camera expressed in the world frame."""
+    return points_camera @ camera_to_world_pose[:3, :3].T + camera_to_world_pose[:3, 3]
+
+
+def in_drop_volume(points_camera: np.ndarray, p: RainParameters, shape, camera) -> np.ndarray:
+    """Whether camera-frame points lie in the drop volume: z_near..z_far, projecting into the margin-extended view."""
+    fx, fy, cx, cy = camera
+    z = points_camera[:, 2]
+    inside = (z >= p.z_near_m) & (z <= p.z_far_m)
+    safe_z = np.where(inside, z, 1.0)
+    u = points_camera[:, 0] * fx / safe_z + cx
+    v = points_camera[:, 1] * fy / safe_z + cy
+    return inside & (u >= -RAIN_MARGIN * shape[1]) & (u <= (1 + RAIN_MARGIN) * shape[1]) & \
+        (v >= -RAIN_MARGIN * shape[0]) & (v <= (1 + RAIN_MARGIN) * shape[0])
+
+
+def _world_rain_drops(p: RainParameters, shape, camera, state: dict, rng: np.random.Generator,
+                      frame_interval_s: float, pose: np.ndarray) -> np.ndarray:
+    """Drops fixed in the world (falling by v*dt), re-projected into the current camera; returns camera coordinates.
+
+    Fall direction: the first camera's image-down axis tilted by the wind angle toward its x axis. Drops that
+    leave the drop volume are dropped; drops enter as a Poisson process of the same density over the part of the
+    current volume that was outside the previous one (one fall step earlier): candidates are drawn uniformly in
+    the current volume and kept only if they were not visible before, so rain enters from above when the camera
+    stands still, from far away when it moves forward and from the side when it turns, with no popping.
+    """
+    margin_area = (1 + 2 * RAIN_MARGIN) ** 2
+    count_expected = p.drops_per_m3 * _frustum_volume(p.z_near_m, p.z_far_m, shape, camera) * margin_area
+    if "drops_world" not in state:
+        fresh = _spawn_drops(int(rng.poisson(count_expected)), p, shape, camera, rng)
+        state["fall_unit_world"] = pose[:3, :3] @ np.array([np.tan(np.radians(p.wind_angle_deg)), 1.0, 0.0])
+        state["drops_world"] = camera_to_world(fresh, pose)
+        state["drop_ids"] = np.arange(len(fresh))
+        state["next_drop_id"] = len(fresh)
+        state["pose"] = pose
+        return fresh
+    step = p.fall_speed_m_s * frame_interval_s * state["fall_unit_world"]
+    moved = state["drops_world"] + step
+    kept = in_drop_volume(world_to_camera(moved, pose), p, shape, camera)
+    candidates = camera_to_world(_spawn_drops(int(rng.poisson(count_expected)), p, shape, camera, rng), pose)
+    entering = ~in_drop_volume(world_to_camera(candidates - step, state["pose"]), p, shape, camera)
+    new_ids = state["next_drop_id"] + np.arange(int(entering.sum()))
+    state["drops_world"] = np.concatenate([moved[kept], candidates[entering]])
+    state["drop_ids"] = np.concatenate([state["drop_ids"][kept], new_ids])
+    state["next_drop_id"] = int(state["next_drop_id"] + len(new_ids))
+    state["pose"] = pose
+    return world_to_camera(state["drops_world"], pose)
+
+
 def _line_kernel(length_px: float, width_px: float, angle_rad: float) -> np.ndarray:
     """Unnormalised streak kernel: a line of ones (anti-aliased) from the origin along the fall direction."""
     reach = int(np.ceil(length_px + width_px)) + 1
@@ -279,16 +351,23 @@ def _line_kernel(length_px: float, width_px: float, angle_rad: float) -> np.ndar
     return kernel
 
 
-def render_rain_layers(drops: np.ndarray, p: RainParameters, shape, camera,
-                       rng: np.random.Generator) -> list[tuple[float, np.ndarray]]:
+def render_rain_layers(drops: np.ndarray, p: RainParameters, shape, camera, rng: np.random.Generator,
+                       fall_direction_camera: np.ndarray | None = None) -> list[tuple[float, np.ndarray]]:
     """Streak opacity maps per depth layer as (layer depth [m], HxW alpha), farthest first.
 
     Per layer, drops are splatted at their projected positions and convolved with a streak kernel of length
     v*T*fx/z (motion during the exposure) and width D*fx/z; thin far streaks are fainter (alpha scales with
     width below 1 px) and near ones are defocused (sigma = blur_px_at_1m / z): long, wide, soft streaks near the
     camera, short faint ones far away. Layers are spaced geometrically so length varies little inside a layer.
+    ``fall_direction_camera`` (the fall vector per unit of vertical fall, in this camera) sets the streak angle
+    and foreshortening for a camera that has rotated since the rain started; default: the wind angle.
     """
     fx, fy, cx, cy = camera
+    wind_deg, length_scale = p.wind_angle_deg, 1.0
+    if fall_direction_camera is not None:
+        fall = np.asarray(fall_direction_camera, dtype=np.float64)
+        wind_deg = float(np.degrees(np.arctan2(fall[0], fall[1])))
+        length_scale = float(np.hypot(fall[0], fall[1]) * np.cos(np.radians(p.wind_angle_deg)))
     height, width = shape
     edges = np.geomspace(p.z_near_m, p.z_far_m, RAIN_LAYERS + 1)
     layers: list[tuple[float, np.ndarray]] = []
@@ -296,16 +375,18 @@ def render_rain_layers(drops: np.ndarray, p: RainParameters, shape, camera,
     v = np.rint(drops[:, 1] * fy / drops[:, 2] + cy).astype(np.int64)
     for lo, hi in zip(edges[::-1][1:], edges[::-1][:-1]):
         mid = float(np.sqrt(lo * hi))
-        length = p.fall_speed_m_s * p.exposure_s * fx / mid
+        length = p.fall_speed_m_s * p.exposure_s * fx / mid * length_scale
         width_px = p.drop_diameter_m * fx / mid
         reach = int(np.ceil(length + width_px)) + 1
         inside = (drops[:, 2] >= lo) & (drops[:, 2] < hi) & (u >= -reach) & (u < width + reach) & \
             (v >= -reach) & (v < height + reach)
         if not inside.any():
             continue
-        pad = np.zeros((height + 2 * reach, width + 2 * reach), np.float32)
-        np.add.at(pad, (v[inside] + reach, u[inside] + reach), p.streak_alpha * min(1.0, width_px))
-        angle = np.radians(p.wind_angle_deg + rng.normal(0.0, RAIN_ANGLE_JITTER_DEG))
+        padded_shape = (height + 2 * reach, width + 2 * reach)
+        flat = (v[inside] + reach) * padded_shape[1] + (u[inside] + reach)
+        pad = np.bincount(flat, minlength=padded_shape[0] * padded_shape[1]).reshape(padded_shape)
+        pad = (pad * (p.streak_alpha * min(1.0, width_px))).astype(np.float32)
+        angle = np.radians(wind_deg + rng.normal(0.0, RAIN_ANGLE_JITTER_DEG))
         kernel = _line_kernel(length, width_px, angle)
         streaks = cv2.filter2D(pad, -1, kernel, borderType=cv2.BORDER_CONSTANT)[reach:-reach, reach:-reach]
         sigma = p.blur_px_at_1m / mid
@@ -324,13 +405,29 @@ def rain_veil(img: np.ndarray, depth: np.ndarray, p: RainParameters) -> np.ndarr
 
 
 def _rain(img: np.ndarray, depth: np.ndarray, p: RainParameters, camera, state: dict | None,
-          rng: np.random.Generator, frame_interval_s: float) -> np.ndarray:
+          rng: np.random.Generator, frame_interval_s: float, camera_pose: Any = None,
+          frame_index: int = 0) -> np.ndarray:
     out = rain_veil(img, depth, p)
-    drops = _rain_drops(p, depth.shape, camera, state, rng, frame_interval_s)
-    for layer_depth, alpha in render_rain_layers(drops, p, depth.shape, camera, rng):
-        visible = (alpha * (depth > layer_depth))[..., None]  # the scene occludes drops behind it
-        out = out * (1.0 - visible) + p.streak_value * visible
-    return out
+    fall_direction = None
+    world_mode = state is not None and (camera_pose is not None or "drops_world" in state)
+    if world_mode:
+        if camera_pose is None:
+            raise ValueError(f"frame {frame_index} (rain): the temporal state holds world-fixed drops, so every "
+                             f"frame needs camera_pose (4x4 camera-to-world)")
+        if "drops" in state:
+            raise ValueError(f"frame {frame_index} (rain): the temporal state holds camera-fixed drops from frames "
+                             f"without camera_pose; pass camera_pose from the first frame on or never")
+        pose = _checked_pose(camera_pose, frame_index)
+        drops = _world_rain_drops(p, depth.shape, camera, state, rng, frame_interval_s, pose)
+        fall_direction = pose[:3, :3].T @ state["fall_unit_world"]
+    else:
+        drops = _rain_drops(p, depth.shape, camera, state, rng, frame_interval_s)
+    # Over-compositing every layer with the same streak radiance c: out*prod(1-a_k) + c*(1-prod(1-a_k)).
+    transmitted = np.ones(depth.shape, np.float32)
+    for layer_depth, alpha in render_rain_layers(drops, p, depth.shape, camera, rng, fall_direction):
+        transmitted *= 1.0 - alpha * (depth > layer_depth)  # the scene occludes drops behind it
+    transmitted = transmitted[..., None]
+    return out * transmitted + p.streak_value * (1.0 - transmitted)
 
 
 # --- entry point -----------------------------------------------------------------------------------------------
@@ -346,13 +443,16 @@ def _rng(seed: int, frame_index: int, family: GeometryFamily, state: dict | None
 
 def apply_geometry(family: str, image: np.ndarray, severity: int, depth_m: np.ndarray | None, seed: int, *,
                    frame_index: int = 0, temporal_state: dict | None = None, intrinsics: Any = None,
-                   frame_interval_s: float = DEFAULT_FRAME_INTERVAL_S) -> np.ndarray:
+                   frame_interval_s: float = DEFAULT_FRAME_INTERVAL_S, camera_pose: Any = None) -> np.ndarray:
     """Apply one geometry-aware corruption to an HxWx3 uint8 RGB image and return a new uint8 image.
 
     ``depth_m`` is HxW metric depth (NaN/0 unknown; filled smoothly from known pixels) and may be None for
     families that do not use depth (iso_noise, low_light). Without ``temporal_state`` every frame is drawn
     independently from (seed, frame_index, family); with a dict carried by the caller across frames in order,
     the effect evolves coherently (see ``geometry_params.TEMPORAL_BEHAVIOUR``). The dict holds one entry per family.
+    ``camera_pose`` (4x4 camera-to-world [m], e.g. ``plane_sweep.frame_poses(sequence)[i]``) is used by rain in
+    temporal mode only: drops then stay fixed in the world and are re-projected as the camera moves; once given it
+    is needed on every frame of that state. Other families and the per-frame default ignore it.
     """
     fam = family_of(family)
     params = parameters_for(fam, severity)
@@ -374,5 +474,5 @@ def apply_geometry(family: str, image: np.ndarray, severity: int, depth_m: np.nd
     elif fam is GeometryFamily.LOW_LIGHT:
         out = _low_light(img, params, state, rng)
     else:
-        out = _rain(img, depth, params, camera, state, rng, frame_interval_s)
+        out = _rain(img, depth, params, camera, state, rng, frame_interval_s, camera_pose, frame_index)
     return _to_uint8(out)

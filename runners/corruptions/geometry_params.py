@@ -35,7 +35,8 @@ TEMPORAL_BEHAVIOUR: dict[GeometryFamily, str] = {
     GeometryFamily.FOG: "extinction beta drifts as a slow bounded random walk (fog bank thickening/thinning).",
     GeometryFamily.ISO_NOISE: "the noise field evolves as an AR(1) process (correlation rho between frames).",
     GeometryFamily.LOW_LIGHT: "the sensor noise field evolves as an AR(1) process (correlation rho between frames).",
-    GeometryFamily.RAIN: "3D drops persist in the camera frame, fall by v*dt per frame and respawn above the view.",
+    GeometryFamily.RAIN: "3D drops persist and fall by v*dt per frame, in the camera frame (respawning above the view) "
+                         "or, given camera_pose, fixed in the world and re-projected with the camera's motion.",
 }
 
 
@@ -146,7 +147,7 @@ PARAMETERS: dict[GeometryFamily, dict[int, object]] = {
     },
     GeometryFamily.FLASH: {
         s: FlashParameters(ambient=amb, equal_light_depth_fraction=f, beam_exponent=2.0)
-        for s, amb, f in zip(SEVERITIES, (0.9, 0.8, 0.7, 0.6, 0.5), (0.25, 0.4, 0.65, 1.0, 1.5))
+        for s, amb, f in zip(SEVERITIES, (1.0, 0.9, 0.8, 0.7, 0.6), (0.4, 0.6, 0.8, 1.1, 1.5))
     },
     GeometryFamily.ISO_NOISE: {
         s: IsoNoiseParameters(iso=iso, electrons_at_white=e, read_noise_e=r)
@@ -194,3 +195,16 @@ def severity_parameters(family: str | GeometryFamily) -> pd.DataFrame:
 def parameter_fields(family: str | GeometryFamily) -> list[str]:
     """Names of the parameters documented for a family, in table order."""
     return [f.name for f in fields(type(PARAMETERS[family_of(family)][1]))]
+
+
+def parameter_table() -> pd.DataFrame:
+    """Every family's parameters in long form: columns family, severity, parameter, value."""
+    rows = [{"family": fam.value, "severity": s, "parameter": name, "value": value}
+            for fam in GeometryFamily for s in SEVERITIES for name, value in asdict(PARAMETERS[fam][s]).items()]
+    return pd.DataFrame(rows)
+
+
+def temporal_behaviour_table() -> pd.DataFrame:
+    """What ``temporal_state`` does per family (index family), for printing on a page."""
+    return pd.DataFrame({"family": [f.value for f in TEMPORAL_BEHAVIOUR],
+                         "with temporal_state": list(TEMPORAL_BEHAVIOUR.values())}).set_index("family")

@@ -61,7 +61,7 @@ class PlaneSweepParameters:
     window: int = 7                   # ZNCC window side [px at working resolution]
     neighbours_per_side: int = 2      # source frames before and after the reference frame
     min_baseline_m: float = 0.05      # skip neighbours closer than this to the reference camera
-    max_frame_offset: int = 30        # farthest neighbour considered [frames]
+    max_frame_offset: int = 300       # farthest neighbour considered [frames] (long enough to bridge stops)
     min_zncc: float = 0.6             # best-plane correlation needed to keep a pixel
     min_texture: float = 4.0          # reference window grey-level std needed to keep a pixel
     min_peak_margin: float = 0.05     # best cost must beat the best cost outside +-2 planes by this much

@@ -31,12 +31,19 @@ class GridOrbExtractor:
     """ORB keypoints spread over the image: detect many, keep the strongest per grid cell, describe."""
 
     def __init__(self, n_features: int = 2000, n_levels: int = 6, scale_factor: float = 1.2,
-                 fast_threshold: int = 12, cell_size: int = 48, oversample: float = 2.0):
+                 fast_threshold: int = 12, cell_size: int = 48, oversample: float = 2.0,
+                 min_fast_threshold: int | None = None):
         self.n_features = n_features
         self.cell_size = cell_size
         self._orb = cv2.ORB_create(nfeatures=int(n_features * oversample), nlevels=n_levels,
                                    scaleFactor=scale_factor, fastThreshold=fast_threshold,
                                    edgeThreshold=19, patchSize=31)
+        # low-texture fallback (as ORB-SLAM's minThFAST): retried when too few corners pass the threshold
+        self._orb_low = None
+        if min_fast_threshold is not None and min_fast_threshold < fast_threshold:
+            self._orb_low = cv2.ORB_create(nfeatures=int(n_features * oversample), nlevels=n_levels,
+                                           scaleFactor=scale_factor, fastThreshold=min_fast_threshold,
+                                           edgeThreshold=19, patchSize=31)
 
     def _bucket(self, keypoints: list, width: int, height: int) -> list:
         if len(keypoints) <= self.n_features:
@@ -57,9 +64,13 @@ class GridOrbExtractor:
         return [keypoints[i] for i in chosen]
 
     def extract(self, gray: np.ndarray, camera: PinholeCamera) -> FrameFeatures:
-        keypoints = self._orb.detect(gray, None)
+        orb = self._orb
+        keypoints = orb.detect(gray, None)
+        if self._orb_low is not None and len(keypoints) < self.n_features // 2:
+            orb = self._orb_low
+            keypoints = orb.detect(gray, None)
         keypoints = self._bucket(list(keypoints), gray.shape[1], gray.shape[0])
-        keypoints, descriptors = self._orb.compute(gray, keypoints)
+        keypoints, descriptors = orb.compute(gray, keypoints)
         if descriptors is None or len(keypoints) == 0:
             return FrameFeatures(np.zeros((0, 2)), np.zeros((0, 32), np.uint8), np.zeros(0, int))
         raw = np.array([kp.pt for kp in keypoints], dtype=np.float64)
@@ -90,6 +101,8 @@ def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray
     best_q, best_t, best_d = q[idx_first], t[idx_first], d[idx_first]
     keep = (best_d <= max_distance) & (best_d < ratio * second)
     best_q, best_t, best_d = best_q[keep], best_t[keep], best_d[keep]
+    if len(best_q) == 0:
+        return best_q, best_t, best_d
     order = np.lexsort((best_d, best_t))
     best_q, best_t, best_d = best_q[order], best_t[order], best_d[order]
     unique = np.r_[True, best_t[1:] != best_t[:-1]]

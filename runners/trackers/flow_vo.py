@@ -1,0 +1,196 @@
+"""Semi-dense optical-flow monocular VO that never stops (the silent-drift behaviour).
+
+Corners on a grid are tracked frame to frame with pyramidal Lucas-Kanade (forward-backward checked);
+each frame's motion from the reference frame comes from the essential matrix, its scale from the
+depths of tracks triangulated in the previous pair (falling back to a constant-speed prior); when
+flow or geometry is degenerate the constant-velocity motion model gives the pose (state MOTION_MODEL).
+Run: ``python -m runners.trackers.flow_vo --sequence DIR --out DIR [--max-frames N] [--seed S]``."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from runners.trackers import TrackingState
+from runners.trackers.geometry import PinholeCamera, invert_pose, make_pose, transform_points, triangulate
+from runners.trackers.trajectory_writer import FrameRecord
+
+
+@dataclass
+class FlowVOConfig:
+    """Parameters of the flow VO (all overridable from ``--config JSON``)."""
+
+    max_corners: int = 1500
+    corner_quality: float = 0.005
+    corner_min_distance: int = 8
+    redetect_below: int = 800
+    lk_window: int = 21
+    lk_levels: int = 3
+    forward_backward_max_px: float = 1.0
+    min_flow_px: float = 1.0
+    ransac_threshold_px: float = 1.0
+    ransac_max_iterations: int = 300
+    min_inliers: int = 40
+    min_inlier_ratio: float = 0.3
+    min_scale_tracks: int = 15
+    max_scale_change: float = 3.0
+    min_parallax_deg: float = 0.2
+
+
+def _scale_motion(relative: np.ndarray, factor: float) -> np.ndarray:
+    """Relative motion scaled along its geodesic by ``factor`` (first-order: rotation vector and translation)."""
+    rvec, _ = cv2.Rodrigues(relative[:3, :3])
+    rotation, _ = cv2.Rodrigues(rvec * factor)
+    return make_pose(rotation, relative[:3, 3] * factor)
+
+
+class FlowVO:
+    """Frame-by-frame flow VO; returns a pose for every frame."""
+
+    name = "flow_vo"
+
+    def __init__(self, camera: PinholeCamera, config: FlowVOConfig | None = None, seed: int = 0):
+        self.camera = camera
+        self.config = config or FlowVOConfig()
+        self.seed = seed
+        self._records: list[FrameRecord] = []
+        self._previous_gray: np.ndarray | None = None
+        self._tracks = np.zeros((0, 2), np.float32)      # raw pixel positions in the previous frame
+        self._ref_pixels = np.zeros((0, 2))              # undistorted positions in the reference frame
+        self._ref_depth = np.zeros(0)                    # depth in the reference camera (NaN: unknown)
+        self._ref_pose = np.eye(4)                       # T_cw of the reference frame
+        self._ref_index = 0
+        self._last_pose = np.eye(4)
+        self._velocity: np.ndarray | None = None          # per-frame relative motion T_cw(k) T_cw(k-1)^-1
+
+    # ------------------------------------------------------------------ public
+    def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
+        cv2.setRNGSeed(self.seed * 100003 + frame_index)
+        if self._previous_gray is None:
+            self._reset_reference(gray, frame_index, np.eye(4), None)
+            record = FrameRecord(frame_index, timestamp, TrackingState.OK, 0, len(self._tracks), True,
+                                 np.eye(4))
+            self._records.append(record)
+            self._previous_gray = gray
+            return record
+        alive = self._track_flow(gray)
+        pose, state, n_inliers, depth = self._estimate(frame_index, alive)
+        if state == TrackingState.MOTION_MODEL:
+            pose = (self._velocity if self._velocity is not None else np.eye(4)) @ self._last_pose
+            self._reset_reference(gray, frame_index, pose, None)
+        elif state == TrackingState.OK:
+            n_frames = frame_index - self._ref_index
+            self._velocity = _scale_motion(pose @ invert_pose(self._ref_pose), 1.0 / max(n_frames, 1))
+            self._reset_reference(gray, frame_index, pose, depth)
+        else:  # INIT: too little flow since the reference, keep it and extrapolate
+            pose = (self._velocity if self._velocity is not None else np.eye(4)) @ self._last_pose
+            state = TrackingState.MOTION_MODEL
+        self._last_pose = pose
+        self._previous_gray = gray
+        record = FrameRecord(frame_index, timestamp, state, n_inliers, len(self._tracks), False,
+                             invert_pose(pose))
+        self._records.append(record)
+        return record
+
+    def records(self) -> list[FrameRecord]:
+        return list(self._records)
+
+    # ------------------------------------------------------------------ flow
+    def _track_flow(self, gray: np.ndarray) -> np.ndarray:
+        """Track corners previous -> current; drop those failing the forward-backward check."""
+        c = self.config
+        if len(self._tracks) == 0:
+            return np.zeros(0, dtype=bool)
+        params = dict(winSize=(c.lk_window, c.lk_window), maxLevel=c.lk_levels,
+                      criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+        forward, status, _ = cv2.calcOpticalFlowPyrLK(self._previous_gray, gray, self._tracks, None, **params)
+        backward, status_back, _ = cv2.calcOpticalFlowPyrLK(gray, self._previous_gray, forward, None, **params)
+        error = np.linalg.norm(backward.reshape(-1, 2) - self._tracks.reshape(-1, 2), axis=1)
+        inside = (forward[..., 0] >= 0) & (forward[..., 0] < self.camera.width) \
+            & (forward[..., 1] >= 0) & (forward[..., 1] < self.camera.height)
+        alive = (status.ravel() > 0) & (status_back.ravel() > 0) & (error < c.forward_backward_max_px) \
+            & inside.ravel()
+        self._tracks = forward[alive].reshape(-1, 1, 2)
+        self._ref_pixels = self._ref_pixels[alive]
+        self._ref_depth = self._ref_depth[alive]
+        return alive
+
+    def _reset_reference(self, gray: np.ndarray, index: int, pose: np.ndarray, depth: np.ndarray | None) -> None:
+        """Make the current frame the reference; top the corners up to ``max_corners``."""
+        c = self.config
+        self._ref_pose, self._ref_index = pose, index
+        self._ref_pixels = self.camera.undistort_points(self._tracks.reshape(-1, 2))
+        self._ref_depth = depth if depth is not None else np.full(len(self._tracks), np.nan)
+        if len(self._tracks) >= c.redetect_below:
+            return
+        mask = np.full(gray.shape, 255, dtype=np.uint8)
+        for x, y in self._tracks.reshape(-1, 2):
+            cv2.circle(mask, (int(x), int(y)), c.corner_min_distance, 0, -1)
+        corners = cv2.goodFeaturesToTrack(gray, c.max_corners - len(self._tracks), c.corner_quality,
+                                          c.corner_min_distance, mask=mask)
+        if corners is None:
+            return
+        corners = corners.astype(np.float32).reshape(-1, 1, 2)
+        self._tracks = np.concatenate([self._tracks.reshape(-1, 1, 2), corners]).astype(np.float32)
+        self._ref_pixels = np.concatenate([self._ref_pixels, self.camera.undistort_points(corners.reshape(-1, 2))])
+        self._ref_depth = np.concatenate([self._ref_depth, np.full(len(corners), np.nan)])
+
+    # ------------------------------------------------------------------ geometry
+    def _estimate(self, index: int, alive: np.ndarray) -> tuple[np.ndarray | None, TrackingState, int, np.ndarray | None]:
+        """Pose of the current frame from the reference, or the reason it cannot be measured."""
+        c = self.config
+        current = self.camera.undistort_points(self._tracks.reshape(-1, 2))
+        if len(current) < c.min_inliers:
+            return None, TrackingState.MOTION_MODEL, 0, None
+        flow = np.median(np.linalg.norm(current - self._ref_pixels, axis=1))
+        if flow < c.min_flow_px:
+            return None, TrackingState.INIT, 0, None
+        K = self.camera.K
+        try:
+            E, mask = cv2.findEssentialMat(self._ref_pixels, current, K, cv2.RANSAC, 0.999, c.ransac_threshold_px,
+                                           c.ransac_max_iterations)
+            if E is None or E.shape != (3, 3):
+                return None, TrackingState.MOTION_MODEL, 0, None
+            n_good, R, t, mask, _ = cv2.recoverPose(E, self._ref_pixels, current, K, distanceThresh=1e7, mask=mask)
+        except cv2.error:  # degenerate correspondences: no geometry from this pair
+            return None, TrackingState.MOTION_MODEL, 0, None
+        inlier = mask.ravel() > 0
+        if n_good < c.min_inliers or n_good < c.min_inlier_ratio * len(current):
+            return None, TrackingState.MOTION_MODEL, int(n_good), None
+        relative_unit = make_pose(R, t.ravel())
+        points = triangulate(np.eye(4), relative_unit, self.camera, self._ref_pixels, current)
+        depth_ref_unit = points[:, 2]
+        depth_cur_unit = transform_points(relative_unit, points)[:, 2]
+        rays_ref = points / (np.linalg.norm(points, axis=1, keepdims=True) + 1e-12)
+        rays_cur = points - (-R.T @ t.ravel())
+        rays_cur /= (np.linalg.norm(rays_cur, axis=1, keepdims=True) + 1e-12)
+        parallax = np.degrees(np.arccos(np.clip(np.sum(rays_ref * rays_cur, axis=1), -1, 1)))
+        valid = inlier & (depth_ref_unit > 0) & (depth_cur_unit > 0) & (parallax > c.min_parallax_deg)
+        prior = self._prior_scale(index)
+        common = valid & np.isfinite(self._ref_depth) & (self._ref_depth > 0)
+        if common.sum() >= c.min_scale_tracks:
+            scale = float(np.median(self._ref_depth[common] / depth_ref_unit[common]))
+            if prior is not None and not (prior / c.max_scale_change <= scale <= prior * c.max_scale_change):
+                scale = prior
+        else:
+            scale = prior if prior is not None else 1.0
+        relative = make_pose(R, t.ravel() * scale)
+        depth = np.where(valid, depth_cur_unit * scale, np.nan)
+        return relative @ self._ref_pose, TrackingState.OK, int(n_good), depth
+
+    def _prior_scale(self, index: int) -> float | None:
+        """Constant-speed prior: last per-frame translation times the frames since the reference."""
+        if self._velocity is None:
+            return None
+        speed = float(np.linalg.norm(self._velocity[:3, 3]))
+        return speed * (index - self._ref_index) if speed > 0 else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    from runners.trackers.tracker_cli import run_cli
+    return run_cli(argv, FlowVO, FlowVOConfig, "Semi-dense optical-flow VO (never stops; silent drift).")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -30,11 +30,13 @@ class SparseVOConfig:
     n_levels: int = 6
     scale_factor: float = 1.2
     fast_threshold: int = 12
+    min_fast_threshold: int = 5
     cell_size: int = 48
     init_min_matches: int = 100
     init_min_parallax_deg: float = 1.0
     init_min_points: int = 80
     init_max_frames: int = 20
+    init_min_flow_px: float = 2.0
     search_radius_px: float = 15.0
     wide_search_radius_px: float = 60.0
     refine_radius_px: float = 6.0
@@ -45,10 +47,10 @@ class SparseVOConfig:
     min_tracking_inliers: int = 30
     reloc_min_inliers: int = 50
     keyframe_max_interval: int = 5
-    keyframe_min_ratio: float = 0.6
+    keyframe_min_ratio: float = 0.5
     keyframe_min_inliers: int = 100
     local_map_keyframes: int = 8
-    triangulation_keyframes: int = 2
+    triangulation_keyframes: int = 1
     triangulation_min_parallax_deg: float = 0.5
     triangulation_max_reprojection_px: float = 2.0
     ba_window: int = 5
@@ -75,7 +77,7 @@ class SparseVO:
         self.seed = seed
         c = self.config
         self.extractor = GridOrbExtractor(c.n_features, c.n_levels, c.scale_factor, c.fast_threshold,
-                                          c.cell_size)
+                                          c.cell_size, min_fast_threshold=c.min_fast_threshold)
         self.point_map = PointMap()
         self.keyframes: list[Keyframe] = []
         self.state = TrackingState.INIT
@@ -129,7 +131,14 @@ class SparseVO:
             return record
         K = self.camera.K
         p_ref, p_cur = ref.pixels[qi], features.pixels[ti]
-        E, mask = cv2.findEssentialMat(p_ref, p_cur, K, cv2.RANSAC, 0.999, 1.0)
+        if np.median(np.linalg.norm(p_cur - p_ref, axis=1)) < c.init_min_flow_px:
+            self._init_frames.append((index, features))  # no parallax yet (or a frozen image)
+            self._init_frames = self._init_frames[:1] + self._init_frames[1:][-c.init_max_frames:]
+            return record
+        try:
+            E, mask = cv2.findEssentialMat(p_ref, p_cur, K, cv2.RANSAC, 0.999, 1.0)
+        except cv2.error:  # degenerate correspondences
+            E = None
         if E is None or E.shape != (3, 3):
             self._init_frames.append((index, features))
             return record
@@ -214,15 +223,18 @@ class SparseVO:
         if len(world) < 6:
             return None, np.zeros(0, dtype=np.int64)
         K = self.camera.K
-        if guess is not None:
-            rvec, tvec = pose_to_rvec_tvec(guess)
-            ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-                world, pixels, K, None, rvec, tvec, useExtrinsicGuess=True, iterationsCount=iterations,
-                reprojectionError=c.pnp_reprojection_px, confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
-        else:
-            ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-                world, pixels, K, None, iterationsCount=iterations,
-                reprojectionError=c.pnp_reprojection_px, confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
+        try:
+            if guess is not None:
+                rvec, tvec = pose_to_rvec_tvec(guess)
+                ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+                    world, pixels, K, None, rvec, tvec, useExtrinsicGuess=True, iterationsCount=iterations,
+                    reprojectionError=c.pnp_reprojection_px, confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
+            else:
+                ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+                    world, pixels, K, None, iterationsCount=iterations,
+                    reprojectionError=c.pnp_reprojection_px, confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
+        except cv2.error:  # degenerate point configuration: no pose from this set
+            return None, np.zeros(0, dtype=np.int64)
         if not ok or inliers is None or len(inliers) < 6:
             return None, np.zeros(0, dtype=np.int64)
         inliers = inliers.ravel()

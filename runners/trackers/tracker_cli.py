@@ -120,8 +120,8 @@ def run_cli(argv: list[str] | None, tracker_cls: type, config_cls: type, descrip
         return 2
     try:
         records, info = run_tracker(tracker_cls, config, sequence, args.seed, args.max_frames, args.progress)
-        info["command"] = [sys.executable, "-m", tracker_cls.__module__] + list(argv if argv is not None
-                                                                                else sys.argv[1:])
+        info["command"] = [sys.executable, "-m", f"runners.trackers.{tracker_cls.name}"] + list(
+            argv if argv is not None else sys.argv[1:])
         info["environment"] = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
         write_tracker_outputs(Path(args.out), records, info)
     except Exception as error:  # a crash is a result the runner records: message + traceback on stderr

@@ -226,12 +226,24 @@ def read_exp_log(path: str | Path, archive_root: str | Path) -> list[ExpLogRow]:
     return rows
 
 
-def read_exp_logs(archive_root: str | Path) -> list[ExpLogRow]:
-    """All experiment logs under ``VSLAM-LAB-Evaluation/*/``."""
+_UNREADABLE = (ValueError, OSError, UnicodeDecodeError, csv.Error)
+
+
+def read_exp_logs(archive_root: str | Path, problems: dict[str, str] | None = None) -> list[ExpLogRow]:
+    """All experiment logs under ``VSLAM-LAB-Evaluation/*/``.
+
+    ``problems``: when given, an unreadable log is recorded there (archive-relative path -> message)
+    and skipped instead of raising.
+    """
     root = Path(archive_root)
     rows: list[ExpLogRow] = []
     for path in sorted((root / "VSLAM-LAB-Evaluation").glob(f"*/{EXP_LOG_NAME}")):
-        rows.extend(read_exp_log(path, root))
+        try:
+            rows.extend(read_exp_log(path, root))
+        except _UNREADABLE as exc:
+            if problems is None:
+                raise
+            problems[path.relative_to(root).as_posix()] = f"unreadable experiment log: {exc}"
     return rows
 
 
@@ -278,17 +290,28 @@ def _pick_entry(entries: list[ConsolidationEntry]) -> ConsolidationEntry | None:
 
 
 def locate_runs(archive_root: str | Path, cells: list[DesignCell] | None = None) -> dict[str, RunLocation]:
-    """Map every design cell to its run folder, consolidation status, experiment-log row and alternatives."""
+    """Map every design cell to its run folder, consolidation status, experiment-log row and alternatives.
+
+    An unreadable experiment log or consolidation manifest never stops the mapping: it is skipped and
+    named in the ``notes`` of every run it could concern (same experiment folder, or same group x method).
+    """
     root = Path(archive_root)
     cells = design_grid() if cells is None else cells
-    logs = read_exp_logs(root)
+    log_problems: dict[str, str] = {}
+    logs = read_exp_logs(root, log_problems)
     manifests: dict[tuple[str, str], tuple[str, list[ConsolidationEntry]]] = {}
+    manifest_problems: dict[tuple[str, str], str] = {}
     for path in sorted((root / "Results_Consolidated").glob("*/*/manifest.txt")):
         group, method = path.parent.parent.name, path.parent.name
-        manifests[(group, method)] = (path.relative_to(root).as_posix(), parse_consolidation_manifest(path))
+        try:
+            manifests[(group, method)] = (path.relative_to(root).as_posix(), parse_consolidation_manifest(path))
+        except _UNREADABLE as exc:
+            manifest_problems[(group, method)] = f"unreadable consolidation manifest: {exc}"
     located: dict[str, RunLocation] = {}
     for cell in cells:
         loc = RunLocation(cell)
+        if (cell.group.value, cell.method.value) in manifest_problems:
+            loc.notes.append(manifest_problems[(cell.group.value, cell.method.value)])
         manifest_rel, entries = manifests.get((cell.group.value, cell.method.value), (None, []))
         entries = [e for e in entries if e.sequence == cell.condition_folder]
         loc.consolidation_manifest = manifest_rel if entries else None
@@ -325,5 +348,9 @@ def locate_runs(archive_root: str | Path, cells: list[DesignCell] | None = None)
             loc.alternatives.append({"exp_log": f"{row.log_path}:{row.line_no}", "experiment": row.experiment,
                                      "exp_status": row.status or "(empty)", "success": row.success,
                                      "comments": row.comments})
+        if loc.run_dir is not None and _experiment_of(loc.run_dir) is not None:
+            own_log = f"VSLAM-LAB-Evaluation/{_experiment_of(loc.run_dir)}/{EXP_LOG_NAME}"
+            if own_log in log_problems:
+                loc.notes.append(log_problems[own_log])
         located[cell.run_id] = loc
     return located

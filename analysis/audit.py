@@ -446,3 +446,22 @@ def rpe_findings(comparison: pd.DataFrame, rpe_delta_m: float) -> list[str]:
                          f"keyframes for ORB-SLAM2 and frames for the learned methods (median poses: {poses}); "
                          f"over all pose pairs {rpe_delta_m:g} m apart the medians are {dist_text}.")
     return sentences
+
+
+def ladder_comparison(paired_published: pd.DataFrame, paired_corrected: pd.DataFrame) -> pd.DataFrame:
+    """The proxy-ladder margins (``statistics.proxy_ladder``) as published and after the correction."""
+    from analysis.statistics import proxy_ladder
+    before = proxy_ladder(paired_published).rename(columns={"margin": "margin_as_published", "n": "n_as_published"})
+    after = proxy_ladder(paired_corrected).rename(columns={"margin": "margin_corrected", "n": "n_corrected"})
+    out = before.merge(after, on=["real_condition", "rung", "condition"], how="left")
+    out["sign_kept"] = np.sign(out["margin_as_published"]) == np.sign(out["margin_corrected"])
+    return out
+
+
+def real_condition_coverage(table: pd.DataFrame) -> pd.DataFrame:
+    """4Seasons runs: pose counts, association coverage and time span (their frame lists are not audited by
+    index: only neighborhood 2 has ground truth here, the others carry archived metrics only)."""
+    rows = table[table["branch"] == "real"]
+    columns = ["run_id", "method", "condition", "status", "metric_source", "n_est", "n_gt", "n_assoc", "coverage",
+               "archived_coverage_pct", "time_span_s"]
+    return rows[[c for c in columns if c in rows.columns]].reset_index(drop=True)

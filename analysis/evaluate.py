@@ -30,7 +30,7 @@ ARCHIVE_CONVENTION: dict[str, Any] = {
     "ape": "translation_part_rmse", "rpe": "translation_part_rmse", "rpe_delta": 1, "rpe_unit": "frames",
     "rpe_all_pairs": False,
 }
-_EVAL_MODULES = ("evaluate.py", "trajectory_io.py")
+_EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py")
 
 
 class Outcome:

@@ -42,6 +42,7 @@ class GroundTruth:
     files: list[dict] = field(default_factory=list)  # {path, sha256, role}
     path: str = ""  # the file (or container!member) to cite as gt_path
     problem: str = ""  # why ``data`` is None (absent or unreadable input)
+    malformed: bool = False  # the input exists but is unreadable (vs. absent)
 
     @property
     def available(self) -> bool:
@@ -73,7 +74,8 @@ def kitti00_ground_truth(archive_root: str | Path) -> GroundTruth:
     try:
         data = read_tum_array(path, header=KITTI00_GT_HEADER)
     except (TrajectoryFormatError, FileNotFoundError) as exc:
-        return GroundTruth("00", GroundTruthSource.ARCHIVE_TUM, None, files, _rel(path, root), str(exc))
+        return GroundTruth("00", GroundTruthSource.ARCHIVE_TUM, None, files, _rel(path, root), str(exc),
+                           malformed=isinstance(exc, TrajectoryFormatError))
     return GroundTruth("00", GroundTruthSource.ARCHIVE_TUM, data, files, _rel(path, root))
 
 
@@ -145,7 +147,7 @@ def kitti_ground_truth(sequence: str, kitti_poses: str | Path | None, frame_list
                 raise TrajectoryFormatError(frame_list, "frame timestamps differ from the other clean runs'")
             stamps = these
     except (TrajectoryFormatError, FileNotFoundError) as exc:
-        truth.problem = str(exc)
+        truth.problem, truth.malformed = str(exc), isinstance(exc, TrajectoryFormatError)
         return truth
     truth.data = kitti_poses_to_tum(poses, stamps)
     if cache:
@@ -157,9 +159,15 @@ def _ground_truth_cache() -> Path:
     return cache_dir() / "ground_truth"
 
 
+def _cache_file(fingerprint: str) -> Path:
+    """Cache file of a converted ground truth: keyed by its inputs and by this module's source."""
+    code = sha256_bytes(Path(__file__).read_bytes())[:16]
+    return _ground_truth_cache() / f"{fingerprint}-{code}.npy"
+
+
 def _cached_array(fingerprint: str) -> np.ndarray | None:
     """A converted ground truth stored under its inputs' fingerprint, or None (absent or unreadable)."""
-    path = _ground_truth_cache() / f"{fingerprint}.npy"
+    path = _cache_file(fingerprint)
     try:
         return np.load(path, allow_pickle=False)
     except (OSError, ValueError):
@@ -169,7 +177,7 @@ def _cached_array(fingerprint: str) -> np.ndarray | None:
 def _store_array(fingerprint: str, data: np.ndarray) -> None:
     buffer = io.BytesIO()
     np.save(buffer, data, allow_pickle=False)
-    atomic_write_bytes(_ground_truth_cache() / f"{fingerprint}.npy", buffer.getvalue())
+    atomic_write_bytes(_cache_file(fingerprint), buffer.getvalue())
 
 
 def fourseasons_reference_ground_truth(archive_root: str | Path) -> GroundTruth:
@@ -188,9 +196,10 @@ def fourseasons_reference_ground_truth(archive_root: str | Path) -> GroundTruth:
                                                        f"found {len(members)}")
             payload = archive.read(members[0])
     except zipfile.BadZipFile as exc:
-        return GroundTruth(FOURSEASONS_REFERENCE, src, None, files, APE_RESULTS_ZIP, f"{container}: {exc}")
+        return GroundTruth(FOURSEASONS_REFERENCE, src, None, files, APE_RESULTS_ZIP, f"{container}: {exc}",
+                           malformed=True)
     except TrajectoryFormatError as exc:
-        return GroundTruth(FOURSEASONS_REFERENCE, src, None, files, APE_RESULTS_ZIP, str(exc))
+        return GroundTruth(FOURSEASONS_REFERENCE, src, None, files, APE_RESULTS_ZIP, str(exc), malformed=True)
     member_path = f"{APE_RESULTS_ZIP}!{members[0]}"
     files.append({"path": member_path, "sha256": sha256_bytes(payload), "role": "ground_truth"})
     # the validated reader works on files; the member is small (0.6 MB)
@@ -201,7 +210,8 @@ def fourseasons_reference_ground_truth(archive_root: str | Path) -> GroundTruth:
             data = read_tum_array(extracted)
         except (TrajectoryFormatError, FileNotFoundError) as exc:
             problem = str(exc).replace(str(extracted), member_path)
-            return GroundTruth(FOURSEASONS_REFERENCE, src, None, files, member_path, problem)
+            return GroundTruth(FOURSEASONS_REFERENCE, src, None, files, member_path, problem,
+                               malformed=isinstance(exc, TrajectoryFormatError))
     return GroundTruth(FOURSEASONS_REFERENCE, src, data, files, member_path)
 
 

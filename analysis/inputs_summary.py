@@ -42,7 +42,6 @@ def verify_files(root: str | Path, files: pd.DataFrame) -> pd.DataFrame:
 
 def verification_summary(checked: pd.DataFrame) -> pd.DataFrame:
     """Files, bytes and how many passed each check, per role and in total."""
-    checked = checked.assign(top_folder=[p.split("/", 1)[0] if "/" in p else "(top level)" for p in checked["path"]])
     grouped = checked.groupby("role", sort=True).agg(
         files=("path", "size"), bytes=("bytes", "sum"), present=("present", "sum"),
         size_ok=("size_ok", "sum"), sha256_ok=("sha256_ok", "sum"))

@@ -25,6 +25,14 @@ TABLE_ID_PATTERN = re.compile(r"^tbl-[a-z0-9]+(?:-[a-z0-9]+)*$")
 PACKAGE_NAME = "failure-or-drift"
 
 
+class Sidecar(dict):
+    """A provenance record (a plain dict) that shows as one line when a notebook cell ends with it."""
+
+    def _repr_pretty_(self, printer: Any, cycle: bool) -> None:
+        outputs = ", ".join(f"{fmt} {Path(o['path']).name}" for fmt, o in self.get("outputs", {}).items())
+        printer.text(f"<{self.get('kind')} {self.get('id')} saved: {outputs}; provenance {self.get('id')}.json>")
+
+
 def _check_id(artifact_id: str, pattern: re.Pattern[str], kind: str) -> None:
     if not isinstance(artifact_id, str) or not pattern.match(artifact_id):
         prefix = "fig-" if kind == "figure" else "tbl-"
@@ -141,11 +149,11 @@ def _executed_path(notebook: str) -> str:
 
 def build_sidecar(artifact_id: str, kind: str, *, notebook: str, parameters: Mapping[str, Any],
                   inputs: Iterable[str | os.PathLike], caption: str, outputs: Mapping[str, Path],
-                  cell: int | None = None) -> dict[str, Any]:
+                  cell: int | None = None) -> Sidecar:
     """The provenance record of one figure or table (the sidecar JSON's content)."""
     notebook_path = _display_path(Path(notebook).resolve())
     executed = _executed_path(notebook)
-    return {
+    return Sidecar({
         "schema": SIDECAR_SCHEMA,
         "id": artifact_id,
         "kind": kind,
@@ -161,7 +169,7 @@ def build_sidecar(artifact_id: str, kind: str, *, notebook: str, parameters: Map
         "command_cwd": "project root (relative paths in the command are relative to it)",
         "rebuild_command": f"python -m analysis.report_build --only {Path(notebook).stem}",
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-    }
+    })
 
 
 def _display_in_kernel(png: bytes, sidecar: Mapping[str, Any]) -> None:

@@ -6,8 +6,10 @@ import hashlib
 import json
 import os
 import shlex
+import signal
 import subprocess
 import sys
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -54,6 +56,7 @@ class BuildOptions:
     kitti_poses: str | None = None
     sequences: str | None = None
     force: bool = False
+    render_only: bool = False  # execute nothing; render the earlier executed copies
     execution_timeout_s: int | None = None
 
 
@@ -152,7 +155,8 @@ def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], opt
     record["duration_s"] = round(time.monotonic() - started, 2)
     if partial.is_file():
         os.replace(partial, target)
-    atomic_write_json(key_file, {"key": key, "status": record["status"], "parameters": parameters})
+    atomic_write_json(key_file, {"key": key, "status": record["status"], "reason": record["reason"],
+                                 "parameters": parameters, "duration_s": record["duration_s"]})
     return record
 
 
@@ -161,6 +165,19 @@ def _missing_reason(requirement: str) -> str:
     if requirement != Requirement.SHARED.value:
         how = f"pass --{requirement.replace('_', '-')} PATH or {how}"
     return f"{requirement} not available ({how})"
+
+
+def _earlier_run(options: BuildOptions, page: PageSpec) -> str:
+    """What an unselected page shows: its earlier executed copy and how that run ended, if known."""
+    if not (options.executed_dir / page.notebook).is_file():
+        return "not selected; never executed here"
+    key_file = options.executed_dir / f"{page.stem}{KEY_SUFFIX}"
+    try:
+        earlier = json.loads(key_file.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return "not selected; showing the earlier executed copy"
+    ended = earlier.get("status", "?") + (f": {earlier['reason']}" if earlier.get("reason") else "")
+    return f"not selected; showing the earlier executed copy (that run: {ended})"
 
 
 def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], sections: dict[str, str]) -> list[dict[str, Any]]:
@@ -176,9 +193,9 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
         earlier = options.executed_dir / page.notebook
         if not notebook.is_file():
             record.update(status=PageStatus.NOT_PRESENT.value, reason=f"{notebook.name} not present in {plan.notebooks_dir}")
-        elif options.only and page.stem not in options.only and page.notebook not in options.only:
-            record.update(status=PageStatus.NOT_SELECTED.value,
-                          reason="not selected; showing the earlier executed copy" if earlier.is_file() else "not selected",
+        elif options.render_only or (options.only and page.stem not in options.only
+                                     and page.notebook not in options.only):
+            record.update(status=PageStatus.NOT_SELECTED.value, reason=_earlier_run(options, page),
                           executed=str(earlier) if earlier.is_file() else None)
         elif missing:
             record.update(status=PageStatus.SKIPPED.value, reason="; ".join(_missing_reason(m) for m in missing))
@@ -222,7 +239,8 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
     title, markdown, qmd = landing_markdown(intro, records, sidecars, record)
     pages = site_pages(plan, records)
     if renderer is Renderer.QUARTO:
-        stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir)
+        stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir,
+                                     footer=f"Rendered by {renderer_label} · [build record (JSON)](build.json)")
         atomic_write_json(stage / BUILD_RECORD, record)
         try:
             render_quarto(stage, options.site_dir)
@@ -260,17 +278,24 @@ def parse_args(argv: list[str] | None) -> BuildOptions:
     parser.add_argument("--figures-dir", type=Path, default=FIGURES_DIR)
     parser.add_argument("--site-dir", type=Path, default=SITE_DIR)
     parser.add_argument("--force", action="store_true", help="re-execute notebooks even when up to date")
+    parser.add_argument("--render-only", action="store_true", help="execute nothing; render earlier executed copies")
     parser.add_argument("--execution-timeout", type=int, default=None, help="per-cell timeout in seconds")
     args = parser.parse_args(argv)
     return BuildOptions(plan=args.plan.resolve(), quarto_config=args.quarto_config.resolve(), index=args.index.resolve(),
                         executed_dir=args.executed_dir.resolve(), figures_dir=args.figures_dir.resolve(),
                         site_dir=args.site_dir.resolve(), renderer=Renderer(args.renderer), only=tuple(args.only),
                         archive=args.archive, kitti_poses=args.kitti_poses, sequences=args.sequences,
-                        force=args.force, execution_timeout_s=args.execution_timeout)
+                        force=args.force, render_only=args.render_only, execution_timeout_s=args.execution_timeout)
+
+
+def _interrupt_on_sigterm(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")  # lets papermill shut the running kernel down
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
     options = parse_args(argv)
     record = build(options, argv)
     width = max((len(p["stem"]) for p in record["pages"]), default=10)

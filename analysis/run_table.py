@@ -24,7 +24,7 @@ COLUMNS = [
     "source_files",
     # extra evidence columns (after the agreed schema)
     "archived_status", "consolidation_status", "exp_log", "alternatives", "n_frames", "frame_times_max_dev_s",
-    "gt_source",
+    "gt_source", "evidence_notes",
 ]
 FLOAT_COLUMNS = ["ape_rmse", "rpe_rmse", "coverage", "t_first", "t_last", "time_span_s", "archived_ape",
                  "archived_rpe", "archived_coverage_pct", "frame_times_max_dev_s"]
@@ -56,16 +56,31 @@ def manifest_checksums(manifest: pd.DataFrame | str | Path | None = None) -> dic
     return dict(zip(table["path"], table["sha256"]))
 
 
-def read_archived_summaries(archive_root: str | Path) -> dict[tuple[str, str, str], dict]:
-    """Archived metrics of every ``summary.csv`` row, by (group, method, sequence folder)."""
+SUMMARY_COLUMNS = {"group", "method", "sequence", "status", "ape_rmse", "rpe_rmse", "coverage_pct"}
+
+
+def read_archived_summaries(archive_root: str | Path,
+                            problems: dict[tuple[str, str], str] | None = None) -> dict[tuple[str, str, str], dict]:
+    """Archived metrics of every ``summary.csv`` row, by (group, method, sequence folder).
+
+    ``problems``: when given, an unreadable summary is recorded there by (group, method) and skipped.
+    """
     root = Path(archive_root)
     out: dict[tuple[str, str, str], dict] = {}
     for path in sorted(root.glob(SUMMARY_GLOB)):
-        table = pd.read_csv(path, dtype={"sequence": str, "kitti_seq": str, "status": str})
-        missing = {"group", "method", "sequence", "status", "ape_rmse", "rpe_rmse", "coverage_pct"} - set(table.columns)
-        if missing:
-            raise ValueError(f"{path}: summary lacks columns {sorted(missing)}")
         rel = path.relative_to(root).as_posix()
+        try:
+            table = pd.read_csv(path, dtype={"sequence": str, "kitti_seq": str, "status": str})
+            missing = SUMMARY_COLUMNS - set(table.columns)
+            if missing:
+                raise ValueError(f"{rel}: summary lacks columns {sorted(missing)}")
+            for col in ("ape_rmse", "rpe_rmse", "coverage_pct"):
+                table[col] = pd.to_numeric(table[col], errors="raise")
+        except (ValueError, OSError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+            if problems is None:
+                raise
+            problems[(path.parent.parent.name, path.parent.name)] = f"unreadable archived summary {rel}: {exc}"
+            continue
         for rec in table.to_dict("records"):
             out[(rec["group"], rec["method"], rec["sequence"])] = {**rec, "summary_path": rel}
     return out
@@ -172,7 +187,8 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
         kitti_poses = resolve_inputs().kitti_poses
     locations = locate_runs(root)
     truths = load_ground_truths(root, kitti_poses, locations, cache=cache)
-    summaries = read_archived_summaries(root)
+    summary_problems: dict[tuple[str, str], str] = {}
+    summaries = read_archived_summaries(root, summary_problems)
     expected = manifest_checksums(manifest)
     hasher = _Hasher(root)
     rows: dict[str, dict] = {}
@@ -197,9 +213,14 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
             verdict = _archived_verdict(root / est_rel, summary, row)
         elif verdict.status is None:
             problem = gt.problem if gt is not None else f"no ground truth known for sequence {cell.sequence}"
-            verdict = Verdict(RunStatus.INPUT_MISSING, f"ground truth unavailable: {problem}")
+            malformed = gt is not None and gt.malformed
+            verdict = Verdict(RunStatus.MALFORMED if malformed else RunStatus.INPUT_MISSING,
+                              f"ground truth {'unreadable' if malformed else 'unavailable'}: {problem}")
         if verdict.status is not None:
             row.update(status=verdict.status.value, status_message=verdict.message)
+        notes = loc.notes + ([summary_problems[key]] if (key := (cell.group.value, cell.method.value))
+                             in summary_problems else [])
+        row["evidence_notes"] = "; ".join(notes)
         row["source_files"] = json.dumps(hashed)
         rows[run_id] = row
     records = evaluate_runs(tasks, {k: gt.data for k, gt in truths.items() if gt.available}, workers=workers,
@@ -207,11 +228,12 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
     for run_id, record in records.items():
         row = rows[run_id]
         _apply_record(row, record)
-        row["status_message"] = row["status_message"].replace(f"{root}/", "")
         deviation = row.get("frame_times_max_dev_s", np.nan)
         if row["status"] == RunStatus.UNASSOCIABLE.value and deviation > ARCHIVE_CONVENTION["max_diff"]:
             row["status_message"] += (f"; note: this run's frame times ({FRAME_LIST_NAME}) deviate up to "
                                       f"{deviation:.4g} s from the ground truth's, by frame index")
+    for row in rows.values():  # messages name files relative to the archive root
+        row["status_message"] = (row.get("status_message") or "").replace(f"{root}/", "")
     table = _to_frame(list(rows.values()))
     if cache:
         buffer = io.StringIO()
@@ -254,6 +276,7 @@ def _apply_record(row: dict, record: dict) -> None:
 def _to_frame(rows: list[dict]) -> pd.DataFrame:
     table = pd.DataFrame(rows).reindex(columns=COLUMNS)
     table["status_message"] = table["status_message"].fillna("")
+    table["evidence_notes"] = table["evidence_notes"].fillna("")
     table["valid"] = pd.array([validity(RunStatus(s)) for s in table["status"]], dtype="boolean")
     return _coerce(table)
 
@@ -272,11 +295,13 @@ def load_run_table(path: str | Path | None = None) -> pd.DataFrame:
     path = Path(path) if path else run_table_path()
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no cached run table; build it with analysis.run_table.build_run_table()")
-    table = pd.read_csv(path, dtype={"sequence": str, "status_message": str}, keep_default_na=True)
+    table = pd.read_csv(path, dtype={"sequence": str, "status_message": str, "evidence_notes": str},
+                        keep_default_na=True)
     missing = set(COLUMNS) - set(table.columns)
     if missing:
         raise ValueError(f"{path}: cached run table lacks columns {sorted(missing)}; rebuild it")
     table["status_message"] = table["status_message"].fillna("")
+    table["evidence_notes"] = table["evidence_notes"].fillna("")
     return _coerce(table[COLUMNS])
 
 
@@ -287,9 +312,10 @@ def status_counts(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def odd_rows(table: pd.DataFrame) -> pd.DataFrame:
-    """Rows that are not a plain recomputed OK, with their messages."""
-    odd = table[(table["status"] != RunStatus.OK.value) | (table["metric_source"] != "recomputed")]
-    return odd[["run_id", "status", "metric_source", "status_message"]].reset_index(drop=True)
+    """Rows that are not a plain recomputed OK (or whose evidence had a problem), with their messages."""
+    odd = table[(table["status"] != RunStatus.OK.value) | (table["metric_source"] != "recomputed")
+                | (table["evidence_notes"] != "")]
+    return odd[["run_id", "status", "metric_source", "status_message", "evidence_notes"]].reset_index(drop=True)
 
 
 def archived_agreement(table: pd.DataFrame) -> pd.DataFrame:

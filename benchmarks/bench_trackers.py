@@ -1,10 +1,4 @@
-"""Benchmark the embedded trackers on the shared sequences: APE (m, % of distance), frames/s on one core.
-
-Every number is measured in this run. The baseline is the sparse VO with its bundle adjustment solved by
-scipy.optimize.least_squares (trf + lsmr) instead of the Schur-complement LM; the ratio is printed.
-Run: ``.venv/bin/python benchmarks/bench_trackers.py [--sequences DIR] [--max-frames N] [--no-baseline]
-[--json OUT]``. Frames/s counts everything per frame (PNG decode included); CPU frames/s uses the
-process CPU time, which is what one core delivers when the machine is shared."""
+"""Benchmark the embedded trackers on the shared sequences: APE (m, % of distance), frames/s on one core."""
 from __future__ import annotations
 
 import os
@@ -20,11 +14,9 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-from evo.core import metrics, sync  # noqa: E402
-from evo.core.trajectory import PoseTrajectory3D  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+from evo.core import sync  # noqa: E402
 
+from analysis.evaluate import evaluate_pair  # noqa: E402
 from runners.atomic_io import atomic_write_json  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 from runners.sequence_io import load_sequence  # noqa: E402
@@ -32,29 +24,30 @@ from runners.trackers.bundle_adjustment import BundleSolver  # noqa: E402
 from runners.trackers.flow_vo import FlowVO, FlowVOConfig  # noqa: E402
 from runners.trackers.sparse_vo import SparseVO, SparseVOConfig  # noqa: E402
 from runners.trackers.tracker_cli import run_tracker  # noqa: E402
-from runners.trackers.trajectory_writer import state_counts  # noqa: E402
+from runners.trackers.trajectory_writer import records_to_trajectory, state_counts  # noqa: E402
 
 SEQUENCES = ("kitti_07_head160", "tum_fr1_xyz_head90")
+DESCRIPTION = """Every number is measured in this run. The baseline is the sparse VO with its bundle adjustment
+solved by scipy.optimize.least_squares (trf + lsmr) instead of the Schur-complement LM; the ratio is printed.
+Frames/s counts everything per frame (PNG decode included); CPU frames/s uses the process CPU time, which is
+what one core delivers when the machine is shared. OMP/OpenBLAS/MKL threads and cv2 threads are set to 1."""
 SPARSE_FPS_GOAL = 15.0
 SPARSE_APE_GOAL_PCT = 2.0
 
 
 def evaluate(records, sequence) -> dict[str, float]:
-    """evo: associate (max_diff 0.01 s), Sim(3) align, APE translation RMSE; path length of the matched gt."""
-    tracked = [r for r in records if r.pose_wc is not None]
-    if len(tracked) < 3:
-        return {"ape_m": float("nan"), "distance_m": float("nan"), "ape_pct": float("nan"), "n_matched": 0}
-    quat = Rotation.from_matrix(np.array([r.pose_wc[:3, :3] for r in tracked])).as_quat()
-    estimate = PoseTrajectory3D(positions_xyz=np.array([r.pose_wc[:3, 3] for r in tracked]),
-                                orientations_quat_wxyz=np.roll(quat, 1, axis=1),
-                                timestamps=np.array([r.timestamp for r in tracked]))
-    gt, est = sync.associate_trajectories(sequence.groundtruth(), estimate, max_diff=0.01)
-    est.align(gt, correct_scale=True)
-    ape = metrics.APE(metrics.PoseRelation.translation_part)
-    ape.process_data((gt, est))
-    rmse = float(ape.get_statistic(metrics.StatisticsType.rmse))
+    """analysis.evaluate.evaluate_pair (evo: max_diff 0.01 s, Sim(3), APE translation RMSE) and the length of
+    the associated ground-truth path (the distance travelled over the tracked frames)."""
+    nan = float("nan")
+    if sum(r.pose_wc is not None for r in records) < 3:
+        return {"ape_m": nan, "distance_m": nan, "ape_pct": nan, "n_matched": 0}
+    estimate = records_to_trajectory(records)
+    groundtruth = sequence.groundtruth()
+    result = evaluate_pair(groundtruth, estimate, max_diff=0.01)
+    gt, _ = sync.associate_trajectories(groundtruth, estimate, max_diff=0.01)
+    rmse = float(result["ape_rmse"])
     return {"ape_m": rmse, "distance_m": float(gt.path_length), "ape_pct": 100.0 * rmse / gt.path_length,
-            "n_matched": int(gt.num_poses)}
+            "n_matched": int(result["n_assoc"])}
 
 
 def measure(label: str, factory, config, sequence) -> dict:
@@ -70,7 +63,7 @@ def measure(label: str, factory, config, sequence) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__, epilog=DESCRIPTION)
     parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
     parser.add_argument("--max-frames", type=int, default=None, help="use only the first N frames")
     parser.add_argument("--no-baseline", action="store_true", help="skip the scipy least_squares baseline")

@@ -11,6 +11,16 @@ from typing import Any
 _CHUNK = 1 << 20
 
 
+def _read_umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
+# Read once at import (changing the umask is process-wide, so never do it while threads write).
+_FILE_MODE = 0o666 & ~_read_umask()  # what a plain open() gives a new file; mkstemp alone gives 0600
+
+
 def sha256_file(path: str | os.PathLike) -> str:
     """Return the hex sha256 of a file's bytes."""
     digest = hashlib.sha256()
@@ -35,6 +45,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
             handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

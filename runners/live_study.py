@@ -290,6 +290,20 @@ def probe_stochastic(plan: LivePlan, base: Path, paths: StudyPaths) -> dict[tupl
     return found
 
 
+def cached_probe(plan: LivePlan, base: Path, paths: StudyPaths) -> dict[tuple[str, str], bool]:
+    """``probe_stochastic`` remembered in ``stochastic_<temporal>.json``; only unprobed families are probed."""
+    import json
+
+    cache = paths.root / f"stochastic_{plan.temporal}.json"
+    known: dict[str, bool] = json.loads(cache.read_text()) if cache.is_file() else {}
+    missing = tuple(pair for pair in plan.families if "/".join(pair) not in known)
+    if missing:
+        found = probe_stochastic(replace(plan, families=missing), base, paths)
+        known.update({"/".join(pair): bool(value) for pair, value in found.items()})
+        atomic_write_json(cache, known)
+    return {pair: known["/".join(pair)] for pair in plan.families}
+
+
 @dataclass(frozen=True)
 class PlannedVariant:
     """One input folder of the grid: a condition, the corruption repeat and the seeds tracked on it."""
@@ -315,11 +329,40 @@ def plan_variants(plan: LivePlan, base: Path, paths: StudyPaths,
     return planned
 
 
+def _depth_of_frame(base: str, depth_root: str, index: int) -> int:
+    from runners.sequence_io import load_sequence
+
+    sequence = load_sequence(base)
+    depth_provider_for(sequence, depth_root).depth(sequence, index)
+    return index
+
+
+def warm_depth_cache(plan: LivePlan, base: Path, paths: StudyPaths, progress: bool = True) -> int:
+    """Compute the plane-sweep depth of every frame once (sequences without depth maps, when a family needs it).
+
+    Without this, parallel variant workers would each recompute the same frames' depth. Returns the
+    number of frames whose depth is cached (0 when the sequence has its own depth or nothing needs it).
+    """
+    from runners.sequence_io import load_sequence
+
+    sequence = load_sequence(base)
+    needs = any(b in (Branch.GEOMETRY_AWARE.value, Branch.COMPOUND.value) for b, _ in plan.families)
+    if sequence.depth_paths is not None or not needs:
+        return 0
+    with ProcessPoolExecutor(max_workers=max(1, plan.workers)) as pool:
+        futures = [pool.submit(_depth_of_frame, str(base), str(paths.depth), i) for i in range(len(sequence))]
+        for future in tqdm(as_completed(futures), total=len(futures), desc="depth (plane sweep)", unit="frame",
+                           disable=not progress):
+            future.result()
+    return len(sequence)
+
+
 def generate_variants(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant],
                       progress: bool = True) -> pd.DataFrame:
     """Generate (or reuse) every corrupted folder, ``plan.workers`` variants at a time; one row per variant."""
     todo = [v for v in variants if v.condition.branch is not Branch.CLEAN]
     rows = []
+    warm_depth_cache(plan, base, paths, progress)
     with ProcessPoolExecutor(max_workers=max(1, plan.workers)) as pool:
         futures = {pool.submit(_generate, str(base), v.condition.family, v.condition.branch.value,
                                v.condition.severity, str(v.folder), plan.temporal, v.repeat, plan.sequence,
@@ -377,7 +420,7 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     timings["base_s"] = time.perf_counter() - started
     atomic_write_json(paths.plan, {"plan": plan.as_dict(), "study_id": plan.study_id, "base": str(base)})
     step = time.perf_counter()
-    stochastic = probe_stochastic(plan, base, paths)
+    stochastic = cached_probe(plan, base, paths)
     variants = plan_variants(plan, base, paths, stochastic)
     generated = generate_variants(plan, base, paths, variants, progress)
     timings["corrupt_s"] = time.perf_counter() - step

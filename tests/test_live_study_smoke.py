@@ -183,3 +183,24 @@ def test_coherence_page_recomputed_from_records(coherence):
     flipped = np.sign(page["delta_per_frame"]) != np.sign(page["delta_coherent"])
     assert (page["winner_changes"] == (both & flipped)).all()
     assert (coherence / "figures" / "fig-live-synthetic-coherence.png").is_file()
+
+
+@pytest.mark.parametrize("name, n_frames, layout, has_depth", [("kitti_07_head160", 6, "kitti", False),
+                                                               ("tum_fr1_xyz_head90", 6, "tum", True)])
+def test_shared_sequence_heads_become_study_inputs(shared, tmp_path, name, n_frames, layout, has_depth):
+    from analysis.live_records import ground_truth_of
+    from runners.live_study import LivePlan, plan_variants, prepare_base_sequence, probe_stochastic, study_paths
+    from runners.sequence_io import load_sequence
+
+    plan = LivePlan(sequence=name, n_frames=n_frames, families=(("image_space", "gaussian_noise"),
+                                                                ("geometry_aware", "flash")), severities=(2,))
+    paths = study_paths(plan, tmp_path)
+    base = prepare_base_sequence(plan, paths, shared / "sequences", progress=False)
+    sequence = load_sequence(base)
+    assert (len(sequence), sequence.layout, sequence.depth_paths is not None) == (n_frames, layout, has_depth)
+    truth = ground_truth_of(name, base)
+    assert truth.data[0, 0] >= sequence.timestamps[0] - 0.01 and truth.data[-1, 0] <= sequence.timestamps[-1] + 0.01
+    stochastic = probe_stochastic(plan, base, paths)
+    assert stochastic == {("image_space", "gaussian_noise"): True, ("geometry_aware", "flash"): False}
+    variants = plan_variants(plan, base, paths, stochastic)
+    assert [len(v.seeds) for v in variants] == [3, 1, 1, 1, 3]  # clean, noise x 3 repeats, flash once

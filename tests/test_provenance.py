@@ -148,3 +148,11 @@ def test_sidecar_cell_is_the_code_cell_ordinal_and_command_regenerates(tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     regenerated = json.loads((tmp_path / "figs" / "fig-probe.json").read_text())
     assert regenerated["parameters"] == sidecar["parameters"] and regenerated["cell"] == 4
+
+
+def test_sidecar_shows_as_one_line_in_a_notebook(tmp_path):
+    from IPython.lib.pretty import pretty
+    sidecar = provenance.save_table(pd.DataFrame({"a": [1]}), "tbl-one-line", notebook="n.ipynb", parameters={},
+                                    inputs=[], out_dir=tmp_path)
+    assert isinstance(sidecar, dict)
+    assert pretty(sidecar) == "<table tbl-one-line saved: csv tbl-one-line.csv; provenance tbl-one-line.json>"

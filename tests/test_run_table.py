@@ -240,3 +240,26 @@ def test_bad_inputs_never_drop_rows_or_crash_the_table(bad_table):
     assert bad_table.loc["kitti_3d/dpvo/fog_00_2", "valid"] is pd.NA
     # No KITTI pose folder: clean KITTI 01-10 cells were never run here, so they are MISSING, not failures.
     assert (bad_table.loc[bad_table["group"] == "kitti_clean", "status"] == "MISSING").all()
+
+
+def test_unreadable_logs_summaries_and_ground_truth_become_row_messages(tmp_path, monkeypatch):
+    _fake_archive(tmp_path)
+    (tmp_path / EXP / "vslamlab_exp_log.csv").write_bytes(b"\xff\xfe not a csv")
+    summary = tmp_path / "Results_Consolidated/kitti_3d/dpvo/summary.csv"
+    summary.write_text("group,method\nkitti_3d,dpvo\n")
+    gt = tmp_path / RUNS / "far_focus_00_1/vslamlab_evaluation/00000_gt.tum"
+    lines = gt.read_text().splitlines()
+    gt.write_text("\n".join(lines[:3] + ["0.25 inf 0 0 0 0 0 1"] + lines[4:]) + "\n")
+    monkeypatch.setenv("FOD_CACHE", str(tmp_path / "cache"))
+    table = build_run_table(tmp_path, kitti_poses=None, workers=1, progress=False,
+                            manifest=pd.DataFrame({"path": [], "sha256": []})).set_index("run_id")
+    assert len(table) == 390
+    row = table.loc["kitti_3d/dpvo/fog_00_1"]
+    assert row["status"] == "MALFORMED"
+    assert "ground truth unreadable" in row["status_message"] and "00000_gt.tum" in row["status_message"]
+    assert "line 4: NaN or inf" in row["status_message"]
+    assert "unreadable experiment log" in row["evidence_notes"]
+    assert "unreadable archived summary" in row["evidence_notes"] and "lacks columns" in row["evidence_notes"]
+    assert table.loc["kitti_3d/dpvo/rain_00_4", "status"] == "CRASH"  # the stdout still says why
+    assert table.loc["kitti_3d/dpvo/rain_00_3", "status"] == "EMPTY"
+    assert odd_rows(table.reset_index())["evidence_notes"].str.len().gt(0).any()

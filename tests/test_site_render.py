@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -229,7 +230,7 @@ def test_quarto_renderer_plumbing_with_a_stand_in_quarto(built, tmp_path, monkey
                     "grep -q 'enabled: false' \"$2/_quarto.yml\" || exit 4\n"
                     "mkdir -p \"$2/_site\" && echo '<html>quarto</html>' > \"$2/_site/index.html\"\n")
     fake.chmod(0o755)
-    monkeypatch.setenv("PATH", f"{bin_dir}:{__import__('os').environ['PATH']}")
+    monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
     site = tmp_path / "quarto_site"
     record = report_build.build(_options(demo, renderer=quarto_site.Renderer.AUTO, only=("alpha",), site_dir=site,
                                          stage_dir=tmp_path / "stage"))
@@ -237,6 +238,8 @@ def test_quarto_renderer_plumbing_with_a_stand_in_quarto(built, tmp_path, monkey
     assert (site / "index.html").read_text().strip() == "<html>quarto</html>"
     assert json.loads((site / "build.json").read_text())["renderer"] == "quarto"
     assert "Quarto 9.9.9" in (tmp_path / "stage" / "index.qmd").read_text()
+    staged_config = yaml.safe_load((tmp_path / "stage" / "_quarto.yml").read_text())
+    assert "Quarto 9.9.9" in staged_config["website"]["page-footer"]["center"]
 
 
 def test_command_line_inputs_reach_every_kernel_through_the_environment(tmp_path):

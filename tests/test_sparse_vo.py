@@ -8,10 +8,10 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import cv2
 import numpy as np
 import pytest
-from evo.core import metrics, sync
-from evo.core.trajectory import PoseTrajectory3D
+from evo.core import sync
 from scipy.spatial.transform import Rotation
 
+from analysis.evaluate import evaluate_pair
 from runners.sequence_io import load_sequence
 from runners.trackers import TrackingState
 from runners.trackers.bundle_adjustment import BundleSolver, local_bundle_adjustment
@@ -21,22 +21,18 @@ from runners.trackers.geometry import PinholeCamera, make_pose, transform_points
 from runners.trackers.local_map import Keyframe, PointMap
 from runners.trackers.sparse_vo import SparseVO, SparseVOConfig
 from runners.trackers.tracker_cli import camera_from_sequence, run_tracker
+from runners.trackers.trajectory_writer import records_to_trajectory
 
 KITTI = "sequences/kitti_07_head160"
 
 
 def ape_percent(records, sequence) -> tuple[float, float]:
-    """evo APE translation RMSE after Sim(3) alignment (max_diff 0.01) and the ground-truth path length."""
-    tracked = [r for r in records if r.pose_wc is not None]
-    quat_xyzw = Rotation.from_matrix(np.array([r.pose_wc[:3, :3] for r in tracked])).as_quat()
-    estimate = PoseTrajectory3D(positions_xyz=np.array([r.pose_wc[:3, 3] for r in tracked]),
-                                orientations_quat_wxyz=np.roll(quat_xyzw, 1, axis=1),
-                                timestamps=np.array([r.timestamp for r in tracked]))
-    gt, est = sync.associate_trajectories(sequence.groundtruth(), estimate, max_diff=0.01)
-    est.align(gt, correct_scale=True)
-    ape = metrics.APE(metrics.PoseRelation.translation_part)
-    ape.process_data((gt, est))
-    return ape.get_statistic(metrics.StatisticsType.rmse), gt.path_length
+    """Project convention (analysis.evaluate: evo, max_diff 0.01, Sim(3), APE translation RMSE) and the
+    length of the associated ground-truth path."""
+    estimate = records_to_trajectory(records)
+    result = evaluate_pair(sequence.groundtruth(), estimate, max_diff=0.01)
+    gt, _ = sync.associate_trajectories(sequence.groundtruth(), estimate, max_diff=0.01)
+    return result["ape_rmse"], gt.path_length
 
 
 @pytest.fixture(scope="module")

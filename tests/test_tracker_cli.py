@@ -99,3 +99,17 @@ def test_bad_config_exits_two_with_message(shared, tmp_path, capsys):
     assert flow_main(["--sequence", str(shared / KITTI), "--out", str(tmp_path / "o"),
                       "--config", '{"bogus": 1}']) == 2
     assert "bogus" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("layout", ["vslamlab", "vslamlab_old", "kitti"])
+@pytest.mark.parametrize("tracker", list(TrackerName))
+def test_every_sequence_layout_runs_to_completion(tmp_path, layout, tracker):
+    from runners.sequence_io import write_synthetic_sequence
+
+    seq = write_synthetic_sequence(tmp_path / "seq", layout, n_frames=6, width=160, height=120)
+    out = tmp_path / "out"
+    assert MAINS[tracker](["--sequence", str(seq), "--out", str(out), "--seed", "0"]) == 0
+    states = read_states(out / STATE_FILE)
+    stamps = load_sequence(seq).timestamps
+    assert [float(s["timestamp"]) for s in states] == [float(t) for t in stamps]
+    assert json.loads((out / INFO_FILE).read_text())["n_frames"] == 6

@@ -54,7 +54,7 @@ def choose_renderer(requested: Renderer | str) -> Renderer:
 
 
 def stage_quarto_project(stage_dir: Path, quarto_config: Path, pages: list[SitePage], landing_qmd: str,
-                         figures_dir: Path | None) -> Path:
+                         figures_dir: Path | None, footer: str = "") -> Path:
     """Write a Quarto project in ``stage_dir``: config, index.qmd, placeholders and decorated executed notebooks."""
     shutil.rmtree(stage_dir, ignore_errors=True)
     stage_dir.mkdir(parents=True)
@@ -65,6 +65,10 @@ def stage_quarto_project(stage_dir: Path, quarto_config: Path, pages: list[SiteP
     project["resources"] = [f"{SITE_FIGURES}/*", f"{SITE_EXECUTED}/*", "build.json"]
     config["project"] = project
     config["execute"] = {"enabled": False, "freeze": False}
+    if footer:
+        website = dict(config.get("website") or {})
+        website["page-footer"] = {"center": footer}
+        config["website"] = website
     (stage_dir / "_quarto.yml").write_text(yaml.safe_dump(config, sort_keys=False, allow_unicode=True), encoding="utf-8")
     (stage_dir / "index.qmd").write_text(landing_qmd, encoding="utf-8")
     figures_present = copy_figures(figures_dir, stage_dir)

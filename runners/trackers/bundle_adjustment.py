@@ -1,5 +1,4 @@
-"""Windowed bundle adjustment with a Huber loss: Schur-complement Levenberg-Marquardt (default) or
-scipy.optimize.least_squares (trf + lsmr) over the sparse Jacobian structure (the reference baseline)."""
+"""Windowed bundle adjustment (Huber loss): Schur-complement LM, or scipy least_squares as the baseline."""
 from __future__ import annotations
 
 from dataclasses import dataclass

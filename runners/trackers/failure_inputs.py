@@ -1,4 +1,4 @@
-"""Sequences that must make a tracker fail: real frames followed by noise or black frames (same layout)."""
+"""Sequences that must make a tracker fail: real frames, then noise or black frames (optionally real again)."""
 from __future__ import annotations
 
 import shutil

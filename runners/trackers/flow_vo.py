@@ -1,10 +1,4 @@
-"""Semi-dense optical-flow monocular VO that never stops (the silent-drift behaviour).
-
-Corners on a grid are tracked frame to frame with pyramidal Lucas-Kanade (forward-backward checked);
-each frame's motion from the reference frame comes from the essential matrix, its scale from the
-depths of tracks triangulated in the previous pair (falling back to a constant-speed prior); when
-flow or geometry is degenerate the constant-velocity motion model gives the pose (state MOTION_MODEL).
-Run: ``python -m runners.trackers.flow_vo --sequence DIR --out DIR [--max-frames N] [--seed S]``."""
+"""Semi-dense optical-flow monocular VO that never stops (the silent-drift behaviour)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,7 +29,7 @@ class FlowVOConfig:
     min_inlier_ratio: float = 0.3
     min_scale_tracks: int = 15
     max_scale_change: float = 3.0
-    min_parallax_deg: float = 0.2
+    min_parallax_deg: float = 0.5
 
 
 def _scale_motion(relative: np.ndarray, factor: float) -> np.ndarray:
@@ -46,7 +40,14 @@ def _scale_motion(relative: np.ndarray, factor: float) -> np.ndarray:
 
 
 class FlowVO:
-    """Frame-by-frame flow VO; returns a pose for every frame."""
+    """Frame-by-frame flow VO; returns a pose for every frame.
+
+    Corners spread by a minimum distance are tracked frame to frame with pyramidal Lucas-Kanade
+    (forward-backward checked); the motion from the reference frame comes from the essential matrix,
+    its scale from the depths of tracks triangulated in the previous pair (falling back to a
+    constant-speed prior); when flow or geometry is degenerate the constant-velocity motion model
+    gives the pose (state MOTION_MODEL).
+    CLI: ``python -m runners.trackers.flow_vo --sequence DIR --out DIR [--max-frames N] [--seed S]``."""
 
     name = "flow_vo"
 

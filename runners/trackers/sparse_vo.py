@@ -1,9 +1,4 @@
-"""Sparse keyframe monocular VO on grid-bucketed ORB features; declares LOST when support collapses.
-
-Pipeline: essential-matrix initialisation with a parallax check, PnP tracking against the points of
-the last keyframes (projection-guided matching, RANSAC, LM refinement), keyframe insertion with
-triangulation of new points and windowed bundle adjustment, relocalisation attempts after LOST.
-Run: ``python -m runners.trackers.sparse_vo --sequence DIR --out DIR [--max-frames N] [--seed S]``."""
+"""Sparse keyframe monocular VO on grid-bucketed ORB features that declares LOST when support collapses."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -67,7 +62,13 @@ class _Tracked:
 
 
 class SparseVO:
-    """Frame-by-frame sparse VO; ``process`` one grayscale frame at a time, then ``records()``."""
+    """Frame-by-frame sparse VO; ``process`` one grayscale frame at a time, then ``records()``.
+
+    Pipeline: essential-matrix initialisation with a parallax check (frames buffered meanwhile get a
+    pose by PnP afterwards), PnP tracking against the points of the last keyframes (projection-guided
+    matching, RANSAC, LM refinement), keyframe insertion with triangulation of new points and windowed
+    bundle adjustment, and after LOST a relocalisation attempt (global matching + PnP) on every frame.
+    CLI: ``python -m runners.trackers.sparse_vo --sequence DIR --out DIR [--max-frames N] [--seed S]``."""
 
     name = "sparse_vo"
 

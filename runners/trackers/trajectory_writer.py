@@ -71,6 +71,19 @@ def write_tracker_outputs(out_dir: Path, records: list[FrameRecord], info: dict[
     return paths
 
 
+def records_to_trajectory(records: Iterable[FrameRecord]):
+    """The records with a pose as an evo ``PoseTrajectory3D`` (camera-to-world, frame timestamps)."""
+    from evo.core.trajectory import PoseTrajectory3D
+
+    tracked = [r for r in records if r.pose_wc is not None]
+    if not tracked:
+        raise ValueError("no record has a pose: the trajectory is empty")
+    quat_xyzw = Rotation.from_matrix(np.array([r.pose_wc[:3, :3] for r in tracked])).as_quat()
+    return PoseTrajectory3D(positions_xyz=np.array([r.pose_wc[:3, 3] for r in tracked]),
+                            orientations_quat_wxyz=np.roll(quat_xyzw, 1, axis=1),
+                            timestamps=np.array([r.timestamp for r in tracked], dtype=np.float64))
+
+
 def state_counts(records: Iterable[FrameRecord]) -> dict[str, int]:
     counts: dict[str, int] = {}
     for r in records:

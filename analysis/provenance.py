@@ -126,10 +126,25 @@ def _cli_value(value: Any) -> tuple[str, str]:
     return "-y", json.dumps(value)
 
 
+def resolve_notebook(notebook: str | os.PathLike) -> Path:
+    """The notebook's file: as given (absolute or from the working directory), else from the project root.
+
+    Papermill runs a kernel in the notebook's own folder, so ``notebooks/x.ipynb`` written in a notebook
+    must not become ``notebooks/notebooks/x.ipynb``.
+    """
+    path = Path(notebook).expanduser()
+    if path.is_absolute():
+        return path.resolve()
+    for candidate in (Path.cwd() / path, PROJECT_ROOT / path, PROJECT_ROOT / "notebooks" / path.name):
+        if candidate.is_file():
+            return candidate.resolve()
+    return (Path.cwd() / path).resolve()
+
+
 def papermill_command(notebook: str | os.PathLike, parameters: Mapping[str, Any],
                       executed: str | os.PathLike | None = None) -> str:
     """The one papermill command line that re-executes ``notebook`` with ``parameters``."""
-    source = Path(notebook)
+    source = resolve_notebook(notebook)
     output = Path(executed) if executed is not None else EXECUTED_DIR / source.name
     parts = ["papermill", _display_path(source.resolve()), _display_path(output.resolve()),
              "--cwd", _display_path(source.resolve().parent)]
@@ -151,7 +166,7 @@ def build_sidecar(artifact_id: str, kind: str, *, notebook: str, parameters: Map
                   inputs: Iterable[str | os.PathLike], caption: str, outputs: Mapping[str, Path],
                   cell: int | None = None) -> Sidecar:
     """The provenance record of one figure or table (the sidecar JSON's content)."""
-    notebook_path = _display_path(Path(notebook).resolve())
+    notebook_path = _display_path(resolve_notebook(notebook))
     executed = _executed_path(notebook)
     return Sidecar({
         "schema": SIDECAR_SCHEMA,

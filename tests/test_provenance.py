@@ -156,3 +156,12 @@ def test_sidecar_shows_as_one_line_in_a_notebook(tmp_path):
                                     inputs=[], out_dir=tmp_path)
     assert isinstance(sidecar, dict)
     assert pretty(sidecar) == "<table tbl-one-line saved: csv tbl-one-line.csv; provenance tbl-one-line.json>"
+
+
+def test_notebook_path_is_resolved_from_the_project_root_inside_the_notebooks_folder(monkeypatch):
+    from analysis.provenance import resolve_notebook
+    from runners.config import PROJECT_ROOT
+
+    monkeypatch.chdir(PROJECT_ROOT / "notebooks")
+    assert resolve_notebook("notebooks/inputs.ipynb") == (PROJECT_ROOT / "notebooks" / "inputs.ipynb").resolve()
+    assert resolve_notebook("inputs.ipynb") == (PROJECT_ROOT / "notebooks" / "inputs.ipynb").resolve()

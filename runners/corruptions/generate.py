@@ -236,6 +236,8 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
                 "output_frames": [output_frame_path(seq, out, i).relative_to(out).as_posix() for i in range(len(seq))],
                 "seeds": [_frame_seed(job, i) for i in range(len(seq))]}
     atomic_write_json(manifest_path, manifest)  # marked incomplete until every frame is written
+    for stale in out.rglob(".*.tmp"):  # temporary files of writes interrupted by a kill
+        stale.unlink(missing_ok=True)
 
     sequential_state = temporal_mode is not TemporalMode.PER_FRAME and resolved_branch in (Branch.GEOMETRY_AWARE,
                                                                                          Branch.COMPOUND)

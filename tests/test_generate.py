@@ -106,3 +106,21 @@ def test_clean_branch_copies_frames(kitti_like, tmp_path):
     result = generate_variant(kitti_like, "clean", 0, tmp_path / "clean", progress=False)
     copy = load_sequence(result.out_dir)
     assert np.array_equal(copy.read_frame(3), kitti_like.read_frame(3))
+
+
+def test_frames_without_manifest_are_not_trusted(kitti_like, tmp_path):
+    out = tmp_path / "out"
+    (out / "image_0").mkdir(parents=True)
+    stranger = kitti_like.frame_paths[0].read_bytes()  # a valid PNG, but not made by this variant
+    (out / "image_0" / "000000.png").write_bytes(stranger)
+    result = generate_variant(kitti_like, "pixelate", 2, out, progress=False)
+    assert result.status == "generated" and result.frames_written == 6
+    assert (out / "image_0" / "000000.png").read_bytes() != stranger
+
+
+def test_compact_gray_png_is_lossless(kitti_like, tmp_path):
+    compact = generate_variant(kitti_like, "zoom_blur", 2, tmp_path / "c", progress=False)
+    full = generate_variant(kitti_like, "zoom_blur", 2, tmp_path / "f", compact_gray_png=False, progress=False)
+    a, b = load_sequence(compact.out_dir), load_sequence(full.out_dir)
+    assert a.is_gray and not b.is_gray
+    assert np.array_equal(a.read_frame(4, "rgb"), b.read_frame(4, "rgb"))

@@ -52,12 +52,13 @@ def test_subprocess_writes_the_three_files_with_sequence_timestamps(shared, tmp_
         assert trajectory.num_poses == 25
 
 
-def test_same_seed_gives_identical_outputs(shared, tmp_path):
+@pytest.mark.parametrize("tracker", list(TrackerName))
+def test_same_seed_gives_identical_outputs(shared, tmp_path, tracker):
     outputs = []
     for run in range(2):
         out = tmp_path / f"run{run}"
-        assert sparse_main(["--sequence", str(shared / KITTI), "--out", str(out), "--max-frames", "20",
-                            "--seed", "7"]) == 0
+        assert MAINS[tracker](["--sequence", str(shared / KITTI), "--out", str(out), "--max-frames", "20",
+                               "--seed", "7"]) == 0
         outputs.append(((out / TRAJECTORY_FILE).read_bytes(), (out / STATE_FILE).read_bytes()))
     assert outputs[0] == outputs[1]
     assert len(outputs[0][0].splitlines()) == 20

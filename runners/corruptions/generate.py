@@ -54,6 +54,7 @@ class _Job:
     backend: Backend
     output: OutputChannels
     depth_provider: Any
+    compact_gray_png: bool = True
 
 
 def _frame_seed(job: _Job, index: int) -> int:
@@ -127,9 +128,15 @@ def _write_one(job: _Job, index: int, temporal_state: dict | None = None) -> tup
         error.add_note(f"while corrupting frame {index} ({job.sequence.frame_paths[index]}) with "
                        f"{job.branch.value}/{job.family} s{job.severity}")
         raise
+    if job.compact_gray_png and image.ndim == 3 and _channels_equal(image):
+        image = image[..., 0]  # lossless: decoding a 1-channel PNG as colour gives the same three channels
     data = encode_png(image, path)
     atomic_write_bytes(path, data)
     return index, sha256_bytes(data)
+
+
+def _channels_equal(image: np.ndarray) -> bool:
+    return bool(np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 0], image[..., 2]))
 
 
 def _worker(index: int) -> tuple[int, str]:
@@ -152,7 +159,7 @@ def _parameters(job: _Job, seed_policy: SeedPolicy) -> dict[str, Any]:
     return {"branch": job.branch.value, "family": job.family, "severity": job.severity,
             "sequence_id": job.sequence_id, "seed_policy": seed_policy.value, "temporal": job.temporal.value,
             "repeat": job.repeat, "backend": job.backend.value, "output_channels": job.output.value,
-            "depth_source": depth_source}
+            "compact_gray_png": job.compact_gray_png, "depth_source": depth_source}
 
 
 def _read_manifest(path: Path) -> dict[str, Any] | None:
@@ -193,13 +200,15 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
                      temporal: TemporalMode | str = TemporalMode.PER_FRAME, workers: int = 1,
                      backend: Backend | str = Backend.FAST, output_channels: OutputChannels | str = OutputChannels.RGB,
                      depth_provider: Any = None, repeat: int = 0, sequence_id: str | None = None,
-                     progress: bool = True) -> GenerationResult:
+                     compact_gray_png: bool = True, progress: bool = True) -> GenerationResult:
     """Write ``sequence`` corrupted by ``family`` at ``severity`` into ``out_dir`` (same layout) + manifest.json.
 
     A complete output with matching parameters and hashes is reused; an interrupted one is completed (only
     missing frames are computed); an output of different parameters is refused. Frames are written
     atomically, one at a time, by ``workers`` processes. Geometry-aware/compound runs with a temporal mode
     other than per-frame carry a state across frames, so they run in order in one process.
+    ``compact_gray_png``: a frame whose three channels are equal is stored as a 1-channel PNG (same pixels
+    when read as colour, ~3x cheaper to encode); False stores every frame as a 3-channel PNG.
     """
     from tqdm.auto import tqdm
 
@@ -217,7 +226,7 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
         depth_provider = DatasetDepth()
     out = Path(out_dir).expanduser().resolve()
     job = _Job(seq, out, resolved_branch, family, int(severity), sequence_id or seq.name, temporal_mode,
-               int(repeat), Backend(backend), OutputChannels(output_channels), depth_provider)
+               int(repeat), Backend(backend), OutputChannels(output_channels), depth_provider, compact_gray_png)
     parameters = _parameters(job, policy)
     manifest_path = out / MANIFEST_NAME
     existing = _read_manifest(manifest_path)
@@ -242,13 +251,15 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
     sequential_state = temporal_mode is not TemporalMode.PER_FRAME and resolved_branch in (Branch.GEOMETRY_AWARE,
                                                                                          Branch.COMPOUND)
     hashes: list[str | None] = [None] * len(seq)
-    if not sequential_state:  # stateful runs cannot resume mid-sequence: their state is rebuilt from frame 0
-        recorded = (existing or {}).get("output_sha256") or [None] * len(seq)
+    # Frames are trusted only under a manifest of the same variant (written before any frame); stateful
+    # temporal runs cannot resume mid-sequence, their state is rebuilt from frame 0.
+    if existing is not None and not sequential_state:
+        recorded = existing.get("output_sha256") or [None] * len(seq)
         for i in range(len(seq)):
             digest = _existing_good_frame(output_frame_path(seq, out, i))
             hashes[i] = digest if recorded[i] in (None, digest) else None  # a recorded hash must match
     todo = [i for i, h in enumerate(hashes) if h is None]
-    resumed = existing is not None or len(todo) < len(seq)
+    resumed = existing is not None
     bar = tqdm(total=len(todo), desc=f"{family} s{severity}", unit="frame", disable=not progress, leave=False)
     try:
         if sequential_state:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from itertools import islice
 
 import cv2
 import numpy as np
@@ -244,7 +245,8 @@ def local_bundle_adjustment(keyframes: list[Keyframe], point_map: PointMap, came
         return None
     in_window = np.zeros(point_map.size, dtype=bool)
     in_window[point_ids] = True
-    fixed = [kf for kf in reversed(older) if np.any(in_window[kf.point_ids[kf.point_ids >= 0]])][:n_fixed]
+    fixed = list(islice((kf for kf in reversed(older) if np.any(in_window[kf.point_ids[kf.point_ids >= 0]])),
+                        n_fixed))
     free = list(window)
     if len(fixed) < n_fixed:
         n_move = min(n_fixed - len(fixed), len(free) - 1)

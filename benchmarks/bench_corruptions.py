@@ -43,6 +43,28 @@ def baseline_seconds(frame_paths: list[Path], family: str, severity: int, out_di
     return time.perf_counter() - started
 
 
+def _burn(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i * i
+    return total
+
+
+def parallel_capacity(workers: int, n: int = 2_000_000) -> float:
+    """Speedup of ``workers`` processes over one on a pure-CPU task right now (shared machines: often < workers)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    started = time.perf_counter()
+    for _ in range(2 * workers):
+        _burn(n)
+    serial = time.perf_counter() - started
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        started = time.perf_counter()
+        list(pool.map(_burn, [n] * (2 * workers)))
+        parallel = time.perf_counter() - started
+    return serial / parallel
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sequence", default=None, help="sequence folder (default: ../shared KITTI 07 head)")
@@ -62,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sequence {sequence.root} ({len(sequence)} frames, {sequence.intrinsics.width}x"
           f"{sequence.intrinsics.height}), workers={args.workers}, cpu_count={os.cpu_count()}")
     print("versions:", library_versions())
+    print(f"parallel capacity now: {parallel_capacity(args.workers):.2f}x for {args.workers} processes "
+          f"(pure-CPU probe; ratios below assume what this machine gives at the moment)")
     conditions = [c for c in paper_conditions(tuple(args.severities))
                   if (args.families is None or not args.families or c.family in args.families)
                   and not (args.skip_geometry and c.branch is not Branch.IMAGE_SPACE)]

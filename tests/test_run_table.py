@@ -32,6 +32,7 @@ def built(archive_root, shared, tmp_path_factory):
         yield table, cache, mp
 
 
+@pytest.mark.slow
 def test_one_row_per_design_cell_with_schema(built):
     table, _, _ = built
     assert len(table) == 390 and table["run_id"].is_unique
@@ -41,6 +42,7 @@ def test_one_row_per_design_cell_with_schema(built):
     assert set(table["metric_source"]) <= {"recomputed", "archived", "none"}
 
 
+@pytest.mark.slow
 def test_status_counts_follow_the_archive_evidence(built):
     counts = status_counts(built[0]).fillna(0).astype(int)
     expect = {("kitti_3d", "orb"): {"OK": 15, "EMPTY": 8, "CRASH": 12},
@@ -53,6 +55,7 @@ def test_status_counts_follow_the_archive_evidence(built):
         assert row[row > 0].to_dict() == statuses, key
 
 
+@pytest.mark.slow
 def test_recomputed_metrics_equal_archived_summary(built):
     table = built[0]
     agreement = archived_agreement(table)
@@ -63,6 +66,7 @@ def test_recomputed_metrics_equal_archived_summary(built):
     assert agreement["max_coverage_pct_abs_diff"].max() < 1e-9
 
 
+@pytest.mark.slow
 def test_statuses_agree_with_the_authors_evaluation(built):
     table = built[0]
     assert set(table.loc[table["archived_status"] == "FAIL_EMPTY", "status"]) == {"EMPTY"}
@@ -76,6 +80,7 @@ def test_statuses_agree_with_the_authors_evaluation(built):
     assert (archived["ape_rmse"] == archived["archived_ape"]).all() and archived["valid"].all()
 
 
+@pytest.mark.slow
 def test_missing_stays_missing(built):
     table = built[0]
     missing = table[table["status"] == "MISSING"]
@@ -86,11 +91,13 @@ def test_missing_stays_missing(built):
     assert (~failures["valid"]).all()
 
 
+@pytest.mark.slow
 def test_crash_rows_quote_the_log_line(built):
     crash = built[0].set_index("run_id").loc["kitti_3d/orb/iso_noise_00_3"]
     assert crash["status"] == "CRASH" and "std::length_error" in crash["status_message"]
 
 
+@pytest.mark.slow
 def test_source_files_carry_manifest_sha256(built, shared):
     manifest = pd.read_csv(shared / "archive" / "MANIFEST.tsv", sep="\t").set_index("path")["sha256"]
     row = built[0].set_index("run_id").loc["kitti_3d/dpvo/fog_00_2"]
@@ -103,6 +110,7 @@ def test_source_files_carry_manifest_sha256(built, shared):
     assert row["est_path"] == f"{row['run_dir']}/00000_KeyFrameTrajectory.txt"
 
 
+@pytest.mark.slow
 def test_low_coverage_of_image_space_runs_is_explained_by_frame_times(built):
     table = built[0]
     dense_2d = table[(table["group"] == "kitti_2d") & (table["method"] != "orb") & (table["status"] == "OK")]
@@ -115,6 +123,7 @@ def test_low_coverage_of_image_space_runs_is_explained_by_frame_times(built):
     assert (dense_3d["coverage"] == 1.0).all() and (dense_3d["frame_times_max_dev_s"] < 1e-9).all()
 
 
+@pytest.mark.slow
 def test_warm_rebuild_recomputes_nothing_and_cached_csv_round_trips(built, archive_root, shared, monkeypatch):
     table, cache, _ = built
 

@@ -214,6 +214,57 @@ def _elastic_transform(image: np.ndarray, severity: int, gray: bool) -> np.ndarr
     return np.clip(_per_channel(x, gray, one_channel), 0, 1) * 255
 
 
+def _impulse_noise(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
+    """skimage's s&p noise with the generator the compatibility layer derives, in uint8 (same draws)."""
+    amount = [.03, .06, .09, 0.17, 0.27][severity - 1]
+    rng = np.random.default_rng(int(np.random.randint(0, 2**31 - 1)))  # as imagecorruptions_compat does
+    flipped = rng.random(image.shape) <= amount
+    salted = rng.random(image.shape) <= 0.5  # salt_vs_pepper default
+    out = _float_roundtrip_lut()[image]
+    out[flipped & salted] = 255
+    out[flipped & ~salted] = 0
+    return out
+
+
+@lru_cache(maxsize=1)
+def _float_roundtrip_lut() -> np.ndarray:
+    """np.uint8(clip(v / 255., 0, 1) * 255) for every level v (the library's float round trip)."""
+    return np.uint8(np.clip(np.arange(256) / 255.0, 0, 1) * 255)
+
+
+@lru_cache(maxsize=16)
+def _frost_layer(index: int, height: int, width: int) -> np.ndarray:
+    """The library's frost image ``index`` rescaled for a ``height`` x ``width`` frame (BGR, cached)."""
+    import cv2
+
+    corruptions = load_imagecorruptions().corruptions
+    names = ["frost1.png", "frost2.png", "frost3.png", "frost4.jpg", "frost5.jpg", "frost6.jpg"]
+    frost = cv2.imread(corruptions.resource_filename(corruptions.__name__, f"./frost/{names[index]}"))
+    rows, cols = frost.shape[:2]
+    if rows >= height and cols >= width:
+        scaling = 1
+    elif rows < height and cols >= width:
+        scaling = height / rows
+    elif rows >= height and cols < width:
+        scaling = width / cols
+    else:
+        scaling = np.maximum(height / rows, width / cols)
+    scaling *= 1.1
+    size = (int(np.ceil(cols * scaling)), int(np.ceil(rows * scaling)))
+    return cv2.resize(frost, dsize=size, interpolation=cv2.INTER_CUBIC)
+
+
+def _frost(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
+    """The library's frost with the decoded, rescaled frost images cached (same three draws)."""
+    weight_image, weight_frost = [(1, 0.4), (0.8, 0.6), (0.7, 0.7), (0.65, 0.7), (0.6, 0.75)][severity - 1]
+    index = np.random.randint(5)
+    layer = _frost_layer(int(index), image.shape[0], image.shape[1])
+    top = np.random.randint(0, layer.shape[0] - image.shape[0])
+    left = np.random.randint(0, layer.shape[1] - image.shape[1])
+    crop = layer[top:top + image.shape[0], left:left + image.shape[1]][..., [2, 1, 0]]
+    return np.clip(weight_image * np.asarray(image) + weight_frost * crop, 0, 255)
+
+
 # family -> fast function(image_uint8_hxwx3, severity, gray_stacked) -> float array, or None to fall back
 FAST_PATHS: dict[str, Callable[[np.ndarray, int, bool], np.ndarray | None]] = {
     "brightness": _lut_family("brightness"),
@@ -226,6 +277,8 @@ FAST_PATHS: dict[str, Callable[[np.ndarray, int, bool], np.ndarray | None]] = {
     "contrast": _contrast,
     "glass_blur": _glass_blur,
     "elastic_transform": _elastic_transform,
+    "impulse_noise": _impulse_noise,
+    "frost": _frost,
 }
 
 

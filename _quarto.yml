@@ -38,10 +38,12 @@ website:
         menu:
           - href: corruption_samples.ipynb
             text: Corruption samples
-          - href: sweep.ipynb
-            text: Corruption sweep
+          - href: corruption_parameters.ipynb
+            text: "Geometry-aware parameters, depth and fog"
       - text: Live study
         menu:
+          - href: sweep.ipynb
+            text: Tracker sweep
           - href: live_study.ipynb
             text: Live study
 

@@ -27,6 +27,9 @@ pages:
   - notebook: corruption_samples.ipynb
     requires: [sequences]
     parameters: {}
+  - notebook: corruption_parameters.ipynb
+    requires: [sequences, shared]
+    parameters: {}
   - notebook: sweep.ipynb
     requires: [sequences]
     parameters: {}

@@ -90,10 +90,10 @@ def plot_sample_grid(clean: np.ndarray, rows: list[SampleRow], severities: Itera
     severities = list(severities)
     aspect = clean.shape[0] / clean.shape[1]
     fig, axes = plt.subplots(len(rows), len(severities) + 1, squeeze=False,
-                             figsize=(3.2 * (len(severities) + 1), 3.2 * aspect * len(rows) + 0.8))
+                             figsize=(2.4 * (len(severities) + 1), 2.4 * aspect * len(rows) + 0.8))
     for r, row in enumerate(rows):
         axes[r, 0].imshow(thumbnail(clean), cmap="gray" if clean.ndim == 2 else None, vmin=0, vmax=255)
-        axes[r, 0].set_ylabel(f"{row.family}\n({row.branch.value})", fontsize=7)
+        axes[r, 0].set_ylabel(row.family.replace("_", "\n", 1), fontsize=6)
         for c, severity in enumerate(severities, start=1):
             ax = axes[r, c]
             if severity in row.images:
@@ -109,7 +109,7 @@ def plot_sample_grid(clean: np.ndarray, rows: list[SampleRow], severities: Itera
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))  # room for the title
     return fig
 
 
@@ -183,7 +183,7 @@ def plot_paper_comparison(tiles: list[dict[str, Any]], title: str):
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))  # room for the title
     return fig
 
 
@@ -217,7 +217,7 @@ def sample_pages(sequence_paths: Iterable[str | Path], families: list[str] | Non
 
 
 def save_pages(pages: list[dict[str, Any]], *, notebook: str, parameters: dict[str, Any],
-               dpi: int = 100) -> pd.DataFrame:
+               dpi: int = 80) -> pd.DataFrame:
     """Save every page figure through analysis.provenance.save_figure; a table of what was written."""
     from analysis.provenance import save_figure
 

@@ -127,8 +127,9 @@ def _base_row(key, folder: Path, record, runs_root: Path, temporal: str) -> dict
 
 def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGroundTruth], *,
                    temporal: str = "per_frame", workers: int | None = None, cache: bool = True,
-                   cache_root: str | Path | None = None, progress: bool = True) -> pd.DataFrame:
-    """One run-table row per complete run under ``runs_root`` (sorted by run id).
+                   cache_root: str | Path | None = None, progress: bool = True,
+                   run_ids: set[str] | None = None) -> pd.DataFrame:
+    """One run-table row per complete run under ``runs_root`` (only those in ``run_ids`` if given), by run id.
 
     ``ground_truths`` maps each run key's ``seq`` to its ground truth; a run of an unknown sequence is
     an error naming the run. ``temporal`` labels runs whose record does not say its temporal mode.
@@ -137,6 +138,8 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
     rows: dict[str, dict] = {}
     tasks: list[EvalTask] = []
     for key, folder in iter_complete_runs(runs_root):
+        if run_ids is not None and key.run_id not in run_ids:
+            continue
         record = load_run_record(folder)
         if key.seq not in ground_truths:
             raise KeyError(f"{folder / RUN_RECORD_FILE}: no ground truth given for sequence {key.seq!r}")

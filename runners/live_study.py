@@ -102,8 +102,10 @@ class LivePlan:
         bad = [s for s in self.severities if s not in (1, 2, 3, 4, 5)]
         if bad:
             raise ValueError(f"LivePlan: severities must be in 1..5, got {bad}")
-        for branch, _ in self.families:
-            Branch(branch)
+        from runners.corruptions.registry import branch_of
+
+        for branch, family in self.families:
+            branch_of(family, branch)  # unknown family or wrong branch: ValueError naming both
         if self.sequence == LiveSequence.SYNTHETIC.value:
             self.scene_config()  # validates the overrides
 
@@ -329,6 +331,13 @@ def plan_variants(plan: LivePlan, base: Path, paths: StudyPaths,
     return planned
 
 
+def _pool(workers: int) -> ProcessPoolExecutor:
+    """A process pool that never forks a threaded parent (notebook kernels), like ``runners.sweep``'s."""
+    import multiprocessing
+
+    return ProcessPoolExecutor(max_workers=max(1, int(workers)), mp_context=multiprocessing.get_context("forkserver"))
+
+
 def _depth_of_frame(base: str, depth_root: str, index: int) -> int:
     from runners.sequence_io import load_sequence
 
@@ -349,7 +358,7 @@ def warm_depth_cache(plan: LivePlan, base: Path, paths: StudyPaths, progress: bo
     needs = any(b in (Branch.GEOMETRY_AWARE.value, Branch.COMPOUND.value) for b, _ in plan.families)
     if sequence.depth_paths is not None or not needs:
         return 0
-    with ProcessPoolExecutor(max_workers=max(1, plan.workers)) as pool:
+    with _pool(plan.workers) as pool:
         futures = [pool.submit(_depth_of_frame, str(base), str(paths.depth), i) for i in range(len(sequence))]
         for future in tqdm(as_completed(futures), total=len(futures), desc="depth (plane sweep)", unit="frame",
                            disable=not progress):
@@ -363,7 +372,7 @@ def generate_variants(plan: LivePlan, base: Path, paths: StudyPaths, variants: l
     todo = [v for v in variants if v.condition.branch is not Branch.CLEAN]
     rows = []
     warm_depth_cache(plan, base, paths, progress)
-    with ProcessPoolExecutor(max_workers=max(1, plan.workers)) as pool:
+    with _pool(plan.workers) as pool:
         futures = {pool.submit(_generate, str(base), v.condition.family, v.condition.branch.value,
                                v.condition.severity, str(v.folder), plan.temporal, v.repeat, plan.sequence,
                                str(paths.depth)): v for v in todo}
@@ -427,29 +436,53 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     step = time.perf_counter()
     limits = RunLimits(timeout_s=plan.timeout_s,
                        memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
-    sweep = run_sweep(build_live_grid(plan, variants), paths.runs, workers=plan.workers, limits=limits,
-                      progress=progress)
+    grid = build_live_grid(plan, variants)
+    sweep = run_sweep(grid, paths.runs, workers=plan.workers, limits=limits, progress=progress)
     timings["track_s"] = time.perf_counter() - step
     result = {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,
               "timings": timings}
     if evaluate:
         step = time.perf_counter()
-        result["table"] = evaluate_live_study(plan, live_root, workers=plan.workers, progress=progress)
+        result["table"] = evaluate_live_study(plan, live_root, workers=plan.workers, progress=progress,
+                                              run_ids={entry.key.run_id for entry in grid})
         timings["evaluate_s"] = time.perf_counter() - step
     timings["total_s"] = time.perf_counter() - started
     return result
 
 
+def live_study_results(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *, execute: bool = True,
+                       sequences_dir: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
+    """``run_live_study`` (``execute``), or only re-evaluate the study's existing run records (no new work)."""
+    import time
+
+    if execute:
+        return run_live_study(plan, live_root, sequences_dir=sequences_dir, progress=progress)
+    started = time.perf_counter()
+    paths = study_paths(plan, live_root)
+    base = paths.sequence_root / plan.sequence
+    variants = plan_variants(plan, base, paths, cached_probe(plan, base, paths))
+    run_ids = {entry.key.run_id for entry in build_live_grid(plan, variants)}
+    table = evaluate_live_study(plan, live_root, workers=plan.workers, progress=progress, run_ids=run_ids)
+    return {"paths": paths, "table": table,
+            "timings": {"evaluate_s": time.perf_counter() - started}}
+
+
 def evaluate_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *, workers: int | None = None,
-                        progress: bool = True, cache_root: str | Path | None = None) -> pd.DataFrame:
-    """Evaluate every finished run of the study into the run-table schema and save it as CSV (atomically)."""
+                        progress: bool = True, cache_root: str | Path | None = None,
+                        run_ids: set[str] | None = None) -> pd.DataFrame:
+    """Evaluate the study's finished runs (those of ``run_ids`` if given) into the run-table schema; save as CSV.
+
+    Records of other plans sharing the folder (e.g. more seeds run earlier) are left out when ``run_ids``
+    is given; a planned run without a record has no row (missing, not failed).
+    """
     from analysis.live_records import ground_truth_of, load_live_runs
 
     paths = study_paths(plan, live_root)
     base = paths.sequence_root / plan.sequence
     truths = {plan.sequence: ground_truth_of(plan.sequence, base)}
     table = load_live_runs(paths.runs, truths, temporal=plan.temporal, workers=workers, progress=progress,
-                           cache_root=cache_root if cache_root is not None else paths.root / "evaluation")
+                           cache_root=cache_root if cache_root is not None else paths.root / "evaluation",
+                           run_ids=run_ids)
     buffer = io.StringIO()
     table.to_csv(buffer, index=False)
     atomic_write_bytes(paths.run_table, buffer.getvalue().encode())

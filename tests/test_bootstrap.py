@@ -143,3 +143,35 @@ def test_seed_aggregated_table_and_errors():
         resample_cells(pd.concat([table, table]), METHODS)
     with pytest.raises(ValueError, match="lacks column"):
         resample_cells(table.drop(columns="seed"), METHODS)
+
+
+def test_point_estimates_equal_the_paper_functions_reparameterised():
+    """The bootstrap's point dAPE / wins / rho equal analysis.statistics run through live_figures' adapter."""
+    from analysis.live_figures import paired_delta_live, severity_correlations_live, win_counts_live
+
+    rng = np.random.default_rng(12)
+    values = {("clean", "clean", None, m): list(rng.uniform(1, 2, 3)) for m in METHODS}
+    for severity in range(1, 6):
+        for method in METHODS:
+            values[("image_space", "snow", severity, method)] = [None if rng.random() < 0.3 else v
+                                                                 for v in rng.uniform(1, 9, 3)]
+            values[("geometry_aware", "rain", severity, method)] = list(rng.uniform(1, 9, 3))
+            values[("compound", "rain+contrast", severity, method)] = list(rng.uniform(1, 9, 3))
+    table = _table(values)
+    boot = resample_cells(table, METHODS, n_boot=50)
+    aggregated = seed_aggregated_table(table)
+    paired = paired_delta_live(aggregated, *METHODS)
+    mine = delta_intervals(boot, *METHODS)
+    keys = ["branch", "condition", "severity"]
+    merged = paired.merge(mine, on=keys, how="outer", indicator=True)
+    assert (merged["_merge"] == "both").all() and len(merged) >= 12
+    assert np.allclose(merged["delta_x"], merged["delta_y"])
+    assert set(paired.columns) >= {"ape_sparse_vo", "ape_flow_vo", "winner"}
+    wins = win_counts_live(paired, *METHODS).set_index("branch")
+    for row in win_count_intervals(boot, *METHODS).itertuples():
+        assert (wins.loc[row.branch, "n_paired"], wins.loc[row.branch, "sparse_vo_wins"],
+                wins.loc[row.branch, "flow_vo_wins"]) == (row.n_paired, row.wins_a, row.wins_b)
+    rho = severity_correlations_live(aggregated, *METHODS).set_index(["method", "geometry_condition"])
+    mine_rho = rho_intervals(boot, {"rain": "rain+contrast"}).set_index(["method", "geometry_condition"])
+    for method in METHODS:
+        assert rho.loc[(method, "rain"), "rho"] == pytest.approx(mine_rho.loc[(method, "rain"), "rho"])

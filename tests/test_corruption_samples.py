@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from analysis import corruption_samples as page
 from runners.corruptions.registry import Branch

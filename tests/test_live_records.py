@@ -130,3 +130,12 @@ def test_malformed_trajectory_has_no_verdict(sequence, tmp_path):
     path.write_text(path.read_text().splitlines()[0] + "\n" + path.read_text())  # a duplicated timestamp
     row = load_live_runs(tmp_path, {SEQ: truth}, cache=False, progress=False).iloc[0]
     assert row["status"] == "MALFORMED" and pd.isna(row["valid"]) and "duplicate" in row["status_message"]
+
+
+def test_only_planned_runs_are_loaded(sequence, tmp_path):
+    truth = ground_truth_of(SEQ, sequence)
+    keep, other = RunKey(SEQ, "none", 0, "flow_vo", 0), RunKey(SEQ, "none", 0, "flow_vo", 5)
+    for key in (keep, other):
+        _commit(tmp_path, key, RunStatus.OK, _similar_copy(truth.data, 1.0))
+    table = load_live_runs(tmp_path, {SEQ: truth}, cache=False, progress=False, run_ids={keep.run_id, "never/run"})
+    assert table["run_id"].tolist() == [keep.run_id]

@@ -116,7 +116,8 @@ class Sequence:
         if self.groundtruth_path is None:
             return None
         if self.layout == SequenceLayout.KITTI:
-            return _kitti_poses_to_trajectory(self.groundtruth_path, self.timestamps, self.root)
+            return _kitti_poses_to_trajectory(self.groundtruth_path, self.timestamps, self.root,
+                                              kitti_frame_indices(self.frame_paths))
         return read_tum_like_trajectory(self.groundtruth_path)
 
     @property
@@ -329,16 +330,31 @@ def read_tum_like_trajectory(path: Path):
     return PoseTrajectory3D(positions_xyz=table[:, 1:4], orientations_quat_wxyz=quat_wxyz, timestamps=stamps)
 
 
-def _kitti_poses_to_trajectory(poses_path: Path, timestamps: np.ndarray, root: Path):
-    """KITTI 3x4 camera-0 poses, first ``len(timestamps)`` rows, stamped with the frame timestamps."""
+def kitti_frame_indices(frames: list[Path]) -> list[int]:
+    """KITTI frame numbers from the file names (``000123.png`` -> 123): rows of times.txt and the poses."""
+    try:
+        indices = [int(path.stem) for path in frames]
+    except ValueError as exc:
+        raise SequenceError(f"{frames[0].parent}: KITTI frame names must be frame numbers ({exc})") from exc
+    if any(b <= a for a, b in zip(indices, indices[1:])):
+        raise SequenceError(f"{frames[0].parent}: KITTI frame numbers are not strictly increasing")
+    return indices
+
+
+def _kitti_poses_to_trajectory(poses_path: Path, timestamps: np.ndarray, root: Path,
+                               indices: list[int] | None = None):
+    """KITTI 3x4 camera-0 poses of the given frame numbers, stamped with the frames' timestamps.
+
+    A frame missing from ``image_0`` never shifts the others: rows are taken by frame number.
+    """
     from evo.core.trajectory import PoseTrajectory3D
 
     rows = _data_rows(poses_path)
-    n = len(timestamps)
-    if len(rows) < n:
-        raise SequenceError(f"{poses_path}: {len(rows)} poses for {n} frames in {root}")
+    indices = list(range(len(timestamps))) if indices is None else indices
+    if indices and len(rows) <= indices[-1]:
+        raise SequenceError(f"{poses_path}: {len(rows)} poses, but {root} has frame number {indices[-1]}")
     poses = []
-    for line_no, row in enumerate(rows[:n], start=1):
+    for line_no, row in ((i + 1, rows[i]) for i in indices):
         if len(row) != 12:
             raise SequenceError(f"{poses_path}: row {line_no} has {len(row)} values, expected 12")
         pose = np.eye(4)
@@ -370,8 +386,10 @@ def _frame_files(folder: Path) -> list[Path]:
 def _load_kitti(root: Path) -> Sequence:
     frames = _frame_files(root / "image_0")
     times = [float(row[0]) for row in _data_rows(root / "times.txt")]
-    if len(times) < len(frames):
-        raise SequenceError(f"{root / 'times.txt'}: {len(times)} timestamps for {len(frames)} frames")
+    indices = kitti_frame_indices(frames)
+    if indices[-1] >= len(times):
+        raise SequenceError(f"{root / 'times.txt'}: {len(times)} timestamps, but frame {frames[-1].name} "
+                            f"needs row {indices[-1] + 1}")
     width, height = image_size(frames[0])
     calib = root / "calib.txt"
     p0 = None
@@ -386,7 +404,7 @@ def _load_kitti(root: Path) -> Sequence:
     if gt is not None and not gt.is_file():
         gt = None
     metadata = [root / "times.txt", calib] + poses
-    return Sequence(root, root.name, SequenceLayout.KITTI.value, frames, np.array(times[:len(frames)]),
+    return Sequence(root, root.name, SequenceLayout.KITTI.value, frames, np.array([times[i] for i in indices]),
                     intrinsics, groundtruth_path=gt, metadata_files=metadata)
 
 

@@ -92,7 +92,7 @@ def test_missing_frame_and_garbage_are_refused(tmp_path):
 def test_kitti_with_too_few_timestamps_or_bad_calib(tmp_path):
     root = write_synthetic_sequence(tmp_path / "seq", "kitti", n_frames=4)
     (root / "times.txt").write_text("0.0\n0.1\n")
-    with pytest.raises(SequenceError, match="times.txt.*2 timestamps for 4 frames"):
+    with pytest.raises(SequenceError, match="times.txt.*2 timestamps, but frame 000003.png"):
         load_sequence(root)
     root2 = write_synthetic_sequence(tmp_path / "seq2", "kitti", n_frames=2)
     (root2 / "calib.txt").write_text("P1: 1 2 3\n")
@@ -114,3 +114,24 @@ def test_tum_copy_of_shared_head(shared, tmp_path):
     assert copy.intrinsics == source.intrinsics
     np.testing.assert_array_equal(copy.read_depth(1), source.read_depth(1))
     shutil.rmtree(tmp_path / "tum")
+
+
+def test_kitti_frame_gap_keeps_each_frame_time_and_pose(shared, tmp_path):
+    """A frame missing from image_0 must not shift the timestamps or poses of the frames after it."""
+    import shutil
+
+    from runners.sequence_io import load_sequence
+
+    src = shared / "sequences" / "kitti_07_head160"
+    dst = tmp_path / "kitti_gap"
+    (dst / "image_0").mkdir(parents=True)
+    for name in ("times.txt", "calib.txt"):
+        shutil.copy(src / name, dst / name)
+    shutil.copytree(src / "poses", dst / "poses")
+    for i in (0, 1, 3, 4):
+        shutil.copy(src / "image_0" / f"{i:06d}.png", dst / "image_0" / f"{i:06d}.png")
+    full = load_sequence(src)
+    gap = load_sequence(dst)
+    assert list(gap.timestamps) == [full.timestamps[i] for i in (0, 1, 3, 4)]
+    gt_full, gt_gap = full.groundtruth(), gap.groundtruth()
+    assert (gt_gap.positions_xyz[2] == gt_full.positions_xyz[3]).all()

@@ -42,10 +42,16 @@ website:
             text: "Geometry-aware parameters, depth and fog"
       - text: Live study
         menu:
+          - href: live_study.ipynb
+            text: "Live study: procedural sequence (embedded default)"
+          - href: live_coherence.ipynb
+            text: "Live study: temporally coherent corruptions"
+          - href: live_study_kitti07.ipynb
+            text: "Live study: KITTI 07 head"
+          - href: live_study_tum.ipynb
+            text: "Live study: TUM fr1_xyz head"
           - href: sweep.ipynb
             text: Tracker sweep
-          - href: live_study.ipynb
-            text: Live study
 
 format:
   html:

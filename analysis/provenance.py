@@ -141,6 +141,11 @@ def resolve_notebook(notebook: str | os.PathLike) -> Path:
     return (Path.cwd() / path).resolve()
 
 
+def page_stem(sidecar: Mapping[str, Any]) -> str:
+    """The report page an artifact belongs to: its executed notebook's stem (a notebook may serve several pages)."""
+    return Path(sidecar.get("executed_notebook") or sidecar.get("notebook") or "").stem
+
+
 def papermill_command(notebook: str | os.PathLike, parameters: Mapping[str, Any],
                       executed: str | os.PathLike | None = None) -> str:
     """The one papermill command line that re-executes ``notebook`` with ``parameters``."""

@@ -34,5 +34,18 @@ pages:
     requires: [sequences]
     parameters: {}
   - notebook: live_study.ipynb
-    requires: [sequences]
+    requires: []
     parameters: {}
+  - notebook: live_coherence.ipynb
+    requires: []
+    parameters: {}
+  # The same live-study notebook on the shared real sequences, reduced for the report build
+  # (40-frame heads, severities 1/3/5, 3 seeds). The full study: n_frames 0 and severities [1, 2, 3, 4, 5].
+  - notebook: live_study_kitti07.ipynb
+    source: live_study.ipynb
+    requires: [sequences]
+    parameters: {sequence: kitti_07_head160, n_frames: 40}
+  - notebook: live_study_tum.ipynb
+    source: live_study.ipynb
+    requires: [sequences]
+    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 40}

@@ -16,7 +16,7 @@ NOTEBOOKS = sorted((PROJECT_ROOT / "notebooks").glob("*.ipynb"))
 
 def test_every_planned_notebook_exists():
     plan = yaml.safe_load((PROJECT_ROOT / "notebooks" / "report_plan.yml").read_text())
-    planned = {page["notebook"] for page in plan["pages"]}
+    planned = {page.get("source") or page["notebook"] for page in plan["pages"]}
     assert planned <= {p.name for p in NOTEBOOKS}, planned - {p.name for p in NOTEBOOKS}
 
 

@@ -246,3 +246,22 @@ def test_command_line_inputs_reach_every_kernel_through_the_environment(tmp_path
     options = report_build.BuildOptions(archive=str(tmp_path / "a.tar.xz"), sequences=str(tmp_path / "seq"))
     env = report_build.input_environment(options)
     assert env == {"FOD_ARCHIVE": str(tmp_path / "a.tar.xz"), "FOD_SEQUENCES": str(tmp_path / "seq")}
+
+
+def test_one_notebook_can_serve_two_pages_via_source(tmp_path):
+    from analysis.provenance import page_stem
+    from analysis.site.plan import load_plan
+
+    (tmp_path / "study.ipynb").write_text("{}")
+    plan_file = tmp_path / "plan.yml"
+    plan_file.write_text("pages:\n  - notebook: study.ipynb\n  - notebook: study_kitti.ipynb\n"
+                         "    source: study.ipynb\n    parameters: {sequence: kitti}\n")
+    plan = load_plan(plan_file)
+    first, second = plan.pages
+    assert plan.notebook_path(first) == plan.notebook_path(second) == tmp_path / "study.ipynb"
+    assert (first.stem, second.stem) == ("study", "study_kitti")
+    assert page_stem({"notebook": "notebooks/study.ipynb",
+                      "executed_notebook": "data/executed/study_kitti.ipynb"}) == "study_kitti"
+    plan_file.write_text("pages:\n  - notebook: a.ipynb\n    source: ../b.ipynb\n")
+    with pytest.raises(ValueError, match="source"):
+        load_plan(plan_file)

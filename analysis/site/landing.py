@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from analysis.provenance import page_stem
 from analysis.site.plan import PageStatus
 from analysis.site.quarto_compat import strip_front_matter
 
@@ -44,7 +45,7 @@ def figure_table(sidecars: Mapping[str, Mapping[str, Any]], rendered_stems: set[
         return "No figure or table was saved with a provenance sidecar in this build."
     rows = ["| Id | Kind | Caption | Made by | Files |", "|---|---|---|---|---|"]
     for artifact_id, sidecar in sorted(sidecars.items()):
-        stem = Path(sidecar.get("notebook", "")).stem
+        stem = page_stem(sidecar)
         cell = sidecar.get("cell")
         made_by = (f"[{stem}, cell {cell}]({stem}.html#cell-{cell})" if stem in rendered_stems
                    else f"{stem}, cell {cell} (page not rendered)")

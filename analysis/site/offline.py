@@ -15,7 +15,7 @@ from bs4 import BeautifulSoup
 from nbconvert import HTMLExporter
 from nbconvert.filters.markdown_mistune import markdown2html_mistune
 
-from analysis.provenance import PROVENANCE_METADATA_KEY, load_sidecars
+from analysis.provenance import PROVENANCE_METADATA_KEY, load_sidecars, page_stem
 from analysis.site.plan import NavLink
 from analysis.site.quarto_compat import degrade_markdown
 
@@ -141,11 +141,11 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
     nb = copy.deepcopy(nb)
     nb.nbformat, nb.nbformat_minor = 4, max(5, nb.get("nbformat_minor", 0))
     sidecars = current_sidecars(sidecars, nb)
-    by_cell = {(Path(s.get("notebook", "")).stem, s.get("cell")): i for i, s in sidecars.items() if s.get("kind") == "figure"}
+    by_cell = {(page_stem(s), s.get("cell")): i for i, s in sidecars.items() if s.get("kind") == "figure"}
     tables_by_cell: dict[tuple[str, Any], list[str]] = {}
     for table_id, sidecar in sorted(sidecars.items()):
         if sidecar.get("kind") == "table":
-            tables_by_cell.setdefault((Path(sidecar.get("notebook", "")).stem, sidecar.get("cell")), []).append(table_id)
+            tables_by_cell.setdefault((page_stem(sidecar), sidecar.get("cell")), []).append(table_id)
     ordinals: dict[str, int] = {}
     code_ordinal = 0
     for index, cell in enumerate(nb.cells):

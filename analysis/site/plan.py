@@ -36,10 +36,16 @@ class PageSpec:
     notebook: str
     parameters: dict[str, Any] = field(default_factory=dict)
     requires: tuple[Requirement, ...] = ()
+    source: str | None = None  # the notebook file executed for this page, when one notebook serves several pages
 
     @property
     def stem(self) -> str:
         return Path(self.notebook).stem
+
+    @property
+    def source_notebook(self) -> str:
+        """The notebook file in the plan's folder that is executed (``notebook`` unless ``source`` is set)."""
+        return self.source or self.notebook
 
 
 @dataclass(frozen=True)
@@ -51,7 +57,7 @@ class ReportPlan:
     pages: tuple[PageSpec, ...]
 
     def notebook_path(self, page: PageSpec) -> Path:
-        return self.notebooks_dir / page.notebook
+        return self.notebooks_dir / page.source_notebook
 
 
 def _fail(path: Path, problem: str) -> ValueError:
@@ -81,7 +87,7 @@ def load_plan(path: str | Path) -> ReportPlan:
         if notebook in seen:
             raise _fail(plan_path, f"notebook {notebook!r} is listed twice")
         seen.add(notebook)
-        unknown = set(entry) - {"notebook", "parameters", "requires"}
+        unknown = set(entry) - {"notebook", "parameters", "requires", "source"}
         if unknown:
             raise _fail(plan_path, f"page {notebook}: unknown keys {sorted(unknown)}")
         parameters = entry.get("parameters") or {}
@@ -91,7 +97,10 @@ def load_plan(path: str | Path) -> ReportPlan:
             requires = tuple(Requirement(r) for r in entry.get("requires") or [])
         except ValueError as error:
             raise _fail(plan_path, f"page {notebook}: {error}; known: {[r.value for r in Requirement]}") from error
-        pages.append(PageSpec(notebook=notebook, parameters=parameters, requires=requires))
+        source = entry.get("source")
+        if source is not None and (not isinstance(source, str) or not source.endswith(".ipynb") or "/" in source):
+            raise _fail(plan_path, f"page {notebook}: source {source!r} must be a .ipynb file name in the plan's folder")
+        pages.append(PageSpec(notebook=notebook, parameters=parameters, requires=requires, source=source))
     return ReportPlan(path=plan_path, notebooks_dir=plan_path.parent, pages=tuple(pages))
 
 

@@ -135,9 +135,15 @@ class TrackerAdapter(ABC):
     def prepare(self, sequence: Sequence, work_dir: Path, seed: int) -> PreparedRun:
         """Write the tracker's input files into ``work_dir`` and return the exact command line."""
 
+    # The option naming a path inside the tracker's git checkout (its commit is the version), if any.
+    checkout_option: str | None = None
+
     def version(self) -> str | None:
         """The tracker's version or commit (option ``version`` wins over a detected git commit)."""
-        return self.options.get("version")
+        if self.options.get("version"):
+            return str(self.options["version"])
+        path = self.options.get(self.checkout_option) if self.checkout_option else None
+        return git_commit_of(path) if path and Path(path).exists() else None
 
     def parse_log(self, text: str) -> dict[str, Any]:
         """Diagnostics from the combined stdout + stderr; adapters add their tracker's own signals."""

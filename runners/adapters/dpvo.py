@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from runners.adapters.base import (AdapterKind, PreparedRun, TrackerAdapter, git_commit_of, require_executable,
+from runners.adapters.base import (AdapterKind, PreparedRun, TrackerAdapter, require_executable,
                                    require_file)
 from runners.adapters.staging import link_frames, write_pinhole_calib_txt
 from runners.run_record import TimestampSource
@@ -46,6 +46,8 @@ def parse_dpvo_log(text: str) -> dict[str, Any]:
 class DpvoAdapter(TrackerAdapter):
     """DPVO (per-frame trajectory)."""
 
+    checkout_option = "root"
+
     kind = AdapterKind.DPVO
 
     def _root(self) -> Path:
@@ -58,11 +60,6 @@ class DpvoAdapter(TrackerAdapter):
         require_file(self.options.get("config") or root / "config" / "default.yaml", "DPVO config", "config")
         require_executable(self.options.get("python") or "python", "DPVO environment's Python", "python")
 
-    def version(self) -> str | None:
-        if self.options.get("version"):
-            return str(self.options["version"])
-        root = self.options.get("root")
-        return git_commit_of(root) if root and Path(root).exists() else None
 
     def prepare(self, sequence: Sequence, work_dir: Path, seed: int) -> PreparedRun:
         root = self._root()

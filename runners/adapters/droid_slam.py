@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from runners.adapters.base import (AdapterKind, PreparedRun, SetupError, TrackerAdapter, git_commit_of,
+from runners.adapters.base import (AdapterKind, PreparedRun, SetupError, TrackerAdapter,
                                    require_executable, require_file)
 from runners.adapters.staging import write_frame_list, write_pinhole_calib_txt
 from runners.run_record import TimestampSource
@@ -41,6 +41,8 @@ def parse_droid_log(text: str) -> dict[str, Any]:
 class DroidSlamAdapter(TrackerAdapter):
     """DROID-SLAM monocular (per-frame trajectory from the trajectory filler)."""
 
+    checkout_option = "root"
+
     kind = AdapterKind.DROID_SLAM
 
     def check_installation(self) -> None:
@@ -51,11 +53,6 @@ class DroidSlamAdapter(TrackerAdapter):
         if unknown:
             raise SetupError(f"unknown DROID-SLAM argument(s) {unknown}; known: {sorted(DROID_ARGS)}")
 
-    def version(self) -> str | None:
-        if self.options.get("version"):
-            return str(self.options["version"])
-        root = self.options.get("root")
-        return git_commit_of(root) if root and Path(root).exists() else None
 
     def prepare(self, sequence: Sequence, work_dir: Path, seed: int) -> PreparedRun:
         root = require_file(self.options.get("root"), "DROID-SLAM checkout", "root")

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from runners.adapters.base import (AdapterKind, PreparedRun, SetupError, TrackerAdapter, git_commit_of,
+from runners.adapters.base import (AdapterKind, PreparedRun, SetupError, TrackerAdapter,
                                    require_executable, require_file)
 from runners.adapters.staging import format_time, frame_rate, link_frames, write_frame_list
 from runners.atomic_io import atomic_write_text
@@ -98,6 +98,8 @@ def parse_orbslam2_log(text: str) -> dict[str, Any]:
 class OrbSlam2Adapter(TrackerAdapter):
     """ORB-SLAM2 monocular (keyframe trajectory)."""
 
+    checkout_option = "executable"
+
     kind = AdapterKind.ORBSLAM2
 
     def _example(self) -> OrbSlam2Example:
@@ -113,11 +115,6 @@ class OrbSlam2Adapter(TrackerAdapter):
         if self.options.get("xvfb"):
             require_executable("xvfb-run", "xvfb-run (for a headless Pangolin viewer)", "xvfb")
 
-    def version(self) -> str | None:
-        if self.options.get("version"):
-            return str(self.options["version"])
-        executable = self.options.get("executable")
-        return git_commit_of(executable) if executable and Path(executable).exists() else None
 
     def prepare(self, sequence: Sequence, work_dir: Path, seed: int) -> PreparedRun:
         executable = require_file(self.options.get("executable"), "ORB-SLAM2 executable", "executable")

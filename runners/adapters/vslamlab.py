@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from runners.adapters.base import (AdapterKind, PreparedRun, SetupError, TrackerAdapter, classify, git_commit_of,
+from runners.adapters.base import (AdapterKind, PreparedRun, SetupError, TrackerAdapter, classify,
                                    parse_common_log, require_executable, require_file)
 from runners.adapters.dpvo import parse_dpvo_log
 from runners.adapters.droid_slam import parse_droid_log
@@ -90,6 +90,8 @@ def import_recorded_run(exp_folder: str | Path, baseline: VslamlabBaseline | str
 class VslamlabAdapter(TrackerAdapter):
     """Any of the paper's baselines, run through VSLAM-LAB's pixi tasks."""
 
+    checkout_option = "root"
+
     kind = AdapterKind.VSLAMLAB
 
     @property
@@ -114,11 +116,6 @@ class VslamlabAdapter(TrackerAdapter):
         require_file(root / "pixi.toml", "VSLAM-LAB pixi.toml", "root")
         require_executable(self.options.get("pixi") or "pixi", "pixi", "pixi")
 
-    def version(self) -> str | None:
-        if self.options.get("version"):
-            return str(self.options["version"])
-        root = self.options.get("root")
-        return git_commit_of(root) if root and Path(root).exists() else None
 
     def prepare(self, sequence: Sequence, work_dir: Path, seed: int) -> PreparedRun:
         if str(getattr(sequence.layout, "value", sequence.layout)) != SequenceLayout.VSLAMLAB_OLD.value:

@@ -233,7 +233,8 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
     record: dict[str, Any] = {"started": started, "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                               "renderer": renderer.value, "renderer_label": renderer_label, "pages": records,
                               "code_version": code_version(), "command": _command_line(argv),
-                              "plan": str(plan.path), "render_problems": []}
+                              "plan": str(plan.path), "render_problems": [],
+                              "inputs": {req.value: where for req, where in available_inputs(options).items()}}
     sidecars = load_sidecars(options.figures_dir) if options.figures_dir.is_dir() else {}
     intro = options.index.read_text(encoding="utf-8") if options.index.is_file() else "---\ntitle: Report\n---\n"
     title, markdown, qmd = landing_markdown(intro, records, sidecars, record)

@@ -1,7 +1,6 @@
 """Landing page source (index.qmd): the intro text plus generated lists of pages, build status and figures."""
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from analysis.provenance import page_stem
@@ -70,9 +69,12 @@ def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars:
     if version.get("dirty"):
         code += " (with uncommitted changes)"
     rendered = {r["stem"] for r in records if r.get("executed")}
+    inputs = "".join(f"  - {name}: {f'`{where}`' if where else '**not available** (pages that need it are skipped)'}\n"
+                     for name, where in sorted((build.get("inputs") or {}).items()))
     body = (f"{intro.rstrip()}\n\n## Build\n\n"
             f"- Renderer: **{build['renderer_label']}**\n- Built: {build['finished']}\n- Code version: {code}\n"
-            f"- Pages: {summary}\n- Command: `{build['command']}`\n\n"
+            f"- Pages: {summary}\n- Command: `{build['command']}`\n"
+            f"- Inputs found for this build:\n{inputs}\n"
             f"## Pages\n\n{page_table(records)}\n\n## Figures and tables\n\n{figure_table(sidecars, rendered)}\n")
     qmd = f"---\ntitle: \"{title}\"\n---\n\n{body}"
     return title, f"# {title}\n\n{body}", qmd

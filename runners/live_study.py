@@ -48,6 +48,9 @@ class LiveSequence(str, Enum):
     TUM_FR1_XYZ_HEAD = "tum_fr1_xyz_head90"
 
 
+# What generate_variant says when a folder holds a variant made with other parameters (older code).
+STALE_VARIANT_MESSAGE = "holds a different variant"
+
 # Families of the temporal-coherence comparison: noise, blur and weather (branch, family).
 COHERENCE_FAMILIES: dict[str, tuple[tuple[str, str], ...]] = {
     "noise": (("image_space", "gaussian_noise"), ("image_space", "shot_noise"), ("image_space", "impulse_noise"),
@@ -256,14 +259,26 @@ def _variant_folder(plan: LivePlan, paths: StudyPaths, condition: Condition, rep
 def _generate(base: str, family: str, branch: str, severity: int, out_dir: str, temporal: str, repeat: int,
               sequence_id: str, depth_root: str) -> tuple[str, str]:
     """One variant (runs in a worker process); returns (folder, generation status)."""
-    from runners.corruptions.generate import generate_variant
+    from runners.corruptions.generate import GenerationError, generate_variant
     from runners.sequence_io import load_sequence
 
     sequence = load_sequence(base)
     provider = depth_provider_for(sequence, depth_root) \
         if branch in (Branch.GEOMETRY_AWARE.value, Branch.COMPOUND.value) else None
-    result = generate_variant(sequence, family, severity, out_dir, branch=branch, temporal=temporal,
-                              repeat=repeat, sequence_id=sequence_id, depth_provider=provider, progress=False)
+    def generate():
+        return generate_variant(sequence, family, severity, out_dir, branch=branch, temporal=temporal,
+                                repeat=repeat, sequence_id=sequence_id, depth_provider=provider, progress=False)
+
+    try:
+        result = generate()
+    except GenerationError as error:
+        if STALE_VARIANT_MESSAGE not in str(error):
+            raise
+        # Made by an earlier version of the corruption code: regenerate it. The sweep then sees the new
+        # variant's identity in its input digest and re-runs the trackers on it (runners.sweep.inputs_changed).
+        shutil.rmtree(out_dir)
+        result = generate()
+        return out_dir, f"regenerated ({result.status})"
     return out_dir, result.status
 
 

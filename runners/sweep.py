@@ -176,9 +176,25 @@ def _digests(entries: Sequence[GridEntry], hash_frame_content: bool) -> dict[Pat
     return digests
 
 
-def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: bool = True
-         ) -> tuple[list[GridEntry], list[dict[str, Any]]]:
-    """Split the grid into entries still to run and summary rows of complete records (skipped)."""
+# Fields of an input digest that identify the input itself (not where it lies on disk).
+INPUT_IDENTITY_FIELDS = ("frame_manifest_sha256", "frame_content_sha256", "metadata_sha256", "variant_sha256")
+
+
+def inputs_changed(recorded: dict[str, Any] | None, current: dict[str, Any] | None) -> bool:
+    """True when a finished run was made from other input than the folder now holds (e.g. a regenerated variant)."""
+    if not recorded or not current:
+        return False
+    return any(recorded.get(name) != current.get(name) for name in INPUT_IDENTITY_FIELDS
+               if current.get(name) is not None)
+
+
+def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: bool = True,
+         digests: dict[Path, dict[str, Any] | None] | None = None) -> tuple[list[GridEntry], list[dict[str, Any]]]:
+    """Split the grid into entries still to run and summary rows of complete records (skipped).
+
+    With ``digests`` (current input digest per input folder), a finished record made from different
+    input is stale and runs again; the new record replaces it atomically.
+    """
     pending, done = [], []
     for entry in grid:
         folder = run_dir(runs_root, entry.key)
@@ -186,7 +202,10 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
             pending.append(entry)
             continue
         record = load_run_record(folder)
+        current = (digests or {}).get(entry.variant.sequence_dir)
         if retry_setup_errors and record.status is RunStatus.SETUP_ERROR:
+            pending.append(entry)
+        elif inputs_changed(record.inputs, current):
             pending.append(entry)
         else:
             done.append(_summary(entry.key, record, "skipped"))
@@ -241,8 +260,8 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
     executor = ExecutorKind(executor)
     runs_root = Path(runs_root)
     remove_stale_temp_dirs(runs_root)
-    pending, rows = plan(grid, runs_root, retry_setup_errors)
-    digests = _digests(pending, hash_frame_content)
+    digests = _digests(grid, hash_frame_content)
+    pending, rows = plan(grid, runs_root, retry_setup_errors, digests)
     tasks = [_Task(str(e.variant.sequence_dir), e.tracker, e.key, str(runs_root), limits,
                    digests[e.variant.sequence_dir], replace=is_complete(run_dir(runs_root, e.key)))
              for e in pending]

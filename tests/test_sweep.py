@@ -161,3 +161,22 @@ def test_runner_error_leaves_the_run_absent_and_the_sweep_goes_on(tmp_path, fake
     monkeypatch.setattr(sweep, "run_tracker", real)
     again = run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.SERIAL, progress=False).set_index("seed")
     assert again["action"].to_dict() == {0: "ran", 1: "skipped"} and set(again["status"]) == {"OK"}
+
+
+def test_finished_run_on_a_regenerated_variant_is_stale_and_runs_again(tmp_path, fake_script):
+    """A variant regenerated with other output (its manifest changed) must not keep runs made from the old one."""
+    seq = write_kitti_sequence(tmp_path / "variant", n_frames=4)
+    manifest = seq / "manifest.json"
+    manifest.write_text(json.dumps({"parameters": {"family": "fog", "severity": 1}, "output_sha256": ["a", "b"]}))
+    grid = build_grid([Variant(seq, "tiny", "fog", 1)], [_fake("ok", fake_script)], [0])
+    first = run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.SERIAL, progress=False)
+    assert list(first["action"]) == ["ran"]
+    again = run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.SERIAL, progress=False)
+    assert list(again["action"]) == ["skipped"]
+    manifest.write_text(json.dumps({"parameters": {"family": "fog", "severity": 1, "fast_paths_version": 2},
+                                    "output_sha256": ["c", "d"]}))
+    third = run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.SERIAL, progress=False)
+    assert list(third["action"]) == ["ran"] and list(third["status"]) == ["OK"]
+    record = load_run_record(run_dir(tmp_path / "runs", RunKey("tiny", "fog", 1, tracker="ok", seed=0)))
+    assert record.inputs["variant_sha256"] is not None
+    assert [p for p in (tmp_path / "runs").rglob(".*")] == []

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 from pathlib import Path
@@ -115,4 +116,18 @@ def input_digest(sequence: Sequence, hash_frame_content: bool = False) -> dict[s
         "frame_content_sha256": content.hexdigest() if hash_frame_content else None,
         "metadata_sha256": {path.relative_to(sequence.root).as_posix(): sha256_file(path)
                             for path in sorted(sequence.metadata_files) if path.is_file()},
+        "variant_sha256": _variant_identity(sequence.root),
     }
+
+
+def _variant_identity(root: Path) -> str | None:
+    """For a corrupted variant: sha256 of its manifest's parameters and output frame hashes (else None)."""
+    manifest = Path(root) / "manifest.json"
+    if not manifest.is_file():
+        return None
+    try:
+        content = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    identity = {"parameters": content.get("parameters"), "output_sha256": content.get("output_sha256")}
+    return hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()

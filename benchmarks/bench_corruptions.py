@@ -84,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sequence {sequence.root} ({len(sequence)} frames, {sequence.intrinsics.width}x"
           f"{sequence.intrinsics.height}), workers={args.workers}, cpu_count={os.cpu_count()}")
     print("versions:", library_versions())
+    print("load average (1, 5, 15 min) at start: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
     print(f"parallel capacity now: {parallel_capacity(args.workers):.2f}x for {args.workers} processes "
           f"(pure-CPU probe; ratios below assume what this machine gives at the moment)")
     conditions = [c for c in paper_conditions(tuple(args.severities))
@@ -138,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {branch:15s} {family:22s} ours {n / ours:8.2f} fps")
     if total_ours:
         print(f"\noverall image-space ratio (total baseline time / total ours): {total_base / total_ours:.1f}x")
+    print("load average (1, 5, 15 min) at end: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
     return 0
 
 

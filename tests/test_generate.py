@@ -124,3 +124,19 @@ def test_compact_gray_png_is_lossless(kitti_like, tmp_path):
     a, b = load_sequence(compact.out_dir), load_sequence(full.out_dir)
     assert a.is_gray and not b.is_gray
     assert np.array_equal(a.read_frame(4, "rgb"), b.read_frame(4, "rgb"))
+
+
+def test_frame_encodings_store_the_same_pixels(kitti_like, tmp_path):
+    stored = generate_variant(kitti_like, "gaussian_noise", 5, tmp_path / "s", frame_encoding="stored",
+                              progress=False)
+    deflated = generate_variant(kitti_like, "gaussian_noise", 5, tmp_path / "d", frame_encoding="deflate",
+                                progress=False)
+    auto = generate_variant(kitti_like, "gaussian_noise", 5, tmp_path / "a", progress=False)
+    assert _manifest(auto.out_dir)["frame_encoding"] == "auto"
+    a, b, c = (load_sequence(r.out_dir) for r in (stored, deflated, auto))
+    for i in (0, 5):
+        assert np.array_equal(a.read_frame(i, "rgb"), b.read_frame(i, "rgb"))
+        assert np.array_equal(a.read_frame(i, "rgb"), c.read_frame(i, "rgb"))
+    # AUTO stores incompressible (noise) frames like STORED; the pixels never depend on the encoding.
+    assert (auto.out_dir / "image_0" / "000000.png").read_bytes() == (stored.out_dir / "image_0" / "000000.png").read_bytes()
+    assert _manifest(stored.out_dir)["parameters"] == _manifest(deflated.out_dir)["parameters"]

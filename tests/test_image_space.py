@@ -22,7 +22,11 @@ def kitti_crop(shared):
     return load_sequence(shared / "sequences" / "kitti_07_head160").read_frame(5)[100:260, 300:700]
 
 
-@pytest.mark.parametrize("family", sorted(FAST_PATHS))
+SAME_DRAW = sorted(f for f, kind in FAST_PATHS.items() if kind == "same_draws")
+DISTRIBUTIONAL = sorted(f for f, kind in FAST_PATHS.items() if kind == "distributional")
+
+
+@pytest.mark.parametrize("family", SAME_DRAW)
 def test_fast_path_agrees_with_library(kitti_crop, family):
     image = kitti_crop[:96, :200] if family == "glass_blur" else kitti_crop
     for severity in (1, 3, 5):
@@ -33,6 +37,46 @@ def test_fast_path_agrees_with_library(kitti_crop, family):
         print(f"{family} s{severity}: identical {np.mean(diff == 0):.6f}, within +-1 {within_one:.6f}, "
               f"max |diff| {diff.max()}")
         assert within_one >= 0.999
+
+
+def _residuals(image, family, severity, seeds, backend):
+    return np.concatenate([(apply_image_space(image, family, severity, k, backend=backend).astype(np.int16)
+                            - image[..., None]).ravel() for k in seeds])
+
+
+def _ks_statistic(a, b):
+    """Two-sample Kolmogorov-Smirnov statistic of integer samples (exact for discrete data)."""
+    low = min(a.min(), b.min())
+    size = int(max(a.max(), b.max()) - low + 1)
+    cdf_a = np.cumsum(np.bincount(a - low, minlength=size)) / a.size
+    cdf_b = np.cumsum(np.bincount(b - low, minlength=size)) / b.size
+    return float(np.abs(cdf_a - cdf_b).max())
+
+
+@pytest.mark.parametrize("family", DISTRIBUTIONAL)
+def test_distributional_fast_paths_match_library(kitti_crop, family):
+    # These fast paths draw from PCG64, not the library's global RNG: same law, different draws. Compare the
+    # perturbation (output - clean, every pixel and channel) of the library over seeds 0.. with the fast path
+    # over disjoint seeds; the library against itself on other seeds shows the sampling spread.
+    n_seeds = 16 if family == "snow" else 3  # snow: one streak angle and a correlated flake layer per frame
+    levels = np.repeat(kitti_crop[..., None], 3, axis=2).ravel()
+    level_bins = np.digitize(np.tile(levels, n_seeds), np.quantile(levels, [0.25, 0.5, 0.75]))
+    for severity in (1, 3, 5):
+        library = _residuals(kitti_crop, family, severity, range(n_seeds), "library")
+        reference = _residuals(kitti_crop, family, severity, range(100, 100 + n_seeds), "library")
+        fast = _residuals(kitti_crop, family, severity, range(1000, 1000 + n_seeds), "fast")
+        assert not np.array_equal(library, fast)
+        ks_fast, ks_ref = _ks_statistic(library, fast), _ks_statistic(library, reference)
+        print(f"{family} s{severity}: perturbation mean library {library.mean():.3f} / fast {fast.mean():.3f} "
+              f"(library other seeds {reference.mean():.3f}), std {library.std():.3f} / {fast.std():.3f} "
+              f"({reference.std():.3f}), KS library-fast {ks_fast:.4f} (library-library {ks_ref:.4f})")
+        assert ks_fast <= (0.01 if family == "snow" else 0.005)
+        assert abs(fast.mean() - library.mean()) <= 0.5
+        assert fast.std() == pytest.approx(library.std(), rel=0.02)
+        for quartile in range(4):  # signal-dependent laws (shot noise, clipping): per input-level quartile
+            in_bin = level_bins == quartile
+            lib_std, fast_std = library[in_bin].std(), fast[in_bin].std()
+            assert fast_std == pytest.approx(lib_std, rel=0.04, abs=0.3), f"input quartile {quartile}"
 
 
 def test_fast_lut_falls_back_for_colour(kitti_crop):
@@ -116,3 +160,20 @@ def test_registry_names_and_conditions():
     assert archive_run_name(Condition(Branch.GEOMETRY_AWARE, "fog", 1)) == "fog_00_1"
     assert archive_run_name(Condition(Branch.COMPOUND, "fog+contrast", 5)) == "mix_fog_contrast_00_5"
     assert Family.GLASS_BLUR in STOCHASTIC and Family.ZOOM_BLUR not in STOCHASTIC
+
+
+def test_alias_sampler_reproduces_per_level_laws():
+    from runners.corruptions import fast_stochastic
+
+    rng = np.random.default_rng(0)
+    probabilities = rng.random((256, 256)) ** 8  # uneven laws with many tiny probabilities
+    probabilities[:, ::3] = 0.0                 # and impossible outcomes
+    probabilities /= probabilities.sum(axis=1, keepdims=True)
+    table = fast_stochastic._alias_tables(probabilities)
+    levels = np.repeat(np.array([0, 77, 255], dtype=np.uint8), 400_000)
+    draws = fast_stochastic._sample_per_level(levels, table, fast_stochastic.rng_for(5))
+    for level in (0, 77, 255):
+        counts = np.bincount(draws[levels == level], minlength=256) / 400_000
+        worst = np.abs(counts - probabilities[level]).max()
+        print(f"level {level}: max |empirical - law| {worst:.5f}, impossible drawn {counts[::3].sum()}")
+        assert counts[::3].sum() == 0 and worst < 0.003

@@ -1,10 +1,13 @@
 """Faster re-implementations of slow imagecorruptions families that consume the same global-RNG draws.
 
-Each fast path takes the 3-channel uint8 image (already seeded global RNG, as the library would see it)
-and returns the library's float output before ``np.uint8`` truncation. Speed comes from (a) computing once on
-one channel when the frame is a gray frame stacked to 3 channels (the paper's channel policy), (b) exact
-look-up tables for pixel-wise families, and (c) for ``glass_blur`` replacing the per-pixel NumPy swaps by an
-index map built in a plain Python loop. Agreement with the library is measured in tests/test_image_space.py.
+Each same-draw path takes the frame as HxW uint8 (a gray frame: the paper's policy stacks it to 3 identical
+channels, so one channel is computed) or HxWx3 RGB, with the global RNG already seeded as the library would
+see it, and returns the library's float output before ``np.uint8`` truncation (or uint8 when exact), HxW
+when all three output channels are equal. Speed comes from (a) computing one channel for gray frames,
+(b) exact look-up tables for pixel-wise families, (c) OpenCV filters/warps in place of SciPy's, and (d) for
+``glass_blur`` replacing the per-pixel NumPy swaps by an index map built in a plain Python loop. Noise and
+snow use the identically distributed paths of :mod:`runners.corruptions.fast_stochastic`. Agreement with
+the library is measured in tests/test_image_space.py.
 """
 from __future__ import annotations
 
@@ -13,10 +16,10 @@ from functools import lru_cache
 from typing import Callable
 
 import numpy as np
-from scipy.ndimage import map_coordinates
 from skimage.filters import gaussian
 
-from runners.corruptions.imagecorruptions_compat import library_function, load_imagecorruptions
+from runners.corruptions import fast_stochastic
+from runners.corruptions.imagecorruptions_compat import library_function, load_imagecorruptions, seed_global_rng
 
 
 def is_gray_stacked(image: np.ndarray) -> bool:
@@ -24,10 +27,10 @@ def is_gray_stacked(image: np.ndarray) -> bool:
     return bool(np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 0], image[..., 2]))
 
 
-def _per_channel(image: np.ndarray, gray: bool, function: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
-    if gray:
-        single = function(image[..., 0])
-        return np.repeat(single[..., None], 3, axis=2)
+def _per_channel(image: np.ndarray, function: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """``function`` on the one channel of a gray frame (HxW result), or on each channel of an RGB frame."""
+    if image.ndim == 2:
+        return function(image)
     return np.stack([function(image[..., k]) for k in range(image.shape[2])], axis=-1)
 
 
@@ -43,28 +46,60 @@ def _gray_lut(family: str, severity: int) -> np.ndarray:
 
 
 def _lut_family(family: str):
-    def apply(image: np.ndarray, severity: int, gray: bool) -> np.ndarray | None:
-        if not gray:
+    def apply(image: np.ndarray, severity: int) -> np.ndarray | None:
+        import cv2
+
+        if image.ndim != 2:
             return None  # colour pixels: no 1-D table; caller falls back to the library
-        return _gray_lut(family, severity)[image[..., 0]]
+        lut = _gray_lut(family, severity)
+        if np.array_equal(lut[:, 0], lut[:, 1]) and np.array_equal(lut[:, 0], lut[:, 2]):
+            return cv2.LUT(image, np.ascontiguousarray(lut[:, 0]))
+        return cv2.merge([cv2.LUT(image, np.ascontiguousarray(lut[:, k])) for k in range(3)])
     return apply
 
 
+def _pixelate(image: np.ndarray, severity: int) -> np.ndarray | None:
+    """The library's PIL box-downscale + nearest-upscale, on the one channel of a gray frame."""
+    from PIL import Image
+
+    if image.ndim != 2:
+        return None
+    factor = [0.6, 0.5, 0.4, 0.3, 0.25][severity - 1]
+    height, width = image.shape
+    small = Image.fromarray(image).resize((int(width * factor), int(height * factor)), Image.BOX)
+    return np.asarray(small.resize((width, height), Image.NEAREST))
+
+
+def _jpeg_compression(image: np.ndarray, severity: int) -> np.ndarray | None:
+    """PIL JPEG at the library's quality, as a 1-channel JPEG: for R = G = B the library's YCbCr JPEG has
+    Y = gray and constant chroma 128, so its luma is this image's (checked against the paper's samples)."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    if image.ndim != 2:
+        return None
+    quality = [25, 18, 15, 10, 7][severity - 1]
+    buffer = BytesIO()
+    Image.fromarray(image).save(buffer, "JPEG", quality=quality)
+    return np.asarray(Image.open(buffer).convert("L"))
+
+
 # ------------------------------------------------------------------------------------------------- blurs
-def _defocus_blur(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
+def _defocus_blur(image: np.ndarray, severity: int) -> np.ndarray:
     import cv2
 
     corruptions = load_imagecorruptions().corruptions
     radius, alias_blur = [(3, 0.1), (4, 0.5), (6, 0.5), (8, 0.5), (10, 0.5)][severity - 1]
     kernel = corruptions.disk(radius=radius, alias_blur=alias_blur)
     x = image / 255.0
-    return np.clip(_per_channel(x, gray, lambda ch: cv2.filter2D(ch, -1, kernel)), 0, 1) * 255
+    return np.clip(_per_channel(x, lambda ch: cv2.filter2D(ch, -1, kernel)), 0, 1) * 255
 
 
-def _gaussian_blur(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
+def _gaussian_blur(image: np.ndarray, severity: int) -> np.ndarray:
     sigma = [1, 2, 3, 4, 6][severity - 1]
     x = image / 255.0
-    return np.clip(_per_channel(x, gray, lambda ch: gaussian(ch, sigma=sigma)), 0, 1) * 255
+    return np.clip(_per_channel(x, lambda ch: gaussian(ch, sigma=sigma)), 0, 1) * 255
 
 
 def _zoom_layer(channel: np.ndarray, zoom_factor: float) -> np.ndarray:
@@ -90,7 +125,7 @@ def _zoom_layer(channel: np.ndarray, zoom_factor: float) -> np.ndarray:
     return layer
 
 
-def _zoom_blur(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
+def _zoom_blur(image: np.ndarray, severity: int) -> np.ndarray:
     factors = [np.arange(1, 1.11, 0.01), np.arange(1, 1.16, 0.01), np.arange(1, 1.21, 0.02),
                np.arange(1, 1.26, 0.02), np.arange(1, 1.31, 0.03)][severity - 1]
 
@@ -102,7 +137,7 @@ def _zoom_blur(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
         return (ch + out) / (len(factors) + 1)
 
     x = (image / 255.0).astype(np.float32)
-    return np.clip(_per_channel(x, gray, one_channel), 0, 1) * 255
+    return np.clip(_per_channel(x, one_channel), 0, 1) * 255
 
 
 def _motion_kernel(radius: int, sigma: float, angle: float, shape: tuple[int, int]) -> np.ndarray:
@@ -129,55 +164,32 @@ def _correlate_replicate(channel: np.ndarray, kernel: np.ndarray) -> np.ndarray:
                         borderType=cv2.BORDER_REPLICATE)
 
 
-def _motion_blur(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
+def _motion_blur(image: np.ndarray, severity: int) -> np.ndarray:
     radius, sigma = [(10, 3), (15, 5), (15, 8), (15, 12), (20, 15)][severity - 1]
     angle = np.random.uniform(-45, 45)  # the library's single draw
     kernel = _motion_kernel(radius, sigma, angle, image.shape[:2])
-    return np.clip(_per_channel(image, gray, lambda ch: _correlate_replicate(ch, kernel)), 0, 255)
+    return np.clip(_per_channel(image, lambda ch: _correlate_replicate(ch, kernel)), 0, 255)
 
 
-def _snow(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
+def _contrast(image: np.ndarray, severity: int) -> np.ndarray:
+    """Per channel (x - mean) * c + mean: a 256-entry table per channel once the channel mean is known."""
     import cv2
 
-    corruptions = load_imagecorruptions().corruptions
-    c = [(0.1, 0.3, 3, 0.5, 10, 4, 0.8), (0.2, 0.3, 2, 0.5, 12, 4, 0.7), (0.55, 0.3, 4, 0.9, 12, 8, 0.7),
-         (0.55, 0.3, 4.5, 0.85, 12, 8, 0.65), (0.55, 0.3, 2.5, 0.85, 12, 12, 0.55)][severity - 1]
-    x = np.array(image, dtype=np.float32) / 255.0
-    height, width = x.shape[:2]
-    layer = np.random.normal(size=(height, width), loc=c[0], scale=c[1])
-    layer = corruptions.clipped_zoom(layer[..., np.newaxis], c[2])[..., 0]  # exact: thresholded next
-    layer[layer < c[3]] = 0
-    layer = np.clip(layer, 0, 1)
-    kernel = _motion_kernel(c[4], c[5], np.random.uniform(-135, -45), layer.shape)
-    layer = _correlate_replicate(layer, kernel)
-    layer = (np.round(layer * 255).astype(np.uint8) / 255.0)[:height, :width]
-    flakes = layer + np.rot90(layer, k=2)
-
-    def composite(ch: np.ndarray, luminance: np.ndarray) -> np.ndarray:
-        lit = c[6] * ch + (1 - c[6]) * np.maximum(ch, luminance * 1.5 + 0.5)
-        return np.clip(lit + flakes, 0, 1) * 255
-
-    luminance = x[..., 0] if gray else cv2.cvtColor(x, cv2.COLOR_RGB2GRAY)
-    if gray:
-        return np.repeat(composite(x[..., 0], luminance)[..., None], 3, axis=2)
-    return np.stack([composite(x[..., k], luminance) for k in range(3)], axis=-1)
-
-
-def _contrast(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
     factor = [0.4, .3, .2, .1, .05][severity - 1]
+    levels = np.arange(256) / 255.0
 
     def one_channel(ch: np.ndarray) -> np.ndarray:
-        x = ch / 255.0
-        mean = np.mean(x)
-        return np.clip((x - mean) * factor + mean, 0, 1) * 255
+        mean = float(np.sum(ch, dtype=np.int64)) / ch.size / 255.0
+        lut = np.uint8(np.clip((levels - mean) * factor + mean, 0, 1) * 255)
+        return cv2.LUT(np.ascontiguousarray(ch), lut)
 
-    return _per_channel(image, gray, one_channel)
+    return _per_channel(image, one_channel)
 
 
-def _glass_blur(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
+def _glass_blur(image: np.ndarray, severity: int) -> np.ndarray:
     sigma, max_delta, iterations = [(0.7, 1, 2), (0.9, 2, 1), (1, 2, 3), (1.1, 3, 2), (1.5, 4, 2)][severity - 1]
     height, width = image.shape[:2]
-    blurred = np.uint8(_per_channel(image / 255.0, gray, lambda ch: gaussian(ch, sigma=sigma)) * 255)
+    blurred = np.uint8(_per_channel(image / 255.0, lambda ch: gaussian(ch, sigma=sigma)) * 255)
     rows = np.arange(height - max_delta, max_delta, -1)
     cols = np.arange(width - max_delta, max_delta, -1)
     target_h = np.repeat(rows, len(cols))
@@ -191,45 +203,46 @@ def _glass_blur(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
         # NumPy pixel 'swap' x[a], x[b] = x[b], x[a] on views copies x[b] into x[a] and leaves x[b]: replay it.
         for target, source in zip(targets, sources):
             source_of[target] = source_of[source]
-    shuffled = blurred.reshape(height * width, 3)[np.asarray(source_of)].reshape(height, width, 3)
-    return np.clip(_per_channel(shuffled / 255.0, gray, lambda ch: gaussian(ch, sigma=sigma)), 0, 1) * 255
+    shuffled = blurred.reshape(height * width, -1)[np.asarray(source_of)].reshape(blurred.shape)
+    return np.clip(_per_channel(shuffled / 255.0, lambda ch: gaussian(ch, sigma=sigma)), 0, 1) * 255
 
 
-def _elastic_transform(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
-    x = np.array(image, dtype=np.float32) / 255.0
-    shape = x.shape
-    sigma = np.array(shape[:2]) * 0.01
+@lru_cache(maxsize=4)
+def _elastic_kernels(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """scipy/skimage ``gaussian(sigma=shape * 0.01, truncate=3)`` 1-D kernels (rows, columns)."""
+    from scipy.ndimage import _filters
+
+    kernels = []
+    for sigma in np.array((height, width)) * 0.01:
+        kernels.append(_filters._gaussian_kernel1d(float(sigma), 0, int(3 * float(sigma) + 0.5))[::-1].copy())
+    return kernels[0], kernels[1]
+
+
+def _elastic_transform(image: np.ndarray, severity: int) -> np.ndarray:
+    """The library's draws and displacement; OpenCV separable filter and remap (= map_coordinates order 1)."""
+    import cv2
+
+    height, width = image.shape[:2]
     alpha = [250 * 0.05, 250 * 0.065, 250 * 0.085, 250 * 0.1, 250 * 0.12][severity - 1]
-    max_dx = max_dy = shape[0] * 0.005
-    dx = (gaussian(np.random.uniform(-max_dx, max_dx, size=shape[:2]), sigma, mode="reflect", truncate=3)
-          * alpha).astype(np.float32)
-    dy = (gaussian(np.random.uniform(-max_dy, max_dy, size=shape[:2]), sigma, mode="reflect", truncate=3)
-          * alpha).astype(np.float32)
-    grid_x, grid_y = np.meshgrid(np.arange(shape[1]), np.arange(shape[0]))
-    coords = np.array([(grid_y + dy).ravel(), (grid_x + dx).ravel()])
+    max_dx = max_dy = height * 0.005
+    row_kernel, col_kernel = _elastic_kernels(height, width)
 
-    def one_channel(ch: np.ndarray) -> np.ndarray:
-        return map_coordinates(ch, coords, order=1, mode="reflect").reshape(shape[:2])
+    def field(limit: float) -> np.ndarray:
+        noise = np.random.uniform(-limit, limit, size=(height, width)).astype(np.float32)
+        # skimage gaussian(mode='reflect') == scipy 'reflect' == OpenCV BORDER_REFLECT (half-sample symmetric);
+        # float32 filtering: relative error ~1e-7 of a displacement of a few pixels
+        smooth = cv2.sepFilter2D(noise, cv2.CV_32F, col_kernel.astype(np.float32), row_kernel.astype(np.float32),
+                                 borderType=cv2.BORDER_REFLECT)
+        smooth *= np.float32(alpha)
+        return smooth
 
-    return np.clip(_per_channel(x, gray, one_channel), 0, 1) * 255
-
-
-def _impulse_noise(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
-    """skimage's s&p noise with the generator the compatibility layer derives, in uint8 (same draws)."""
-    amount = [.03, .06, .09, 0.17, 0.27][severity - 1]
-    rng = np.random.default_rng(int(np.random.randint(0, 2**31 - 1)))  # as imagecorruptions_compat does
-    flipped = rng.random(image.shape) <= amount
-    salted = rng.random(image.shape) <= 0.5  # salt_vs_pepper default
-    out = _float_roundtrip_lut()[image]
-    out[flipped & salted] = 255
-    out[flipped & ~salted] = 0
-    return out
-
-
-@lru_cache(maxsize=1)
-def _float_roundtrip_lut() -> np.ndarray:
-    """np.uint8(clip(v / 255., 0, 1) * 255) for every level v (the library's float round trip)."""
-    return np.uint8(np.clip(np.arange(256) / 255.0, 0, 1) * 255)
+    dx, dy = field(max_dx), field(max_dy)
+    grid_x, grid_y = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
+    dx += grid_x
+    dy += grid_y
+    x = np.asarray(image, dtype=np.float32) / np.float32(255.)
+    warped = cv2.remap(x, dx, dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    return np.clip(warped, 0, 1) * 255
 
 
 @lru_cache(maxsize=16)
@@ -254,37 +267,80 @@ def _frost_layer(index: int, height: int, width: int) -> np.ndarray:
     return cv2.resize(frost, dsize=size, interpolation=cv2.INTER_CUBIC)
 
 
-def _frost(image: np.ndarray, severity: int, gray: bool) -> np.ndarray:
-    """The library's frost with the decoded, rescaled frost images cached (same three draws)."""
+@lru_cache(maxsize=8)
+def _frost_table(severity: int) -> np.ndarray:
+    """uint8 table [v * 256 + f]: the library's clip(w_image * v + w_frost * f, 0, 255) truncated."""
     weight_image, weight_frost = [(1, 0.4), (0.8, 0.6), (0.7, 0.7), (0.65, 0.7), (0.6, 0.75)][severity - 1]
+    levels = np.arange(256, dtype=np.uint8)
+    return np.uint8(np.clip(weight_image * levels[:, None] + weight_frost * levels[None, :], 0, 255)).ravel()
+
+
+def _frost(image: np.ndarray, severity: int) -> np.ndarray:
+    """The library's frost with the decoded, rescaled frost images cached (same three draws), exact table."""
     index = np.random.randint(5)
-    layer = _frost_layer(int(index), image.shape[0], image.shape[1])
-    top = np.random.randint(0, layer.shape[0] - image.shape[0])
-    left = np.random.randint(0, layer.shape[1] - image.shape[1])
-    crop = layer[top:top + image.shape[0], left:left + image.shape[1]][..., [2, 1, 0]]
-    return np.clip(weight_image * np.asarray(image) + weight_frost * crop, 0, 255)
+    height, width = image.shape[:2]
+    layer = _frost_layer(int(index), height, width)
+    top = np.random.randint(0, layer.shape[0] - height)
+    left = np.random.randint(0, layer.shape[1] - width)
+    crop = layer[top:top + height, left:left + width][..., [2, 1, 0]]
+    levels = image[..., None] if image.ndim == 2 else image
+    combined = levels.astype(np.uint16) << np.uint16(8)
+    combined = combined | crop  # broadcast a gray frame over the frost image's three channels
+    return _frost_table(severity)[combined]
 
 
-# family -> fast function(image_uint8_hxwx3, severity, gray_stacked) -> float array, or None to fall back
-FAST_PATHS: dict[str, Callable[[np.ndarray, int, bool], np.ndarray | None]] = {
+# family -> same-draw function(image HxW or HxWx3 uint8, severity) -> float / uint8 array, or None to fall back
+SAME_DRAW_PATHS: dict[str, Callable[[np.ndarray, int], np.ndarray | None]] = {
     "brightness": _lut_family("brightness"),
     "saturate": _lut_family("saturate"),
     "defocus_blur": _defocus_blur,
     "gaussian_blur": _gaussian_blur,
     "zoom_blur": _zoom_blur,
     "motion_blur": _motion_blur,
-    "snow": _snow,
     "contrast": _contrast,
     "glass_blur": _glass_blur,
     "elastic_transform": _elastic_transform,
-    "impulse_noise": _impulse_noise,
     "frost": _frost,
+    "pixelate": _pixelate,
+    "jpeg_compression": _jpeg_compression,
 }
+# Bumped when a fast path's output for a given seed changes (2: PCG64 noise/snow, OpenCV elastic); recorded in
+# manifests so an output of an older version is never completed with frames of a newer one.
+FAST_PATHS_VERSION = 2
+# Every family with a fast path and how it relates to the library: "same_draws" (the library's global-RNG draws,
+# agreeing within +-1 level) or "distributional" (own PCG64 draws, identically distributed).
+FAST_PATHS: dict[str, str] = {**{f: "same_draws" for f in SAME_DRAW_PATHS},
+                              **{f: "distributional" for f in fast_stochastic.DISTRIBUTIONAL_PATHS}}
 
 
-def fast_corrupt_float(image: np.ndarray, family: str, severity: int) -> np.ndarray | None:
-    """The fast path's output (before uint8 truncation), or None when ``family`` has no fast path here."""
-    function = FAST_PATHS.get(family)
+def fast_corrupt(image: np.ndarray, family: str, severity: int, seed: int | None) -> np.ndarray | None:
+    """The fast path's uint8 output (HxW when the three channels are equal, else HxWx3), None: no fast path.
+
+    ``image``: HxW gray or HxWx3 RGB uint8 (a gray frame stacked to 3 channels is treated as gray).
+    """
+    compact = image[..., 0] if image.ndim == 3 and is_gray_stacked(image) else image
+    stochastic = fast_stochastic.DISTRIBUTIONAL_PATHS.get(family)
+    if stochastic is not None:
+        return stochastic(np.ascontiguousarray(compact), severity, fast_stochastic.rng_for(seed))
+    function = SAME_DRAW_PATHS.get(family)
     if function is None:
         return None
-    return function(image, severity, is_gray_stacked(image))
+    seed_global_rng(seed)
+    out = function(np.ascontiguousarray(compact), severity)
+    if out is None:
+        return None
+    return out if out.dtype == np.uint8 else np.uint8(out)
+
+
+def warm_up(family: str, severity: int, shape: tuple[int, int]) -> None:
+    """Fill a family's caches (tables, frost images) once, e.g. before forking worker processes."""
+    load_imagecorruptions()
+    fast_stochastic.warm_up(family, severity)
+    if family in ("brightness", "saturate"):
+        _gray_lut(family, severity)
+    elif family == "frost":
+        _frost_table(severity)
+        for index in range(5):
+            _frost_layer(index, shape[0], shape[1])
+    elif family == "elastic_transform":
+        _elastic_kernels(shape[0], shape[1])

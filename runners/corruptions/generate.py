@@ -3,24 +3,37 @@ from __future__ import annotations
 
 import os
 import time
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
-from runners.corruptions.image_space import Backend, OutputChannels, apply_image_space
+from runners.corruptions.fast_paths import FAST_PATHS_VERSION, warm_up
+from runners.corruptions.image_space import Backend, OutputChannels, corrupt_compact, expand_channels
 from runners.corruptions.imagecorruptions_compat import library_versions
 from runners.corruptions.registry import Branch, SeedPolicy, TemporalMode, branch_of, frame_seed
 from runners.sequence_io import (
-    Sequence, SequenceError, check_image_complete, encode_png, load_sequence, output_frame_path,
-    write_sequence_metadata,
+    Sequence, SequenceError, check_image_complete, load_sequence, output_frame_path, write_sequence_metadata,
 )
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1
+
+
+class FrameEncoding(str, Enum):
+    """How output PNG frames are compressed (lossless either way: the pixels are the same)."""
+
+    AUTO = "auto"        # STORED for frames that barely compress (noise), DEFLATE otherwise (see _is_incompressible)
+    DEFLATE = "deflate"  # OpenCV's default PNG encoding (zlib level 1, sub filter)
+    STORED = "stored"    # zlib level 0, no filter: ~10x faster to encode and decode, ~2x larger for smooth frames
+
+
+STORED_RATIO = 0.85  # AUTO stores a frame uncompressed when sampled rows compress to more than this fraction
 
 
 class GenerationError(RuntimeError):
@@ -55,6 +68,7 @@ class _Job:
     output: OutputChannels
     depth_provider: Any
     compact_gray_png: bool = True
+    frame_encoding: FrameEncoding = FrameEncoding.AUTO
 
 
 def _frame_seed(job: _Job, index: int) -> int:
@@ -83,14 +97,20 @@ def _needs_depth(job: _Job) -> bool:
 
 def corrupt_frame(job: _Job, index: int, temporal_state: dict | None = None) -> np.ndarray:
     """The corrupted frame ``index`` of ``job`` (reads input, depth if needed, dispatches by branch)."""
+    image = _corrupt_frame_compact(job, index, temporal_state)
+    return image if job.output is OutputChannels.GRAY else expand_channels(image)
+
+
+def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = None) -> np.ndarray:
+    """As :func:`corrupt_frame`, but HxW where the three channels are equal (and for gray output)."""
     seed = _frame_seed(job, index)
     if job.branch is Branch.CLEAN:
-        image = job.sequence.read_frame(index, "rgb")
+        image = job.sequence.read_frame(index, "gray" if job.sequence.is_gray else "rgb")
     elif job.branch is Branch.IMAGE_SPACE:
-        # A gray frame is stacked to three identical channels inside (the paper's channel policy).
+        # A gray frame stands for three identical channels (the paper's channel policy).
         mode = "gray" if job.sequence.is_gray else "rgb"
-        image = apply_image_space(job.sequence.read_frame(index, mode), job.family, job.severity, seed,
-                                  backend=job.backend)
+        image = corrupt_compact(job.sequence.read_frame(index, mode), job.family, job.severity, seed,
+                                backend=job.backend)
     else:
         rgb = job.sequence.read_frame(index, "rgb")
         depth = _depth_for(job, index) if _needs_depth(job) else None
@@ -123,19 +143,45 @@ def _init_worker(job: _Job) -> None:
 def _write_one(job: _Job, index: int, temporal_state: dict | None = None) -> tuple[int, str]:
     path = output_frame_path(job.sequence, job.out_dir, index)
     try:
-        image = corrupt_frame(job, index, temporal_state)
+        image = _corrupt_frame_compact(job, index, temporal_state)
     except Exception as error:  # keep the type, say which frame failed
         error.add_note(f"while corrupting frame {index} ({job.sequence.frame_paths[index]}) with "
                        f"{job.branch.value}/{job.family} s{job.severity}")
         raise
     if job.compact_gray_png and image.ndim == 3 and _channels_equal(image):
         image = image[..., 0]  # lossless: decoding a 1-channel PNG as colour gives the same three channels
-    data = encode_png(image, path)
-    atomic_write_bytes(path, data)
+    elif not job.compact_gray_png and image.ndim == 2 and job.output is not OutputChannels.GRAY:
+        image = expand_channels(image)
+    data = _png_bytes(image, path, job.frame_encoding)
+    # No fsync per frame: the rename stays atomic, and a resume re-checks frames against the manifest.
+    atomic_write_bytes(path, data, durable=False)
     return index, sha256_bytes(data)
 
 
+def _is_incompressible(image: np.ndarray) -> bool:
+    """True when ~8 sampled rows deflate to more than STORED_RATIO of their size (noise-like frames)."""
+    rows = np.ascontiguousarray(image[:: max(1, image.shape[0] // 8)]).tobytes()
+    return len(zlib.compress(rows, 1)) > STORED_RATIO * len(rows)
+
+
+def _png_bytes(image: np.ndarray, path: Path, encoding: FrameEncoding) -> bytes:
+    """PNG bytes of a uint8 gray (HxW) or RGB (HxWx3) frame under ``encoding``."""
+    import cv2
+
+    if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+        raise SequenceError(f"{path}: refusing to write a {image.dtype} image of shape {image.shape}")
+    stored = encoding is FrameEncoding.STORED or (encoding is FrameEncoding.AUTO and _is_incompressible(image))
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 0, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE] if stored else []
+    ok, buffer = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image, params)
+    if not ok:
+        raise SequenceError(f"{path}: OpenCV could not encode the image")
+    return buffer.tobytes()
+
+
 def _channels_equal(image: np.ndarray) -> bool:
+    first = image[0]
+    if not (np.array_equal(first[:, 0], first[:, 1]) and np.array_equal(first[:, 0], first[:, 2])):
+        return False  # cheap early exit for colour frames
     return bool(np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 0], image[..., 2]))
 
 
@@ -159,7 +205,9 @@ def _parameters(job: _Job, seed_policy: SeedPolicy) -> dict[str, Any]:
     return {"branch": job.branch.value, "family": job.family, "severity": job.severity,
             "sequence_id": job.sequence_id, "seed_policy": seed_policy.value, "temporal": job.temporal.value,
             "repeat": job.repeat, "backend": job.backend.value, "output_channels": job.output.value,
-            "compact_gray_png": job.compact_gray_png, "depth_source": depth_source}
+            "compact_gray_png": job.compact_gray_png, "depth_source": depth_source,
+            **({"fast_paths_version": FAST_PATHS_VERSION}
+               if job.branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST else {})}
 
 
 def _read_manifest(path: Path) -> dict[str, Any] | None:
@@ -200,7 +248,8 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
                      temporal: TemporalMode | str = TemporalMode.PER_FRAME, workers: int = 1,
                      backend: Backend | str = Backend.FAST, output_channels: OutputChannels | str = OutputChannels.RGB,
                      depth_provider: Any = None, repeat: int = 0, sequence_id: str | None = None,
-                     compact_gray_png: bool = True, progress: bool = True) -> GenerationResult:
+                     compact_gray_png: bool = True, frame_encoding: FrameEncoding | str = FrameEncoding.AUTO,
+                     progress: bool = True) -> GenerationResult:
     """Write ``sequence`` corrupted by ``family`` at ``severity`` into ``out_dir`` (same layout) + manifest.json.
 
     A complete output with matching parameters and hashes is reused; an interrupted one is completed (only
@@ -209,6 +258,8 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
     other than per-frame carry a state across frames, so they run in order in one process.
     ``compact_gray_png``: a frame whose three channels are equal is stored as a 1-channel PNG (same pixels
     when read as colour, ~3x cheaper to encode); False stores every frame as a 3-channel PNG.
+    ``frame_encoding``: PNG compression (pixels identical either way, so not part of the variant's identity;
+    recorded in the manifest).
     """
     from tqdm.auto import tqdm
 
@@ -226,7 +277,8 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
         depth_provider = DatasetDepth()
     out = Path(out_dir).expanduser().resolve()
     job = _Job(seq, out, resolved_branch, family, int(severity), sequence_id or seq.name, temporal_mode,
-               int(repeat), Backend(backend), OutputChannels(output_channels), depth_provider, compact_gray_png)
+               int(repeat), Backend(backend), OutputChannels(output_channels), depth_provider, compact_gray_png,
+               FrameEncoding(frame_encoding))
     parameters = _parameters(job, policy)
     manifest_path = out / MANIFEST_NAME
     existing = _read_manifest(manifest_path)
@@ -241,6 +293,7 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
 
     manifest = {"manifest_version": MANIFEST_VERSION, "complete": False, "parameters": parameters,
                 "input": inputs, "library_versions": library_versions(),
+                "frame_encoding": job.frame_encoding.value,
                 "frames": len(seq), "output_layout": seq.layout,
                 "output_frames": [output_frame_path(seq, out, i).relative_to(out).as_posix() for i in range(len(seq))],
                 "seeds": [_frame_seed(job, i) for i in range(len(seq))]}
@@ -272,6 +325,9 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
                 hashes[i] = _write_one(job, i)[1]
                 bar.update()
         else:
+            if resolved_branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST:
+                # Fill tables/caches once here; the forked workers inherit them instead of each rebuilding.
+                warm_up(family, job.severity, (seq.intrinsics.height, seq.intrinsics.width))
             with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(job,)) as pool:
                 for index, digest in pool.map(_worker, todo, chunksize=max(1, len(todo) // (8 * workers))):
                     hashes[index] = digest

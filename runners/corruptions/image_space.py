@@ -7,8 +7,8 @@ from enum import Enum
 import cv2
 import numpy as np
 
-from runners.corruptions.fast_paths import fast_corrupt_float
-from runners.corruptions.imagecorruptions_compat import as_three_channel, library_corrupt, seed_global_rng
+from runners.corruptions.fast_paths import fast_corrupt
+from runners.corruptions.imagecorruptions_compat import as_three_channel, library_corrupt
 from runners.corruptions.registry import Family, TemporalMode, frame_seed
 
 
@@ -16,7 +16,8 @@ class Backend(str, Enum):
     """Which implementation computes an image-space corruption."""
 
     LIBRARY = "library"  # imagecorruptions itself (the reference)
-    FAST = "fast"        # fast_paths where available (same RNG draws), library otherwise
+    FAST = "fast"        # fast_paths where available (same draws, or identically distributed for the noise
+                         # families and snow: see fast_stochastic), library otherwise
 
 
 class OutputChannels(str, Enum):
@@ -26,26 +27,50 @@ class OutputChannels(str, Enum):
     GRAY = "gray"  # convert the 3-channel output back to one gray channel
 
 
+def corrupt_compact(image: np.ndarray, family: Family | str, severity: int, seed: int | None, *,
+                    backend: Backend | str = Backend.FAST) -> np.ndarray:
+    """One corrupted frame, uint8: HxW when all three output channels are equal (a gray frame's output under
+    the paper's policy for most families), else HxWx3 RGB. :func:`apply_image_space` expands it."""
+    family = Family(getattr(family, "value", family))
+    if severity not in (1, 2, 3, 4, 5):
+        raise ValueError(f"severity must be an integer in 1..5, got {severity!r}")
+    if Backend(backend) is Backend.FAST:
+        if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (1, 3))):
+            as_three_channel(image)  # raises the library layer's error for the wrong dtype or shape
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            fast = fast_corrupt(image[..., 0] if image.ndim == 3 and image.shape[2] == 1 else image,
+                                family.value, severity, seed)
+        if fast is not None:
+            return fast
+    result = library_corrupt(image, family.value, severity, seed)
+    if result[0, 0, 0] == result[0, 0, 1] == result[0, 0, 2] and _channels_equal(result):
+        return np.ascontiguousarray(result[..., 0])
+    return result
+
+
+def _channels_equal(image: np.ndarray) -> bool:
+    return bool(np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 0], image[..., 2]))
+
+
+def expand_channels(compact: np.ndarray) -> np.ndarray:
+    """HxW -> HxWx3 (identical channels); HxWx3 unchanged."""
+    return cv2.merge([compact] * 3) if compact.ndim == 2 else compact
+
+
 def apply_image_space(image: np.ndarray, family: Family | str, severity: int, seed: int | None, *,
                       backend: Backend | str = Backend.FAST,
                       output: OutputChannels | str = OutputChannels.RGB) -> np.ndarray:
     """Corrupt one frame: gray frames are stacked to 3 channels, output is uint8 HxWx3 (or HxW for gray)."""
-    family = Family(getattr(family, "value", family))
     backend, output = Backend(backend), OutputChannels(output)
     if backend is Backend.LIBRARY:
-        result = library_corrupt(image, family.value, severity, seed)
-    else:
-        if severity not in (1, 2, 3, 4, 5):
-            raise ValueError(f"severity must be an integer in 1..5, got {severity!r}")
-        rgb = as_three_channel(image)
-        seed_global_rng(seed)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            fast = fast_corrupt_float(rgb, family.value, severity)
-        result = np.uint8(fast) if fast is not None else library_corrupt(rgb, family.value, severity, seed)
+        result = library_corrupt(image, Family(getattr(family, "value", family)).value, severity, seed)
+        return cv2.cvtColor(result, cv2.COLOR_RGB2GRAY) if output is OutputChannels.GRAY else result
+    compact = corrupt_compact(image, family, severity, seed, backend=backend)
     if output is OutputChannels.GRAY:
-        return cv2.cvtColor(result, cv2.COLOR_RGB2GRAY)
-    return result
+        # RGB2GRAY of three equal channels is that channel (OpenCV's integer weights sum to 1).
+        return compact if compact.ndim == 2 else cv2.cvtColor(compact, cv2.COLOR_RGB2GRAY)
+    return expand_channels(compact)
 
 
 def image_space_seed(sequence_id: str, family: Family | str, severity: int, frame_index: int, *,

@@ -159,7 +159,17 @@ def library_corrupt(image: np.ndarray, family: str, severity: int, seed: int | N
     return np.uint8(result)
 
 
+@lru_cache(maxsize=1)
+def _library_versions_cached() -> tuple[tuple[str, str], ...]:
+    return tuple(_library_versions().items())
+
+
 def library_versions() -> dict[str, str]:
+    """Versions of the packages whose behaviour the corruptions depend on (for manifests; read once)."""
+    return dict(_library_versions_cached())
+
+
+def _library_versions() -> dict[str, str]:
     """Versions of the packages whose behaviour the corruptions depend on (for manifests)."""
     from importlib.metadata import PackageNotFoundError, version
 

@@ -73,7 +73,7 @@ STOCHASTIC: frozenset[Family] = frozenset({
 # What TemporalMode.FIXED does per family (the random draws are identical on every frame).
 FIXED_TEMPORAL_BEHAVIOUR: dict[Family, str] = {
     Family.GAUSSIAN_NOISE: "the same additive Gaussian noise pattern on every frame (fixed-pattern noise)",
-    Family.SHOT_NOISE: "the same Poisson random stream on every frame: noise is signal dependent, so it follows the "
+    Family.SHOT_NOISE: "the same random stream on every frame: noise is signal dependent, so it follows the "
                        "image but is spatially frozen where the scene is static",
     Family.IMPULSE_NOISE: "the same salt-and-pepper pixels on every frame (stuck/dead pixels)",
     Family.SPECKLE_NOISE: "the same multiplicative noise pattern on every frame",

@@ -53,6 +53,7 @@ def _ground_truth(sequence_dir: Path):
 def _independent_records(root: Path, temporal: str = "per_frame") -> pd.DataFrame:
     """Every run record evaluated here with evo directly (not through the project's evaluation code)."""
     from evo.core import metrics, sync
+    from evo.core.geometry import GeometryException
     from evo.tools import file_interface
 
     study = next((root / "live").iterdir())
@@ -68,11 +69,15 @@ def _independent_records(root: Path, temporal: str = "per_frame") -> pd.DataFram
             est = file_interface.read_tum_trajectory_file(str(trajectory))
             coverage = (est.timestamps[-1] - est.timestamps[0]) / duration
             if est.num_poses >= 3:
-                gt_sync, est_sync = sync.associate_trajectories(gt, est, max_diff=0.01)
-                est_sync.align(gt_sync, correct_scale=True)
-                metric = metrics.APE(metrics.PoseRelation.translation_part)
-                metric.process_data((gt_sync, est_sync))
-                ape = metric.get_statistic(metrics.StatisticsType.rmse)
+                try:  # no association or a degenerate (e.g. motionless) estimate: not evaluable, APE stays NaN
+                    gt_sync, est_sync = sync.associate_trajectories(gt, est, max_diff=0.01)
+                    est_sync.align(gt_sync, correct_scale=True)
+                except (sync.SyncException, GeometryException):
+                    gt_sync = None
+                if gt_sync is not None:
+                    metric = metrics.APE(metrics.PoseRelation.translation_part)
+                    metric.process_data((gt_sync, est_sync))
+                    ape = metric.get_statistic(metrics.StatisticsType.rmse)
         rows.append({"branch": BRANCH_OF[key["corruption"]], "condition": key["corruption"],
                      "severity": key["severity"], "tracker": key["tracker"], "seed": key["seed"],
                      "valid": bool(np.isfinite(ape)), "ape": ape, "time_coverage": coverage,

@@ -29,6 +29,16 @@ class SampleRow:
     missing: dict[int, str] = field(default_factory=dict)
 
 
+
+def _finish_image_grid(fig, axes, title: str):
+    """Hide the ticks of an image grid and give it a title, leaving room for it."""
+    for ax in axes.ravel():
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))  # room for the title
+    return fig
+
 def slug(text: str) -> str:
     """Lower-case figure-id fragment: letters and digits joined by single hyphens."""
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
@@ -105,12 +115,7 @@ def plot_sample_grid(clean: np.ndarray, rows: list[SampleRow], severities: Itera
                 ax.set_title(f"severity {severity}", fontsize=8)
         if r == 0:
             axes[r, 0].set_title("clean", fontsize=8)
-    for ax in axes.ravel():
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))  # room for the title
-    return fig
+    return _finish_image_grid(fig, axes, title)
 
 
 def paper_sample_table(samples_dir: Path, *, backend: str = "library") -> tuple[pd.DataFrame, list[dict[str, Any]]]:
@@ -179,12 +184,7 @@ def plot_paper_comparison(tiles: list[dict[str, Any]], title: str):
         if r == 0:
             for ax, name in zip(axes[0], ("paper sample", "ours (same clean frame)", "|ours - paper| x4")):
                 ax.set_title(name, fontsize=8)
-    for ax in axes.ravel():
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))  # room for the title
-    return fig
+    return _finish_image_grid(fig, axes, title)
 
 
 def sample_pages(sequence_paths: Iterable[str | Path], families: list[str] | None, severities: Iterable[int],

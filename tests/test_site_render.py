@@ -265,3 +265,26 @@ def test_one_notebook_can_serve_two_pages_via_source(tmp_path):
     plan_file.write_text("pages:\n  - notebook: a.ipynb\n    source: ../b.ipynb\n")
     with pytest.raises(ValueError, match="source"):
         load_plan(plan_file)
+
+
+def test_widget_state_is_dropped_so_the_offline_site_loads_nothing_from_a_cdn(tmp_path):
+    import nbformat
+
+    from analysis.site.offline import SitePage, render_offline
+
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell("# Widgets"), nbformat.v4.new_code_cell("progress()")]
+    nb.cells[1].outputs = [nbformat.v4.new_output("display_data", data={
+        "text/plain": "runs: 100%|##########| 3/3",
+        "application/vnd.jupyter.widget-view+json": {"model_id": "abc", "version_major": 2, "version_minor": 0}})]
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}, "version_major": 2,
+                                                                             "version_minor": 0}}
+    executed = tmp_path / "widgets.ipynb"
+    nbformat.write(nb, executed)
+    site = tmp_path / "site"
+    render_offline(site, [SitePage("widgets", "Widgets", executed_notebook=executed, source_dir=tmp_path)],
+                   landing_title="Home", landing_markdown="# Home\n\n[Widgets](widgets.html)\n", site_title="T",
+                   navbar=(), figures_dir=None, renderer_label="offline renderer")
+    page = (site / "widgets.html").read_text()
+    assert "runs: 100%" in page
+    assert "unpkg.com" not in page and "widget-state" not in page

@@ -140,6 +140,12 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
     """
     nb = copy.deepcopy(nb)
     nb.nbformat, nb.nbformat_minor = 4, max(5, nb.get("nbformat_minor", 0))
+    # Widget state (tqdm progress bars) makes nbconvert load a widget manager from a CDN; the offline site
+    # must not reach the network, so drop the state: the outputs' text/plain form is shown instead.
+    nb.metadata.pop("widgets", None)
+    for cell in nb.cells:
+        for output in cell.get("outputs", []):
+            output.get("data", {}).pop("application/vnd.jupyter.widget-view+json", None)
     sidecars = current_sidecars(sidecars, nb)
     by_cell = {(page_stem(s), s.get("cell")): i for i, s in sidecars.items() if s.get("kind") == "figure"}
     tables_by_cell: dict[tuple[str, Any], list[str]] = {}

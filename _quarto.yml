@@ -40,6 +40,10 @@ website:
             text: Corruption samples
           - href: corruption_parameters.ipynb
             text: "Geometry-aware parameters, depth and fog"
+          - href: corrupt_sequence.ipynb
+            text: "Generating corrupted sequences: KITTI 07 head"
+          - href: corrupt_sequence_tum.ipynb
+            text: "Generating corrupted sequences: TUM fr1_xyz head"
       - text: Live study
         menu:
           - href: live_study.ipynb

@@ -9,9 +9,10 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
+from runners.corruptions.depth import default_provider
 from runners.corruptions.generate import corrupt_single_frame
 from runners.corruptions.image_space import apply_image_space
-from runners.corruptions.registry import Branch, Condition, archive_run_name, branch_of, paper_conditions
+from runners.corruptions.registry import Branch, Condition, archive_run_name, conditions_for, paper_conditions
 from runners.sequence_io import Sequence, load_sequence, read_image
 
 PAPER_SAMPLE_FOLDERS = {Branch.IMAGE_SPACE: "KITTI_CORRUPTED_2D", Branch.GEOMETRY_AWARE: "KITTI_CORRUPTED_3D",
@@ -52,30 +53,6 @@ def thumbnail(image: np.ndarray, max_width: int = 320) -> np.ndarray:
         return image
     height = max(1, round(image.shape[0] * max_width / image.shape[1]))
     return cv2.resize(image, (max_width, height), interpolation=cv2.INTER_AREA)
-
-
-def default_depth_provider(sequence: Sequence) -> Any:
-    """The sequence's own depth when it has some, else the (cached) plane-sweep estimate from GT poses."""
-    from runners.corruptions.depth import CachedDepth, DatasetDepth
-
-    if sequence.depth_paths is not None:
-        return DatasetDepth()
-    from runners.corruptions.plane_sweep import PlaneSweepDepth
-
-    return CachedDepth(PlaneSweepDepth())
-
-
-def conditions_for(families: Iterable[str] | None, severities: Iterable[int]) -> list[Condition]:
-    """Conditions for ``families`` (``branch/family`` or unambiguous names; None: the paper's 23)."""
-    severities = tuple(severities)
-    if families is None:
-        return paper_conditions(severities)
-    conditions = []
-    for name in families:
-        branch, _, family = name.rpartition("/")
-        resolved = branch_of(family, branch or None)
-        conditions += [Condition(resolved, family, s) for s in severities]
-    return conditions
 
 
 def sample_rows(sequence: Sequence, conditions: list[Condition], frame_index: int, *, depth_provider: Any = None,
@@ -196,7 +173,7 @@ def sample_pages(sequence_paths: Iterable[str | Path], families: list[str] | Non
         sequence = load_sequence(path)
         conditions = conditions_for(families, severities)
         needs_depth = any(c.branch is not Branch.IMAGE_SPACE for c in conditions)
-        provider = default_depth_provider(sequence) if needs_depth else None
+        provider = default_provider(sequence) if needs_depth else None
         rows = sample_rows(sequence, conditions, frame_index, depth_provider=provider, backend=backend)
         clean = sequence.read_frame(frame_index, "rgb")
         for branch in (Branch.IMAGE_SPACE, Branch.GEOMETRY_AWARE, Branch.COMPOUND):
@@ -266,10 +243,13 @@ def paper_comparison(samples_dir: Path | None, *, backend: str = "library") -> t
 
 
 def temporal_behaviour_table() -> pd.DataFrame:
-    """Per image-space family: stochastic or not, and what the fixed temporal mode does."""
+    """Per image-space family: stochastic or not, and what the fixed and evolving temporal modes do."""
     from runners.corruptions.fast_paths import FAST_PATHS
-    from runners.corruptions.registry import FIXED_TEMPORAL_BEHAVIOUR, PAPER_IMAGE_SPACE, STOCHASTIC, Family
+    from runners.corruptions.registry import (
+        EVOLVING_TEMPORAL_BEHAVIOUR, FIXED_TEMPORAL_BEHAVIOUR, PAPER_IMAGE_SPACE, STOCHASTIC, Family,
+    )
 
     return pd.DataFrame([{"family": f.value, "in_paper": f in PAPER_IMAGE_SPACE, "stochastic": f in STOCHASTIC,
-                          "fast_path": f.value in FAST_PATHS, "temporal_fixed": FIXED_TEMPORAL_BEHAVIOUR[f]}
+                          "fast_path": f.value in FAST_PATHS, "temporal_fixed": FIXED_TEMPORAL_BEHAVIOUR[f],
+                          "temporal_evolving": EVOLVING_TEMPORAL_BEHAVIOUR[f]}
                          for f in Family])

@@ -21,10 +21,10 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-from analysis.evaluate import EvalTask, Outcome, evaluate_runs
+from analysis.evaluate import EvalTask, evaluate_runs
 from analysis.run_status import RunStatus as TableStatus
 from analysis.run_status import validity
-from analysis.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS
+from analysis.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS, apply_evaluation
 from analysis.time_coverage import COVERAGE_COLUMNS, time_coverage
 from analysis.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
@@ -179,21 +179,8 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
     records = evaluate_runs(tasks, gt_arrays, workers=workers, cache=cache, cache_root=cache_root,
                             progress=progress) if tasks else {}
     for run_id, evaluation in records.items():
-        _apply_evaluation(rows[run_id], evaluation)
+        apply_evaluation(rows[run_id], evaluation)
     return _to_frame(list(rows.values()))
-
-
-def _apply_evaluation(row: dict, evaluation: dict) -> None:
-    outcome, message = evaluation["outcome"], evaluation.get("message", "")
-    metrics = evaluation.get("metrics") or {}
-    for name in ("n_est", "n_gt", "n_assoc", "coverage", "t_first", "t_last", "time_span_s"):
-        if name in metrics:
-            row[name] = metrics[name]
-    if outcome == Outcome.OK:
-        row.update(status=TableStatus.OK.value, ape_rmse=metrics["ape_rmse"], rpe_rmse=metrics["rpe_rmse"],
-                   metric_source="recomputed")
-    else:
-        row.update(status=TableStatus(outcome).value, status_message=message)
 
 
 def _to_frame(rows: list[dict]) -> pd.DataFrame:

@@ -227,7 +227,7 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
                             cache=cache, cache_root=cache_root, progress=progress)
     for run_id, record in records.items():
         row = rows[run_id]
-        _apply_record(row, record)
+        apply_evaluation(row, record)
         deviation = row.get("frame_times_max_dev_s", np.nan)
         if row["status"] == RunStatus.UNASSOCIABLE.value and deviation > ARCHIVE_CONVENTION["max_diff"]:
             row["status_message"] += (f"; note: this run's frame times ({FRAME_LIST_NAME}) deviate up to "
@@ -260,15 +260,17 @@ def _archived_verdict(est_path: Path, summary: dict | None, row: dict) -> Verdic
     return Verdict(RunStatus.OK, f"ground truth not available here: metrics taken from {summary['summary_path']}")
 
 
-def _apply_record(row: dict, record: dict) -> None:
-    outcome, message = record["outcome"], record.get("message", "")
-    m = record.get("metrics") or {}
+def apply_evaluation(row: dict, evaluation: dict) -> None:
+    """Put one evaluation record (``analysis.evaluate``) into a run-table row: its association counts, and
+    the status with APE/RPE (OK: the row keeps its message unless the evaluation gives one) or the reason."""
+    outcome, message = evaluation["outcome"], evaluation.get("message", "")
+    metrics = evaluation.get("metrics") or {}
     for key in ("n_est", "n_gt", "n_assoc", "coverage", "t_first", "t_last", "time_span_s"):
-        if key in m:
-            row[key] = m[key]
+        if key in metrics:
+            row[key] = metrics[key]
     if outcome == Outcome.OK:
-        row.update(status=RunStatus.OK.value, status_message=message, ape_rmse=m["ape_rmse"],
-                   rpe_rmse=m["rpe_rmse"], metric_source="recomputed")
+        row.update(status=RunStatus.OK.value, status_message=message or row.get("status_message", ""),
+                   ape_rmse=metrics["ape_rmse"], rpe_rmse=metrics["rpe_rmse"], metric_source="recomputed")
     else:
         row.update(status=RunStatus(outcome).value, status_message=message)
 

@@ -1,9 +1,10 @@
 """Benchmark corrupted-sequence generation (frames/s per family) against plain imagecorruptions.corrupt calls.
 
-For the paper's 23 families x severities, runs ``generate_variant`` (fast backend, process pool) on the first
-``--frames`` frames of a sequence (default: KITTI 07 head from ../shared). For the 13 image-space families the
-baseline, measured in the same run, is a plain single-process loop: cv2.imread -> imagecorruptions.corrupt ->
-cv2.imwrite per frame. Prints per-family frames/s and the ratio, and the overall ratio (total times).
+For the paper's 23 families x severities, runs ``generate_variants`` (fast backend, one process pool per family
+serving all its severities, each input frame read once) on the first ``--frames`` frames of a sequence
+(default: KITTI 07 head from ../shared). For the 13 image-space families the baseline, measured in the same run,
+is a plain single-process loop per severity: cv2.imread -> imagecorruptions.corrupt -> cv2.imwrite per frame.
+Prints frames/s per family (frames x severities / time) and the ratio, and the overall ratio (total times).
 
     .venv/bin/python benchmarks/bench_corruptions.py --frames 8 --severities 1 5
 """
@@ -22,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import cv2  # noqa: E402
 
 from runners.config import resolve_inputs  # noqa: E402
-from runners.corruptions.generate import generate_variant  # noqa: E402
+from runners.corruptions.generate import VariantSpec, generate_variants  # noqa: E402
 from runners.corruptions.imagecorruptions_compat import library_versions, load_imagecorruptions  # noqa: E402
 from runners.corruptions.registry import Branch, paper_conditions  # noqa: E402
 from runners.sequence_io import load_sequence  # noqa: E402
@@ -106,39 +107,37 @@ def main(argv: list[str] | None = None) -> int:
             print(f"plane-sweep depth (computed once, cached, excluded from per-family times): "
                   f"{len(sequence) / depth_s:.2f} frames/s")
 
-        rows = []
+        rows = []  # (branch, family, severities, ours_s, baseline_s or None)
+        groups: dict[tuple[Branch, str], list[int]] = {}
         for condition in conditions:
-            out = tmp_path / "ours" / condition.branch.value / condition.family / str(condition.severity)
+            groups.setdefault((condition.branch, condition.family), []).append(condition.severity)
+        for (branch, family), severities in groups.items():
+            specs = [VariantSpec(family, s, tmp_path / "ours" / branch.value / family / str(s), branch)
+                     for s in severities]
             started = time.perf_counter()
-            generate_variant(sequence, condition.family, condition.severity, out, branch=condition.branch,
-                             workers=args.workers, depth_provider=depth_provider, progress=False)
+            generate_variants(sequence, specs, workers=args.workers, depth_provider=depth_provider, progress=False)
             ours_s = time.perf_counter() - started
             base_s = None
-            if condition.branch is Branch.IMAGE_SPACE:
-                base_s = baseline_seconds(sequence.frame_paths, condition.family, condition.severity,
-                                          tmp_path / "baseline" / condition.family / str(condition.severity))
-            rows.append((condition, ours_s, base_s))
-            ratio = f"{base_s / ours_s:6.1f}x" if base_s else "   n/a"
-            base = f"{len(sequence) / base_s:8.2f}" if base_s else "     n/a"
-            print(f"{condition.label:38s} ours {len(sequence) / ours_s:8.2f} fps  baseline {base} fps  {ratio}",
-                  flush=True)
+            if branch is Branch.IMAGE_SPACE:
+                base_s = sum(baseline_seconds(sequence.frame_paths, family, s,
+                                              tmp_path / "baseline" / family / str(s)) for s in severities)
+            rows.append((branch, family, severities, ours_s, base_s))
+            n = len(sequence) * len(severities)
+            ratio = f"ratio {base_s / ours_s:6.1f}x" if base_s else ""
+            base = f"{n / base_s:8.2f} fps" if base_s else "     n/a    "
+            print(f"  {branch.value:15s} {family:22s} s{','.join(map(str, severities))}  ours {n / ours_s:8.2f} fps"
+                  f"  baseline {base}  {ratio}", flush=True)
 
-    families = sorted({(c.branch.value, c.family) for c, _, _ in rows})
-    print("\nper family (all severities):")
-    total_ours = total_base = 0.0
-    for branch, family in families:
-        ours = sum(o for c, o, _ in rows if c.family == family and c.branch.value == branch)
-        base = [b for c, _, b in rows if c.family == family and c.branch.value == branch and b is not None]
-        n = len(sequence) * sum(1 for c, _, _ in rows if c.family == family and c.branch.value == branch)
-        if base:
-            total_ours += ours
-            total_base += sum(base)
-            print(f"  {branch:15s} {family:22s} ours {n / ours:8.2f} fps  baseline {n / sum(base):8.2f} fps  "
-                  f"ratio {sum(base) / ours:6.1f}x")
-        else:
-            print(f"  {branch:15s} {family:22s} ours {n / ours:8.2f} fps")
-    if total_ours:
-        print(f"\noverall image-space ratio (total baseline time / total ours): {total_base / total_ours:.1f}x")
+    image_space = [(o, b) for br, _, _, o, b in rows if b is not None]
+    if image_space:
+        total_ours, total_base = sum(o for o, _ in image_space), sum(b for _, b in image_space)
+        print(f"\nimage-space families: ours {total_ours:.1f} s, baseline {total_base:.1f} s")
+        print(f"overall image-space ratio (total baseline time / total ours): {total_base / total_ours:.1f}x")
+    other = [(br, o, len(sv)) for br, _, sv, o, b in rows if b is None]
+    if other:
+        frames = len(sequence) * sum(k for _, _, k in other)
+        print(f"geometry-aware + compound: {frames} frames in {sum(o for _, o, _ in other):.1f} s "
+              f"({frames / sum(o for _, o, _ in other):.2f} fps; no library baseline exists)")
     print("load average (1, 5, 15 min) at end: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
     return 0
 

@@ -30,6 +30,14 @@ pages:
   - notebook: corruption_parameters.ipynb
     requires: [sequences, shared]
     parameters: {}
+  # Corrupted copies of the first 20 frames of each shared sequence (the paper's 23 families, severities 1/3/5).
+  - notebook: corrupt_sequence.ipynb
+    requires: [sequences]
+    parameters: {}
+  - notebook: corrupt_sequence_tum.ipynb
+    source: corrupt_sequence.ipynb
+    requires: [sequences]
+    parameters: {sequence: tum_fr1_xyz_head90}
   - notebook: sweep.ipynb
     requires: [sequences]
     parameters: {}

@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_json
 from runners.config import DATA_DIR, resolve_inputs
+from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import (
     PAPER_COMPOUND, PAPER_GEOMETRY_AWARE, PAPER_IMAGE_SPACE, Branch, Condition, TemporalMode,
 )
@@ -225,15 +226,6 @@ def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str 
     return target
 
 
-def depth_provider_for(sequence, depth_root: str | Path):
-    """The sequence's own depth when it has some, else a plane sweep from ground-truth poses, cached on disk."""
-    from runners.corruptions.depth import CachedDepth, DatasetDepth, PlaneSweepDepth
-
-    if sequence.depth_paths is not None:
-        return DatasetDepth()
-    return CachedDepth(PlaneSweepDepth(), root=depth_root)
-
-
 class _ProbeDepth:
     """A constant 10 m depth: enough to ask whether a family's output depends on its seed."""
 
@@ -263,7 +255,7 @@ def _generate(base: str, family: str, branch: str, severity: int, out_dir: str, 
     from runners.sequence_io import load_sequence
 
     sequence = load_sequence(base)
-    provider = depth_provider_for(sequence, depth_root) \
+    provider = default_provider(sequence, depth_root) \
         if branch in (Branch.GEOMETRY_AWARE.value, Branch.COMPOUND.value) else None
     def generate():
         return generate_variant(sequence, family, severity, out_dir, branch=branch, temporal=temporal,
@@ -357,7 +349,7 @@ def _depth_of_frame(base: str, depth_root: str, index: int) -> int:
     from runners.sequence_io import load_sequence
 
     sequence = load_sequence(base)
-    depth_provider_for(sequence, depth_root).depth(sequence, index)
+    default_provider(sequence, depth_root).depth(sequence, index)
     return index
 
 

@@ -41,7 +41,7 @@ class SequenceLayout(str, Enum):
     TUM = "tum"                     # rgb/ + rgb.txt (+ depth.txt, groundtruth.txt), no calibration.yaml
 
 
-@dataclass
+@dataclass(frozen=True)
 class Intrinsics:
     """Pinhole intrinsics in pixels plus OpenCV radtan distortion (k1, k2, p1, p2[, k3]) if any."""
 

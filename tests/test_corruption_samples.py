@@ -4,14 +4,15 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import corruption_samples as page
-from runners.corruptions.registry import Branch
+from runners.corruptions.depth import default_provider
+from runners.corruptions.registry import Branch, conditions_for
 from runners.sequence_io import load_sequence, write_synthetic_sequence
 
 
 def test_sample_rows_and_grid(tmp_path):
     seq = load_sequence(write_synthetic_sequence(tmp_path / "tum", "tum", n_frames=3, with_depth=True, rgb=True))
-    conditions = page.conditions_for(["contrast", "geometry_aware/fog", "rain+contrast"], [1, 5])
-    rows = page.sample_rows(seq, conditions, 1, depth_provider=page.default_depth_provider(seq))
+    conditions = conditions_for(["contrast", "geometry_aware/fog", "rain+contrast"], [1, 5])
+    rows = page.sample_rows(seq, conditions, 1, depth_provider=default_provider(seq))
     assert [(r.branch, r.family) for r in rows] == [(Branch.IMAGE_SPACE, "contrast"),
                                                    (Branch.GEOMETRY_AWARE, "fog"), (Branch.COMPOUND, "rain+contrast")]
     assert all(sorted(r.images) == [1, 5] and not r.missing for r in rows)
@@ -22,7 +23,7 @@ def test_sample_rows_and_grid(tmp_path):
 
 def test_missing_depth_is_a_reason_not_a_failure(tmp_path):
     seq = load_sequence(write_synthetic_sequence(tmp_path / "k", "kitti", n_frames=3))
-    rows = page.sample_rows(seq, page.conditions_for(["geometry_aware/fog"], [2]), 0, depth_provider=None)
+    rows = page.sample_rows(seq, conditions_for(["geometry_aware/fog"], [2]), 0, depth_provider=None)
     assert not rows[0].images and "depth" in rows[0].missing[2]
 
 
@@ -52,4 +53,6 @@ def test_temporal_table_covers_all_families():
     table = page.temporal_behaviour_table()
     assert len(table) == 19 and table.in_paper.sum() == 13
     assert table.set_index("family").loc["zoom_blur", "fast_path"]
-    assert np.all(table.temporal_fixed.str.len() > 10)
+    assert np.all(table.temporal_fixed.str.len() > 10) and np.all(table.temporal_evolving.str.len() > 10)
+    deterministic = table[~table.stochastic]
+    assert (deterministic.temporal_evolving == deterministic.temporal_fixed).all()  # both: same as per-frame

@@ -101,12 +101,22 @@ def test_cache_hits_on_second_call_and_keys_by_parameters(tum, tmp_path):
     assert (cached.misses, cached.hits) == (1, 1)
     assert np.array_equal(first, second, equal_nan=True)
     path = cached.path(tum, 20)
-    assert path.is_file() and path.parent.parent.name == tum.name and path.name == "000020.npy"
+    assert path.is_file() and path.parent.parent.name == tum.name and path.name.startswith("000020-src")
     assert path.parent.name.startswith("plane_sweep-") and (path.parent / "provider.json").is_file()
     assert not list(path.parent.glob("*.tmp"))
     other = CachedDepth(PlaneSweepDepth(**TUM_SWEEP, planes=32), tmp_path)
     assert other.path(tum, 20).parent != path.parent
     assert CachedDepth(DatasetDepth(), tmp_path).parameters() == DatasetDepth().parameters()
+
+
+def test_cache_of_a_shortened_sequence_never_reuses_depth_from_missing_frames(tum, tmp_path):
+    cached = CachedDepth(PlaneSweepDepth(**TUM_SWEEP), tmp_path)
+    head = tum.head(22)
+    last = len(head) - 1
+    sweep = cached.provider
+    assert max(sweep.neighbours(sweep._poses_of(tum), last)) >= len(head)  # full sequence: a later frame is used
+    assert cached.path(head, last) != cached.path(tum, last)
+    assert cached.path(head, 5) == cached.path(tum, 5)  # same sources, same cache file
 
 
 def test_learned_depth_refuses_absent_weights(tum, tmp_path):

@@ -67,12 +67,14 @@ def test_fixed_temporal_mode_uses_one_seed(kitti_like, tmp_path):
     assert len(set(_manifest(result.out_dir)["seeds"])) == 1
 
 
-def test_bad_input_frame_names_it_and_leaves_manifest_incomplete(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_bad_input_frame_names_it_and_leaves_manifest_incomplete(tmp_path, workers):
     root = write_synthetic_sequence(tmp_path / "seq", "kitti", n_frames=4)
     bad = root / "image_0" / "000002.png"
     bad.write_bytes(bad.read_bytes()[:50])
-    with pytest.raises(SequenceError, match=r"000002\.png"):
-        generate_variant(root, "contrast", 1, tmp_path / "out", progress=False)
+    with pytest.raises(SequenceError, match=r"000002\.png") as caught:
+        generate_variant(root, "contrast", 1, tmp_path / "out", workers=workers, progress=False)
+    assert any("frame 2" in note for note in getattr(caught.value, "__notes__", []))
     assert _manifest(tmp_path / "out")["complete"] is False
 
 
@@ -140,3 +142,69 @@ def test_frame_encodings_store_the_same_pixels(kitti_like, tmp_path):
     # AUTO stores incompressible (noise) frames like STORED; the pixels never depend on the encoding.
     assert (auto.out_dir / "image_0" / "000000.png").read_bytes() == (stored.out_dir / "image_0" / "000000.png").read_bytes()
     assert _manifest(stored.out_dir)["parameters"] == _manifest(deflated.out_dir)["parameters"]
+
+
+def _batch_specs(tmp_path, tag):
+    from runners.corruptions.generate import VariantSpec
+
+    return [VariantSpec(family, severity, tmp_path / tag / f"{family}-{severity}")
+            for family in ("gaussian_noise", "zoom_blur", "snow") for severity in (1, 4)]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_batch_equals_one_variant_at_a_time(kitti_like, tmp_path, workers):
+    from runners.corruptions.generate import generate_variants
+
+    batch = generate_variants(kitti_like, _batch_specs(tmp_path, "batch"), workers=workers, progress=False)
+    assert [r.status for r in batch] == ["generated"] * 6
+    for spec, result in zip(_batch_specs(tmp_path, "single"), batch):
+        single = generate_variant(kitti_like, spec.family, spec.severity, spec.out_dir, progress=False)
+        assert _manifest(single.out_dir)["output_sha256"] == _manifest(result.out_dir)["output_sha256"]
+        assert _manifest(single.out_dir)["seeds"] == _manifest(result.out_dir)["seeds"]
+
+
+def test_batch_reads_each_input_frame_once(kitti_like, tmp_path, monkeypatch):
+    from runners.corruptions.generate import generate_variants
+    from runners.sequence_io import Sequence
+
+    reads: list[tuple[int, str]] = []
+    original = Sequence.read_frame
+
+    def counting(self, index, mode="gray"):
+        reads.append((index, mode))
+        return original(self, index, mode)
+
+    monkeypatch.setattr(Sequence, "read_frame", counting)
+    generate_variants(kitti_like, _batch_specs(tmp_path, "b"), workers=1, progress=False)
+    assert sorted(reads) == sorted(set(reads)) and len({i for i, _ in reads}) == len(kitti_like)
+
+
+def test_batch_failure_keeps_finished_variants_and_resumes(kitti_like, tmp_path, monkeypatch):
+    from runners.corruptions import generate as generate_module
+    from runners.corruptions.generate import generate_variants
+
+    specs = _batch_specs(tmp_path, "b")
+    original = generate_module.corrupt_compact
+    snow4_calls = []
+
+    def failing_on_last_frame(image, family, severity, seed, **kwargs):
+        if family == "snow" and severity == 4:
+            snow4_calls.append(seed)
+            if len(snow4_calls) == len(kitti_like):
+                raise RuntimeError("injected failure")
+        return original(image, family, severity, seed, **kwargs)
+
+    monkeypatch.setattr(generate_module, "corrupt_compact", failing_on_last_frame)
+    with pytest.raises(RuntimeError, match="injected failure") as caught:
+        generate_variants(kitti_like, specs, workers=1, progress=False)
+    assert any("snow s4" in note and "frame 5" in note for note in caught.value.__notes__)
+    # Frame-major order: the last frame of the five other variants was written before the failure, so they
+    # are finished and complete; the failed one is not, and keeps its first five frames.
+    complete = {spec.out_dir.name: _manifest(spec.out_dir)["complete"] for spec in specs}
+    assert complete == {name: name != "snow-4" for name in complete}
+    monkeypatch.setattr(generate_module, "corrupt_compact", original)
+    resumed = generate_variants(kitti_like, specs, workers=1, progress=False)
+    assert {spec.out_dir.name: (r.status, r.frames_written) for r, spec in zip(resumed, specs)} == {
+        name: ("completed", 1) if name == "snow-4" else ("reused", 0) for name in complete}
+    again = generate_variants(kitti_like, specs, workers=2, progress=False)
+    assert [r.status for r in again] == ["reused"] * 6

@@ -160,7 +160,11 @@ class CachedDepth:
         return self.root / str(sequence.name) / f"{self.provider.name}-{parameters_digest(parameters)}"
 
     def path(self, sequence: Any, frame_index: int) -> Path:
-        return self.folder(sequence) / f"{int(frame_index):06d}.npy"
+        """The cache file; a provider whose result depends on other frames (``frame_key``) names them in it,
+        so a shortened sequence (``Sequence.head``) never reuses depth computed from frames it lacks."""
+        frame_key = getattr(self.provider, "frame_key", None)
+        suffix = f"-{frame_key(sequence, frame_index)}" if frame_key is not None else ""
+        return self.folder(sequence) / f"{int(frame_index):06d}{suffix}.npy"
 
     def depth(self, sequence: Any, frame_index: int) -> np.ndarray:
         path = self.path(sequence, frame_index)
@@ -180,6 +184,16 @@ class CachedDepth:
         if not sidecar.is_file():
             atomic_write_json(sidecar, {"sequence": str(sequence.name), **self.provider.parameters()})
         return depth
+
+
+def default_provider(sequence: Any, cache_root: str | Path | None = None) -> Any:
+    """The sequence's own depth when it has some, else the plane sweep from ground-truth poses, cached per frame
+    under ``cache_root`` (default ``data/cache/depth``)."""
+    if getattr(sequence, "depth_paths", None) is not None:
+        return DatasetDepth()
+    from runners.corruptions.plane_sweep import PlaneSweepDepth
+
+    return CachedDepth(PlaneSweepDepth(), root=cache_root)
 
 
 def depth_errors(estimate: np.ndarray, truth: np.ndarray) -> dict[str, float]:

@@ -95,25 +95,54 @@ def _needs_depth(job: _Job) -> bool:
     return False
 
 
+class _FrameInputs:
+    """The inputs of one frame (image per colour mode, depth), read once and shared by every variant."""
+
+    def __init__(self, sequence: Sequence, index: int):
+        self.sequence, self.index = sequence, index
+        self._images: dict[str, np.ndarray] = {}
+        self._depth: dict[int, np.ndarray | None] = {}
+
+    def image(self, mode: str) -> np.ndarray:
+        if mode not in self._images:
+            image = self.sequence.read_frame(self.index, mode)
+            image.flags.writeable = False  # shared by several variants: a corruption must not change it
+            self._images[mode] = image
+        return self._images[mode]
+
+    def depth(self, job: _Job) -> np.ndarray | None:
+        key = id(job.depth_provider)
+        if key not in self._depth:
+            depth = _depth_for(job, self.index)
+            if depth is not None:
+                depth.flags.writeable = False
+            self._depth[key] = depth
+        return self._depth[key]
+
+
 def corrupt_frame(job: _Job, index: int, temporal_state: dict | None = None) -> np.ndarray:
     """The corrupted frame ``index`` of ``job`` (reads input, depth if needed, dispatches by branch)."""
     image = _corrupt_frame_compact(job, index, temporal_state)
     return image if job.output is OutputChannels.GRAY else expand_channels(image)
 
 
-def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = None) -> np.ndarray:
-    """As :func:`corrupt_frame`, but HxW where the three channels are equal (and for gray output)."""
+def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = None,
+                           inputs: _FrameInputs | None = None) -> np.ndarray:
+    """As :func:`corrupt_frame`, but HxW where the three channels are equal (and for gray output).
+
+    The input frame is taken from ``inputs`` (read there once for all variants of a frame) when given.
+    """
+    inputs = inputs if inputs is not None else _FrameInputs(job.sequence, index)
     seed = _frame_seed(job, index)
     if job.branch is Branch.CLEAN:
-        image = job.sequence.read_frame(index, "gray" if job.sequence.is_gray else "rgb")
+        image = inputs.image("gray" if job.sequence.is_gray else "rgb")
     elif job.branch is Branch.IMAGE_SPACE:
         # A gray frame stands for three identical channels (the paper's channel policy).
-        mode = "gray" if job.sequence.is_gray else "rgb"
-        image = corrupt_compact(job.sequence.read_frame(index, mode), job.family, job.severity, seed,
-                                backend=job.backend)
+        frame = inputs.image("gray" if job.sequence.is_gray else "rgb")
+        image = corrupt_compact(frame, job.family, job.severity, seed, backend=job.backend)
     else:
-        rgb = job.sequence.read_frame(index, "rgb")
-        depth = _depth_for(job, index) if _needs_depth(job) else None
+        rgb = inputs.image("rgb")
+        depth = inputs.depth(job) if _needs_depth(job) else None
         if job.branch is Branch.GEOMETRY_AWARE:
             from runners.corruptions.geometry_aware import apply_geometry
 
@@ -131,19 +160,20 @@ def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = 
     return image
 
 
-_WORKER_JOB: _Job | None = None
+_WORKER_JOBS: tuple[_Job, ...] = ()
 
 
-def _init_worker(job: _Job) -> None:
-    global _WORKER_JOB
-    _WORKER_JOB = job
+def _init_worker(jobs: tuple[_Job, ...]) -> None:
+    global _WORKER_JOBS
+    _WORKER_JOBS = jobs
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def _write_one(job: _Job, index: int, temporal_state: dict | None = None) -> tuple[int, str]:
+def _write_one(job: _Job, index: int, temporal_state: dict | None = None,
+               inputs: _FrameInputs | None = None) -> tuple[int, str]:
     path = output_frame_path(job.sequence, job.out_dir, index)
     try:
-        image = _corrupt_frame_compact(job, index, temporal_state)
+        image = _corrupt_frame_compact(job, index, temporal_state, inputs)
     except Exception as error:  # keep the type, say which frame failed
         error.add_note(f"while corrupting frame {index} ({job.sequence.frame_paths[index]}) with "
                        f"{job.branch.value}/{job.family} s{job.severity}")
@@ -156,6 +186,24 @@ def _write_one(job: _Job, index: int, temporal_state: dict | None = None) -> tup
     # No fsync per frame: the rename stays atomic, and a resume re-checks frames against the manifest.
     atomic_write_bytes(path, data, durable=False)
     return index, sha256_bytes(data)
+
+
+def _write_frame_for_jobs(jobs: tuple[_Job, ...], task: tuple[int, list[int]]
+                          ) -> tuple[list[tuple[int, int, str]], Exception | None]:
+    """Write frame ``index`` of every job numbered in ``task`` from one read of its inputs.
+
+    Returns what was written and the error that stopped the rest (raised by the caller once the written
+    frames are recorded, so a failing variant does not cost the others their finished frames).
+    """
+    index, numbers = task
+    inputs = _FrameInputs(jobs[numbers[0]].sequence, index)
+    written: list[tuple[int, int, str]] = []
+    try:
+        for number in numbers:
+            written.append((number, index, _write_one(jobs[number], index, None, inputs)[1]))
+    except Exception as error:  # noqa: BLE001 - handed back with the frames written before it
+        return written, error
+    return written, None
 
 
 def _is_incompressible(image: np.ndarray) -> bool:
@@ -185,9 +233,8 @@ def _channels_equal(image: np.ndarray) -> bool:
     return bool(np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 0], image[..., 2]))
 
 
-def _worker(index: int) -> tuple[int, str]:
-    assert _WORKER_JOB is not None
-    return _write_one(_WORKER_JOB, index)
+def _worker(task: tuple[int, list[int]]) -> tuple[list[tuple[int, int, str]], Exception | None]:
+    return _write_frame_for_jobs(_WORKER_JOBS, task)
 
 
 def _input_record(sequence: Sequence) -> dict[str, Any]:
@@ -243,6 +290,30 @@ def _existing_good_frame(path: Path) -> str | None:
     return sha256_bytes(data)
 
 
+@dataclass(frozen=True)
+class VariantSpec:
+    """One variant to generate: family, severity, output folder (and the branch where ``family`` is ambiguous)."""
+
+    family: str
+    severity: int
+    out_dir: str | Path
+    branch: Branch | str | None = None
+
+
+@dataclass
+class _Plan:
+    """A variant that still has frames to write, and what is needed to finish its manifest."""
+
+    job: _Job
+    manifest: dict[str, Any]
+    manifest_path: Path
+    hashes: list[str | None]
+    todo: list[int]
+    resumed: bool
+    sequential: bool
+    started: float
+
+
 def generate_variant(sequence: Sequence | str | Path, family: str, severity: int, out_dir: str | Path, *,
                      branch: Branch | str | None = None, seed_policy: SeedPolicy | str = SeedPolicy.SHA256,
                      temporal: TemporalMode | str = TemporalMode.PER_FRAME, workers: int = 1,
@@ -259,33 +330,85 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
     ``compact_gray_png``: a frame whose three channels are equal is stored as a 1-channel PNG (same pixels
     when read as colour, ~3x cheaper to encode); False stores every frame as a 3-channel PNG.
     ``frame_encoding``: PNG compression (pixels identical either way, so not part of the variant's identity;
-    recorded in the manifest).
+    recorded in the manifest). :func:`generate_variants` does several variants of one sequence at once.
+    """
+    return generate_variants(sequence, [VariantSpec(family, severity, out_dir, branch)], seed_policy=seed_policy,
+                             temporal=temporal, workers=workers, backend=backend, output_channels=output_channels,
+                             depth_provider=depth_provider, repeat=repeat, sequence_id=sequence_id,
+                             compact_gray_png=compact_gray_png, frame_encoding=frame_encoding,
+                             progress=progress)[0]
+
+
+def generate_variants(sequence: Sequence | str | Path, variants: list[VariantSpec], *,
+                      seed_policy: SeedPolicy | str = SeedPolicy.SHA256,
+                      temporal: TemporalMode | str = TemporalMode.PER_FRAME, workers: int = 1,
+                      backend: Backend | str = Backend.FAST,
+                      output_channels: OutputChannels | str = OutputChannels.RGB, depth_provider: Any = None,
+                      repeat: int = 0, sequence_id: str | None = None, compact_gray_png: bool = True,
+                      frame_encoding: FrameEncoding | str = FrameEncoding.AUTO,
+                      progress: bool = True) -> list[GenerationResult]:
+    """:func:`generate_variant` for several variants of one sequence (results in the order of ``variants``).
+
+    The work is frame-major: each input frame (and its depth) is read once for all variants that still need
+    it, and one pool of ``workers`` processes serves every variant. Each variant keeps its own manifest with
+    the same reuse / resume / refuse rules; an error in one frame leaves every finished frame on disk and
+    every variant whose frames were all written complete.
     """
     from tqdm.auto import tqdm
 
-    started = time.perf_counter()
     seq = sequence if isinstance(sequence, Sequence) else load_sequence(sequence)
-    family = getattr(family, "value", family)
-    resolved_branch = branch_of(family, branch)
-    temporal_mode, policy = TemporalMode(temporal), SeedPolicy(seed_policy)
-    if resolved_branch is not Branch.CLEAN and severity not in (1, 2, 3, 4, 5):
-        raise ValueError(f"severity must be 1..5, got {severity!r}")
+    options = dict(seed_policy=SeedPolicy(seed_policy), temporal=TemporalMode(temporal), backend=Backend(backend),
+                   output=OutputChannels(output_channels), depth_provider=depth_provider, repeat=int(repeat),
+                   sequence_id=sequence_id or seq.name, compact_gray_png=compact_gray_png,
+                   frame_encoding=FrameEncoding(frame_encoding))
+    inputs = _input_record(seq)
+    prepared = [_prepare(seq, spec, inputs, **options) for spec in variants]
+    plans = [p for p in prepared if isinstance(p, _Plan)]
+    bar = tqdm(total=sum(len(p.todo) for p in plans), desc=_progress_label(plans), unit="frame",
+               disable=not progress or not plans, leave=False)
+    try:
+        for plan in (p for p in plans if p.sequential):
+            state: dict = {}
+            for i in plan.todo:
+                plan.hashes[i] = _write_one(plan.job, i, state)[1]
+                bar.update()
+        _run_frame_major([p for p in plans if not p.sequential], workers, bar)
+    finally:
+        bar.close()
+        for plan in plans:  # variants whose frames are all written are finished even if another one failed
+            if all(h is not None for h in plan.hashes):
+                _finish(plan)
+    return [_result(p) if isinstance(p, _Plan) else p for p in prepared]
+
+
+def _progress_label(plans: list[_Plan]) -> str:
+    names = sorted({f"{p.job.family} s{p.job.severity}" for p in plans})
+    return names[0] if len(names) == 1 else f"{len(names)} variants"
+
+
+def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_policy: SeedPolicy,
+             temporal: TemporalMode, backend: Backend, output: OutputChannels, depth_provider: Any, repeat: int,
+             sequence_id: str, compact_gray_png: bool, frame_encoding: FrameEncoding) -> _Plan | GenerationResult:
+    """Check ``spec``'s folder against its manifest: a reused result, or the plan of the frames still to write."""
+    started = time.perf_counter()
+    family = getattr(spec.family, "value", spec.family)
+    resolved_branch = branch_of(family, spec.branch)
+    if resolved_branch is not Branch.CLEAN and spec.severity not in (1, 2, 3, 4, 5):
+        raise ValueError(f"severity must be 1..5, got {spec.severity!r}")
     if depth_provider is None and seq.depth_paths is not None and resolved_branch in (Branch.GEOMETRY_AWARE,
                                                                                       Branch.COMPOUND):
         from runners.corruptions.depth import DatasetDepth
 
         depth_provider = DatasetDepth()
-    out = Path(out_dir).expanduser().resolve()
-    job = _Job(seq, out, resolved_branch, family, int(severity), sequence_id or seq.name, temporal_mode,
-               int(repeat), Backend(backend), OutputChannels(output_channels), depth_provider, compact_gray_png,
-               FrameEncoding(frame_encoding))
-    parameters = _parameters(job, policy)
+    out = Path(spec.out_dir).expanduser().resolve()
+    job = _Job(seq, out, resolved_branch, family, int(spec.severity), sequence_id, temporal, repeat, backend,
+               output, depth_provider, compact_gray_png, frame_encoding)
+    parameters = _parameters(job, seed_policy)
     manifest_path = out / MANIFEST_NAME
     existing = _read_manifest(manifest_path)
     if existing is not None and existing.get("parameters") != parameters:
         raise GenerationError(f"{manifest_path}: holds a different variant ({existing.get('parameters')}); "
                               f"refusing to mix it with {parameters}")
-    inputs = _input_record(seq)
     if existing is not None and existing.get("input", {}).get("digest") != inputs["digest"]:
         raise GenerationError(f"{manifest_path}: made from different input frames than {seq.root}")
     if existing is not None and _complete_and_valid(existing, seq, out):
@@ -301,44 +424,61 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
     for stale in out.rglob(".*.tmp"):  # temporary files of writes interrupted by a kill
         stale.unlink(missing_ok=True)
 
-    sequential_state = temporal_mode is not TemporalMode.PER_FRAME and resolved_branch in (Branch.GEOMETRY_AWARE,
-                                                                                         Branch.COMPOUND)
+    sequential = temporal is not TemporalMode.PER_FRAME and resolved_branch in (Branch.GEOMETRY_AWARE,
+                                                                                Branch.COMPOUND)
     hashes: list[str | None] = [None] * len(seq)
     # Frames are trusted only under a manifest of the same variant (written before any frame); stateful
     # temporal runs cannot resume mid-sequence, their state is rebuilt from frame 0.
-    if existing is not None and not sequential_state:
+    if existing is not None and not sequential:
         recorded = existing.get("output_sha256") or [None] * len(seq)
         for i in range(len(seq)):
             digest = _existing_good_frame(output_frame_path(seq, out, i))
             hashes[i] = digest if recorded[i] in (None, digest) else None  # a recorded hash must match
     todo = [i for i, h in enumerate(hashes) if h is None]
-    resumed = existing is not None
-    bar = tqdm(total=len(todo), desc=f"{family} s{severity}", unit="frame", disable=not progress, leave=False)
-    try:
-        if sequential_state:
-            state: dict = {}
-            for i in todo:
-                hashes[i] = _write_one(job, i, state)[1]
-                bar.update()
-        elif workers <= 1 or len(todo) <= 1:
-            for i in todo:
-                hashes[i] = _write_one(job, i)[1]
-                bar.update()
-        else:
-            if resolved_branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST:
-                # Fill tables/caches once here; the forked workers inherit them instead of each rebuilding.
-                warm_up(family, job.severity, (seq.intrinsics.height, seq.intrinsics.width))
-            with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(job,)) as pool:
-                for index, digest in pool.map(_worker, todo, chunksize=max(1, len(todo) // (8 * workers))):
-                    hashes[index] = digest
-                    bar.update()
-    finally:
-        bar.close()
-    write_sequence_metadata(seq, out, copy_depth=True)
-    manifest.update(complete=True, output_sha256=hashes, elapsed_s=round(time.perf_counter() - started, 3))
-    atomic_write_json(manifest_path, manifest)
-    status = "completed" if resumed else "generated"
-    return GenerationResult(out, status, len(todo), len(seq), time.perf_counter() - started, manifest_path)
+    return _Plan(job, manifest, manifest_path, hashes, todo, existing is not None, sequential, started)
+
+
+def _run_frame_major(plans: list[_Plan], workers: int, bar: Any) -> None:
+    """Write the pending frames of ``plans`` (no temporal state), one task per input frame for all plans."""
+    by_frame: dict[int, list[int]] = {}
+    for number, plan in enumerate(plans):
+        for i in plan.todo:
+            by_frame.setdefault(i, []).append(number)
+    tasks = sorted(by_frame.items())
+    jobs = tuple(p.job for p in plans)
+
+    def record(outcome: tuple[list[tuple[int, int, str]], Exception | None]) -> None:
+        written, error = outcome
+        for number, index, digest in written:
+            plans[number].hashes[index] = digest
+        bar.update(len(written))
+        if error is not None:
+            raise error
+
+    if workers <= 1 or len(tasks) <= 1:
+        for task in tasks:
+            record(_write_frame_for_jobs(jobs, task))
+        return
+    for job in jobs:
+        if job.branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST:
+            # Fill tables/caches once here; the forked workers inherit them instead of each rebuilding.
+            warm_up(job.family, job.severity, (job.sequence.intrinsics.height, job.sequence.intrinsics.width))
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(jobs,)) as pool:
+        for written in pool.map(_worker, tasks, chunksize=max(1, len(tasks) // (16 * workers))):
+            record(written)
+
+
+def _finish(plan: _Plan) -> None:
+    """Copy the sequence's metadata next to the frames and mark the manifest complete (written last)."""
+    write_sequence_metadata(plan.job.sequence, plan.job.out_dir, copy_depth=True)
+    plan.manifest.update(complete=True, output_sha256=plan.hashes,
+                         elapsed_s=round(time.perf_counter() - plan.started, 3))
+    atomic_write_json(plan.manifest_path, plan.manifest)
+
+
+def _result(plan: _Plan) -> GenerationResult:
+    return GenerationResult(plan.job.out_dir, "completed" if plan.resumed else "generated", len(plan.todo),
+                            len(plan.job.sequence), time.perf_counter() - plan.started, plan.manifest_path)
 
 
 def variant_dir(root: str | Path, sequence_id: str, branch: Branch | str, family: str, severity: int,

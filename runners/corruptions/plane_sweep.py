@@ -113,6 +113,13 @@ class PlaneSweepDepth:
                     picked += 1
         return chosen
 
+    def frame_key(self, sequence: Any, frame_index: int) -> str:
+        """The source frames this frame's depth is swept from (they change when a sequence is shortened)."""
+        poses = self._poses_of(sequence)
+        if np.isnan(poses[frame_index]).any():
+            return "nopose"
+        return "src" + "_".join(str(j) for j in self.neighbours(poses, frame_index))
+
     def depth(self, sequence: Any, frame_index: int) -> np.ndarray:
         poses = self._poses_of(sequence)
         if np.isnan(poses[frame_index]).any():

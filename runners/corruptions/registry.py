@@ -4,6 +4,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from enum import Enum
+from typing import Iterable
 
 
 class Branch(str, Enum):
@@ -44,6 +45,8 @@ class TemporalMode(str, Enum):
 
     PER_FRAME = "per_frame"  # default: an independent draw for every frame (seed includes the frame index)
     FIXED = "fixed"          # one draw for the whole sequence (seed without the frame index): a static field
+    EVOLVING = "evolving"    # the field drifts slowly between key draws, each frame with the per-frame law
+                             # (runners.corruptions.temporal_evolving; image-space families only)
 
 
 class SeedPolicy(str, Enum):
@@ -85,8 +88,28 @@ FIXED_TEMPORAL_BEHAVIOUR: dict[Family, str] = {
     Family.ELASTIC_TRANSFORM: "the same displacement field on every frame (a fixed lens warp)",
     Family.SPATTER: "the same liquid/mud spatter layer on every frame (dirt on the lens)",
 }
-for _family in Family:  # deterministic families: nothing random, so both modes give the same frames
+# What TemporalMode.EVOLVING does per family (runners.corruptions.temporal_evolving): every random draw moves
+# slowly and continuously between key draws, each frame keeping the per-frame law.
+EVOLVING_TEMPORAL_BEHAVIOUR: dict[Family, str] = {
+    Family.GAUSSIAN_NOISE: "the additive Gaussian noise field drifts smoothly (each pixel's N(0, c) value moves "
+                           "between key fields)",
+    Family.SHOT_NOISE: "the Poisson noise drifts smoothly: each value is its input level's exact output law at a "
+                       "slowly moving uniform (inverse CDF), so the noise follows the image",
+    Family.IMPULSE_NOISE: "salt-and-pepper pixels appear and disappear slowly (each value's uniform drifts "
+                          "across the salt/pepper thresholds)",
+    Family.SPECKLE_NOISE: "the multiplicative noise field drifts smoothly",
+    Family.GLASS_BLUR: "the local pixel-shuffle offsets change slowly (a few offsets switch per frame)",
+    Family.MOTION_BLUR: "the blur angle drifts smoothly within the library's (-45, 45) degrees",
+    Family.SNOW: "the snowflake layer morphs and the streak angle swings slowly within (-135, -45) degrees",
+    Family.FROST: "one frost image for the whole sequence; its crop offset drifts, so the frost slides slowly "
+                  "across the frame",
+    Family.FOG: "the plasma-fractal fog field morphs smoothly (every draw of the diamond-square drifts)",
+    Family.ELASTIC_TRANSFORM: "the displacement field drifts smoothly (the lens warp wobbles slowly)",
+    Family.SPATTER: "the liquid/mud layer drifts, so the spatter blobs grow, shrink and move slowly",
+}
+for _family in Family:  # deterministic families: nothing random, so every mode gives the same frames
     FIXED_TEMPORAL_BEHAVIOUR.setdefault(_family, "deterministic family: identical to per-frame (no random draws)")
+    EVOLVING_TEMPORAL_BEHAVIOUR.setdefault(_family, "deterministic family: identical to per-frame (no random draws)")
 
 
 @dataclass(frozen=True)
@@ -133,6 +156,19 @@ def paper_conditions(severities: tuple[int, ...] = SEVERITIES) -> list[Condition
     conditions = [Condition(Branch.IMAGE_SPACE, f.value, s) for f in PAPER_IMAGE_SPACE for s in severities]
     conditions += [Condition(Branch.GEOMETRY_AWARE, f, s) for f in PAPER_GEOMETRY_AWARE for s in severities]
     conditions += [Condition(Branch.COMPOUND, f, s) for f in PAPER_COMPOUND for s in severities]
+    return conditions
+
+
+def conditions_for(families: Iterable[str] | None, severities: Iterable[int]) -> list[Condition]:
+    """Conditions for ``families`` (``branch/family`` or unambiguous names; None or empty: the paper's 23)."""
+    severities = tuple(severities)
+    if not families:
+        return paper_conditions(severities)
+    conditions = []
+    for name in families:
+        branch, _, family = name.rpartition("/")
+        resolved = branch_of(family, branch or None)
+        conditions += [Condition(resolved, family, s) for s in severities]
     return conditions
 
 

@@ -6,22 +6,23 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from runners.sequence_io import Intrinsics
+
 
 @dataclass(frozen=True)
-class PinholeCamera:
-    """Intrinsics of an (undistorted) pinhole camera plus optional OpenCV distortion coefficients."""
+class PinholeCamera(Intrinsics):
+    """A sequence's intrinsics (pinhole plus optional OpenCV distortion) with what the trackers compute from them."""
 
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    distortion: tuple[float, ...] = ()
+    @classmethod
+    def of(cls, intrinsics: Intrinsics) -> "PinholeCamera":
+        """The camera of a sequence's intrinsics (same values, as floats/ints)."""
+        return cls(float(intrinsics.fx), float(intrinsics.fy), float(intrinsics.cx), float(intrinsics.cy),
+                   int(intrinsics.width), int(intrinsics.height),
+                   tuple(float(c) for c in (intrinsics.distortion or ())))
 
     @property
     def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+        return self.matrix()
 
     @property
     def has_distortion(self) -> bool:

@@ -55,9 +55,7 @@ def load_config(config_cls: type, text_or_path: str | None) -> Any:
 
 
 def camera_from_sequence(sequence) -> PinholeCamera:
-    intr = sequence.intrinsics
-    return PinholeCamera(float(intr.fx), float(intr.fy), float(intr.cx), float(intr.cy), int(intr.width),
-                         int(intr.height), tuple(float(c) for c in (intr.distortion or ())))
+    return PinholeCamera.of(sequence.intrinsics)
 
 
 def run_tracker(tracker_factory: Callable, config: Any, sequence, seed: int = 0, max_frames: int | None = None,

@@ -1,0 +1,124 @@
+"""Tables and figures for the generation page: what was written, read back from disk and checked frame by frame."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+from analysis.corruption_samples import SampleRow, plot_sample_grid, slug
+from runners.atomic_io import sha256_file
+from runners.corruptions.generate import MANIFEST_NAME, GenerationResult, corrupt_single_frame
+from runners.corruptions.registry import Branch
+from runners.corruptions.variant_plan import GenerationPlan
+from runners.sequence_io import output_frame_path, read_image
+
+
+def plan_table(plan: GenerationPlan) -> pd.DataFrame:
+    """One row per planned variant: condition and output folder (relative to the plan's root)."""
+    return pd.DataFrame([{"branch": c.branch.value, "family": c.family, "severity": c.severity,
+                          "folder": str(Path(spec.out_dir).relative_to(plan.output_root))}
+                         for c, spec in zip(plan.conditions, plan.specs)])
+
+
+def plan_summary(plan: GenerationPlan) -> pd.DataFrame:
+    """One row per branch: its families, severities and number of planned variants."""
+    table = plan_table(plan)
+    return (table.groupby("branch", sort=False)
+            .agg(families=("family", lambda f: ", ".join(dict.fromkeys(f))),
+                 severities=("severity", lambda s: ", ".join(map(str, sorted(set(s))))),
+                 variants=("folder", "count"))
+            .assign(frames_per_variant=len(plan.sequence)).reset_index())
+
+
+def generation_summary(generation: pd.DataFrame) -> pd.DataFrame:
+    """Per branch: variants by status, frames written, whether all are complete, and the depth sources used."""
+    counts = generation.pivot_table(index="branch", columns="status", values="family", aggfunc="count",
+                                    fill_value=0, sort=False)
+    totals = generation.groupby("branch", sort=False).agg(
+        frames_written=("frames_written", "sum"), all_complete=("complete", "all"),
+        depth_sources=("depth_source", lambda d: ", ".join(sorted({x for x in d if x})) or "none"),
+        elapsed_s=("elapsed_s", "max"))
+    return counts.join(totals).reset_index()
+
+
+def generation_table(plan: GenerationPlan, results: list[GenerationResult]) -> pd.DataFrame:
+    """One row per variant: what generation did, frames written, speed, and the manifest's key facts."""
+    rows = []
+    for condition, result in zip(plan.conditions, results):
+        manifest = json.loads(result.manifest_path.read_text(encoding="utf-8"))
+        depth = manifest["parameters"].get("depth_source") or {}
+        rows.append({"branch": condition.branch.value, "family": condition.family, "severity": condition.severity,
+                     "status": result.status, "frames_written": result.frames_written,
+                     "frames": result.frames_total, "complete": bool(manifest.get("complete")),
+                     "depth_source": depth.get("provider", ""), "temporal": manifest["parameters"]["temporal"],
+                     "elapsed_s": round(result.elapsed_s, 2),
+                     "manifest": str(result.manifest_path.relative_to(plan.output_root))})
+    return pd.DataFrame(rows)
+
+
+def _written_frame(plan: GenerationPlan, spec_index: int, frame_index: int) -> np.ndarray:
+    spec = plan.specs[spec_index]
+    return read_image(output_frame_path(plan.sequence, Path(spec.out_dir), frame_index), "rgb")
+
+
+def readback_check(plan: GenerationPlan, frame_indices: Iterable[int]) -> pd.DataFrame:
+    """For each variant and frame: does the file on disk match its manifest hash, and does recomputing that frame
+    alone (:func:`corrupt_single_frame`, same seed) give the same pixels? Stateful temporal modes of the
+    geometry-aware and compound families depend on earlier frames, so they are reported as not recomputable."""
+    rows = []
+    for number, (condition, spec) in enumerate(zip(plan.conditions, plan.specs)):
+        out = Path(spec.out_dir)
+        hashes = json.loads((out / MANIFEST_NAME).read_text(encoding="utf-8")).get("output_sha256") or []
+        for index in frame_indices:
+            path = output_frame_path(plan.sequence, out, index)
+            row: dict[str, Any] = {"branch": condition.branch.value, "family": condition.family,
+                                   "severity": condition.severity, "frame": index,
+                                   "hash_matches_manifest": index < len(hashes) and sha256_file(path) == hashes[index]}
+            try:
+                alone = corrupt_single_frame(plan.sequence, condition.family, condition.severity, index,
+                                             branch=condition.branch, temporal=plan.temporal, repeat=plan.repeat,
+                                             depth_provider=plan.depth_provider
+                                             if condition.branch is not Branch.IMAGE_SPACE else None)
+                row["recomputed_alone_identical"] = bool(np.array_equal(alone, _written_frame(plan, number, index)))
+                row["note"] = ""
+            except ValueError as error:
+                row["recomputed_alone_identical"] = None
+                row["note"] = str(error)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def readback_failures(check: pd.DataFrame) -> pd.DataFrame:
+    """The rows of :func:`readback_check` where the file or its recomputation disagrees (empty: all agree)."""
+    recomputed = check["recomputed_alone_identical"]
+    return check[~check["hash_matches_manifest"].astype(bool) | (recomputed.notna() & (recomputed != True))]  # noqa: E712
+
+
+def readback_pages(plan: GenerationPlan, frame_index: int) -> list[dict[str, Any]]:
+    """One figure per branch: the clean frame beside every family and severity, as read back from the written
+    folders (what a tracker will see). Returns figure records for ``corruption_samples.save_pages``."""
+    severities = sorted({c.severity for c in plan.conditions})
+    rows: dict[tuple[Branch, str], SampleRow] = {}
+    for number, condition in enumerate(plan.conditions):
+        row = rows.setdefault((condition.branch, condition.family), SampleRow(condition.branch, condition.family))
+        try:
+            row.images[condition.severity] = _written_frame(plan, number, frame_index)
+        except Exception as error:  # noqa: BLE001 - the tile says why it is missing
+            row.missing[condition.severity] = f"{type(error).__name__}: {error}"
+    clean = plan.sequence.read_frame(frame_index, "rgb")
+    pages = []
+    for branch in (Branch.IMAGE_SPACE, Branch.GEOMETRY_AWARE, Branch.COMPOUND):
+        branch_rows = [row for row in rows.values() if row.branch is branch]
+        if not branch_rows:
+            continue
+        title = f"{plan.sequence.name}, generated folders, frame {frame_index}: {branch.value}"
+        pages.append({"figure_id": f"fig-generated-{slug(plan.sequence.name)}-{slug(branch.value)}",
+                      "figure": plot_sample_grid(clean, branch_rows, severities, title),
+                      "caption": f"{title} (read back from disk, temporal mode {plan.temporal.value}).",
+                      "inputs": [output_frame_path(plan.sequence, Path(s.out_dir), frame_index)
+                                 for c, s in zip(plan.conditions, plan.specs) if c.branch is branch],
+                      "missing": {f"{row.family}/s{s}": why for row in branch_rows for s, why in row.missing.items()}})
+    return pages

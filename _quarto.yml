@@ -49,7 +49,9 @@ website:
           - href: live_study.ipynb
             text: "Live study: procedural sequence (embedded default)"
           - href: live_coherence.ipynb
-            text: "Live study: temporally coherent corruptions"
+            text: "Live study: temporally coherent corruptions (fixed)"
+          - href: live_coherence_evolving.ipynb
+            text: "Live study: temporally coherent corruptions (evolving)"
           - href: live_study_kitti07.ipynb
             text: "Live study: KITTI 07 head"
           - href: live_study_tum.ipynb

@@ -17,7 +17,9 @@ from runners.corruptions.depth import CachedDepth, DatasetDepth, MissingDepthErr
 from runners.corruptions.geometry_aware import apply_geometry
 from runners.corruptions.geometry_params import TEMPORAL_BEHAVIOUR
 from runners.corruptions.plane_sweep import PlaneSweepDepth
-from runners.corruptions.registry import FIXED_TEMPORAL_BEHAVIOUR, PAPER_IMAGE_SPACE, Branch, Family
+from runners.corruptions.registry import (
+    EVOLVING_TEMPORAL_BEHAVIOUR, FIXED_TEMPORAL_BEHAVIOUR, PAPER_IMAGE_SPACE, Branch, Family,
+)
 from runners.sequence_io import load_sequence
 
 TUM_SEQUENCE = "tum_fr1_xyz_head90"
@@ -62,13 +64,16 @@ def resolve_page_inputs(sequences: str | None = None, tum_sequence: str | None =
 # --- temporal coherence ----------------------------------------------------------------------------------------
 
 def temporal_coherence_table() -> pd.DataFrame:
-    """One line per family of what its temporal option does (geometry-aware: ``temporal_state``; image-space:
-    ``TemporalMode.FIXED``); the default of both branches is an independent draw per frame from the seed."""
+    """One line per family and temporal option of what it does (geometry-aware: ``temporal_state``; image-space:
+    ``TemporalMode.FIXED`` and ``TemporalMode.EVOLVING``); the default of both branches is an independent draw per
+    frame from the seed."""
     rows = [{"branch": Branch.GEOMETRY_AWARE.value, "family": f.value, "option": "temporal_state (+ camera_pose)",
              "what it does": text} for f, text in TEMPORAL_BEHAVIOUR.items()]
     image_space = list(PAPER_IMAGE_SPACE) + [f for f in Family if f not in PAPER_IMAGE_SPACE]
-    rows += [{"branch": Branch.IMAGE_SPACE.value, "family": f.value, "option": "temporal=fixed",
-              "what it does": FIXED_TEMPORAL_BEHAVIOUR[f]} for f in image_space]
+    for option, statements in (("temporal=fixed", FIXED_TEMPORAL_BEHAVIOUR),
+                               ("temporal=evolving", EVOLVING_TEMPORAL_BEHAVIOUR)):
+        rows += [{"branch": Branch.IMAGE_SPACE.value, "family": f.value, "option": option,
+                  "what it does": statements[f]} for f in image_space]
     return pd.DataFrame(rows)
 
 

@@ -309,6 +309,16 @@ def figure_coherence(comparison: pd.DataFrame, method_a: str, method_b: str) -> 
     return fig
 
 
+def coherence_ids(sequence: str, coherent_mode: str) -> dict[str, str]:
+    """Ids of a coherence page: the sequence's ids, with the mode in them for modes other than ``fixed`` (so pages
+    for several modes never overwrite each other's figures)."""
+    from runners.corruptions.registry import TemporalMode
+
+    mode = TemporalMode(coherent_mode)
+    tag = figure_tag(sequence)
+    return live_ids(tag if mode is TemporalMode.FIXED else f"{tag}-{mode.value.replace('_', '')}")
+
+
 def live_ids(tag: str) -> dict[str, str]:
     """Figure and table ids of one sequence's live pages (ids are Quarto labels and file stems)."""
     names = ("failure", "selection", "correlations", "coverage", "coherence")

@@ -47,6 +47,10 @@ pages:
   - notebook: live_coherence.ipynb
     requires: []
     parameters: {}
+  - notebook: live_coherence_evolving.ipynb
+    source: live_coherence.ipynb
+    requires: []
+    parameters: {coherent_mode: evolving}
   # The same live-study notebook on the shared real sequences, reduced for the report build
   # (40-frame heads, severities 1/3/5, 3 seeds). The full study: n_frames 0 and severities [1, 2, 3, 4, 5].
   - notebook: live_study_kitti07.ipynb

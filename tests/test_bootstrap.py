@@ -175,3 +175,15 @@ def test_point_estimates_equal_the_paper_functions_reparameterised():
     mine_rho = rho_intervals(boot, {"rain": "rain+contrast"}).set_index(["method", "geometry_condition"])
     for method in METHODS:
         assert rho.loc[(method, "rain"), "rho"] == pytest.approx(mine_rho.loc[(method, "rain"), "rho"])
+
+
+def test_coherence_pages_of_two_modes_have_distinct_ids():
+    from analysis.live_figures import coherence_ids, live_ids
+    from analysis.provenance import FIGURE_ID_PATTERN, TABLE_ID_PATTERN
+
+    fixed, evolving = coherence_ids("synthetic_courtyard", "fixed"), coherence_ids("synthetic_courtyard", "evolving")
+    assert fixed == live_ids("synthetic") and evolving["coherence"] == "fig-live-synthetic-evolving-coherence"
+    assert not set(fixed.values()) & set(evolving.values())
+    assert all(FIGURE_ID_PATTERN.match(v) or TABLE_ID_PATTERN.match(v) for v in evolving.values())
+    with pytest.raises(ValueError):
+        coherence_ids("synthetic_courtyard", "sometimes")

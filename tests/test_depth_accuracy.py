@@ -15,7 +15,7 @@ from analysis import depth_accuracy as page
 from analysis.provenance import save_figure
 from runners.corruptions.geometry_aware import apply_geometry
 from runners.corruptions.geometry_params import GeometryFamily
-from runners.corruptions.registry import PAPER_IMAGE_SPACE
+from runners.corruptions.registry import PAPER_IMAGE_SPACE, Family
 from runners.sequence_io import load_sequence
 
 
@@ -35,8 +35,12 @@ def test_temporal_table_has_one_statement_per_family_of_both_branches():
     table = page.temporal_coherence_table()
     geometry = table[table.branch == "geometry_aware"]
     assert set(geometry.family) == {f.value for f in GeometryFamily}
-    assert {f.value for f in PAPER_IMAGE_SPACE} <= set(table[table.branch == "image_space"].family)
-    assert table["what it does"].str.len().gt(10).all() and not table.duplicated(["branch", "family"]).any()
+    image_space = table[table.branch == "image_space"]
+    assert {f.value for f in PAPER_IMAGE_SPACE} <= set(image_space.family)
+    for option in ("temporal=fixed", "temporal=evolving"):  # one statement per image-space family and option
+        assert sorted(image_space[image_space.option == option].family) == sorted(f.value for f in Family)
+    assert set(image_space.option) == {"temporal=fixed", "temporal=evolving"}
+    assert table["what it does"].str.len().gt(10).all() and not table.duplicated(["branch", "family", "option"]).any()
 
 
 def test_row_band_contrast_sees_haze_growing_or_shrinking_with_distance():

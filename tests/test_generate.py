@@ -208,3 +208,36 @@ def test_batch_failure_keeps_finished_variants_and_resumes(kitti_like, tmp_path,
         name: ("completed", 1) if name == "snow-4" else ("reused", 0) for name in complete}
     again = generate_variants(kitti_like, specs, workers=2, progress=False)
     assert [r.status for r in again] == ["reused"] * 6
+
+
+def test_evolving_mode_writes_the_single_frame_result_and_records_its_keys(kitti_like, tmp_path):
+    from runners.corruptions.generate import corrupt_single_frame
+    from runners.corruptions.temporal_evolving import EVOLVING_PERIOD, key_seeds
+    from runners.sequence_io import read_image
+
+    out = tmp_path / "evolving"
+    generate_variant(kitti_like, "gaussian_noise", 3, out, temporal="evolving", workers=2, progress=False)
+    manifest = _manifest(out)
+    assert manifest["parameters"]["evolving_period"] == EVOLVING_PERIOD
+    assert manifest["parameters"]["evolving_version"] >= 1
+    assert manifest["seeds"][4] == list(key_seeds(kitti_like.name, "gaussian_noise", 3, 4))
+    for index in (0, 5):
+        written = read_image(out / manifest["output_frames"][index], "rgb")
+        alone = corrupt_single_frame(kitti_like, "gaussian_noise", 3, index, temporal="evolving")
+        assert np.array_equal(written, alone)
+    per_frame = generate_variant(kitti_like, "gaussian_noise", 3, tmp_path / "pf", progress=False).out_dir
+    clean = [kitti_like.read_frame(i, "rgb").astype(float) for i in (2, 3)]
+
+    def step(folder):  # how much the noise field changes from frame 2 to frame 3
+        frames = [read_image(folder / _manifest(folder)["output_frames"][i], "rgb").astype(float) for i in (2, 3)]
+        return np.abs((frames[1] - clean[1]) - (frames[0] - clean[0])).mean()
+
+    assert 0 < step(out) < 0.3 * step(per_frame)
+    # Stateless: an interrupted evolving variant resumes frame by frame like a per-frame one.
+    (out / manifest["output_frames"][3]).unlink()
+    manifest["complete"] = False
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    resumed = generate_variant(kitti_like, "gaussian_noise", 3, out, temporal="evolving", progress=False)
+    assert resumed.status == "completed" and resumed.frames_written == 1
+    with pytest.raises(GenerationError, match="different variant"):
+        generate_variant(kitti_like, "gaussian_noise", 3, out, temporal="fixed", progress=False)

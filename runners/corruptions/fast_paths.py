@@ -164,9 +164,16 @@ def _correlate_replicate(channel: np.ndarray, kernel: np.ndarray) -> np.ndarray:
                         borderType=cv2.BORDER_REPLICATE)
 
 
+MOTION_BLUR_ANGLE_RANGE = (-45, 45)  # degrees: the library's uniform draw of the blur direction
+
+
 def _motion_blur(image: np.ndarray, severity: int) -> np.ndarray:
+    return motion_blur_at_angle(image, severity, np.random.uniform(*MOTION_BLUR_ANGLE_RANGE))  # the one draw
+
+
+def motion_blur_at_angle(image: np.ndarray, severity: int, angle: float) -> np.ndarray:
+    """The library's motion blur along ``angle`` degrees (its only random draw), float output."""
     radius, sigma = [(10, 3), (15, 5), (15, 8), (15, 12), (20, 15)][severity - 1]
-    angle = np.random.uniform(-45, 45)  # the library's single draw
     kernel = _motion_kernel(radius, sigma, angle, image.shape[:2])
     return np.clip(_per_channel(image, lambda ch: _correlate_replicate(ch, kernel)), 0, 255)
 
@@ -186,20 +193,46 @@ def _contrast(image: np.ndarray, severity: int) -> np.ndarray:
     return _per_channel(image, one_channel)
 
 
+def _glass_blur_parameters(severity: int) -> tuple[float, int, int]:
+    """(sigma, max_delta, iterations) of the library's glass blur."""
+    return [(0.7, 1, 2), (0.9, 2, 1), (1, 2, 3), (1.1, 3, 2), (1.5, 4, 2)][severity - 1]
+
+
+def _glass_blur_targets(shape: tuple[int, ...], max_delta: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the shuffled pixels, in the library's (reverse raster) loop order."""
+    rows = np.arange(shape[0] - max_delta, max_delta, -1)
+    cols = np.arange(shape[1] - max_delta, max_delta, -1)
+    return np.repeat(rows, len(cols)), np.tile(cols, len(rows))
+
+
+def glass_blur_draw_layout(shape: tuple[int, ...], severity: int) -> tuple[int, int, int]:
+    """(iterations, max_delta, size): per iteration the library draws ``size`` integers in [-max_delta, max_delta)
+    (dx, dy of every shuffled pixel)."""
+    _, max_delta, iterations = _glass_blur_parameters(severity)
+    pixels = len(range(shape[0] - max_delta, max_delta, -1)) * len(range(shape[1] - max_delta, max_delta, -1))
+    return iterations, max_delta, 2 * pixels
+
+
 def _glass_blur(image: np.ndarray, severity: int) -> np.ndarray:
-    sigma, max_delta, iterations = [(0.7, 1, 2), (0.9, 2, 1), (1, 2, 3), (1.1, 3, 2), (1.5, 4, 2)][severity - 1]
+    iterations, max_delta, size = glass_blur_draw_layout(image.shape, severity)
+    # The library draws (dx, dy) per pixel in raster order, iteration by iteration; one call per iteration
+    # yields the same stream.
+    offsets = [np.random.randint(-max_delta, max_delta, size=(size,)) for _ in range(iterations)]
+    return glass_blur_with_offsets(image, severity, offsets)
+
+
+def glass_blur_with_offsets(image: np.ndarray, severity: int, offsets: list[np.ndarray]) -> np.ndarray:
+    """The library's glass blur given its draws: per iteration the interleaved (dx, dy) of every shuffled pixel
+    (integers in [-max_delta, max_delta)), float output."""
+    sigma, max_delta, _ = _glass_blur_parameters(severity)
     height, width = image.shape[:2]
     blurred = np.uint8(_per_channel(image / 255.0, lambda ch: gaussian(ch, sigma=sigma)) * 255)
-    rows = np.arange(height - max_delta, max_delta, -1)
-    cols = np.arange(width - max_delta, max_delta, -1)
-    target_h = np.repeat(rows, len(cols))
-    target_w = np.tile(cols, len(rows))
+    target_h, target_w = _glass_blur_targets(image.shape, max_delta)
     targets = (target_h * width + target_w).tolist()
     source_of = list(range(height * width))
-    for _ in range(iterations):
-        # The library draws (dx, dy) per pixel in this raster order; one call yields the same stream.
-        offsets = np.random.randint(-max_delta, max_delta, size=(2 * len(targets),)).reshape(-1, 2)
-        sources = ((target_h + offsets[:, 1]) * width + (target_w + offsets[:, 0])).tolist()
+    for iteration_offsets in offsets:
+        pairs = iteration_offsets.reshape(-1, 2)
+        sources = ((target_h + pairs[:, 1]) * width + (target_w + pairs[:, 0])).tolist()
         # NumPy pixel 'swap' x[a], x[b] = x[b], x[a] on views copies x[b] into x[a] and leaves x[b]: replay it.
         for target, source in zip(targets, sources):
             source_of[target] = source_of[source]
@@ -218,31 +251,47 @@ def _elastic_kernels(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     return kernels[0], kernels[1]
 
 
+def elastic_noise_limit(height: int) -> float:
+    """The library's displacement noise is uniform(-limit, limit) per pixel, for both directions."""
+    return height * 0.005
+
+
 def _elastic_transform(image: np.ndarray, severity: int) -> np.ndarray:
     """The library's draws and displacement; OpenCV separable filter and remap (= map_coordinates order 1)."""
+    height, width = image.shape[:2]
+    limit = elastic_noise_limit(height)
+    noise_x = np.random.uniform(-limit, limit, size=(height, width))  # drawn first, as the library's dx
+    noise_y = np.random.uniform(-limit, limit, size=(height, width))
+    return elastic_transform_from_noise(image, severity, noise_x, noise_y)
+
+
+def elastic_transform_from_noise(image: np.ndarray, severity: int, noise_x: np.ndarray,
+                                 noise_y: np.ndarray) -> np.ndarray:
+    """The library's elastic transform given its two HxW uniform(-limit, limit) noise fields, float output."""
     import cv2
 
     height, width = image.shape[:2]
     alpha = [250 * 0.05, 250 * 0.065, 250 * 0.085, 250 * 0.1, 250 * 0.12][severity - 1]
-    max_dx = max_dy = height * 0.005
     row_kernel, col_kernel = _elastic_kernels(height, width)
 
-    def field(limit: float) -> np.ndarray:
-        noise = np.random.uniform(-limit, limit, size=(height, width)).astype(np.float32)
+    def field(noise: np.ndarray) -> np.ndarray:
         # skimage gaussian(mode='reflect') == scipy 'reflect' == OpenCV BORDER_REFLECT (half-sample symmetric);
         # float32 filtering: relative error ~1e-7 of a displacement of a few pixels
-        smooth = cv2.sepFilter2D(noise, cv2.CV_32F, col_kernel.astype(np.float32), row_kernel.astype(np.float32),
-                                 borderType=cv2.BORDER_REFLECT)
+        smooth = cv2.sepFilter2D(noise.astype(np.float32), cv2.CV_32F, col_kernel.astype(np.float32),
+                                 row_kernel.astype(np.float32), borderType=cv2.BORDER_REFLECT)
         smooth *= np.float32(alpha)
         return smooth
 
-    dx, dy = field(max_dx), field(max_dy)
+    dx, dy = field(noise_x), field(noise_y)
     grid_x, grid_y = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
     dx += grid_x
     dy += grid_y
     x = np.asarray(image, dtype=np.float32) / np.float32(255.)
     warped = cv2.remap(x, dx, dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
     return np.clip(warped, 0, 1) * 255
+
+
+FROST_IMAGE_COUNT = 5  # the library draws randint(5): one of frost1..frost5 (frost6.jpg is never used)
 
 
 @lru_cache(maxsize=16)
@@ -275,13 +324,26 @@ def _frost_table(severity: int) -> np.ndarray:
     return np.uint8(np.clip(weight_image * levels[:, None] + weight_frost * levels[None, :], 0, 255)).ravel()
 
 
+def frost_crop_ranges(index: int, height: int, width: int) -> tuple[int, int]:
+    """The library draws the crop's top in [0, rows) and its left in [0, cols) of frost image ``index``."""
+    layer_rows, layer_cols = _frost_layer(index, height, width).shape[:2]
+    return layer_rows - height, layer_cols - width
+
+
 def _frost(image: np.ndarray, severity: int) -> np.ndarray:
     """The library's frost with the decoded, rescaled frost images cached (same three draws), exact table."""
-    index = np.random.randint(5)
+    index = int(np.random.randint(FROST_IMAGE_COUNT))
+    rows, cols = frost_crop_ranges(index, *image.shape[:2])
+    top = np.random.randint(0, rows)
+    left = np.random.randint(0, cols)
+    return frost_composite(image, severity, index, top, left)
+
+
+def frost_composite(image: np.ndarray, severity: int, index: int, top: int, left: int) -> np.ndarray:
+    """The library's blend of ``image`` with frost image ``index`` (rescaled to the frame) cropped at
+    (top, left), uint8 HxWx3."""
     height, width = image.shape[:2]
-    layer = _frost_layer(int(index), height, width)
-    top = np.random.randint(0, layer.shape[0] - height)
-    left = np.random.randint(0, layer.shape[1] - width)
+    layer = _frost_layer(index, height, width)
     crop = layer[top:top + height, left:left + width][..., [2, 1, 0]]
     levels = image[..., None] if image.ndim == 2 else image
     combined = levels.astype(np.uint16) << np.uint16(8)
@@ -340,7 +402,7 @@ def warm_up(family: str, severity: int, shape: tuple[int, int]) -> None:
         _gray_lut(family, severity)
     elif family == "frost":
         _frost_table(severity)
-        for index in range(5):
+        for index in range(FROST_IMAGE_COUNT):
             _frost_layer(index, shape[0], shape[1])
     elif family == "elastic_transform":
         _elastic_kernels(shape[0], shape[1])

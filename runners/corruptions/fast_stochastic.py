@@ -11,7 +11,7 @@ Each function takes a gray frame (HxW uint8, the paper's gray-stacked channel po
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Callable
+from typing import Callable, Protocol
 
 import cv2
 import numpy as np
@@ -19,6 +19,17 @@ import numpy as np
 from runners.corruptions.imagecorruptions_compat import load_imagecorruptions
 
 ALIAS_BITS = 24  # resolution of the alias acceptance test (uint32 draw: 8 bits column, 24 bits threshold)
+
+
+class Draws(Protocol):
+    """The draws of gaussian_noise, impulse_noise and snow: an ``np.random.Generator``, or the slowly evolving
+    draws of :mod:`runners.corruptions.temporal_evolving` (the same laws)."""
+
+    def standard_normal(self, size: tuple[int, ...], dtype: type = np.float64) -> np.ndarray: ...
+
+    def random(self, size: tuple[int, ...], dtype: type = np.float64) -> np.ndarray: ...
+
+    def uniform(self, low: float, high: float) -> float: ...
 
 
 def rng_for(seed: int | None) -> np.random.Generator:
@@ -46,7 +57,7 @@ def _interleave(planes: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------ gaussian noise
-def gaussian_noise(image: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+def gaussian_noise(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
     """clip(x + N(0, c)) in level units: float32 normals, independent per pixel and channel, as the library."""
     c = [.08, .12, 0.18, 0.26, 0.38][severity - 1]
     noisy = rng.standard_normal(_noise_shape(image), dtype=np.float32)
@@ -101,7 +112,13 @@ def _sample_per_level(levels: np.ndarray, table: np.ndarray, rng: np.random.Gene
 
 @lru_cache(maxsize=8)
 def _shot_noise_tables(severity: int) -> np.ndarray:
-    """Exact law of the library's uint8(clip(Poisson(v/255 * c) / c, 0, 1) * 255) for every level v."""
+    """Alias tables of :func:`shot_noise_probabilities`."""
+    return _alias_tables(shot_noise_probabilities(severity))
+
+
+def shot_noise_probabilities(severity: int) -> np.ndarray:
+    """(256 levels, 256 outcomes): exact law of the library's uint8(clip(Poisson(v/255 * c) / c, 0, 1) * 255)
+    for every input level v."""
     c = [60, 25, 12, 5, 3][severity - 1]
     lam = np.arange(256) / 255. * c  # the library's x * c
     counts = np.arange(c)  # k >= c all give 255
@@ -116,7 +133,7 @@ def _shot_noise_tables(severity: int) -> np.ndarray:
     probabilities[:, 255] += np.clip(1.0 - pmf.sum(axis=1), 0.0, None)  # P(k >= c)
     probabilities[0] = 0.0
     probabilities[0, 0] = 1.0  # lambda 0: always 0
-    return _alias_tables(probabilities)
+    return probabilities
 
 
 def shot_noise(image: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
@@ -131,7 +148,7 @@ def _float_roundtrip_lut() -> np.ndarray:
     return np.uint8(np.clip(np.arange(256) / 255.0, 0, 1) * 255)
 
 
-def impulse_noise(image: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+def impulse_noise(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
     """Salt and pepper: each value independently salt with p = amount/2, pepper with p = amount/2."""
     amount = [.03, .06, .09, 0.17, 0.27][severity - 1]
     out = np.empty(_noise_shape(image), dtype=np.uint8)
@@ -170,7 +187,7 @@ def _snow_composite_table(severity: int, weight: float) -> np.ndarray:
     return np.uint8(np.clip(lit[:, None] + flakes[None, :], 0, 1) * 255).ravel()
 
 
-def snow(image: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+def snow(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
     """The library's snow: only the centre crop it zooms is drawn (the rest of its draw is discarded)."""
     c = [(0.1, 0.3, 3, 0.5, 10, 4, 0.8), (0.2, 0.3, 2, 0.5, 12, 4, 0.7), (0.55, 0.3, 4, 0.9, 12, 8, 0.7),
          (0.55, 0.3, 4.5, 0.85, 12, 8, 0.65), (0.55, 0.3, 2.5, 0.85, 12, 12, 0.55)][severity - 1]

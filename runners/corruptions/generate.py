@@ -71,7 +71,16 @@ class _Job:
     frame_encoding: FrameEncoding = FrameEncoding.AUTO
 
 
-def _frame_seed(job: _Job, index: int) -> int:
+def _evolving_image_space(job: _Job) -> bool:
+    return job.temporal is TemporalMode.EVOLVING and job.branch is Branch.IMAGE_SPACE
+
+
+def _frame_seed(job: _Job, index: int) -> int | list[int]:
+    """The seed of frame ``index``; evolving image-space frames have none of their own: [key seed, next key seed]."""
+    if _evolving_image_space(job):
+        from runners.corruptions.temporal_evolving import key_seeds
+
+        return list(key_seeds(job.sequence_id, job.family, job.severity, index, job.repeat))
     return frame_seed(job.sequence_id, job.family, job.severity, index, job.repeat,
                       coherent=job.temporal is TemporalMode.FIXED)
 
@@ -136,6 +145,11 @@ def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = 
     seed = _frame_seed(job, index)
     if job.branch is Branch.CLEAN:
         image = inputs.image("gray" if job.sequence.is_gray else "rgb")
+    elif _evolving_image_space(job):
+        from runners.corruptions.temporal_evolving import corrupt_evolving
+
+        image = corrupt_evolving(inputs.image("gray" if job.sequence.is_gray else "rgb"), job.family, job.severity,
+                                 sequence_id=job.sequence_id, frame_index=index, repeat=job.repeat)
     elif job.branch is Branch.IMAGE_SPACE:
         # A gray frame stands for three identical channels (the paper's channel policy).
         frame = inputs.image("gray" if job.sequence.is_gray else "rgb")
@@ -254,7 +268,14 @@ def _parameters(job: _Job, seed_policy: SeedPolicy) -> dict[str, Any]:
             "repeat": job.repeat, "backend": job.backend.value, "output_channels": job.output.value,
             "compact_gray_png": job.compact_gray_png, "depth_source": depth_source,
             **({"fast_paths_version": FAST_PATHS_VERSION}
-               if job.branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST else {})}
+               if job.branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST else {}),
+            **(_evolving_parameters() if _evolving_image_space(job) else {})}
+
+
+def _evolving_parameters() -> dict[str, Any]:
+    from runners.corruptions.temporal_evolving import EVOLVING_PERIOD, EVOLVING_VERSION
+
+    return {"evolving_period": EVOLVING_PERIOD, "evolving_version": EVOLVING_VERSION}
 
 
 def _read_manifest(path: Path) -> dict[str, Any] | None:
@@ -325,8 +346,10 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
 
     A complete output with matching parameters and hashes is reused; an interrupted one is completed (only
     missing frames are computed); an output of different parameters is refused. Frames are written
-    atomically, one at a time, by ``workers`` processes. Geometry-aware/compound runs with a temporal mode
-    other than per-frame carry a state across frames, so they run in order in one process.
+    atomically, one at a time, by ``workers`` processes. ``temporal``: per_frame (the paper's redraw), fixed
+    (one random field for the whole sequence) or evolving (image-space: a field that drifts slowly between key
+    draws, see ``temporal_evolving``). Geometry-aware/compound runs with a temporal mode other than per-frame
+    carry a state across frames, so they run in order in one process.
     ``compact_gray_png``: a frame whose three channels are equal is stored as a 1-channel PNG (same pixels
     when read as colour, ~3x cheaper to encode); False stores every frame as a 3-channel PNG.
     ``frame_encoding``: PNG compression (pixels identical either way, so not part of the variant's identity;
@@ -424,6 +447,8 @@ def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_p
     for stale in out.rglob(".*.tmp"):  # temporary files of writes interrupted by a kill
         stale.unlink(missing_ok=True)
 
+    # Geometry-aware/compound families have one temporal behaviour, a state carried from frame to frame
+    # (geometry_aware.TEMPORAL_BEHAVIOUR), which both "fixed" and "evolving" select; image-space modes are stateless.
     sequential = temporal is not TemporalMode.PER_FRAME and resolved_branch in (Branch.GEOMETRY_AWARE,
                                                                                 Branch.COMPOUND)
     hashes: list[str | None] = [None] * len(seq)
@@ -495,7 +520,7 @@ def corrupt_single_frame(sequence: Sequence, family: str, severity: int, frame_i
     """Exactly the frame :func:`generate_variant` would write for ``frame_index`` (same seed; RGB uint8).
 
     Stateful temporal modes of geometry-aware/compound families depend on earlier frames, so only the
-    per-frame (and image-space fixed) modes are available for a single frame.
+    per-frame mode (and for image-space families also fixed and evolving) is available for a single frame.
     """
     family = getattr(family, "value", family)
     resolved = branch_of(family, branch)

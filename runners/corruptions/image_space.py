@@ -75,6 +75,14 @@ def apply_image_space(image: np.ndarray, family: Family | str, severity: int, se
 
 def image_space_seed(sequence_id: str, family: Family | str, severity: int, frame_index: int, *,
                      temporal: TemporalMode | str = TemporalMode.PER_FRAME, repeat: int = 0) -> int:
-    """The seed for one frame under a temporal mode (FIXED: the same seed, hence the same draw, every frame)."""
-    coherent = TemporalMode(temporal) is TemporalMode.FIXED
+    """The seed for one frame under a temporal mode (FIXED: the same seed, hence the same draw, every frame).
+
+    EVOLVING has no single seed per frame (each frame blends two key draws): use
+    :func:`runners.corruptions.temporal_evolving.corrupt_evolving`.
+    """
+    mode = TemporalMode(temporal)
+    if mode is TemporalMode.EVOLVING:
+        raise ValueError("temporal mode 'evolving' has no single seed per frame (each frame blends two key "
+                         "draws): use runners.corruptions.temporal_evolving.corrupt_evolving")
+    coherent = mode is TemporalMode.FIXED
     return frame_seed(sequence_id, getattr(family, "value", family), severity, frame_index, repeat, coherent)

@@ -121,7 +121,8 @@ def paper_sample_table(samples_dir: Path, *, backend: str = "library") -> tuple[
             else:
                 from runners.corruptions.compound import apply_compound
 
-                ours = apply_compound(condition.family, np.stack([clean] * 3, -1), condition.severity, None, 0)
+                ours = apply_compound(condition.family, np.stack([clean] * 3, -1), condition.severity, None, 0,
+                                      backend=backend)
         except LookupError as error:  # MissingDepthError: a lone KITTI 00 frame has no depth and no poses
             reason = f"needs depth, and KITTI 00 frame 0 alone has neither depth nor poses ({error})"
         except Exception as error:  # noqa: BLE001 - reported in the table

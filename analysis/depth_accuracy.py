@@ -20,7 +20,6 @@ from runners.corruptions.plane_sweep import PlaneSweepDepth
 from runners.corruptions.registry import (
     EVOLVING_TEMPORAL_BEHAVIOUR, FIXED_TEMPORAL_BEHAVIOUR, PAPER_IMAGE_SPACE, Branch, Family,
 )
-from runners.sequence_io import load_sequence
 
 TUM_SEQUENCE = "tum_fr1_xyz_head90"
 KITTI_SEQUENCE = "kitti_07_head160"

@@ -109,3 +109,15 @@ def test_world_fixed_rain_in_a_compound_follows_the_camera_pose(frame):
     assert np.allclose(state["rain"]["pose"], pose)  # the rain stage got the pose and keeps world-fixed drops
     with pytest.raises(ValueError, match="needs camera_pose"):
         apply_compound("rain+contrast", rgb, 3, depth, 5, frame_index=2, temporal_state=state, intrinsics=camera)
+
+
+@pytest.mark.parametrize("severity", [1, 5])
+def test_fast_image_space_stages_agree_with_the_library(frame, severity):
+    rgb, _, _ = frame
+    gray_stacked = np.stack([cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)] * 3, axis=-1)
+    for image in (rgb, gray_stacked):
+        fast = apply_compound("brightness+contrast", image, severity, None, 3, backend="fast")
+        library = apply_compound("brightness+contrast", image, severity, None, 3, backend="library")
+        within_one = np.mean(np.abs(fast.astype(int) - library.astype(int)) <= 1)
+        print(f"brightness+contrast s{severity} {image.shape}: {within_one:.5f} of values within +-1 of the library")
+        assert fast.shape == library.shape and within_one >= 0.999

@@ -37,11 +37,10 @@ def from_archive_name(name: str) -> CompoundFamily:
     raise ValueError(f"{name!r} is not an archived compound name; known: {', '.join(ARCHIVE_NAMES.values())}")
 
 
-def _image_space_corrupt(image: np.ndarray, family: str, severity: int, seed: int) -> np.ndarray:
-    from runners.corruptions import imagecorruptions_compat as compat
+def _image_space_corrupt(image: np.ndarray, family: str, severity: int, seed: int, backend: str) -> np.ndarray:
+    from runners.corruptions.image_space import apply_image_space
 
-    corrupt = getattr(compat, "corrupt", None) or compat.library_corrupt
-    return np.asarray(corrupt(image, family, severity, seed), dtype=np.uint8)
+    return apply_image_space(image, family, severity, seed, backend=backend)
 
 
 @dataclass(frozen=True)
@@ -67,11 +66,13 @@ class Stage:
     def label(self) -> str:
         return self.family
 
-    def apply(self, image: np.ndarray, severity: int, depth_m: np.ndarray | None, seed: int,
-              **kwargs: Any) -> np.ndarray:
+    def apply(self, image: np.ndarray, severity: int, depth_m: np.ndarray | None, seed: int, *,
+              backend: str = "fast", **kwargs: Any) -> np.ndarray:
+        """This stage on ``image``; ``backend`` picks the image-space implementation (see ``image_space.Backend``),
+        the other keyword arguments go to geometry-aware stages."""
         if self.geometry_aware:
             return apply_geometry(self.family, image, severity, depth_m, seed, **kwargs)
-        return _image_space_corrupt(image, self.family, severity, seed)
+        return _image_space_corrupt(image, self.family, severity, seed, backend)
 
 
 @dataclass(frozen=True)
@@ -89,13 +90,13 @@ class Composition:
     def needs_depth(self) -> bool:
         return any(s.geometry_aware and GeometryFamily(s.family).needs_depth for s in (self.first, self.second))
 
-    def __call__(self, image: np.ndarray, severity: int, depth_m: np.ndarray | None, seed: int,
-                 **kwargs: Any) -> np.ndarray:
+    def __call__(self, image: np.ndarray, severity: int, depth_m: np.ndarray | None, seed: int, *,
+                 backend: str = "fast", **kwargs: Any) -> np.ndarray:
         if image.ndim == 2:
             image = np.stack((image,) * 3, axis=-1)
-        middle = self.first.apply(image, severity, depth_m, seed, **kwargs)
+        middle = self.first.apply(image, severity, depth_m, seed, backend=backend, **kwargs)
         second_seed = (int(seed) + SEED_STRIDE) % 2**32
-        return self.second.apply(middle, severity, depth_m, second_seed, **kwargs)
+        return self.second.apply(middle, severity, depth_m, second_seed, backend=backend, **kwargs)
 
 
 def compose(first: Any, second: Any) -> Composition:
@@ -115,9 +116,11 @@ def parse_compound(name: str | CompoundFamily) -> Composition:
 
 
 def apply_compound(name: str | CompoundFamily, image: np.ndarray, severity: int, depth_m: np.ndarray | None,
-                   seed: int, **kwargs: Any) -> np.ndarray:
+                   seed: int, *, backend: str = "fast", **kwargs: Any) -> np.ndarray:
     """Apply a compound corruption, e.g. ``apply_compound('fog+contrast', rgb, 3, depth, seed=7)``.
 
-    Keyword arguments (``frame_index``, ``temporal_state``, ``intrinsics``, ...) go to the geometry-aware stages.
+    ``backend``: image-space stages through the fast paths ("fast") or the library itself ("library", the
+    reference). Other keyword arguments (``frame_index``, ``temporal_state``, ``intrinsics``, ...) go to the
+    geometry-aware stages.
     """
-    return parse_compound(name)(image, severity, depth_m, seed, **kwargs)
+    return parse_compound(name)(image, severity, depth_m, seed, backend=backend, **kwargs)

@@ -166,7 +166,8 @@ def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = 
             from runners.corruptions.compound import apply_compound
 
             image = apply_compound(job.family, rgb, job.severity, depth, seed, frame_index=index,
-                                   temporal_state=temporal_state, intrinsics=job.sequence.intrinsics)
+                                   temporal_state=temporal_state, intrinsics=job.sequence.intrinsics,
+                                   backend=job.backend.value)
     if job.output is OutputChannels.GRAY and image.ndim == 3:
         import cv2
 
@@ -268,7 +269,7 @@ def _parameters(job: _Job, seed_policy: SeedPolicy) -> dict[str, Any]:
             "repeat": job.repeat, "backend": job.backend.value, "output_channels": job.output.value,
             "compact_gray_png": job.compact_gray_png, "depth_source": depth_source,
             **({"fast_paths_version": FAST_PATHS_VERSION}
-               if job.branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST else {}),
+               if job.branch in (Branch.IMAGE_SPACE, Branch.COMPOUND) and job.backend is Backend.FAST else {}),
             **(_evolving_parameters() if _evolving_image_space(job) else {})}
 
 

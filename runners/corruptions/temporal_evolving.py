@@ -50,7 +50,7 @@ from runners.corruptions.imagecorruptions_compat import as_three_channel, load_i
 from runners.corruptions.registry import EVOLVING_TEMPORAL_BEHAVIOUR, Family, frame_seed
 
 __all__ = ["EVOLVING_PERIOD", "EVOLVING_TEMPORAL_BEHAVIOUR", "EVOLVING_VERSION", "EvolvingDraws",
-           "corrupt_evolving", "evolving_draws"]
+           "corrupt_evolving", "evolving_draws", "key_seeds"]
 
 EVOLVING_PERIOD = 30  # frames between key fields
 EVOLVING_VERSION = 1  # bumped when a frame's output for the same arguments changes; recorded in manifests

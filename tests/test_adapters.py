@@ -18,7 +18,8 @@ from runners.adapters.staging import load_checked_sequence
 from runners.adapters.vslamlab import VslamlabBaseline, import_recorded_run
 from runners.run_paths import RunKey, run_dir
 from runners.run_record import RunStatus, read_raw_trajectory
-from runners.sequence_io import load_sequence, parse_opencv_yaml, write_synthetic_sequence
+from runners.sequence_io import load_sequence, parse_opencv_yaml
+from runners.synthetic_sequence import write_synthetic_sequence
 
 
 @pytest.fixture()

@@ -6,7 +6,8 @@ import numpy as np
 from analysis import corruption_samples as page
 from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import Branch, conditions_for
-from runners.sequence_io import load_sequence, write_synthetic_sequence
+from runners.sequence_io import load_sequence
+from runners.synthetic_sequence import write_synthetic_sequence
 
 
 def test_sample_rows_and_grid(tmp_path):

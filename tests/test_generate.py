@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from runners.corruptions.generate import GenerationError, generate_variant, variant_dir
-from runners.sequence_io import SequenceError, load_sequence, write_synthetic_sequence
+from runners.sequence_io import SequenceError, load_sequence
+from runners.synthetic_sequence import write_synthetic_sequence
 
 
 @pytest.fixture()

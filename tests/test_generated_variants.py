@@ -7,7 +7,7 @@ import pytest
 
 from analysis import generated_variants as page
 from runners.corruptions.variant_plan import plan_generation, run_generation
-from runners.sequence_io import write_synthetic_sequence
+from runners.synthetic_sequence import write_synthetic_sequence
 
 
 @pytest.fixture()

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from runners.sequence_io import (
-    SequenceError, SequenceLayout, load_sequence, read_image, write_sequence_layout, write_synthetic_sequence,
+    SequenceError, SequenceLayout, load_sequence, read_image, write_sequence_layout,
 )
+from runners.synthetic_sequence import write_synthetic_sequence
 
 
 def test_kitti_head_uses_only_rows_for_existing_frames(shared):

@@ -242,3 +242,29 @@ def test_evolving_mode_writes_the_single_frame_result_and_records_its_keys(kitti
     assert resumed.status == "completed" and resumed.frames_written == 1
     with pytest.raises(GenerationError, match="different variant"):
         generate_variant(kitti_like, "gaussian_noise", 3, out, temporal="fixed", progress=False)
+
+
+def test_peak_memory_does_not_grow_with_sequence_length(tmp_path):
+    """Frames are streamed: 4x the frames must not mean (anywhere near) 4x the traced peak memory."""
+    import tracemalloc
+
+    from runners.corruptions.generate import VariantSpec, generate_variants
+
+    sequence = load_sequence(write_synthetic_sequence(tmp_path / "s", "kitti", n_frames=48, width=320, height=240,
+                                                      rgb=True))
+    frame_bytes = 320 * 240 * 3
+
+    def traced_peak(n_frames: int) -> int:
+        head = sequence.head(n_frames)
+        generate_variants(head, [VariantSpec("contrast", 1, tmp_path / f"warm{n_frames}")], progress=False)
+        specs = [VariantSpec(f, 3, tmp_path / f"run{n_frames}" / f) for f in ("gaussian_noise", "zoom_blur")]
+        tracemalloc.start()
+        try:
+            generate_variants(head, specs, progress=False)
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+
+    short, long = traced_peak(12), traced_peak(48)
+    print(f"traced peak: 12 frames {short / 1e6:.2f} MB, 48 frames {long / 1e6:.2f} MB")
+    assert long < short + 4 * frame_bytes  # holding the 36 extra frames would add 8.3 MB

@@ -177,21 +177,31 @@ def sample_pages(sequence_paths: Iterable[str | Path], families: list[str] | Non
         provider = default_provider(sequence) if needs_depth else None
         rows = sample_rows(sequence, conditions, frame_index, depth_provider=provider, backend=backend)
         clean = sequence.read_frame(frame_index, "rgb")
-        for branch in (Branch.IMAGE_SPACE, Branch.GEOMETRY_AWARE, Branch.COMPOUND):
-            branch_rows = [row for row in rows if row.branch is branch]
-            if not branch_rows:
-                continue
+        for branch, branch_rows in rows_by_branch(rows):
             title = f"{sequence.name} frame {frame_index}: {branch.value} families"
             depth_note = "" if branch is Branch.IMAGE_SPACE or provider is None else \
                 f"; depth from {getattr(provider, 'name', type(provider).__name__)}"
-            pages.append({
-                "figure_id": f"fig-samples-{slug(sequence.name)}-{slug(branch.value)}",
-                "figure": plot_sample_grid(clean, branch_rows, severities, title),
-                "caption": f"{title}, severities {severities} (seeds as in generation{depth_note}).",
-                "inputs": [sequence.frame_paths[frame_index]] + list(sequence.metadata_files),
-                "missing": {f"{row.family}/s{s}": why for row in branch_rows for s, why in row.missing.items()},
-            })
+            pages.append(grid_page(f"fig-samples-{slug(sequence.name)}-{slug(branch.value)}", clean, branch_rows,
+                                   severities, title,
+                                   caption=f"{title}, severities {severities} (seeds as in generation{depth_note}).",
+                                   inputs=[sequence.frame_paths[frame_index]] + list(sequence.metadata_files)))
     return pages
+
+
+def rows_by_branch(rows: Iterable[SampleRow]) -> list[tuple[Branch, list[SampleRow]]]:
+    """The rows of each branch that has any, in the report's branch order."""
+    rows = list(rows)
+    grouped = [(b, [r for r in rows if r.branch is b]) for b in (Branch.IMAGE_SPACE, Branch.GEOMETRY_AWARE,
+                                                                 Branch.COMPOUND)]
+    return [(branch, branch_rows) for branch, branch_rows in grouped if branch_rows]
+
+
+def grid_page(figure_id: str, clean: np.ndarray, rows: list[SampleRow], severities: list[int], title: str, *,
+              caption: str, inputs: list[Path]) -> dict[str, Any]:
+    """A figure record for :func:`save_pages`: the grid of ``rows`` and the reason of every missing tile."""
+    return {"figure_id": figure_id, "figure": plot_sample_grid(clean, rows, severities, title), "caption": caption,
+            "inputs": inputs,
+            "missing": {f"{row.family}/s{s}": why for row in rows for s, why in row.missing.items()}}
 
 
 def save_pages(pages: list[dict[str, Any]], *, notebook: str, parameters: dict[str, Any],
@@ -210,15 +220,9 @@ def save_pages(pages: list[dict[str, Any]], *, notebook: str, parameters: dict[s
 
 def resolve_page_inputs(sequences: str, sequence_names: list[str], samples: str) -> tuple[list[Path], Path | None]:
     """Sequence folders (from ``sequences`` or the configured location) and the paper-samples folder, if any."""
-    from runners.config import resolve_inputs, shared_dir
+    from runners.config import sequence_folder, shared_dir
 
-    root = resolve_inputs(sequences=sequences or None).sequences
-    if root is None:
-        raise FileNotFoundError("no sequences folder: pass `sequences` or set $FOD_SEQUENCES")
-    paths = [root / name for name in sequence_names]
-    for path in paths:
-        if not path.is_dir():
-            raise FileNotFoundError(f"{path}: sequence folder not found")
+    paths = [sequence_folder(name, sequences) for name in sequence_names]
     shared = shared_dir()
     samples_dir = Path(samples) if samples else (shared / "corruption_samples" if shared else None)
     return paths, (samples_dir if samples_dir is not None and samples_dir.is_dir() else None)

@@ -8,7 +8,7 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
-from analysis.corruption_samples import SampleRow, plot_sample_grid, slug
+from analysis.corruption_samples import SampleRow, grid_page, rows_by_branch, slug
 from runners.atomic_io import sha256_file
 from runners.corruptions.generate import MANIFEST_NAME, GenerationResult, corrupt_single_frame
 from runners.corruptions.registry import Branch
@@ -110,15 +110,11 @@ def readback_pages(plan: GenerationPlan, frame_index: int) -> list[dict[str, Any
             row.missing[condition.severity] = f"{type(error).__name__}: {error}"
     clean = plan.sequence.read_frame(frame_index, "rgb")
     pages = []
-    for branch in (Branch.IMAGE_SPACE, Branch.GEOMETRY_AWARE, Branch.COMPOUND):
-        branch_rows = [row for row in rows.values() if row.branch is branch]
-        if not branch_rows:
-            continue
+    for branch, branch_rows in rows_by_branch(rows.values()):
         title = f"{plan.sequence.name}, generated folders, frame {frame_index}: {branch.value}"
-        pages.append({"figure_id": f"fig-generated-{slug(plan.sequence.name)}-{slug(branch.value)}",
-                      "figure": plot_sample_grid(clean, branch_rows, severities, title),
-                      "caption": f"{title} (read back from disk, temporal mode {plan.temporal.value}).",
-                      "inputs": [output_frame_path(plan.sequence, Path(s.out_dir), frame_index)
-                                 for c, s in zip(plan.conditions, plan.specs) if c.branch is branch],
-                      "missing": {f"{row.family}/s{s}": why for row in branch_rows for s, why in row.missing.items()}})
+        pages.append(grid_page(f"fig-generated-{slug(plan.sequence.name)}-{slug(branch.value)}", clean, branch_rows,
+                               severities, title,
+                               caption=f"{title} (read back from disk, temporal mode {plan.temporal.value}).",
+                               inputs=[output_frame_path(plan.sequence, Path(s.out_dir), frame_index)
+                                       for c, s in zip(plan.conditions, plan.specs) if c.branch is branch]))
     return pages

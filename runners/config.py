@@ -94,3 +94,19 @@ def resolve_inputs(archive: str | None = None, kitti_poses: str | None = None,
         sequences=pick(sequences, "sequences", "sequences"),
         cache=Path(cache).expanduser().resolve() if cache else cache_dir(),
     )
+
+
+def sequence_folder(sequence: str | Path, sequences: str | Path | None = None) -> Path:
+    """``sequence`` itself when it is a folder, else ``<sequences>/<sequence>`` (``sequences``, then
+    $FOD_SEQUENCES, then ../shared/sequences); a clear error when neither exists."""
+    direct = Path(sequence).expanduser()
+    if direct.is_dir():
+        return direct
+    root = resolve_inputs(sequences=str(sequences) if sequences else None).sequences
+    if root is None:
+        raise FileNotFoundError(f"{sequence}: not a folder, and no sequences folder is configured "
+                                f"(pass `sequences` or set $FOD_SEQUENCES)")
+    path = root / str(sequence)
+    if not path.is_dir():
+        raise FileNotFoundError(f"{path}: sequence folder not found")
+    return path

@@ -199,15 +199,17 @@ def read_image(path: Path, mode: str = "gray") -> np.ndarray:
     return image
 
 
-def encode_png(image: np.ndarray, path: Path | str = "<memory>") -> bytes:
-    """PNG bytes of a uint8/uint16 gray (HxW) or RGB (HxWx3) array."""
+def encode_png(image: np.ndarray, path: Path | str = "<memory>", *, stored: bool = False) -> bytes:
+    """PNG bytes of a uint8/uint16 gray (HxW) or RGB (HxWx3) array; ``stored``: uncompressed (zlib level 0, no
+    filter: same pixels, ~10x faster to encode and decode), else OpenCV's default compression."""
     if image.dtype not in (np.uint8, np.uint16):
         raise SequenceError(f"{path}: refusing to write {image.dtype} image, expected uint8 or uint16")
     if image.ndim == 3 and image.shape[2] == 3:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
     elif image.ndim != 2:
         raise SequenceError(f"{path}: refusing to write image of shape {image.shape}")
-    ok, buffer = cv2.imencode(".png", image)
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 0, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE] if stored else []
+    ok, buffer = cv2.imencode(".png", image, params)
     if not ok:
         raise SequenceError(f"{path}: OpenCV could not encode the image")
     return buffer.tobytes()

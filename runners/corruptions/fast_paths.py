@@ -24,6 +24,9 @@ from runners.corruptions.imagecorruptions_compat import library_function, load_i
 
 def is_gray_stacked(image: np.ndarray) -> bool:
     """True if an HxWx3 image has three identical channels (a gray frame stacked to 3 channels)."""
+    first = image[0]
+    if not (np.array_equal(first[:, 0], first[:, 1]) and np.array_equal(first[:, 0], first[:, 2])):
+        return False  # cheap early exit for colour frames
     return bool(np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 0], image[..., 2]))
 
 

@@ -14,11 +14,12 @@ import numpy as np
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
 from runners.corruptions.fast_paths import FAST_PATHS_VERSION, warm_up
-from runners.corruptions.image_space import Backend, OutputChannels, corrupt_compact, expand_channels
+from runners.corruptions.image_space import Backend, OutputChannels, compact_channels, corrupt_compact, expand_channels
 from runners.corruptions.imagecorruptions_compat import library_versions
 from runners.corruptions.registry import Branch, SeedPolicy, TemporalMode, branch_of, frame_seed
 from runners.sequence_io import (
-    Sequence, SequenceError, check_image_complete, load_sequence, output_frame_path, write_sequence_metadata,
+    Sequence, SequenceError, check_image_complete, encode_png, load_sequence, output_frame_path,
+    write_sequence_metadata,
 )
 
 MANIFEST_NAME = "manifest.json"
@@ -89,6 +90,15 @@ def _depth_for(job: _Job, index: int) -> np.ndarray | None:
     if job.depth_provider is None:
         return None
     return job.depth_provider.depth(job.sequence, index)
+
+
+def _with_dataset_depth(provider: Any, sequence: Sequence, branch: Branch) -> Any:
+    """``provider``, or the sequence's own depth maps for a depth-using branch when none is given."""
+    if provider is None and sequence.depth_paths is not None and branch in (Branch.GEOMETRY_AWARE, Branch.COMPOUND):
+        from runners.corruptions.depth import DatasetDepth
+
+        return DatasetDepth()
+    return provider
 
 
 def _needs_depth(job: _Job) -> bool:
@@ -193,8 +203,8 @@ def _write_one(job: _Job, index: int, temporal_state: dict | None = None,
         error.add_note(f"while corrupting frame {index} ({job.sequence.frame_paths[index]}) with "
                        f"{job.branch.value}/{job.family} s{job.severity}")
         raise
-    if job.compact_gray_png and image.ndim == 3 and _channels_equal(image):
-        image = image[..., 0]  # lossless: decoding a 1-channel PNG as colour gives the same three channels
+    if job.compact_gray_png:
+        image = compact_channels(image)  # lossless: a 1-channel PNG decodes as colour to the same three channels
     elif not job.compact_gray_png and image.ndim == 2 and job.output is not OutputChannels.GRAY:
         image = expand_channels(image)
     data = _png_bytes(image, path, job.frame_encoding)
@@ -228,24 +238,9 @@ def _is_incompressible(image: np.ndarray) -> bool:
 
 
 def _png_bytes(image: np.ndarray, path: Path, encoding: FrameEncoding) -> bytes:
-    """PNG bytes of a uint8 gray (HxW) or RGB (HxWx3) frame under ``encoding``."""
-    import cv2
-
-    if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
-        raise SequenceError(f"{path}: refusing to write a {image.dtype} image of shape {image.shape}")
+    """PNG bytes of a gray (HxW) or RGB (HxWx3) frame under ``encoding``."""
     stored = encoding is FrameEncoding.STORED or (encoding is FrameEncoding.AUTO and _is_incompressible(image))
-    params = [cv2.IMWRITE_PNG_COMPRESSION, 0, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE] if stored else []
-    ok, buffer = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image, params)
-    if not ok:
-        raise SequenceError(f"{path}: OpenCV could not encode the image")
-    return buffer.tobytes()
-
-
-def _channels_equal(image: np.ndarray) -> bool:
-    first = image[0]
-    if not (np.array_equal(first[:, 0], first[:, 1]) and np.array_equal(first[:, 0], first[:, 2])):
-        return False  # cheap early exit for colour frames
-    return bool(np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 0], image[..., 2]))
+    return encode_png(image, path, stored=stored)
 
 
 def _worker(task: tuple[int, list[int]]) -> tuple[list[tuple[int, int, str]], Exception | None]:
@@ -419,11 +414,7 @@ def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_p
     resolved_branch = branch_of(family, spec.branch)
     if resolved_branch is not Branch.CLEAN and spec.severity not in (1, 2, 3, 4, 5):
         raise ValueError(f"severity must be 1..5, got {spec.severity!r}")
-    if depth_provider is None and seq.depth_paths is not None and resolved_branch in (Branch.GEOMETRY_AWARE,
-                                                                                      Branch.COMPOUND):
-        from runners.corruptions.depth import DatasetDepth
-
-        depth_provider = DatasetDepth()
+    depth_provider = _with_dataset_depth(depth_provider, seq, resolved_branch)
     out = Path(spec.out_dir).expanduser().resolve()
     job = _Job(seq, out, resolved_branch, family, int(spec.severity), sequence_id, temporal, repeat, backend,
                output, depth_provider, compact_gray_png, frame_encoding)
@@ -529,11 +520,7 @@ def corrupt_single_frame(sequence: Sequence, family: str, severity: int, frame_i
     if mode is not TemporalMode.PER_FRAME and resolved in (Branch.GEOMETRY_AWARE, Branch.COMPOUND):
         raise ValueError(f"{resolved.value}/{family}: temporal mode {mode.value!r} needs the preceding frames; "
                          f"use generate_variant")
-    if depth_provider is None and sequence.depth_paths is not None and resolved in (Branch.GEOMETRY_AWARE,
-                                                                                    Branch.COMPOUND):
-        from runners.corruptions.depth import DatasetDepth
-
-        depth_provider = DatasetDepth()
+    depth_provider = _with_dataset_depth(depth_provider, sequence, resolved)
     job = _Job(sequence, Path("."), resolved, family, int(severity), sequence_id or sequence.name, mode,
                int(repeat), Backend(backend), OutputChannels.RGB, depth_provider)
     return corrupt_frame(job, frame_index)

@@ -7,7 +7,7 @@ from enum import Enum
 import cv2
 import numpy as np
 
-from runners.corruptions.fast_paths import fast_corrupt
+from runners.corruptions.fast_paths import fast_corrupt, is_gray_stacked
 from runners.corruptions.imagecorruptions_compat import as_three_channel, library_corrupt
 from runners.corruptions.registry import Family, TemporalMode, frame_seed
 
@@ -43,14 +43,14 @@ def corrupt_compact(image: np.ndarray, family: Family | str, severity: int, seed
                                 family.value, severity, seed)
         if fast is not None:
             return fast
-    result = library_corrupt(image, family.value, severity, seed)
-    if result[0, 0, 0] == result[0, 0, 1] == result[0, 0, 2] and _channels_equal(result):
-        return np.ascontiguousarray(result[..., 0])
-    return result
+    return compact_channels(library_corrupt(image, family.value, severity, seed))
 
 
-def _channels_equal(image: np.ndarray) -> bool:
-    return bool(np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 0], image[..., 2]))
+def compact_channels(image: np.ndarray) -> np.ndarray:
+    """HxW when an HxWx3 image's three channels are equal (lossless), else the image unchanged."""
+    if image.ndim == 3 and is_gray_stacked(image):
+        return np.ascontiguousarray(image[..., 0])
+    return image
 
 
 def expand_channels(compact: np.ndarray) -> np.ndarray:

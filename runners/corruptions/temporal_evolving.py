@@ -45,7 +45,7 @@ from scipy.special import ndtr
 from skimage.filters import gaussian
 
 from runners.corruptions import fast_paths, fast_stochastic
-from runners.corruptions.image_space import corrupt_compact, image_space_seed
+from runners.corruptions.image_space import compact_channels, corrupt_compact, image_space_seed
 from runners.corruptions.imagecorruptions_compat import as_three_channel, load_imagecorruptions
 from runners.corruptions.registry import EVOLVING_TEMPORAL_BEHAVIOUR, Family, frame_seed
 
@@ -346,13 +346,6 @@ def _compact_input(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
-def _compact_output(result: np.ndarray) -> np.ndarray:
-    """HxW when the three channels are equal (as :func:`image_space.corrupt_compact`)."""
-    if result.ndim == 3 and fast_paths.is_gray_stacked(result):
-        return np.ascontiguousarray(result[..., 0])
-    return result
-
-
 def corrupt_evolving(image: np.ndarray, family: Family | str, severity: int, *, sequence_id: str,
                      frame_index: int, repeat: int = 0, period: int = EVOLVING_PERIOD) -> np.ndarray:
     """Frame ``frame_index`` of a sequence under the evolving temporal mode, uint8: HxW when all three output
@@ -375,4 +368,4 @@ def corrupt_evolving(image: np.ndarray, family: Family | str, severity: int, *, 
     draws = evolving_draws(sequence_id, family, severity, frame_index, repeat, period)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return _compact_output(path(_compact_input(image), severity, draws))
+        return compact_channels(path(_compact_input(image), severity, draws))

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
-from runners.config import DATA_DIR, resolve_inputs
+from runners.config import DATA_DIR, sequence_folder
 from runners.corruptions.depth import default_provider
 from runners.corruptions.generate import GenerationResult, VariantSpec, generate_variants, variant_dir
 from runners.corruptions.registry import Branch, Condition, TemporalMode, conditions_for
@@ -28,22 +28,11 @@ class GenerationPlan:
 
     @property
     def needs_depth(self) -> bool:
-        return any(c.branch in (Branch.GEOMETRY_AWARE, Branch.COMPOUND) for c in self.conditions)
+        return _needs_depth(self.conditions)
 
 
-def sequence_path(sequences: str | Path | None, sequence: str | Path) -> Path:
-    """``sequence`` itself when it is a folder, else ``<sequences>/<sequence>`` ($FOD_SEQUENCES or ../shared)."""
-    direct = Path(sequence).expanduser()
-    if direct.is_dir():
-        return direct
-    root = resolve_inputs(sequences=sequences or None).sequences
-    if root is None:
-        raise FileNotFoundError(f"{sequence}: not a folder, and no sequences folder is configured "
-                                f"(pass `sequences` or set $FOD_SEQUENCES)")
-    path = root / str(sequence)
-    if not path.is_dir():
-        raise FileNotFoundError(f"{path}: sequence folder not found")
-    return path
+def _needs_depth(conditions: Iterable[Condition]) -> bool:
+    return any(c.branch in (Branch.GEOMETRY_AWARE, Branch.COMPOUND) for c in conditions)
 
 
 def plan_generation(sequence: str | Path, families: Iterable[str] | None, severities: Iterable[int], *,
@@ -56,7 +45,7 @@ def plan_generation(sequence: str | Path, families: Iterable[str] | None, severi
     (default root ``data/corrupted``). Seeds depend on the sequence name and frame index only, so a shortened
     sequence's frames are the full sequence's first frames, corrupted identically (per-frame mode).
     """
-    seq = load_sequence(sequence_path(sequences, sequence))
+    seq = load_sequence(sequence_folder(sequence, sequences))
     if n_frames:
         seq = seq.head(int(n_frames))
     mode = TemporalMode(temporal)
@@ -65,17 +54,12 @@ def plan_generation(sequence: str | Path, families: Iterable[str] | None, severi
     conditions = conditions_for(families, severities)
     specs = [VariantSpec(c.family, c.severity, variant_dir(root, seq.name, c.branch, c.family, c.severity, mode,
                                                           repeat), c.branch) for c in conditions]
-    needs_depth = any(c.branch in (Branch.GEOMETRY_AWARE, Branch.COMPOUND) for c in conditions)
-    provider = default_provider(seq, depth_cache) if needs_depth else None
+    provider = default_provider(seq, depth_cache) if _needs_depth(conditions) else None
     return GenerationPlan(seq, conditions, specs, mode, int(repeat), provider, root)
 
 
 def run_generation(plan: GenerationPlan, workers: int = 1, progress: bool = True) -> list[GenerationResult]:
-    """Generate (reuse, or complete) every planned variant; depth is computed first, once per frame, and cached."""
-    from tqdm.auto import tqdm
-
-    if plan.depth_provider is not None:
-        for index in tqdm(range(len(plan.sequence)), desc="depth", unit="frame", disable=not progress, leave=False):
-            plan.depth_provider.depth(plan.sequence, index)
+    """Generate (reuse, or complete) every planned variant. Depth is computed by the workers, once per frame for
+    all variants (generation reads each frame's inputs once), and cached by the plan's provider."""
     return generate_variants(plan.sequence, plan.specs, temporal=plan.temporal, repeat=plan.repeat,
                              workers=workers, depth_provider=plan.depth_provider, progress=progress)

@@ -5,12 +5,13 @@ from pathlib import Path
 
 import numpy as np
 from evo.core.trajectory import PoseTrajectory3D
+from runners.errors import ProjectError
 
 TUM_COLUMNS = ("t", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
 MIN_POSES = 3
 
 
-class TrajectoryFormatError(ValueError):
+class TrajectoryFormatError(ProjectError, ValueError):
     """A trajectory or frame list is malformed; ``path`` and ``problem`` say where and what."""
 
     def __init__(self, path: str | Path, problem: str):

@@ -23,13 +23,14 @@ from tqdm.auto import tqdm
 
 from runners import config
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
+from runners.errors import ProjectError
 
 MANIFEST_PATH = config.MANIFEST_DIR / "archive_files.tsv"
 STAMP_NAME = ".fod_verified.json"
 RAW_URL = "https://raw.githubusercontent.com/{repo}/{commit}/{path}"
 
 
-class ArchiveError(RuntimeError):
+class ArchiveError(ProjectError, RuntimeError):
     """The archive is missing, incomplete or corrupt; the message says what and how to provide it."""
 
 

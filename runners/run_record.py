@@ -22,6 +22,7 @@ import psutil
 from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_bytes, sha256_file
 from runners.config import PROJECT_ROOT
 from runners.run_paths import RUN_RECORD_FILE, RunKey
+from runners.errors import ProjectError
 
 SCHEMA = "fod.run/1"
 TRAJECTORY_FILE = "trajectory.tum"
@@ -55,7 +56,7 @@ class TimestampSource(str, Enum):
     FRAME_INDEX = "frame_index"  # 0-based index into the list of frames the tracker was given
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(ProjectError, ValueError):
     """A tracker's trajectory file that cannot be read or mapped onto the sequence's frames."""
 
 

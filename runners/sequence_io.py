@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_text
+from runners.errors import ProjectError
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
@@ -28,7 +29,7 @@ TUM_CAMERA_DEFAULTS: dict[str, tuple[float, ...]] = {
 }
 
 
-class SequenceError(ValueError):
+class SequenceError(ProjectError, ValueError):
     """A sequence file is missing, unreadable, truncated or inconsistent (the message names the file)."""
 
 

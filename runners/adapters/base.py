@@ -15,6 +15,7 @@ import numpy as np
 from runners.process_runner import ProcessResult
 from runners.run_record import RunStatus, TimestampSource, map_to_frame_times, read_raw_trajectory
 from runners.sequence_io import Sequence
+from runners.errors import ProjectError
 
 
 class AdapterKind(str, Enum):
@@ -27,7 +28,7 @@ class AdapterKind(str, Enum):
     EMBEDDED = "embedded"
 
 
-class SetupError(RuntimeError):
+class SetupError(ProjectError, RuntimeError):
     """The run cannot start: bad input or the tracker is not installed. The message says what to fix."""
 
 

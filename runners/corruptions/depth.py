@@ -11,13 +11,14 @@ import numpy as np
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_file
 from runners.config import cache_dir
+from runners.errors import ProjectError
 
 
-class MissingDepthError(LookupError):
+class MissingDepthError(ProjectError, LookupError):
     """A family that needs metric depth got none for a frame (the message names the frame)."""
 
 
-class MissingWeightsError(FileNotFoundError):
+class MissingWeightsError(ProjectError, FileNotFoundError):
     """A learned depth model was asked for but its user-supplied weights file is absent (nothing is downloaded)."""
 
 

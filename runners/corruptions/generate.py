@@ -17,6 +17,7 @@ from runners.corruptions.fast_paths import FAST_PATHS_VERSION, warm_up
 from runners.corruptions.image_space import Backend, OutputChannels, compact_channels, corrupt_compact, expand_channels
 from runners.corruptions.imagecorruptions_compat import library_versions
 from runners.corruptions.registry import Branch, SeedPolicy, TemporalMode, branch_of, frame_seed
+from runners.errors import ProjectError
 from runners.sequence_io import (
     Sequence, SequenceError, check_image_complete, encode_png, load_sequence, output_frame_path,
     write_sequence_metadata,
@@ -37,7 +38,7 @@ class FrameEncoding(str, Enum):
 STORED_RATIO = 0.85  # AUTO stores a frame uncompressed when sampled rows compress to more than this fraction
 
 
-class GenerationError(RuntimeError):
+class GenerationError(ProjectError, RuntimeError):
     """An output folder cannot be (re)used: it holds a different variant, or generation failed."""
 
 

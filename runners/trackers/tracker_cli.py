@@ -17,9 +17,10 @@ from tqdm import tqdm
 from runners.trackers import TRACKERS_VERSION
 from runners.trackers.geometry import PinholeCamera
 from runners.trackers.trajectory_writer import FrameRecord, state_counts, write_tracker_outputs
+from runners.errors import ProjectError
 
 
-class ConfigError(ValueError):
+class ConfigError(ProjectError, ValueError):
     """A ``--config`` value that names an unknown parameter or has the wrong type."""
 
 

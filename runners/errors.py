@@ -1,0 +1,11 @@
+"""The project's one exception root: every error the project raises on purpose derives from it.
+
+Callers decide by exception type (``except ProjectError``, or a subclass), never by matching message
+text. Subclasses also derive from the closest built-in (``ValueError``, ``FileNotFoundError`` …) so code
+that predates the root, and library callers, keep working.
+"""
+from __future__ import annotations
+
+
+class ProjectError(Exception):
+    """Root of every error this project raises deliberately (as evo's ``EvoException``)."""

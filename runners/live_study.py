@@ -19,7 +19,7 @@ from __future__ import annotations
 import io
 import shutil
 import tempfile
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field, replace
 from enum import Enum
 from pathlib import Path
@@ -338,11 +338,11 @@ def plan_variants(plan: LivePlan, base: Path, paths: StudyPaths,
     return planned
 
 
-def _pool(workers: int) -> ProcessPoolExecutor:
-    """A process pool that never forks a threaded parent (notebook kernels), like ``runners.sweep``'s."""
-    import multiprocessing
+def _pool(workers: int):
+    """The sweep's process pool (``runners.worker_pool``): forkserver workers that die with this process."""
+    from runners.worker_pool import worker_pool
 
-    return ProcessPoolExecutor(max_workers=max(1, int(workers)), mp_context=multiprocessing.get_context("forkserver"))
+    return worker_pool(workers)
 
 
 def _depth_of_frame(base: str, depth_root: str, index: int) -> int:

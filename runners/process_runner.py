@@ -2,13 +2,15 @@
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import resource
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+import uuid
+from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -16,8 +18,10 @@ from typing import Mapping, Sequence
 import psutil
 
 from runners.run_record import utc_now
+from runners.validation import ParameterError, positive_number
 
 _PR_SET_PDEATHSIG = 1
+RUN_TOKEN_VAR = "FOD_RUN_TOKEN"  # set in every tracker's environment: finds descendants that left its session
 
 
 class MemoryLimitMode(str, Enum):
@@ -25,6 +29,17 @@ class MemoryLimitMode(str, Enum):
 
     RSS_POLL = "rss_poll"    # poll the resident memory of the whole process tree; kill the tree above the limit
     RLIMIT_AS = "rlimit_as"  # also cap the address space (breaks CUDA programs, which reserve huge virtual memory)
+
+
+@dataclass
+class StrayProcesses:
+    """Descendants still running when the tracker ended (or was killed), and those the kill did not end."""
+
+    left_running: list[int] = field(default_factory=list)
+    survived: list[int] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, list[int]]:
+        return {"left_running": list(self.left_running), "survived": list(self.survived)}
 
 
 @dataclass
@@ -43,6 +58,7 @@ class ProcessResult:
     stdout_path: Path
     stderr_path: Path
     launch_error: str | None = None
+    stray_processes: StrayProcesses = field(default_factory=StrayProcesses)
 
     @property
     def killed_by_runner(self) -> bool:
@@ -57,7 +73,8 @@ def _make_preexec(memory_limit_bytes: int | None, mode: MemoryLimitMode):
             except OSError:
                 pass
         if memory_limit_bytes and mode is MemoryLimitMode.RLIMIT_AS:
-            resource.setrlimit(resource.RLIMIT_AS, (memory_limit_bytes, memory_limit_bytes))
+            limit = int(memory_limit_bytes)
+            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     return preexec
 
 
@@ -105,6 +122,76 @@ def _alive(process: psutil.Process) -> bool:
         return False
 
 
+def _tagged(token: str) -> list[psutil.Process]:
+    """Live processes whose environment carries this run's token: every descendant, even one that left the
+    session (a double fork plus ``setsid``) and was re-parented to init."""
+    me = os.getpid()
+    found = []
+    for process in psutil.process_iter():
+        if process.pid == me:
+            continue
+        try:
+            if process.environ().get(RUN_TOKEN_VAR) == token and _alive(process):
+                found.append(process)
+        except psutil.Error:  # another user's process, or gone meanwhile
+            continue
+    return found
+
+
+def _exited(pid: int) -> bool:
+    """Whether the child has exited, without reaping it (its zombie keeps the process group id reserved)."""
+    try:
+        return os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+    except ChildProcessError:
+        return True
+
+
+# Process groups of the trackers this process is running now, with their tokens (for kill_active_processes).
+_ACTIVE: dict[int, str] = {}
+
+
+def kill_active_processes() -> None:
+    """SIGKILL every tracker this process is running, with all its descendants (used by a pool worker whose
+    sweep died, or that is told to stop, just before it exits)."""
+    for pid, token in list(_ACTIVE.items()):
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        for process in _tagged(token):
+            try:
+                process.kill()
+            except psutil.Error:
+                pass
+
+
+def _end_group(pid: int, token: str, known: list[psutil.Process], grace_s: float) -> StrayProcesses:
+    """Kill what is left of the tracker's group and of its tagged descendants; say what was left and survived."""
+    strays = {p.pid: p for p in (*known[1:], *_tagged(token)) if p.pid != pid and _alive(p)}
+    if strays or not _exited(pid):
+        _kill_tree(pid, [*known[:1], *strays.values()], grace_s)
+    else:
+        try:  # members of the group that were never seen as descendants
+            os.killpg(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+    deadline = time.monotonic() + 2.0
+    survivors = [p for p in strays.values() if _alive(p)]
+    while survivors and time.monotonic() < deadline:
+        time.sleep(0.05)
+        survivors = [p for p in survivors if _alive(p)]
+    return StrayProcesses(left_running=sorted(strays), survived=sorted(p.pid for p in survivors))
+
+
+def _check_limits(timeout_s, memory_limit_bytes, poll_interval_s, kill_grace_s) -> None:
+    """Reject a limit of the wrong type or sign before anything starts (a tracker never runs unlimited)."""
+    positive_number("timeout_s", timeout_s)
+    positive_number("memory_limit_bytes", memory_limit_bytes)
+    positive_number("poll_interval_s", poll_interval_s, optional=False)
+    if isinstance(kill_grace_s, bool) or not isinstance(kill_grace_s, (int, float)) or not 0 <= kill_grace_s < math.inf:
+        raise ParameterError("kill_grace_s", "a finite number >= 0", kill_grace_s)
+
+
 def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path: str | Path,
                 cwd: str | Path | None = None, env: Mapping[str, str] | None = None,
                 timeout_s: float | None = None, memory_limit_bytes: int | None = None,
@@ -115,53 +202,59 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
     The process tree is killed at ``timeout_s`` seconds of wall time (``timed_out``) or when the summed RSS of
     the tree exceeds ``memory_limit_bytes`` (``memory_exceeded``). Peak memory is the larger of the polled tree
     RSS and the kernel's ``ru_maxrss`` of the reaped child. A command that cannot be started (absent binary,
-    no permission) gives ``launch_error`` and no exit code.
+    no permission) gives ``launch_error`` and no exit code. Limits of the wrong type or sign raise
+    ``ParameterError`` before anything starts.
+
+    On every way out (normal exit, limit, an exception or Ctrl-C in the wait loop) the whole process group
+    is killed, and so is every descendant that left it (found by a token in its environment);
+    ``stray_processes`` says which were still running and whether any survived the kill.
     """
+    _check_limits(timeout_s, memory_limit_bytes, poll_interval_s, kill_grace_s)
     command = [str(part) for part in command]
     stdout_path, stderr_path = Path(stdout_path), Path(stderr_path)
     stdout_path.parent.mkdir(parents=True, exist_ok=True)
     stderr_path.parent.mkdir(parents=True, exist_ok=True)
+    token = uuid.uuid4().hex
+    child_env = {**(os.environ if env is None else env), RUN_TOKEN_VAR: token}
     started_at, start = utc_now(), time.monotonic()
     with open(stdout_path, "wb") as out, open(stderr_path, "wb") as err:
         try:
             popen = subprocess.Popen(command, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd,
-                                     env=dict(env) if env is not None else None, start_new_session=True,
+                                     env=child_env, start_new_session=True,
                                      preexec_fn=_make_preexec(memory_limit_bytes, memory_mode))
         except (OSError, subprocess.SubprocessError) as error:
             return ProcessResult(command, None, None, False, False, 0.0, 0, started_at, utc_now(), stdout_path,
                                  stderr_path, launch_error=f"cannot start {command[0]!r}: {error}")
         pid = popen.pid
-        try:
-            root = psutil.Process(pid)
-        except psutil.Error:
-            root = None
+        _ACTIVE[pid] = token
         peak, timed_out, memory_exceeded, status, rusage = 0, False, False, None, None
         known: list[psutil.Process] = []
-        while True:
-            waited, status, rusage = os.wait4(pid, os.WNOHANG)
-            if waited == pid:
-                break
-            if root is not None:
-                known = _tree(root) or known
-                peak = max(peak, _tree_rss(known))
-            elapsed = time.monotonic() - start
-            if timeout_s is not None and elapsed > timeout_s:
-                timed_out = True
-            elif memory_limit_bytes is not None and peak > memory_limit_bytes:
-                memory_exceeded = True
-            if timed_out or memory_exceeded:
-                _kill_tree(pid, known, kill_grace_s)
-                _, status, rusage = os.wait4(pid, 0)
-                break
-            time.sleep(poll_interval_s)
-        popen.returncode = os.waitstatus_to_exitcode(status)
-        if known:  # grandchildren left behind by a tracker that exited: do not let them run on
-            leftovers = [p for p in known[1:] if _alive(p)]
-            if leftovers:
-                _kill_tree(pid, leftovers, 0.2)
+        try:
+            try:
+                root = psutil.Process(pid)
+            except psutil.Error:
+                root = None
+            while not _exited(pid):
+                if root is not None:
+                    known = _tree(root) or known
+                    peak = max(peak, _tree_rss(known))
+                elapsed = time.monotonic() - start
+                if timeout_s is not None and elapsed > timeout_s:
+                    timed_out = True
+                elif memory_limit_bytes is not None and peak > memory_limit_bytes:
+                    memory_exceeded = True
+                if timed_out or memory_exceeded:
+                    _kill_tree(pid, known, kill_grace_s)
+                    break
+                time.sleep(poll_interval_s)
+        finally:  # also on an exception or KeyboardInterrupt: nothing of the tracker may run on
+            strays = _end_group(pid, token, known, 0.2 if not (timed_out or memory_exceeded) else kill_grace_s)
+            _, status, rusage = os.wait4(pid, 0)
+            popen.returncode = os.waitstatus_to_exitcode(status)
+            _ACTIVE.pop(pid, None)
     wall = time.monotonic() - start
     peak = max(peak, int(rusage.ru_maxrss) * 1024 if rusage is not None else 0)
     exit_code = popen.returncode if popen.returncode >= 0 else None
     signal_number = -popen.returncode if popen.returncode < 0 else None
     return ProcessResult(command, exit_code, signal_number, timed_out, memory_exceeded, wall, peak, started_at,
-                         utc_now(), stdout_path, stderr_path)
+                         utc_now(), stdout_path, stderr_path, stray_processes=strays)

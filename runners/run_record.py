@@ -177,6 +177,8 @@ class RunRecord:
     limits: dict[str, Any] = field(default_factory=dict)
     trajectory: dict[str, Any] | None = None
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    # pids of descendants still running when the tracker ended, and of any that survived the runner's kill
+    stray_processes: dict[str, list[int]] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
     host: dict[str, Any] = field(default_factory=host_info)
     code: dict[str, Any] = field(default_factory=project_code_version)

@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import sys
 import uuid
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -32,6 +31,10 @@ from runners.adapters.staging import input_digest, load_checked_sequence
 from runners.process_runner import MemoryLimitMode
 from runners.run_paths import CLEAN_CORRUPTION, DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
 from runners.run_record import RunStatus, load_run_record, remove_stale_temp_dirs
+from runners.corruptions.registry import SEVERITIES, family_labels, is_family_label
+from runners.errors import ProjectError
+from runners.validation import ParameterError, choice, count, known_keys, positive_number, seed_list, text
+from runners.worker_pool import worker_pool
 
 
 class ExecutorKind(str, Enum):
@@ -52,8 +55,22 @@ class Variant:
     severity: int = 0
 
     def __post_init__(self) -> None:
+        """Checked at the door: an unknown corruption label or a severity outside 1..5 never becomes a run."""
         object.__setattr__(self, "sequence_dir", Path(self.sequence_dir))
-        RunKey(seq=self.seq, corruption=self.corruption, severity=int(self.severity), tracker="check")
+        text("variant seq", self.seq)
+        text("variant corruption", self.corruption)
+        if self.corruption == CLEAN_CORRUPTION:
+            count("variant severity", self.severity)
+        else:
+            if not is_family_label(self.corruption):
+                raise ParameterError("variant corruption", f"{CLEAN_CORRUPTION!r} or a corruption family of "
+                                     f"runners.corruptions.registry ({', '.join(sorted(family_labels()))}, "
+                                     "or first+second)", self.corruption)
+            if isinstance(self.severity, bool) or self.severity not in SEVERITIES:
+                raise ParameterError("variant severity", f"an integer in {SEVERITIES[0]}..{SEVERITIES[-1]}",
+                                     self.severity)
+        object.__setattr__(self, "severity", int(self.severity))
+        RunKey(seq=self.seq, corruption=self.corruption, severity=self.severity, tracker="check")
 
 
 @dataclass(frozen=True)
@@ -72,7 +89,7 @@ class GridEntry:
 
 def build_grid(variants: Iterable[Variant], trackers: Iterable[TrackerSpec], seeds: Iterable[int]) -> list[GridEntry]:
     """Every (variant, tracker, seed), sorted by run key; two variants claiming the same key are an error."""
-    variants, trackers, seeds = list(variants), list(trackers), sorted({int(s) for s in seeds})
+    variants, trackers, seeds = list(variants), list(trackers), sorted(set(seed_list("seeds", seeds)))
     names = [t.name for t in trackers]
     if len(set(names)) != len(names):
         raise ValueError(f"tracker names must be unique in a sweep, got {names}")
@@ -86,6 +103,31 @@ def build_grid(variants: Iterable[Variant], trackers: Iterable[TrackerSpec], see
     unique = {(v.seq, v.corruption, int(v.severity)): v for v in variants}
     grid = [GridEntry(v, t, s) for v in unique.values() for t in trackers for s in seeds]
     return sorted(grid, key=lambda entry: entry.key)
+
+
+class SweepSpecError(ProjectError, ValueError):
+    """A sweep spec that cannot be read (missing field, unknown tracker kind, unusable name)."""
+
+
+_SPEC_KEYS = ("variants", "trackers", "seeds", "timeout_s", "memory_limit_mb", "memory_mode", "executor",
+              "workers", "dask_address")
+_VARIANT_KEYS = ("path", "seq", "corruption", "severity")
+_TRACKER_KEYS = ("name", "kind", "options")
+
+
+def _listed(data: dict[str, Any], name: str, origin: str) -> list:
+    if name not in data:
+        raise KeyError(name)
+    value = data[name]
+    if not isinstance(value, list):
+        raise ParameterError(name, "a list", value, origin)
+    return value
+
+
+def _variant_from_dict(data: Any, origin: str) -> Variant:
+    known_keys("variant", data, _VARIANT_KEYS, origin)
+    return Variant(Path(text("variant path", data["path"], origin=origin)), data["seq"],
+                   data.get("corruption", CLEAN_CORRUPTION), data.get("severity", 0))
 
 
 @dataclass
@@ -102,19 +144,30 @@ class SweepSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], origin: str = "sweep spec") -> "SweepSpec":
+        """Read and check a spec: every field's type and range, unknown keys rejected (``ParameterError``
+        naming the field and what it accepts)."""
+        known_keys("sweep spec", data, _SPEC_KEYS, origin)
         try:
-            variants = [Variant(Path(v["path"]), v["seq"], v.get("corruption", CLEAN_CORRUPTION),
-                                int(v.get("severity", 0))) for v in data["variants"]]
-            trackers = [TrackerSpec(t["name"], t["kind"], t.get("options", {})) for t in data["trackers"]]
-            memory_mb = data.get("memory_limit_mb")
-            limits = RunLimits(timeout_s=data.get("timeout_s"),
+            variants = [_variant_from_dict(v, origin) for v in _listed(data, "variants", origin)]
+            trackers = [TrackerSpec(text("tracker name", known_keys("tracker", t, _TRACKER_KEYS, origin).get("name")),
+                                    t["kind"], t.get("options", {})) for t in _listed(data, "trackers", origin)]
+            memory_mb = positive_number("memory_limit_mb", data.get("memory_limit_mb"), origin=origin)
+            limits = RunLimits(timeout_s=positive_number("timeout_s", data.get("timeout_s"), origin=origin),
                                memory_limit_bytes=int(memory_mb * 2**20) if memory_mb else None,
-                               memory_mode=MemoryLimitMode(data.get("memory_mode", MemoryLimitMode.RSS_POLL.value)))
-            return cls(variants=variants, trackers=trackers, seeds=[int(s) for s in data.get("seeds", [0])],
-                       limits=limits, executor=ExecutorKind(data.get("executor", ExecutorKind.LOCAL.value)),
-                       workers=data.get("workers"), dask_address=data.get("dask_address"))
+                               memory_mode=choice("memory_mode", data.get("memory_mode", MemoryLimitMode.RSS_POLL.value),
+                                                  [m.value for m in MemoryLimitMode], origin))
+            executor = choice("executor", data.get("executor", ExecutorKind.LOCAL.value),
+                              [e.value for e in ExecutorKind], origin)
+            return cls(variants=variants, trackers=trackers, seeds=seed_list("seeds", data.get("seeds", [0]), origin=origin),
+                       limits=limits, executor=ExecutorKind(executor),
+                       workers=count("workers", data.get("workers"), minimum=1, optional=True, origin=origin),
+                       dask_address=text("dask_address", data.get("dask_address"), optional=True, origin=origin))
+        except ParameterError as error:
+            if origin and not str(error).startswith(origin):
+                raise ParameterError(error.field, error.accepts, error.value, origin, error.got) from error
+            raise
         except (KeyError, TypeError, ValueError) as error:
-            raise ValueError(f"{origin}: invalid sweep spec ({type(error).__name__}: {error})") from error
+            raise SweepSpecError(f"{origin}: invalid sweep spec ({type(error).__name__}: {error})") from error
 
     @classmethod
     def from_json(cls, path: str | Path) -> "SweepSpec":
@@ -205,6 +258,8 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
         current = (digests or {}).get(entry.variant.sequence_dir)
         if retry_setup_errors and record.status is RunStatus.SETUP_ERROR:
             pending.append(entry)
+        elif not RunLimits.recorded_valid(record.limits):  # made under limits now rejected (e.g. a negative timeout)
+            pending.append(entry)
         elif inputs_changed(record.inputs, current):
             pending.append(entry)
         else:
@@ -213,8 +268,8 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
 
 
 def _iter_local(tasks: list[_Task], workers: int | None) -> Iterator[dict[str, Any]]:
-    context = multiprocessing.get_context("forkserver")  # no fork of a threaded parent (kernels, Dask clients)
-    with ProcessPoolExecutor(max_workers=workers or max(1, (os.cpu_count() or 2) // 2), mp_context=context) as pool:
+    # forkserver workers that die with this process, whatever ends it (runners.worker_pool)
+    with worker_pool(workers or max(1, (os.cpu_count() or 2) // 2)) as pool:
         futures = {pool.submit(execute_task, task): task for task in tasks}
         for future in as_completed(futures):
             try:
@@ -312,9 +367,9 @@ def spec_from_parameters(sequence_names: Sequence[str], sequences_dir: str, vari
     if sequence_names and root is None:
         raise ValueError("no sequences folder: pass sequences_dir or set $FOD_SEQUENCES")
     variants = [{"path": str(Path(root) / name), "seq": name} for name in sequence_names]
-    variants += [{"seq": str(seq), "corruption": str(corruption), "severity": int(severity), "path": str(path)}
+    variants += [{"seq": str(seq), "corruption": str(corruption), "severity": severity, "path": str(path)}
                  for seq, corruption, severity, path in variant_dirs]
-    return SweepSpec.from_dict({"variants": variants, "trackers": list(trackers), "seeds": list(seeds),
+    return SweepSpec.from_dict({"variants": variants, "trackers": list(trackers), "seeds": seeds,
                                 "executor": executor, "workers": workers, "timeout_s": timeout_s,
                                 "memory_limit_mb": memory_limit_mb, "dask_address": dask_address or None},
                                origin="notebook parameters")

@@ -31,6 +31,23 @@ if mode == "crash":
 if mode == "cuda_oom":
     print("torch.OutOfMemoryError: CUDA out of memory. Tried to allocate 2.00 GiB", file=sys.stderr)
     sys.exit(1)
+if mode in ("escape", "segv_with_child"):  # leave a process behind: out of the session (double fork + setsid) or in it
+    pid_file = cfg["pid_file"]
+    if os.fork() == 0:
+        if mode == "escape":
+            os.setsid()
+            if os.fork() != 0:
+                os._exit(0)
+        with open(pid_file + ".tmp", "w") as handle:
+            handle.write(str(os.getpid()))
+        os.rename(pid_file + ".tmp", pid_file)
+        time.sleep(120)
+        os._exit(0)
+    while not os.path.exists(pid_file):
+        time.sleep(0.01)
+    if mode == "segv_with_child":
+        import signal
+        os.kill(os.getpid(), signal.SIGSEGV)
 if mode == "memory":
     blocks = []
     while True:

@@ -10,6 +10,7 @@ from runners.adapters.base import SetupError, TrackerSpec, classify
 from runners.adapters.registry import make_adapter
 from runners.adapters.staging import input_digest, load_checked_sequence
 from runners.process_runner import MemoryLimitMode, run_process
+from runners.validation import ParameterError, positive_number
 from runners.run_paths import RunKey, is_complete, run_dir
 from runners.run_record import (STDERR_FILE, STDOUT_FILE, TRACKER_OUTPUT_DIR, RunRecord, RunStatus, TrajectoryError,
                                 commit_run, load_run_record, new_staging_dir, utc_now, write_trajectory)
@@ -24,6 +25,28 @@ class RunLimits:
     timeout_s: float | None = None
     memory_limit_bytes: int | None = None
     memory_mode: MemoryLimitMode = MemoryLimitMode.RSS_POLL
+
+    def __post_init__(self) -> None:
+        """Checked at the door: a negative or textual limit would make every run TIMEOUT / KILLED_MEMORY (or
+        unlimited), and such records would be kept and never re-run."""
+        object.__setattr__(self, "timeout_s", positive_number("timeout_s", self.timeout_s))
+        memory = positive_number("memory_limit_bytes", self.memory_limit_bytes)
+        object.__setattr__(self, "memory_limit_bytes", None if memory is None else max(1, int(memory)))
+        try:
+            object.__setattr__(self, "memory_mode", MemoryLimitMode(self.memory_mode))
+        except ValueError:
+            raise ParameterError("memory_mode", f"one of {', '.join(m.value for m in MemoryLimitMode)}",
+                                 self.memory_mode) from None
+
+    @classmethod
+    def recorded_valid(cls, recorded: dict[str, Any]) -> bool:
+        """Whether a record's ``limits`` would pass this check (records from before it may not)."""
+        try:
+            cls(**{name: recorded.get(name) for name in ("timeout_s", "memory_limit_bytes")},
+                memory_mode=recorded.get("memory_mode") or MemoryLimitMode.RSS_POLL)
+        except ParameterError:
+            return False
+        return True
 
     def as_dict(self) -> dict[str, Any]:
         return {"timeout_s": self.timeout_s, "memory_limit_bytes": self.memory_limit_bytes,
@@ -43,6 +66,23 @@ def _copy_outputs(paths: list[Path], target: Path) -> None:
         if path.is_file():
             target.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(path, target / path.name)
+
+
+def _where_kept(message: str, staging: Path, final: Path, prepared) -> str:
+    """Point a message at the committed run record, not at the staging folder that is renamed or deleted."""
+    kept = final / TRACKER_OUTPUT_DIR / prepared.raw_trajectory.name
+    message = message.replace(str(prepared.raw_trajectory), str(kept))
+    return message.replace(str(staging), str(final))
+
+
+def _stray_note(result) -> str:
+    strays = result.stray_processes
+    if not strays.left_running:
+        return ""
+    note = f"; {len(strays.left_running)} process(es) the tracker left running were killed"
+    if strays.survived:
+        note += f", {len(strays.survived)} survived the kill (pids {', '.join(map(str, strays.survived))})"
+    return note
 
 
 def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_root: str | Path, *,
@@ -90,6 +130,7 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
         record.started_at, record.finished_at = result.started_at, result.finished_at
         record.exit_code, record.signal = result.exit_code, result.signal
         record.wall_time_s, record.peak_rss_bytes = result.wall_time_s, result.peak_rss_bytes
+        record.stray_processes = result.stray_processes.as_dict()
         if result.launch_error is not None:
             record.status, record.message = RunStatus.SETUP_ERROR, result.launch_error
         else:
@@ -102,6 +143,7 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
             record.status, record.message = classify(result, diagnostics, poses, trajectory_error,
                                                      adapter.ended_normally(diagnostics))
             record.diagnostics = diagnostics
+            record.message = _where_kept(record.message, staging, final, prepared) + _stray_note(result)
             if poses is not None and poses.shape[0] > 0 and trajectory_error is None:
                 record.trajectory = write_trajectory(staging, poses)
             _copy_outputs([prepared.raw_trajectory, *prepared.keep_files], staging / TRACKER_OUTPUT_DIR)

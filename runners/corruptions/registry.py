@@ -194,3 +194,16 @@ def frame_seed(sequence_id: str, family: str, severity: int, frame_index: int, r
     key = f"fod-v1|{sequence_id}|{family}|{int(severity)}|{frame_part}|{int(repeat)}"
     return int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[:4], "big")
 
+
+
+def family_labels() -> frozenset[str]:
+    """Every single-family config string of every branch (image-space, geometry-aware, the paper's compounds)."""
+    return frozenset({f.value for f in Family} | set(PAPER_GEOMETRY_AWARE) | set(PAPER_COMPOUND))
+
+
+def is_family_label(label: str) -> bool:
+    """Whether ``label`` names a corruption family: a known family, or a compound ``first+second`` of two."""
+    if label in family_labels():
+        return True
+    parts = label.split("+")
+    return len(parts) == 2 and all(part in family_labels() for part in parts)

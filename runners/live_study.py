@@ -97,8 +97,15 @@ class LivePlan:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "families", tuple((str(b), str(f)) for b, f in self.families))
-        object.__setattr__(self, "severities", tuple(int(s) for s in self.severities))
-        object.__setattr__(self, "seeds", tuple(sorted({int(s) for s in self.seeds})))
+        from runners.validation import count, positive_number, seed_list
+
+        # checked at the door (issue 14): no "012" -> seeds 0, 1, 2, no 1.7 -> 1, no negative limit or length
+        object.__setattr__(self, "severities", tuple(count("severities item", s, minimum=1) for s in self.severities))
+        object.__setattr__(self, "seeds", tuple(sorted(set(seed_list("seeds", self.seeds)))))
+        count("n_frames", self.n_frames, optional=True)
+        positive_number("timeout_s", self.timeout_s)
+        positive_number("memory_limit_mb", self.memory_limit_mb)
+        count("workers", self.workers, minimum=1)
         object.__setattr__(self, "trackers", tuple(self.trackers))
         TemporalMode(self.temporal)
         if not self.seeds or not self.trackers:

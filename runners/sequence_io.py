@@ -78,8 +78,12 @@ class Sequence:
         return len(self.frame_paths)
 
     def head(self, n_frames: int) -> "Sequence":
-        """The first ``n_frames`` frames of this sequence (same root, same metadata)."""
-        n = min(int(n_frames), len(self))
+        """The first ``n_frames`` frames of this sequence (same root, same metadata).
+
+        ``n_frames`` is a count: a negative value (Python's "all but the last") or a float is an error."""
+        from runners.validation import count
+
+        n = min(count("n_frames", n_frames), len(self))
         return replace(self, frame_paths=self.frame_paths[:n], timestamps=self.timestamps[:n].copy(),
                        depth_paths=None if self.depth_paths is None else self.depth_paths[:n])
 

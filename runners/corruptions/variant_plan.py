@@ -10,6 +10,7 @@ from runners.corruptions.depth import default_provider
 from runners.corruptions.generate import GenerationResult, VariantSpec, generate_variants, variant_dir
 from runners.corruptions.registry import Branch, Condition, TemporalMode, conditions_for
 from runners.sequence_io import Sequence, load_sequence
+from runners.validation import count
 
 DEFAULT_VARIANTS_ROOT = DATA_DIR / "corrupted"
 
@@ -45,9 +46,10 @@ def plan_generation(sequence: str | Path, families: Iterable[str] | None, severi
     (default root ``data/corrupted``). Seeds depend on the sequence name and frame index only, so a shortened
     sequence's frames are the full sequence's first frames, corrupted identically (per-frame mode).
     """
+    n_frames = count("n_frames", n_frames)  # not -5 ("all but the last 5", in a folder named frames=-5) or 1.7
     seq = load_sequence(sequence_folder(sequence, sequences))
     if n_frames:
-        seq = seq.head(int(n_frames))
+        seq = seq.head(n_frames)
     mode = TemporalMode(temporal)
     root = Path(output_root).expanduser() if output_root else DEFAULT_VARIANTS_ROOT
     root = root / f"frames={int(n_frames) if n_frames else 'all'}"

@@ -10,11 +10,14 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import os
 import shutil
 import tarfile
 import tempfile
+import time
 import urllib.error
 import urllib.request
+import uuid
 from enum import Enum
 from pathlib import Path, PurePosixPath
 
@@ -24,6 +27,7 @@ from tqdm.auto import tqdm
 from runners import config
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
 from runners.errors import ProjectError
+from runners.run_record import is_stale_temp_name, temp_prefix
 
 MANIFEST_PATH = config.MANIFEST_DIR / "archive_files.tsv"
 STAMP_NAME = ".fod_verified.json"
@@ -166,12 +170,43 @@ def _problem_message(root: Path, problems: list[str]) -> str:
             f"{config.ARCHIVE_NAME}.tar.xz (or its extracted folder), or delete the folder to re-download.")
 
 
-def _extract_tarball(tarball: Path, cache: Path, progress: bool) -> Path:
+_LEGACY_EXTRACT_PREFIX = ".extract-"  # temp folders of the extraction before issue 14 (no owner pid in the name)
+_LEGACY_MAX_AGE_S = 3600.0
+
+
+def remove_stale_extractions(folder: Path) -> list[Path]:
+    """Delete temp folders of extractions killed mid-way (owner process gone; old-style ones after an hour)."""
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for path in folder.iterdir():
+        legacy = path.name.startswith(_LEGACY_EXTRACT_PREFIX) and time.time() - path.stat().st_mtime > _LEGACY_MAX_AGE_S
+        if path.is_dir() and (is_stale_temp_name(path.name) or legacy):
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+    return removed
+
+
+def _discard(tree: Path) -> None:
+    """Move a cache tree that fails verification out of the way atomically, then delete it."""
+    aside = tree.parent / f"{temp_prefix('discarded')}{uuid.uuid4().hex[:8]}"
+    os.rename(tree, aside)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def _extract_tarball(tarball: Path, cache: Path, files: pd.DataFrame, progress: bool) -> Path:
+    """Extract into a temp folder, verify every file against the manifest, and only then rename it into the
+    cache: a corrupt or foreign tarball never becomes the cache, and a cache that no longer verifies (an
+    earlier failed extraction, an edit) is rebuilt from the tarball instead of refusing it for ever."""
     dest = cache / "archive" / config.ARCHIVE_NAME
-    if dest.is_dir():
-        return dest
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".extract-", dir=dest.parent))
+    remove_stale_extractions(dest.parent)
+    if dest.is_dir():
+        try:
+            return verify_tree(dest, files, progress=progress, use_stamp=False)
+        except ArchiveError:
+            _discard(dest)
+    tmp = Path(tempfile.mkdtemp(prefix=temp_prefix("extract"), dir=dest.parent))
     try:
         with tarfile.open(tarball, "r:*") as tar:
             members = [m for m in tar.getmembers() if m.isfile() or m.isdir()]
@@ -180,7 +215,16 @@ def _extract_tarball(tarball: Path, cache: Path, progress: bool) -> Path:
         tops = [p for p in tmp.iterdir() if p.is_dir()]
         if len(tops) != 1:
             raise ArchiveError(f"{tarball}: expected one top folder, found {[p.name for p in tops]}")
-        tops[0].rename(dest)
+        try:
+            verify_tree(tops[0], files, progress=progress, use_stamp=False)
+        except ArchiveError as exc:
+            raise ArchiveError(f"{tarball}: the extracted files do not match the manifest, nothing was "
+                               f"cached.\n{exc}") from exc
+        try:
+            os.rename(tops[0], dest)
+        except OSError:
+            if not dest.is_dir():  # else another process cached a verified copy first: use it
+                raise
     except (tarfile.TarError, EOFError, OSError) as exc:
         raise ArchiveError(f"{tarball}: cannot extract ({exc}); the file may be truncated or corrupt") from exc
     finally:
@@ -233,6 +277,10 @@ def open_archive(source: str | Path | None = None, *, cache: str | Path | None =
     ``source``: tarball or extracted tree; default from ``runners.config.resolve_inputs()`` (``$FOD_ARCHIVE``,
     then ``../shared/archive``). A tarball is extracted once into the cache. With no local source and
     ``download=True`` the files are fetched from the public repository at the pinned commit.
+
+    Every open re-hashes every manifest file (sha256; about 0.6 s for the 218 MB tree with a warm page
+    cache), so an edit that keeps a file's size and mtime is caught here, not only by the run table's
+    per-file hashes; the size+mtime stamp is never trusted on this path.
     """
     locations = config.resolve_inputs(archive=str(source) if source else None,
                                       cache=str(cache) if cache else None)
@@ -245,7 +293,7 @@ def open_archive(source: str | Path | None = None, *, cache: str | Path | None =
         cached = locations.cache / "archive" / config.ARCHIVE_NAME
         if cached.is_dir():
             try:
-                return verify_tree(cached, files, progress=progress)
+                return verify_tree(cached, files, progress=progress, use_stamp=False)
             except ArchiveError:
                 if not download:
                     raise
@@ -255,12 +303,11 @@ def open_archive(source: str | Path | None = None, *, cache: str | Path | None =
                                "or allow the download from the public repository")
         return download_archive(locations.cache, files, progress=progress)
     if path.is_dir():
-        return verify_tree(_tree_root(path), files, progress=progress)
+        return verify_tree(_tree_root(path), files, progress=progress, use_stamp=False)
     if path.name == f"{config.ARCHIVE_NAME}.tar.xz" and sha256_file(path) != config.ARCHIVE_TARBALL_SHA256:
         raise ArchiveError(f"{path}: sha256 differs from the pinned {config.ARCHIVE_TARBALL_SHA256[:16]}…; "
                            "the tarball is corrupt or a different release")
-    root = _extract_tarball(path, locations.cache, progress)
-    return verify_tree(root, files, progress=progress)
+    return _extract_tarball(path, locations.cache, files, progress)  # verified there, before and after caching
 
 
 def main(argv: list[str] | None = None) -> int:

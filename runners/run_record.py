@@ -299,6 +299,17 @@ def _owner_alive(name: str) -> bool:
         return True
 
 
+def temp_prefix(stem: str) -> str:
+    """Name prefix of a hidden temp folder owned by this process (``.<stem>.tmp-<host>-<pid>-``; add an id)."""
+    return f".{stem}{_TEMP_MARK}{socket.gethostname()}-{os.getpid()}-"
+
+
+def is_stale_temp_name(name: str) -> bool:
+    """Whether a temp folder name made by ``temp_prefix``/``new_staging_dir`` belongs to a process of this
+    host that is gone (killed mid-way: its folder is garbage)."""
+    return _TEMP_MARK in name and not _owner_alive(name)
+
+
 def remove_stale_temp_dirs(runs_root: str | Path) -> list[Path]:
     """Delete leftover staging / moved-aside folders whose owner process on this host is gone."""
     removed: list[Path] = []
@@ -308,7 +319,7 @@ def remove_stale_temp_dirs(runs_root: str | Path) -> list[Path]:
     for folder in root.rglob(".*"):
         if not folder.is_dir():
             continue
-        if _OLD_MARK in folder.name or (_TEMP_MARK in folder.name and not _owner_alive(folder.name)):
+        if _OLD_MARK in folder.name or is_stale_temp_name(folder.name):
             shutil.rmtree(folder, ignore_errors=True)
             removed.append(folder)
     return removed

@@ -19,7 +19,8 @@ from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
 from tqdm.auto import tqdm
 
-from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_tum_array, trajectory_from_array
+from analysis.trajectory_io import (EmptyTrajectoryError, TrajectoryFormatError, overflowing_row, read_tum_array,
+                                   trajectory_from_array)
 from runners.atomic_io import atomic_write_json, sha256_bytes
 from runners.config import cache_dir
 
@@ -87,6 +88,10 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
         _, _, scale = est_aligned.align(gt_sync, correct_scale=correct_scale)
     except GeometryException as exc:
         out["error"] = f"Sim(3) alignment failed on {n} associated pose(s): {exc}"
+        return out
+    if overflowing_row(est_aligned.positions_xyz) is not None or not np.isfinite(scale) or scale <= 0:
+        out["error"] = (f"Sim(3) alignment of {n} associated pose(s) is degenerate (scale {float(scale):.6g}, "
+                        "or non-finite / overflowing aligned positions)")
         return out
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((gt_sync, est_aligned))

@@ -81,13 +81,17 @@ def read_tum_array(path: str | Path, *, header: tuple[str, ...] | None = None,
     if not finite.all():
         bad = int(np.argwhere(~finite.all(axis=1))[0][0])
         raise TrajectoryFormatError(path, f"line {lines[bad][0]}: NaN or inf value: {lines[bad][1][:80]!r}")
+    bad = overflowing_row(data[:, 1:])
+    if bad is not None:
+        raise TrajectoryFormatError(path, f"line {lines[bad][0]}: pose value too large to evaluate (its squares "
+                                          f"overflow float64): {lines[bad][1][:80]!r}")
     stamps = data[:, 0]
     steps = np.diff(stamps)
     if (steps <= 0).any():
         bad = int(np.argwhere(steps <= 0)[0][0]) + 1
         kind = "duplicate" if steps[bad - 1] == 0 else "non-monotonic (decreasing)"
-        raise TrajectoryFormatError(path, f"line {lines[bad][0]}: {kind} timestamp {stamps[bad]!r} after "
-                                          f"{stamps[bad - 1]!r}")
+        raise TrajectoryFormatError(path, f"line {lines[bad][0]}: {kind} timestamp {float(stamps[bad])!r} after "
+                                          f"{float(stamps[bad - 1])!r}")
     quat_norm = np.linalg.norm(data[:, 4:8], axis=1)
     if (quat_norm < 1e-9).any():
         bad = int(np.argwhere(quat_norm < 1e-9)[0][0])
@@ -95,6 +99,20 @@ def read_tum_array(path: str | Path, *, header: tuple[str, ...] | None = None,
     if len(data) < min_poses:
         raise TrajectoryFormatError(path, f"only {len(data)} pose(s), at least {min_poses} needed to evaluate")
     return data
+
+
+def overflowing_row(positions: np.ndarray) -> int | None:
+    """Index of the first row that is not finite or so large that the sum of squares over all rows (as
+    alignment and RMSE compute it) overflows float64, else None.
+
+    Finite but huge values (1e300) pass an isfinite check, yet Umeyama alignment squares them: the result
+    is inf/NaN or, worse, a finite but meaningless APE. Checked on the input and on the aligned estimate.
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(len(positions), -1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        row_squares = np.sum(np.square(positions), axis=1) * max(len(positions), 1)
+    bad = ~np.isfinite(row_squares) | ~np.isfinite(positions).all(axis=1)
+    return int(np.argmax(bad)) if bad.any() else None
 
 
 def trajectory_from_array(data: np.ndarray, name: str | None = None) -> PoseTrajectory3D:

@@ -8,6 +8,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from runners.errors import ProjectError
+
 _CHUNK = 1 << 20
 
 
@@ -53,10 +55,28 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, durable: bool = 
                 os.fsync(handle.fileno())
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, target)
+    except OSError as error:
+        Path(tmp).unlink(missing_ok=True)
+        named = with_path(error, target)
+        if named is error:
+            raise
+        raise named from error
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return target
+
+
+class WriteError(ProjectError, OSError):
+    """A write failed (disk full, quota, read-only file system); the message names the file, errno is kept."""
+
+
+def with_path(error: OSError, path: str | os.PathLike) -> OSError:
+    """``error`` itself when it names a file; else the same errno as a ``WriteError`` naming ``path`` (a full
+    disk surfaces from ``write``/``fsync``/``sendfile`` as a bare "[Errno 28] No space left on device")."""
+    if error.filename is not None:
+        return error
+    return WriteError(error.errno, error.strerror or str(error), str(path))
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -10,6 +10,7 @@ from runners.adapters.base import SetupError, TrackerSpec, classify
 from runners.adapters.registry import make_adapter
 from runners.adapters.staging import input_digest, load_checked_sequence
 from runners.process_runner import MemoryLimitMode, run_process
+from runners.atomic_io import with_path
 from runners.validation import ParameterError, positive_number
 from runners.run_paths import RunKey, is_complete, run_dir
 from runners.run_record import (STDERR_FILE, STDOUT_FILE, TRACKER_OUTPUT_DIR, RunRecord, RunStatus, TrajectoryError,
@@ -65,7 +66,13 @@ def _copy_outputs(paths: list[Path], target: Path) -> None:
     for path in paths:
         if path.is_file():
             target.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(path, target / path.name)
+            try:
+                shutil.copyfile(path, target / path.name)
+            except OSError as error:  # a full disk: say which file could not be written
+                named = with_path(error, target / path.name)
+                if named is error:
+                    raise
+                raise named from error
 
 
 def _where_kept(message: str, staging: Path, final: Path, prepared) -> str:

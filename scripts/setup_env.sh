@@ -11,8 +11,10 @@ stamp=.venv/.lock-sha256
 want=$(sha256sum environment.lock pyproject.toml | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install --quiet --upgrade "pip>=24"
-  # torch is pinned to the CPU build (2.13.0); elsewhere add: --extra-index-url https://download.pytorch.org/whl/cpu
-  .venv/bin/python -m pip install --quiet -r environment.lock
+  # Every file is checked against its sha256 in the lock. torch is the CPU build (torch==2.13.0+cpu): pip finds
+  # it through its configured find-links here; elsewhere run with
+  # PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu (PyTorch's CPU index).
+  .venv/bin/python -m pip install --quiet --require-hashes -r environment.lock
   .venv/bin/python -m pip install --quiet --no-deps --no-build-isolation -e .
   echo "$want" > "$stamp"
 fi

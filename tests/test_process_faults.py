@@ -101,6 +101,39 @@ def test_a_killed_or_interrupted_local_sweep_leaves_no_process_and_starts_no_run
         _kill_all([sweep.pid, *pids])
 
 
+GENERATION = r'''
+import sys
+from runners.corruptions.generate import VariantSpec, generate_variants
+from runners.sequence_io import load_sequence
+sequence, out = sys.argv[1:3]
+generate_variants(load_sequence(sequence), [VariantSpec("glass_blur", 5, out + "/glass"),
+                                            VariantSpec("zoom_blur", 5, out + "/zoom")], workers=2, progress=False)
+'''
+
+
+@pytest.mark.timeout(180)
+def test_kill_9_of_generation_leaves_no_worker(tmp_path):
+    from runners.synthetic_sequence import write_synthetic_sequence
+
+    write_synthetic_sequence(tmp_path / "seq", "kitti", n_frames=120, width=320, height=240)
+    (tmp_path / "generate.py").write_text(GENERATION)
+    process = subprocess.Popen([sys.executable, str(tmp_path / "generate.py"), str(tmp_path / "seq"),
+                                str(tmp_path / "out")], start_new_session=True)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and len(workers) < 2:
+            assert process.poll() is None, "generation ended before its pool was seen"
+            workers = [p.pid for p in psutil.Process(process.pid).children()]
+            time.sleep(0.02)
+        assert len(workers) >= 2
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=30)
+        assert _wait_gone(workers, 20.0) == []
+    finally:
+        _kill_all([process.pid, *workers])
+
+
 # ------------------------------------------------------------------------- item 2: every exit path
 def _run(tmp_path, code: str, **kwargs):
     return run_process([sys.executable, "-c", code], stdout_path=tmp_path / "out.txt",

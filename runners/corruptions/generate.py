@@ -1,10 +1,10 @@
 """Generate a corrupted copy of a sequence: streamed, parallel over frames, resumable, with a manifest."""
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 import zlib
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -18,6 +18,7 @@ from runners.corruptions.image_space import Backend, OutputChannels, compact_cha
 from runners.corruptions.imagecorruptions_compat import library_versions
 from runners.corruptions.registry import Branch, SeedPolicy, TemporalMode, branch_of, frame_seed
 from runners.errors import ProjectError
+from runners.worker_pool import worker_pool
 from runners.sequence_io import (
     Sequence, SequenceError, check_image_complete, encode_png, load_sequence, output_frame_path,
     write_sequence_metadata,
@@ -481,7 +482,9 @@ def _run_frame_major(plans: list[_Plan], workers: int, bar: Any) -> None:
         if job.branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST:
             # Fill tables/caches once here; the forked workers inherit them instead of each rebuilding.
             warm_up(job.family, job.severity, (job.sequence.intrinsics.height, job.sequence.intrinsics.width))
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(jobs,)) as pool:
+    # the default (fork) context, so workers inherit the warm caches; they die with this process (worker_pool)
+    with worker_pool(workers, mp_context=multiprocessing.get_context(), initializer=_init_worker,
+                     initargs=(jobs,)) as pool:
         for written in pool.map(_worker, tasks, chunksize=max(1, len(tasks) // (16 * workers))):
             record(written)
 

@@ -130,6 +130,11 @@ def _variant_from_dict(data: Any, origin: str) -> Variant:
                    data.get("corruption", CLEAN_CORRUPTION), data.get("severity", 0))
 
 
+def _tracker_from_dict(data: Any, origin: str) -> TrackerSpec:
+    known_keys("tracker", data, _TRACKER_KEYS, origin)
+    return TrackerSpec(text("tracker name", data.get("name"), origin=origin), data["kind"], data.get("options", {}))
+
+
 @dataclass
 class SweepSpec:
     """A sweep as data (JSON / notebook parameters): variants, trackers, seeds, limits, executor."""
@@ -149,18 +154,17 @@ class SweepSpec:
         known_keys("sweep spec", data, _SPEC_KEYS, origin)
         try:
             variants = [_variant_from_dict(v, origin) for v in _listed(data, "variants", origin)]
-            trackers = [TrackerSpec(text("tracker name", known_keys("tracker", t, _TRACKER_KEYS, origin).get("name")),
-                                    t["kind"], t.get("options", {})) for t in _listed(data, "trackers", origin)]
+            trackers = [_tracker_from_dict(t, origin) for t in _listed(data, "trackers", origin)]
             memory_mb = positive_number("memory_limit_mb", data.get("memory_limit_mb"), origin=origin)
             limits = RunLimits(timeout_s=positive_number("timeout_s", data.get("timeout_s"), origin=origin),
                                memory_limit_bytes=int(memory_mb * 2**20) if memory_mb else None,
-                               memory_mode=choice("memory_mode", data.get("memory_mode", MemoryLimitMode.RSS_POLL.value),
-                                                  [m.value for m in MemoryLimitMode], origin))
+                               memory_mode=choice("memory_mode", data.get("memory_mode", MemoryLimitMode.RSS_POLL),
+                                                  [mode.value for mode in MemoryLimitMode], origin))
             executor = choice("executor", data.get("executor", ExecutorKind.LOCAL.value),
                               [e.value for e in ExecutorKind], origin)
-            return cls(variants=variants, trackers=trackers, seeds=seed_list("seeds", data.get("seeds", [0]), origin=origin),
-                       limits=limits, executor=ExecutorKind(executor),
-                       workers=count("workers", data.get("workers"), minimum=1, optional=True, origin=origin),
+            seeds = seed_list("seeds", data.get("seeds", [0]), origin=origin)
+            return cls(variants=variants, trackers=trackers, seeds=seeds, limits=limits,
+                       executor=ExecutorKind(executor), workers=count("workers", data.get("workers"), minimum=1, optional=True, origin=origin),
                        dask_address=text("dask_address", data.get("dask_address"), optional=True, origin=origin))
         except ParameterError as error:
             if origin and not str(error).startswith(origin):
@@ -175,7 +179,7 @@ class SweepSpec:
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError) as error:
-            raise ValueError(f"{path}: cannot read sweep spec ({error})") from error
+            raise SweepSpecError(f"{path}: cannot read sweep spec ({error})") from error
         return cls.from_dict(data, origin=str(path))
 
     def grid(self) -> list[GridEntry]:

@@ -38,7 +38,8 @@ def archive(tmp_path, monkeypatch):
     intact = _make_tarball(tmp_path / "copy-of-the-archive.tar.xz", contents)
     manifest = manifest_from_tarball(intact)
     manifest.to_csv(tmp_path / "manifest.tsv", sep="\t", index=False)
-    monkeypatch.setattr(archive_source, "archive_files", lambda path=None: _REAL_ARCHIVE_FILES(tmp_path / "manifest.tsv"))
+    monkeypatch.setattr(archive_source, "archive_files",
+                        lambda path=None: _REAL_ARCHIVE_FILES(tmp_path / "manifest.tsv"))
     return {"intact": intact, "contents": contents, "cache": tmp_path / "cache", "tmp": tmp_path}
 
 

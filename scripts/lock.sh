@@ -22,7 +22,9 @@ elif [ -n "$mode" ]; then
   exit 2
 fi
 "$pip" install --quiet -r requirements.in "${constraints[@]}"
-"$pip" freeze --exclude-editable > "$tmp/frozen.txt"
+# --all keeps setuptools (torch requires it, and the editable install of the project builds with it); pip
+# itself is upgraded by setup_env.sh before the hash-checked install.
+"$pip" freeze --all --exclude-editable | grep -v -E '^pip==' > "$tmp/frozen.txt"
 "$pip" download --quiet --no-deps -r "$tmp/frozen.txt" -d "$tmp/files"
 "$tmp/venv/bin/python" - "$tmp/frozen.txt" "$tmp/files" > "$tmp/environment.lock" <<'EOF'
 """Write each frozen pin with the sha256 of the file pip downloaded for it (one file per pin)."""

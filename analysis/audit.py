@@ -1,9 +1,6 @@
 """Coverage and timestamp audit of the archived runs, and their re-evaluation by frame index."""
 from __future__ import annotations
 
-import hashlib
-import inspect
-import json
 import os
 import re
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -19,18 +16,16 @@ from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
 from tqdm.auto import tqdm
 
+from analysis.convention import DEFAULT_CONVENTION, EvaluationConvention
 from analysis.trajectory_io import (EmptyTrajectoryError, TrajectoryFormatError, read_tum_array,
                                     trajectory_from_array)
-from runners.atomic_io import atomic_write_json, sha256_bytes, sha256_file
-from runners.config import cache_dir
 
 FRAME_LIST_NAME = "rgb_exp.txt"
-MAX_DIFF_S = 0.01          # the paper's association window
+MAX_DIFF_S = DEFAULT_CONVENTION.max_diff  # the paper's association window (analysis.convention)
 STAMP_MATCH_TOL_S = 1e-6   # frame stamps 'equal' the ground truth's within this
 FRAME_MAP_TOL_S = 1e-3     # an estimated pose belongs to the frame whose stamp is this close
 KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
 REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")
-AUDIT_SCHEMA = "failure-or-drift/audit-reevaluation/1"
 
 
 class StampCause(str, Enum):
@@ -45,17 +40,39 @@ class StampCause(str, Enum):
 _FRAME_STEM = re.compile(r"(\d+)$")
 
 
+_FRAME_LINE = re.compile(r"^[ \t]*(\S+)[ \t]+(?:\S*/)?[^/\s]*?(\d+)(?:\.[^./\s]*)?[ \t]*$", re.M)
+
+
+def _fast_frame_index(text: str) -> pd.DataFrame | None:
+    """All lines parsed by one regex pass, or None when any line needs the validating loop (for its message)."""
+    if "#" in text:
+        return None
+    rows = _FRAME_LINE.findall(text)
+    if not rows or len(rows) != sum(1 for line in text.splitlines() if line.strip()):
+        return None
+    try:
+        stamps = np.array([r[0] for r in rows]).astype(float)
+    except ValueError:
+        return None
+    return pd.DataFrame({"stamp": stamps, "frame": np.array([r[1] for r in rows]).astype(int)})
+
+
 def read_frame_index(path: str | os.PathLike) -> pd.DataFrame:
     """``rgb_exp.txt`` as (stamp, frame): the timestamp given to the tracker and the image's frame number."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: frame list does not exist")
+    text = path.read_text(encoding="utf-8")
+    fast = _fast_frame_index(text)
+    if fast is not None:
+        return fast
     stamps, frames = [], []
-    for no, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for no, line in enumerate(text.splitlines(), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         tokens = line.split()
-        match = _FRAME_STEM.search(Path(tokens[-1]).stem) if len(tokens) == 2 else None
+        match = (_FRAME_STEM.search(os.path.splitext(os.path.basename(tokens[-1]))[0]) if len(tokens) == 2
+                 else None)
         if match is None:
             raise TrajectoryFormatError(path, f"line {no}: expected 'timestamp .../<frame number>.png': {line[:80]!r}")
         try:
@@ -194,18 +211,6 @@ def reevaluate(est_path: str | os.PathLike, frames_path: str | os.PathLike, gt: 
     return out
 
 
-def _code_version() -> str:
-    """Hash of the functions that compute a re-evaluation record and of the evo version (cache key part)."""
-    import evo
-    digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for function in (read_frame_index, map_poses_to_frames, index_associated, _metrics, reevaluate, read_tum_array):
-        digest.update(inspect.getsource(function).encode())
-    return digest.hexdigest()
-
-
-RECORD_CODE_VERSION = _code_version()  # fixed at import: what computed this session's records
-
-
 def _resolve(root: Path, text: object) -> Path | None:
     if not isinstance(text, str) or not text:
         return None
@@ -271,67 +276,47 @@ def _reevaluate_safely(est_path: str, frames_path: str, gt: np.ndarray, rpe_delt
 
 def reevaluate_table(table: pd.DataFrame, archive_root: str | os.PathLike, ground_truths: dict[str, Any],
                      rpe_delta_m: float = 100.0, cache: bool = True, cache_root: str | os.PathLike | None = None,
-                     progress: bool = True, workers: int = 1) -> pd.DataFrame:
-    """Re-evaluate every KITTI run with a trajectory (statuses OK / UNASSOCIABLE); one cached JSON per run.
+                     progress: bool = True, workers: int = 1,
+                     convention: EvaluationConvention | dict | None = None) -> pd.DataFrame:
+    """Re-evaluate every KITTI run with a trajectory (statuses OK / UNASSOCIABLE) under ``convention``.
 
-    A record is reused when its key (sha256 of estimate, frame list and ground truth, ``rpe_delta_m``, code
-    version) matches, so an interrupted pass resumes; new records are written atomically as each finishes.
+    Computed by ``analysis.reevaluation`` (evo's association, alignment and pair selection on stacked
+    poses; equal to :func:`reevaluate` to 1e-9) with one content-addressed record per run, keyed on the
+    inputs' sha256, the convention, ``rpe_delta_m`` and the code version.
+    """
+    from analysis import reevaluation
+    return reevaluation.reevaluate_table(table, archive_root, ground_truths, rpe_delta_m=rpe_delta_m, cache=cache,
+                                         cache_root=cache_root, progress=progress, workers=workers,
+                                         convention=convention)
+
+
+def reevaluate_table_uncached(table: pd.DataFrame, archive_root: str | os.PathLike, ground_truths: dict[str, Any],
+                              rpe_delta_m: float = 100.0, workers: int = 1) -> pd.DataFrame:
+    """The previous path: :func:`reevaluate` (evo trajectory objects) on every run, nothing cached.
+
+    Kept as the reference the fast path is tested against and the baseline of bench_reevaluation.
     """
     root = Path(archive_root)
     gts = _gt_by_sequence(ground_truths)
-    cache_folder = Path(cache_root) if cache_root is not None else cache_dir() / "audit"
     chosen = table[table["branch"].isin(KITTI_BRANCHES) & table["status"].isin(REEVALUATED_STATUSES)
                    & table["run_dir"].notna()]
-    records: dict[str, dict] = {}
-    todo: list[tuple[str, str, Path, Path, str, Path]] = []
+    items = []
     for _, run in chosen.iterrows():
-        seq, run_id = str(run["sequence"]), str(run["run_id"])
+        seq = str(run["sequence"])
         est_path = _resolve(root, run.get("est_path")) or _resolve(root, run["run_dir"]) / "00000_KeyFrameTrajectory.txt"
         frames_path = _resolve(root, run["run_dir"]) / FRAME_LIST_NAME
-        if seq not in gts or not frames_path.is_file() or not est_path.is_file():
-            continue
-        key = sha256_bytes(json.dumps({"est": sha256_file(est_path), "frames": sha256_file(frames_path),
-                                       "gt": sha256_bytes(gts[seq].tobytes()), "rpe_delta_m": rpe_delta_m,
-                                       "code": RECORD_CODE_VERSION}, sort_keys=True).encode())
-        record_path = cache_folder / f"{re.sub(r'[^A-Za-z0-9_.+-]+', '__', run_id)}--{key[:20]}.json"
-        cached = _read_record(record_path, key) if cache else None
-        if cached is not None:
-            records[run_id] = cached
-        else:
-            todo.append((run_id, seq, est_path, frames_path, key, record_path))
-    bar = tqdm(total=len(todo), desc="re-evaluating by frame index", unit="run", disable=not progress)
-
-    def finish(item: tuple, result: dict) -> None:
-        run_id, _, est_path, frames_path, key, record_path = item
-        record = {"schema": AUDIT_SCHEMA, "key": key, "run_id": run_id, "est_path": str(est_path),
-                  "frames_path": str(frames_path), "result": result}
-        if cache:
-            atomic_write_json(record_path, record)
-        records[run_id] = record
-        bar.update()
-
-    try:
-        if workers <= 1 or len(todo) <= 1:
-            for item in todo:
-                finish(item, _reevaluate_safely(str(item[2]), str(item[3]), gts[item[1]], rpe_delta_m))
-        else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(_reevaluate_safely, str(item[2]), str(item[3]), gts[item[1]], rpe_delta_m): item
-                           for item in todo}
-                for future in as_completed(futures):
-                    finish(futures[future], future.result())
-    finally:
-        bar.close()
-    order = [str(r) for r in chosen["run_id"] if str(r) in records]
-    return pd.DataFrame([{"run_id": r, **dict(sorted(records[r]["result"].items()))} for r in order])
-
-
-def _read_record(path: Path, key: str) -> dict | None:
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None  # absent or half-written: recompute
-    return record if record.get("key") == key and record.get("schema") == AUDIT_SCHEMA else None
+        if seq in gts and frames_path.is_file() and est_path.is_file():
+            items.append((str(run["run_id"]), str(est_path), str(frames_path), gts[seq]))
+    results: dict[str, dict] = {}
+    if workers <= 1:
+        for run_id, est_path, frames_path, gt in items:
+            results[run_id] = _reevaluate_safely(est_path, frames_path, gt, rpe_delta_m)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_reevaluate_safely, e, f, g, rpe_delta_m): r for r, e, f, g in items}
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+    return pd.DataFrame([{"run_id": r, **dict(sorted(results[r].items()))} for r, *_ in items])
 
 
 def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:

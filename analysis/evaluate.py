@@ -2,9 +2,7 @@
 from __future__ import annotations
 
 import hashlib
-import json
 import os
-import re
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,22 +13,22 @@ os.environ.setdefault("MPLBACKEND", "Agg")  # evo imports matplotlib; never depe
 import evo
 import numpy as np
 from evo.core import metrics, sync
+from evo.core.filters import FilterException
 from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
 from tqdm.auto import tqdm
 
+from analysis import record_cache
+from analysis.convention import (DEFAULT_CONVENTION, Alignment, EvaluationConvention, align_trajectory,
+                                 convention_from, rpe_metric)
 from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_tum_array, trajectory_from_array
-from runners.atomic_io import atomic_write_json, sha256_bytes
+from runners.atomic_io import atomic_write_json
 from runners.config import cache_dir
 
 RECORD_SCHEMA = "failure-or-drift/evaluation/1"
-# The convention that reproduces the archived Results_Consolidated/*/summary.csv values.
-ARCHIVE_CONVENTION: dict[str, Any] = {
-    "association": "nearest_time", "max_diff": 0.01, "alignment": "sim3",
-    "ape": "translation_part_rmse", "rpe": "translation_part_rmse", "rpe_delta": 1, "rpe_unit": "frames",
-    "rpe_all_pairs": False,
-}
-_EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py")
+# The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.convention).
+ARCHIVE_CONVENTION: dict[str, Any] = DEFAULT_CONVENTION.as_dict()
+_EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py", "convention.py")
 
 
 class Outcome:
@@ -52,23 +50,21 @@ def code_version() -> str:
     return digest.hexdigest()
 
 
-def _rpe_unit(unit: str) -> metrics.Unit:
-    units = {"frames": metrics.Unit.frames, "meters": metrics.Unit.meters}
-    if unit not in units:
-        raise ValueError(f"rpe_unit must be one of {sorted(units)}, got {unit!r}")
-    return units[unit]
-
-
-def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: float = 0.01, rpe_delta: float = 1,
-                  rpe_unit: str = "frames", rpe_all_pairs: bool = False, correct_scale: bool = True) -> dict:
-    """Associate (nearest time, ``max_diff`` s), align Sim(3) (``correct_scale``), and compute APE/RPE RMSE.
+def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: float = DEFAULT_CONVENTION.max_diff,
+                  rpe_delta: float = DEFAULT_CONVENTION.rpe_delta, rpe_unit: str = DEFAULT_CONVENTION.rpe_unit.value,
+                  rpe_all_pairs: bool = False, correct_scale: bool = True, alignment: str | None = None) -> dict:
+    """Associate (nearest time, ``max_diff`` s), align (``alignment``, default Sim(3); SE(3) when not
+    ``correct_scale``), and compute APE/RPE RMSE; the values are validated as an ``EvaluationConvention``.
 
     APE: translation-part RMSE of the aligned estimate; RPE: translation-part RMSE over pose pairs
-    ``rpe_delta`` apart (``rpe_unit`` ``"frames"`` or ``"meters"``), consecutive pairs unless ``rpe_all_pairs``.
+    ``rpe_delta`` apart (``rpe_unit`` ``"frames"`` or ``"metres"``), consecutive pairs unless ``rpe_all_pairs``.
     Neither input is modified. Returns counts, coverage (associated / GT poses), the associated time span
     and ``associable`` (False with ``error`` when nothing associates or the alignment is degenerate).
     """
-    unit = _rpe_unit(rpe_unit)
+    if alignment is None:
+        alignment = Alignment.SIM3 if correct_scale else Alignment.SE3
+    convention = convention_from(max_diff=max_diff, alignment=alignment, rpe_delta=rpe_delta, rpe_unit=rpe_unit,
+                                 rpe_all_pairs=rpe_all_pairs)
     out: dict[str, Any] = {"n_gt": int(gt.num_poses), "n_est": int(est.num_poses), "n_assoc": 0,
                            "coverage": 0.0, "t_first": float("nan"), "t_last": float("nan"),
                            "time_span_s": float("nan"), "ape_rmse": float("nan"), "rpe_rmse": float("nan"),
@@ -84,19 +80,18 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
                time_span_s=float(gt_sync.timestamps[-1] - gt_sync.timestamps[0]))
     est_aligned = est_sync  # associate_trajectories returns copies: aligning it leaves ``est`` untouched
     try:
-        _, _, scale = est_aligned.align(gt_sync, correct_scale=correct_scale)
+        scale = align_trajectory(est_aligned, gt_sync, convention.alignment)
     except GeometryException as exc:
-        out["error"] = f"Sim(3) alignment failed on {n} associated pose(s): {exc}"
+        out["error"] = f"{convention.alignment.value} alignment failed on {n} associated pose(s): {exc}"
         return out
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((gt_sync, est_aligned))
     out["ape_rmse"] = float(ape.get_statistic(metrics.StatisticsType.rmse))
     try:
-        rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=rpe_delta, delta_unit=unit,
-                          all_pairs=rpe_all_pairs)
+        rpe = rpe_metric(convention)
         rpe.process_data((gt_sync, est_aligned))
         out["rpe_rmse"] = float(rpe.get_statistic(metrics.StatisticsType.rmse))
-    except metrics.MetricsException as exc:
+    except (metrics.MetricsException, FilterException) as exc:
         out["rpe_error"] = str(exc)
     out.update(scale=float(scale), associable=True)
     return out
@@ -115,14 +110,12 @@ class EvalTask:
 
 def record_key(task: EvalTask, convention: dict, version: str) -> str:
     """Cache key: estimate and ground-truth content, convention and code version."""
-    blob = json.dumps({"est": task.est_sha256, "gt": task.gt_fingerprint, "convention": convention,
-                       "code": version}, sort_keys=True)
-    return sha256_bytes(blob.encode())
+    return record_cache.content_key({"est": task.est_sha256, "gt": task.gt_fingerprint, "convention": convention,
+                                     "code": version})
 
 
 def record_path(task: EvalTask, key: str, root: Path) -> Path:
-    safe = re.sub(r"[^A-Za-z0-9_.+-]+", "__", task.run_id)
-    return root / f"{safe}--{key[:20]}.json"
+    return record_cache.record_file(root, task.run_id, key)
 
 
 _WORKER_GT: dict[str, PoseTrajectory3D] = {}
@@ -147,9 +140,7 @@ def _evaluate_task(task: EvalTask, convention: dict) -> dict:
         return {"outcome": Outcome.MALFORMED, "message": str(exc)}
     except FileNotFoundError as exc:
         return {"outcome": Outcome.INPUT_MISSING, "message": str(exc)}
-    result = evaluate_pair(_WORKER_GT[task.gt_key], est, max_diff=convention["max_diff"],
-                           rpe_delta=convention["rpe_delta"], rpe_unit=convention["rpe_unit"],
-                           rpe_all_pairs=convention["rpe_all_pairs"])
+    result = evaluate_pair(_WORKER_GT[task.gt_key], est, **convention)
     if not result["associable"]:
         return {"outcome": Outcome.UNASSOCIABLE, "message": f"{task.est_path}: {result['error']}",
                 "metrics": result}
@@ -173,11 +164,7 @@ def _evaluate_and_store(task: EvalTask, key: str, path: Path, version: str, conv
 
 
 def _read_cached(path: Path, key: str) -> dict | None:
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None  # absent or half-written by a killed run: recompute
-    return record if record.get("key") == key and record.get("schema") == RECORD_SCHEMA else None
+    return record_cache.read_record(path, key, RECORD_SCHEMA)  # None when absent, half-written or stale
 
 
 def evaluation_cache_dir() -> Path:
@@ -186,14 +173,14 @@ def evaluation_cache_dir() -> Path:
 
 
 def evaluate_runs(tasks: list[EvalTask], gt_arrays: dict[str, np.ndarray], *, workers: int | None = None,
-                  cache: bool = True, cache_root: str | Path | None = None, convention: dict | None = None,
-                  progress: bool = True) -> dict[str, dict]:
+                  cache: bool = True, cache_root: str | Path | None = None,
+                  convention: EvaluationConvention | dict | None = None, progress: bool = True) -> dict[str, dict]:
     """Evaluate every task (process pool of ``workers``, default all CPUs), reusing cached records.
 
     A record is reused only when its key (estimate sha256, ground-truth fingerprint, convention, code
     version) matches; new records are written atomically, one JSON per run, as each finishes.
     """
-    convention = dict(ARCHIVE_CONVENTION if convention is None else convention)
+    convention = convention_from(convention).as_dict()  # validated; its values enter every record's key
     version = code_version()
     root = Path(cache_root) if cache_root is not None else evaluation_cache_dir()
     records: dict[str, dict] = {}

@@ -10,7 +10,8 @@ import pandas as pd
 
 from analysis.archive_layout import (FRAME_LIST_NAME, RUN_TIME_NAME, STDOUT_NAME, TRAJECTORY_NAME, Group,
                                      RunLocation, locate_runs)
-from analysis.evaluate import ARCHIVE_CONVENTION, EvalTask, Outcome, evaluate_runs
+from analysis.convention import EvaluationConvention, convention_from
+from analysis.evaluate import EvalTask, Outcome, evaluate_runs
 from analysis.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, load_ground_truths
 from analysis.run_status import RunStatus, Verdict, execution_verdict, validity
 from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array
@@ -173,12 +174,17 @@ def _archived_fields(summary: dict | None) -> dict:
 def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | Path | None = None,
                     workers: int | None = None, cache: bool = True, *,
                     manifest: pd.DataFrame | str | Path | None = None, progress: bool = True,
-                    cache_root: str | Path | None = None) -> pd.DataFrame:
+                    cache_root: str | Path | None = None,
+                    convention: EvaluationConvention | dict | None = None) -> pd.DataFrame:
     """Build the run table from the archive (default: ``runners.archive_source.open_archive()``).
+
+    ``convention`` (``analysis.convention``; default the archive's): association, alignment and RPE of the
+    recomputed metrics. The cached table file is written only under the default convention.
 
     One row per design cell x method; never raises for a bad run: its status and message say what is wrong.
     ``cache``: reuse/write per-run evaluation records and leave the table at ``run_table_path()``.
     """
+    convention = convention_from(convention)
     if archive_root is None:
         from runners.archive_source import open_archive
         archive_root = open_archive(progress=progress)
@@ -224,18 +230,18 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
         row["source_files"] = json.dumps(hashed)
         rows[run_id] = row
     records = evaluate_runs(tasks, {k: gt.data for k, gt in truths.items() if gt.available}, workers=workers,
-                            cache=cache, cache_root=cache_root, progress=progress)
+                            cache=cache, cache_root=cache_root, progress=progress, convention=convention)
     for run_id, record in records.items():
         row = rows[run_id]
         apply_evaluation(row, record)
         deviation = row.get("frame_times_max_dev_s", np.nan)
-        if row["status"] == RunStatus.UNASSOCIABLE.value and deviation > ARCHIVE_CONVENTION["max_diff"]:
+        if row["status"] == RunStatus.UNASSOCIABLE.value and deviation > convention.max_diff:
             row["status_message"] += (f"; note: this run's frame times ({FRAME_LIST_NAME}) deviate up to "
                                       f"{deviation:.4g} s from the ground truth's, by frame index")
     for row in rows.values():  # messages name files relative to the archive root
         row["status_message"] = (row.get("status_message") or "").replace(f"{root}/", "")
     table = _to_frame(list(rows.values()))
-    if cache:
+    if cache and convention.is_default:
         buffer = io.StringIO()
         table.to_csv(buffer, index=False)
         atomic_write_bytes(run_table_path(), buffer.getvalue().encode())

@@ -156,7 +156,8 @@ def test_reevaluate_table_writes_one_record_per_run_and_reuses_it(archive, light
 
     def fail(*args, **kwargs):
         raise AssertionError("a cached record was recomputed")
-    monkeypatch.setattr(audit, "reevaluate", fail)
+    from analysis import reevaluation
+    monkeypatch.setattr(reevaluation, "reevaluate_arrays", fail)
     again = audit.reevaluate_table(rows, archive, {"00": kitti00}, cache_root=tmp_path, progress=False)
     pd.testing.assert_frame_equal(first, again)
 

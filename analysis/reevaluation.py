@@ -1,0 +1,327 @@
+"""The audit's corrected re-evaluation (frame-index association) and distance-based RPE, fast and cached.
+
+Why a module of its own: ``analysis.audit.reevaluate`` computes the same record through evo's trajectory
+objects, which spend ~0.6 s per KITTI run converting quaternions and forming one 4x4 product per pose pair
+in Python (profile in ``benchmarks/bench_reevaluation.py``). Here evo still decides everything that defines
+the metric (time association ``sync.matching_time_indices``, Umeyama ``geometry.umeyama_alignment``, RPE
+pair selection ``metrics.id_pairs_from_delta``), while the per-pose algebra runs on stacked ``(n, 4, 4)``
+arrays. ``tests/test_reevaluation.py`` checks the records equal evo's to 1e-9 m.
+
+Records are content-addressed like the standard evaluation's (``analysis.record_cache``): the key holds
+the estimate, frame list and ground truth sha256, the evaluation convention, the distance-RPE delta and
+this code's hash, so a changed convention never reuses a record.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+from evo.core import geometry, metrics, sync
+from evo.core.filters import FilterException
+from evo.core.geometry import GeometryException
+from scipy.spatial.transform import Rotation
+from tqdm.auto import tqdm
+
+from analysis import record_cache
+from analysis.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
+from analysis.trajectory_io import TrajectoryFormatError, read_tum_array
+from runners.atomic_io import sha256_bytes, sha256_file
+from runners.config import cache_dir
+
+SCHEMA = "failure-or-drift/audit-reevaluation/2"
+FRAME_LIST_NAME = "rgb_exp.txt"
+KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
+REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")
+MIN_ASSOCIATED = 3
+RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pairs
+
+
+def code_version() -> str:
+    """Hash of the modules that compute a record (and evo's version): part of every key."""
+    import evo
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256(f"evo={evo.__version__}".encode())
+    for name in ("reevaluation.py", "convention.py", "trajectory_io.py", "audit.py"):
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()
+
+
+def se3_from_tum(data: np.ndarray) -> np.ndarray:
+    """``(n, 8)`` TUM rows (t x y z qx qy qz qw) as stacked ``(n, 4, 4)`` SE(3) matrices (unit quaternions)."""
+    out = np.zeros((len(data), 4, 4))
+    out[:, :3, :3] = Rotation.from_quat(data[:, 4:8]).as_matrix()
+    out[:, :3, 3] = data[:, 1:4]
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def _inverse(poses: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(poses)
+    rt = np.swapaxes(poses[:, :3, :3], 1, 2)
+    out[:, :3, :3] = rt
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", rt, poses[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def _left(transform: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,njk->nik", transform, poses)
+
+
+def _umeyama(est: np.ndarray, ref: np.ndarray, with_scale: bool) -> tuple[np.ndarray, float]:
+    r, t, c = geometry.umeyama_alignment(est[:, :3, 3].T, ref[:, :3, 3].T, with_scale)
+    transform = np.eye(4)
+    transform[:3, :3], transform[:3, 3] = r, t
+    scaled = est.copy()
+    scaled[:, :3, 3] *= c  # evo: scale(c), then transform(se3(r, t))
+    return _left(transform, scaled), float(c)
+
+
+def _align_sim3(est: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, float]:
+    return _umeyama(est, ref, True)
+
+
+def _align_se3(est: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, float]:
+    return _umeyama(est, ref, False)[0], 1.0
+
+
+def _align_origin(est: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, float]:
+    return _left(ref[0] @ _inverse(est[:1])[0], est), 1.0  # evo align_origin
+
+
+def _align_none(est: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, float]:
+    return est, 1.0
+
+
+ARRAY_ALIGNERS: dict[Alignment, Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, float]]] = {
+    Alignment.SIM3: _align_sim3, Alignment.SE3: _align_se3, Alignment.ORIGIN: _align_origin,
+    Alignment.NONE: _align_none,
+}
+
+
+def _rmse(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.power(values, 2))))
+
+
+def pairs_by_path_all(positions: np.ndarray, delta: float, tol: float) -> np.ndarray:
+    """evo's ``filters.filter_pairs_by_path(all_pairs=True)`` in one vectorised pass (same pairs).
+
+    For each i, evo takes the first j > i minimising |(d_j - d_i) - delta| over the accumulated path d and
+    keeps it when within ``tol``. d is non-decreasing, so the minimiser is next to where d_i + delta would
+    be inserted; the few neighbours are compared with evo's own arithmetic, ties to the smaller index, and a
+    run of equal distances resolves to its first index as ``np.argmin`` does.
+    """
+    d = geometry.accumulated_distances(positions)
+    n = d.size
+    i = np.arange(n - 1)
+    k = np.searchsorted(d, d[i] + delta, side="left")
+    cand = np.clip(k[:, None] + np.arange(-2, 2)[None, :], i[:, None] + 1, n - 1)
+    err = np.abs((d[cand] - d[i][:, None]) - delta)
+    best = cand[i, np.argmin(err, axis=1)]
+    best = np.maximum(np.searchsorted(d, d[best], side="left"), i + 1)  # first of a run of equal distances
+    keep = np.abs((d[best] - d[i]) - delta) <= tol
+    return np.stack([i[keep], best[keep]], axis=1)
+
+
+def _pairs(est: np.ndarray, delta: float, unit: metrics.Unit, all_pairs: bool) -> np.ndarray:
+    if unit is metrics.Unit.meters and all_pairs:
+        pairs = pairs_by_path_all(est[:, :3, 3], delta, delta * RPE_PATH_REL_TOL)
+        if len(pairs) == 0:
+            raise FilterException(f"delta = {delta} ({unit.value}) produced an empty index list")
+        return pairs
+    return np.asarray(metrics.id_pairs_from_delta(list(est), delta, unit, RPE_PATH_REL_TOL, all_pairs=all_pairs))
+
+
+def rpe_translation_rmse(ref: np.ndarray, est: np.ndarray, delta: float, unit: metrics.Unit,
+                         all_pairs: bool) -> float:
+    """evo's translation-part RPE RMSE (pairs chosen on the estimate, as evo's default) on stacked poses."""
+    pairs = _pairs(est, delta, unit, all_pairs)
+    i, j = pairs[:, 0], pairs[:, 1]
+    q_rel = np.einsum("nij,njk->nik", _inverse(ref[i]), ref[j])
+    p_rel = np.einsum("nij,njk->nik", _inverse(est[i]), est[j])
+    # translation of q_rel^-1 p_rel = R_q^T (t_p - t_q)
+    err = np.einsum("nji,nj->ni", q_rel[:, :3, :3], p_rel[:, :3, 3] - q_rel[:, :3, 3])
+    return _rmse(np.linalg.norm(err, axis=1))
+
+
+def associated_metrics(ref: np.ndarray, est: np.ndarray, convention: EvaluationConvention,
+                       rpe_delta_m: float) -> dict[str, Any]:
+    """Alignment, translation APE RMSE, RPE under ``convention`` and RPE over all pairs ``rpe_delta_m`` apart."""
+    out: dict[str, Any] = {"ape_rmse": np.nan, "rpe_rmse": np.nan, "rpe_m_rmse": np.nan, "n_assoc": int(len(ref)),
+                           "associable": False, "error": None}
+    if len(ref) < MIN_ASSOCIATED:
+        out["error"] = f"only {len(ref)} associated pose(s)"
+        return out
+    try:
+        aligned, _ = ARRAY_ALIGNERS[convention.alignment](est, ref)
+    except GeometryException as exc:
+        out["error"] = f"{convention.alignment.value} alignment failed: {exc}"
+        return out
+    out["ape_rmse"] = _rmse(np.linalg.norm(aligned[:, :3, 3] - ref[:, :3, 3], axis=1))
+    try:
+        out["rpe_rmse"] = rpe_translation_rmse(ref, aligned, convention.evo_delta, EVO_UNIT[convention.rpe_unit],
+                                               convention.rpe_all_pairs)
+    except (FilterException, metrics.MetricsException) as exc:
+        out["rpe_error"] = str(exc)
+    out["associable"] = True
+    try:
+        out["rpe_m_rmse"] = rpe_translation_rmse(ref, aligned, rpe_delta_m, metrics.Unit.meters, True)
+    except (FilterException, metrics.MetricsException) as exc:  # associated path shorter than rpe_delta_m
+        out["rpe_m_error"] = str(exc)
+    return out
+
+
+def _time_pairs(gt_stamps: np.ndarray, est_stamps: np.ndarray, max_diff: float) -> tuple[np.ndarray, np.ndarray]:
+    """(gt ids, est ids) of evo's nearest-time association (``sync.associate_trajectories``' order)."""
+    if len(est_stamps) < len(gt_stamps):
+        est_ids, gt_ids = sync.matching_time_indices(est_stamps, gt_stamps, max_diff)
+    else:
+        gt_ids, est_ids = sync.matching_time_indices(gt_stamps, est_stamps, max_diff)
+    return np.asarray(gt_ids, dtype=int), np.asarray(est_ids, dtype=int)
+
+
+def reevaluate_arrays(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray, gt_se3: np.ndarray,
+                      convention: EvaluationConvention, rpe_delta_m: float) -> dict[str, Any]:
+    """One run's record: frame-index (``index_*``) and time (``time_*``) association, same metrics."""
+    from analysis.audit import map_poses_to_frames
+    est_se3 = se3_from_tum(est)
+    out: dict[str, Any] = {"n_est": int(len(est)), "n_frames": int(len(frames)), "n_gt": int(len(gt))}
+    frame_of, mapped = map_poses_to_frames(est[:, 0], frames)
+    keep = mapped & (frame_of < len(gt))
+    kept_frames, kept_est = frame_of[keep], est_se3[keep]
+    _, first = np.unique(kept_frames, return_index=True)  # one pose per frame
+    out["n_unmapped"] = int((~keep).sum())
+    variants = {"index": (gt_se3[kept_frames[first]], kept_est[first])}
+    gt_ids, est_ids = _time_pairs(gt[:, 0], est[:, 0], convention.max_diff)
+    if len(gt_ids):
+        variants["time"] = (gt_se3[gt_ids], est_se3[est_ids])
+    else:
+        out["time_error"] = f"no pose associates within {convention.max_diff} s"
+        out.update(time_ape_rmse=np.nan, time_rpe_rmse=np.nan, time_rpe_m_rmse=np.nan, time_n_assoc=0,
+                   time_coverage=0.0, time_associable=False)
+    for prefix, (ref, cand) in variants.items():
+        result = associated_metrics(ref, cand, convention, rpe_delta_m)
+        out.update({f"{prefix}_{key}": value for key, value in result.items()})
+        out[f"{prefix}_coverage"] = result["n_assoc"] / len(gt) if len(gt) else np.nan
+    return out
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(gts: dict[str, np.ndarray], convention: dict, rpe_delta_m: float) -> None:
+    _WORKER.clear()
+    _WORKER.update(gts={k: (v, se3_from_tum(v)) for k, v in gts.items()}, convention=convention_from(convention),
+                   rpe_delta_m=rpe_delta_m)
+
+
+def _evaluate_one(seq: str, est_path: str, frames_path: str) -> dict[str, Any]:
+    from analysis.audit import read_frame_index
+    gt, gt_se3 = _WORKER["gts"][seq]
+    try:
+        return reevaluate_arrays(read_tum_array(est_path), read_frame_index(frames_path), gt, gt_se3,
+                                 _WORKER["convention"], _WORKER["rpe_delta_m"])
+    except (TrajectoryFormatError, ValueError) as exc:
+        return {"error": f"{est_path}: {exc}"}
+
+
+def _resolve(root: Path, text: object) -> Path | None:
+    if not isinstance(text, str) or not text:
+        return None
+    path = Path(text)
+    return path if path.is_absolute() else root / path
+
+
+def _gt_arrays(ground_truths: dict[str, Any]) -> dict[str, np.ndarray]:
+    out = {}
+    for seq, truth in ground_truths.items():
+        data = getattr(truth, "data", truth)
+        if data is not None:
+            out[str(seq)] = np.asarray(data, dtype=float)
+    return out
+
+
+def chosen_runs(table: pd.DataFrame) -> pd.DataFrame:
+    """KITTI runs with a trajectory (statuses OK / UNASSOCIABLE): the ones re-evaluated."""
+    return table[table["branch"].isin(KITTI_BRANCHES) & table["status"].isin(REEVALUATED_STATUSES)
+                 & table["run_dir"].notna()]
+
+
+def reevaluation_cache_dir() -> Path:
+    return cache_dir() / "audit"
+
+
+def reevaluate_table(table: pd.DataFrame, archive_root: str | os.PathLike, ground_truths: dict[str, Any],
+                     rpe_delta_m: float = 100.0, cache: bool = True, cache_root: str | os.PathLike | None = None,
+                     progress: bool = True, workers: int = 1,
+                     convention: EvaluationConvention | dict | None = None) -> pd.DataFrame:
+    """Re-evaluate every KITTI run with a trajectory; one content-addressed JSON record per run.
+
+    A record is reused when its key (sha256 of estimate, frame list and ground truth, convention,
+    ``rpe_delta_m``, code version) matches, so an interrupted pass resumes and a warm pass reads only.
+    """
+    convention = convention_from(convention)
+    root = Path(archive_root)
+    gts = _gt_arrays(ground_truths)
+    folder = Path(cache_root) if cache_root is not None else reevaluation_cache_dir()
+    version = code_version()
+    gt_sha = {seq: sha256_bytes(arr.tobytes()) for seq, arr in gts.items()}
+    chosen = chosen_runs(table)
+    records: dict[str, dict] = {}
+    todo: list[tuple[str, str, str, str, str, Path]] = []
+    for run in chosen.reindex(columns=["run_id", "sequence", "run_dir", "est_path"]).itertuples(index=False):
+        seq, run_id = str(run.sequence), str(run.run_id)
+        est_path = _resolve(root, run.est_path) or _resolve(root, run.run_dir) / "00000_KeyFrameTrajectory.txt"
+        frames_path = _resolve(root, run.run_dir) / FRAME_LIST_NAME
+        if seq not in gts or not frames_path.is_file() or not est_path.is_file():
+            continue
+        key = record_cache.content_key({"est": sha256_file(est_path), "frames": sha256_file(frames_path),
+                                        "gt": gt_sha[seq], "convention": convention.as_dict(),
+                                        "rpe_delta_m": float(rpe_delta_m), "code": version})
+        path = record_cache.record_file(folder, run_id, key)
+        cached = record_cache.read_record(path, key, SCHEMA) if cache else None
+        if cached is not None:
+            records[run_id] = cached
+        else:
+            todo.append((run_id, seq, str(est_path), str(frames_path), key, path))
+    _compute(todo, gts, convention, rpe_delta_m, records, cache, progress, workers)
+    order = [str(r) for r in chosen["run_id"] if str(r) in records]
+    return pd.DataFrame([{"run_id": r, **dict(sorted(records[r]["result"].items()))} for r in order])
+
+
+def _compute(todo: list, gts: dict[str, np.ndarray], convention: EvaluationConvention, rpe_delta_m: float,
+             records: dict[str, dict], cache: bool, progress: bool, workers: int) -> None:
+    """Evaluate the uncached runs (in ``workers`` processes), writing each record atomically as it finishes."""
+    if not todo:
+        return
+    needed = {item[1] for item in todo}
+    initargs = ({k: v for k, v in gts.items() if k in needed}, convention.as_dict(), float(rpe_delta_m))
+    bar = tqdm(total=len(todo), desc="re-evaluating by frame index", unit="run", disable=not progress)
+
+    def finish(item: tuple, result: dict) -> None:
+        run_id, _, est_path, frames_path, key, path = item
+        record = {"schema": SCHEMA, "key": key, "run_id": run_id, "est_path": est_path, "frames_path": frames_path,
+                  "convention": convention.as_dict(), "rpe_delta_m": float(rpe_delta_m), "result": result}
+        if cache:
+            record_cache.write_record(path, record)
+        records[run_id] = record
+        bar.update()
+
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            _init_worker(*initargs)
+            for item in todo:
+                finish(item, _evaluate_one(item[1], item[2], item[3]))
+        else:
+            todo = sorted(todo, key=lambda item: -os.path.getsize(item[2]))  # heaviest first
+            with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=initargs) as pool:
+                futures = {pool.submit(_evaluate_one, item[1], item[2], item[3]): item for item in todo}
+                for future in as_completed(futures):
+                    finish(futures[future], future.result())
+    finally:
+        bar.close()

@@ -1,0 +1,72 @@
+"""The audit's fast, cached re-evaluation equals evo's object path, and its cache keys on the convention."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from evo.core import filters
+
+from analysis import audit, reevaluation
+from analysis.convention import convention_from
+from analysis.trajectory_io import read_tum_array
+
+RUNS = ["kitti_2d/dpvo/00_brightness_s1", "kitti_2d/orb/00_contrast_s2", "kitti_3d/droid/rain_00_3",
+        "kitti_mixed/orb/mix_fog_contrast_00_1"]
+
+
+@pytest.fixture(scope="module")
+def archive(shared):
+    from runners.archive_source import open_archive
+    return open_archive(progress=False)
+
+
+@pytest.fixture(scope="module")
+def kitti00(archive):
+    from analysis.ground_truth import kitti00_ground_truth
+    return kitti00_ground_truth(archive).data
+
+
+@pytest.fixture(scope="module")
+def rows(archive):
+    from analysis.archive_layout import locate_runs
+    locations = locate_runs(archive)
+    out = []
+    for run_id in RUNS:
+        loc = locations[run_id]
+        out.append({"run_id": run_id, "branch": loc.cell.branch.value, "sequence": loc.cell.sequence,
+                    "run_dir": loc.run_dir, "est_path": None, "status": "OK"})
+    return pd.DataFrame(out)
+
+
+def test_fast_path_equals_evo_objects_on_archived_runs(archive, rows, kitti00, tmp_path):
+    fast = reevaluation.reevaluate_table(rows, archive, {"00": kitti00}, cache_root=tmp_path, progress=False)
+    for r in fast.itertuples():
+        run_dir = archive / rows.set_index("run_id").loc[r.run_id, "run_dir"]
+        ref = audit.reevaluate(run_dir / "00000_KeyFrameTrajectory.txt", run_dir / "rgb_exp.txt", kitti00)
+        for key, value in ref.items():
+            got = getattr(r, key)
+            if isinstance(value, float) and not np.isnan(value):
+                assert got == pytest.approx(value, abs=1e-9), (r.run_id, key)
+            elif isinstance(value, (bool, int, np.integer)):
+                assert got == value, (r.run_id, key)
+
+
+def test_vectorised_path_pairs_equal_evos(archive, rows):
+    est = read_tum_array(archive / rows.iloc[0]["run_dir"] / "00000_KeyFrameTrajectory.txt")
+    poses = reevaluation.se3_from_tum(est)
+    for delta in (100.0, 7.5, 0.3):
+        expected = np.array(filters.filter_pairs_by_path(list(poses), delta, delta * 0.1, True)).reshape(-1, 2)
+        np.testing.assert_array_equal(reevaluation.pairs_by_path_all(poses[:, :3, 3], delta, delta * 0.1), expected)
+
+
+def test_records_are_keyed_on_the_convention(archive, rows, kitti00, tmp_path):
+    one = rows.iloc[:1]
+    sim3 = reevaluation.reevaluate_table(one, archive, {"00": kitti00}, cache_root=tmp_path, progress=False)
+    se3 = reevaluation.reevaluate_table(one, archive, {"00": kitti00}, cache_root=tmp_path, progress=False,
+                                        convention=convention_from(alignment="se3"))
+    assert len(list(tmp_path.glob("*.json"))) == 2
+    assert se3["index_ape_rmse"].iloc[0] != pytest.approx(sim3["index_ape_rmse"].iloc[0], rel=1e-3)
+    wide = reevaluation.reevaluate_table(one, archive, {"00": kitti00}, cache_root=tmp_path, progress=False,
+                                         convention=convention_from(max_diff=0.5))
+    assert wide["time_n_assoc"].iloc[0] > sim3["time_n_assoc"].iloc[0]  # the time association widens
+    assert wide["index_ape_rmse"].iloc[0] == pytest.approx(sim3["index_ape_rmse"].iloc[0], rel=1e-12)

@@ -1,7 +1,8 @@
 """One parameter check for every notebook: declared names, declared types, allowed values, checked at the door.
 
 A notebook declares its parameters in its ``parameters`` cell, one literal per line, typed by an annotation
-(``workers: int | None = None``) or by the literal's own type (``max_diff = 0.01`` is a float). Papermill
+(``workers: "Optional[int]" = None``: quoted, so the kernel need not import typing, and a form
+papermill's parser reads) or by the literal's own type (``max_diff = 0.01`` is a float). Papermill
 only warns about a parameter the notebook does not declare and casts values by their text, so a wrong name
 or type used to run on with defaults or fail deep inside. :func:`check_parameters` (the first line of the
 cell after the parameters, so it also guards a direct papermill run) and :func:`check_values` (used by
@@ -66,8 +67,13 @@ class ParamSpec:
 
 
 def _annotation_types(node: ast.expr, where: str) -> tuple[str, ...]:
-    text = ast.unparse(node)
-    names = tuple(part.strip() for part in text.split("|"))
+    """``int``, ``Optional[int]`` or ``Union[int, str]`` (the forms papermill's parser reads) as type names."""
+    text = node.value if isinstance(node, ast.Constant) and isinstance(node.value, str) else ast.unparse(node)
+    inner = text
+    for wrapper, extra in (("Optional[", ", None"), ("Union[", "")):
+        if text.startswith(wrapper) and text.endswith("]"):
+            inner = text[len(wrapper):-1] + extra
+    names = tuple(part.strip() for part in inner.replace("|", ",").split(","))
     unknown = [n for n in names if n not in _TYPES]
     if unknown:
         raise ParameterError(f"{where}: annotation {text!r} uses {unknown}; declare with {sorted(_TYPES)}")
@@ -107,7 +113,7 @@ def declared_parameters(notebook: str | os.PathLike) -> dict[str, ParamSpec]:
             types = _literal_type(default)
             if types == ("None",):
                 raise ParameterError(f"{where}: {node.targets[0].id} = None needs a type annotation "
-                                     f"(e.g. '{node.targets[0].id}: str | None = None')")
+                                     f"(e.g. {node.targets[0].id}: \"Optional[str]\" = None)")
             if types == ("int",) and node.targets[0].id in CONVENTION_NAMES:
                 types = ("float",)
             specs[node.targets[0].id] = ParamSpec(node.targets[0].id, types, default)

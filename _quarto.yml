@@ -34,6 +34,8 @@ website:
             text: Numbers in the text
           - href: paper_audit.ipynb
             text: Audit
+          - href: paper_ledger.ipynb
+            text: Claims ledger
       - text: Corruptions
         menu:
           - href: corruption_samples.ipynb

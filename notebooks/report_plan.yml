@@ -24,6 +24,10 @@ pages:
   - notebook: paper_audit.ipynb
     requires: [archive]
     parameters: {}
+  # Every claim of the paper, checked as published and after the audit's correction (issue 12).
+  - notebook: paper_ledger.ipynb
+    requires: [archive]
+    parameters: {}
   - notebook: corruption_samples.ipynb
     requires: [sequences]
     parameters: {}

@@ -75,3 +75,19 @@ def test_evaluation_cache_keys_on_the_convention(tmp_path):
     assert default["g/m/run"]["outcome"] == "UNASSOCIABLE" and wide["g/m/run"]["outcome"] == "OK"
     assert wide["g/m/run"]["convention"]["max_diff"] == 0.05
     assert len(list(cache.glob("*.json"))) == 2  # one record per convention, neither reused for the other
+
+
+def test_headline_counts_and_grid():
+    import pandas as pd
+    from analysis import sensitivity
+    rows = []
+    for branch, sev in (("image_space", 1), ("image_space", 2), ("geometry_aware", 1), ("compound", 1)):
+        for method, ape in (("dpvo", 1.0 if branch == "image_space" else 3.0), ("droid", 2.0), ("orb", 5.0)):
+            rows.append({"branch": branch, "method": method, "sequence": "00", "condition": "c", "severity": sev,
+                         "status": "OK", "valid": True, "ape_rmse": ape, "est_path": "x"})
+    counts = sensitivity.headline_counts(pd.DataFrame(rows).astype({"valid": "boolean"}))
+    assert counts["dpvo_wins_image_space"] == "2/2" and counts["droid_wins_geometry_aware"] == "1/1"
+    assert counts["orb_valid_image_space"] == "2/2"
+    assert len(sensitivity.convention_grid([0.01, 0.05], ["sim3", "se3"])) == 4
+    with pytest.raises(ConventionError):
+        sensitivity.convention_grid([0.01], ["foo"])

@@ -1,0 +1,97 @@
+"""The claims ledger: every quote is in the paper, every claim has a check, verdicts are computed from data."""
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from analysis import ledger
+from analysis.ledger import Finding, Verdict, View
+from analysis.ledger_claims import ClaimType, LedgerClaim
+from analysis.published_values import PUBLISHED
+
+
+@pytest.fixture(scope="module")
+def tex(shared):
+    path = shared / "paper" / ledger.TEX_NAME
+    if not path.is_file():
+        pytest.skip(f"{path} absent")
+    return path.read_text(encoding="utf-8")
+
+
+def test_every_quote_is_in_the_paper_with_its_line(tex):
+    for claim in ledger.all_claims():
+        reference = ledger.tex_reference(claim.quote, tex)
+        assert reference is not None, f"{claim.claim_id}: quote not found in the .tex: {claim.quote!r}"
+        line = int(reference.split(":")[1].split()[0])
+        assert claim.quote.split()[0] in tex.splitlines()[line - 1], claim.claim_id
+
+
+def test_a_quote_not_in_the_paper_is_caught(tex):
+    assert ledger.tex_reference("DPVO has lower APE in 31 of 43", tex) is None
+
+
+def test_ledger_covers_every_published_value_the_issue_items_and_every_part_of_the_paper():
+    claims = ledger.all_claims()
+    ids = {c.claim_id for c in claims}
+    assert {p.claim_id for p in PUBLISHED} <= ids
+    assert {"design_variants", "fourseasons_sequences", "executions", "exceeds_100m", "brightness_jpeg",
+            "one_execution", "hardware", "subsampled", "valid_rate_definition", "abstract_ordering", "contribution_3",
+            "reversal_systematic", "would_select_dpvo", "box2", "fig2_caption", "fig3a_image_rung",
+            "discussion_reversal", "conclusion_mostly_dpvo"} <= ids
+    sections = " ".join(c.section for c in claims)
+    for part in ("Abstract", "Introduction", "contributions", "4.1", "4.2", "4.3", "4.4", "Result box", "Fig. 1",
+                 "Fig. 2", "Fig. 3", "Discussion", "Conclusion", "Limitations"):
+        assert part in sections, part
+    assert {c.type for c in claims} == set(ClaimType)
+    assert all(c.check in ledger.CHECKS for c in claims)
+    archived = {c.claim_id for c in claims if c.archived_only}
+    assert {"margin_rainy", "margin_winter", "margin_evening", "transfer_same_sign"} <= archived
+    assert len(ids) == len(claims)
+
+
+CLAIM = LedgerClaim("x", "4.2", "q", ClaimType.QUALITATIVE, "d", "ordering_changes")
+
+
+@pytest.mark.parametrize("published, corrected, archived, expected", [
+    (True, True, False, Verdict.HOLDS), (True, False, False, Verdict.FAILS_CORRECTED),
+    (False, True, False, Verdict.NOT_REPRODUCED), (None, None, False, Verdict.NOT_VERIFIABLE),
+    (True, True, True, Verdict.ARCHIVED_ONLY), (True, False, True, Verdict.FAILS_CORRECTED)])
+def test_verdict_is_computed_from_the_findings(published, corrected, archived, expected):
+    claim = LedgerClaim("x", "4.2", "q", ClaimType.QUALITATIVE, "d", "ordering_changes", archived_only=archived)
+    assert ledger.verdict(claim, Finding("a", published), Finding("b", corrected)) is expected
+
+
+def _table(image_winner: str) -> pd.DataFrame:
+    rows = []
+    for branch, winner in (("image_space", image_winner), ("geometry_aware", "droid"), ("compound", "droid")):
+        for sev in (1, 2, 3):
+            for method in ("dpvo", "droid"):
+                rows.append({"branch": branch, "method": method, "sequence": "00", "condition": "c", "severity": sev,
+                             "status": "OK", "valid": True, "ape_rmse": 1.0 if method == winner else 2.0,
+                             "est_path": "x", "run_dir": "r", "alternatives": "[]"})
+    return pd.DataFrame(rows).astype({"valid": "boolean"})
+
+
+def test_ordering_claim_fails_when_the_image_space_winner_flips():
+    published, corrected = View("p", _table("dpvo")), View("c", _table("droid"))
+    assert ledger.ordering_changes(published).holds is True
+    assert ledger.ordering_changes(corrected).holds is False
+    assert "image-space droid" in ledger.ordering_changes(corrected).value
+
+
+def test_degenerate_hook_says_not_assessed_until_a_view_is_given(monkeypatch):
+    claims = (CLAIM,)
+    monkeypatch.setattr(ledger, "all_claims", lambda: claims)
+    published, corrected = View("p", _table("dpvo")), View("c", _table("droid"))
+    out = ledger.evaluate_ledger(published, corrected, tex="")
+    assert out.loc[0, "survives_degenerate"] == ledger.NOT_ASSESSED
+    assert out.loc[0, "verdict"] == Verdict.FAILS_CORRECTED.value
+    with_hook = ledger.evaluate_ledger(published, corrected, degenerate=View("d", _table("dpvo")), tex="")
+    assert with_hook.loc[0, "survives_degenerate"] == "yes"
+
+
+def test_subsampled_claim_is_contradicted_by_the_stamp_audit():
+    stamps = pd.DataFrame({"subsampled": [False, False, False], "truncated": [True, False, False]})
+    finding = ledger.subsampled(View("p", _table("dpvo"), ledger.Evidence(stamps=stamps)))
+    assert finding.holds is False and "0 subsampled, 1 truncated" in finding.value
+    assert ledger.subsampled(View("p", _table("dpvo"))).holds is None  # no audit: not decided, never guessed

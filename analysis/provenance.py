@@ -8,6 +8,7 @@ import os
 import re
 import shlex
 import subprocess
+import sys
 from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
@@ -39,6 +40,29 @@ def _check_id(artifact_id: str, pattern: re.Pattern[str], kind: str) -> None:
         raise ValueError(
             f"{kind} id {artifact_id!r} is not a Quarto label: use lower-case words joined by '-', "
             f"starting with {prefix!r} (e.g. {prefix}validity); it is also the file stem")
+
+
+def current_cell_id(notebook: str | os.PathLike) -> str | None:
+    """Stable id (nbformat ``cell.id``) of the running cell in the notebook's source file, else None.
+
+    The execution count shifts with papermill's injected cell; the id does not. The running cell is the
+    last input in IPython's history; it is found in the source notebook by its code.
+    """
+    try:
+        from IPython import get_ipython
+        import nbformat
+    except ImportError:  # pragma: no cover
+        return None
+    shell = get_ipython()
+    history = getattr(getattr(shell, "history_manager", None), "input_hist_raw", None) if shell else None
+    if not history:
+        return None
+    running = history[-1].strip()
+    try:
+        cells = nbformat.read(str(resolve_notebook(notebook)), as_version=4).cells
+    except (OSError, ValueError):
+        return None
+    return next((c.get("id") for c in cells if c.cell_type == "code" and c.source.strip() == running), None)
 
 
 def current_cell() -> int | None:
@@ -117,10 +141,18 @@ def hash_inputs(inputs: Iterable[str | os.PathLike]) -> list[dict[str, Any]]:
     return records
 
 
-def _cli_value(value: Any) -> tuple[str, str]:
+def _kernel_relative(value: str, kernel_cwd: Path) -> str:
+    """An absolute path parameter as seen from the kernel's working folder (so the command has no build path)."""
+    path = Path(value)
+    if path.is_absolute() and path.exists():
+        return os.path.relpath(path, kernel_cwd)
+    return value
+
+
+def _cli_value(value: Any, kernel_cwd: Path | None = None) -> tuple[str, str]:
     """Papermill flag and text for one parameter: strings with -r, numbers/bools/None with -p, rest -y."""
     if isinstance(value, str):
-        return "-r", value
+        return "-r", _kernel_relative(value, kernel_cwd) if kernel_cwd is not None else value
     if value is None or isinstance(value, (bool, int, float)):
         return "-p", "None" if value is None else str(value)
     return "-y", json.dumps(value)
@@ -148,18 +180,32 @@ def page_stem(sidecar: Mapping[str, Any]) -> str:
 
 def papermill_command(notebook: str | os.PathLike, parameters: Mapping[str, Any],
                       executed: str | os.PathLike | None = None) -> str:
-    """The one papermill command line that re-executes ``notebook`` with ``parameters``."""
+    """The one papermill command line that re-executes ``notebook`` with ``parameters``.
+
+    It runs as written from the project root in a plain shell: the project's interpreter by its relative
+    path (``.venv/bin/python -m papermill``), paths relative to the project root, and path parameters
+    relative to the kernel's folder (``--cwd``).
+    """
     source = resolve_notebook(notebook)
     output = Path(executed) if executed is not None else EXECUTED_DIR / source.name
-    parts = ["papermill", _display_path(source.resolve()), _display_path(output.resolve()),
-             "--cwd", _display_path(source.resolve().parent)]
+    kernel_cwd = source.resolve().parent
+    parts = [_interpreter(), "-m", "papermill", _display_path(source.resolve()), _display_path(output.resolve()),
+             "--cwd", _display_path(kernel_cwd)]
     for name in sorted(parameters):
-        flag, text = _cli_value(parameters[name])
+        flag, text = _cli_value(parameters[name], kernel_cwd)
         if flag == "-y":
             parts += [flag, f"{name}: {text}"]
         else:
             parts += [flag, name, text]
     return " ".join(shlex.quote(p) for p in parts)
+
+
+def _interpreter() -> str:
+    """This interpreter as the project names it (``.venv/bin/python``), not its resolved symlink target."""
+    venv = PROJECT_ROOT / ".venv" / "bin" / "python"
+    if venv.exists():
+        return ".venv/bin/python"
+    return _display_path(Path(sys.executable))
 
 
 def _executed_path(notebook: str) -> str:
@@ -180,7 +226,8 @@ def build_sidecar(artifact_id: str, kind: str, *, notebook: str, parameters: Map
         "caption": caption,
         "notebook": notebook_path,
         "executed_notebook": executed,
-        "cell": cell if cell is not None else current_cell(),
+        "cell": current_cell_id(notebook),  # the stable id of the cell in notebooks/*.ipynb
+        "execution_count": cell if cell is not None else current_cell(),
         "parameters": json.loads(json.dumps(dict(parameters), default=str)),
         "inputs": hash_inputs(inputs),
         "outputs": {fmt: {"path": _display_path(path), "sha256": sha256_file(path)} for fmt, path in outputs.items()},
@@ -190,6 +237,41 @@ def build_sidecar(artifact_id: str, kind: str, *, notebook: str, parameters: Map
         "rebuild_command": f"python -m analysis.report_build --only {Path(notebook).stem}",
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     })
+
+
+RUNS_SUBDIR = "runs"
+# Parameters that say where inputs are or outputs go: they do not change an artifact's content.
+LOCATION_PARAMETERS = frozenset({"archive", "kitti_poses", "sequences", "samples", "figures_dir", "live_root",
+                                 "output_root", "runs_root", "workers"})
+
+
+def changed_parameters(notebook: str | os.PathLike, parameters: Mapping[str, Any]) -> dict[str, Any]:
+    """The parameters that differ from the notebook's declared defaults (locations and workers excepted)."""
+    from analysis.notebook_params import ParameterError, declared_parameters
+    try:
+        defaults = {name: spec.default for name, spec in declared_parameters(resolve_notebook(notebook)).items()}
+    except (OSError, ValueError, ParameterError):
+        return {}
+    canonical = lambda v: json.dumps(v, sort_keys=True, default=str)  # noqa: E731
+    return {k: v for k, v in parameters.items() if k not in LOCATION_PARAMETERS and k in defaults
+            and canonical(v) != canonical(defaults[k])}
+
+
+def artifact_dir(notebook: str | os.PathLike, parameters: Mapping[str, Any],
+                 out_dir: str | os.PathLike | None = None) -> Path:
+    """Where an artifact goes: ``out_dir`` if the caller chose one, else ``figures/``, except for a run
+    outside the report build with non-default parameters: ``figures/runs/<parameter hash>/``, so such a run
+    never overwrites the report's own figures and sidecars."""
+    if out_dir is not None and Path(out_dir).resolve() != Path(FIGURES_DIR).resolve():
+        return Path(out_dir)
+    if os.environ.get(EXECUTED_NOTEBOOK_ENV, "").strip():
+        return Path(FIGURES_DIR)  # the report build's own kernel
+    changed = changed_parameters(notebook, parameters)
+    if not changed:
+        return Path(FIGURES_DIR)
+    digest = sha256_bytes(json.dumps({"notebook": Path(notebook).name, "parameters": changed}, sort_keys=True,
+                                     default=str).encode())
+    return Path(FIGURES_DIR) / RUNS_SUBDIR / digest[:12]
 
 
 def _display_in_kernel(png: bytes, sidecar: Mapping[str, Any]) -> None:
@@ -202,13 +284,13 @@ def _display_in_kernel(png: bytes, sidecar: Mapping[str, Any]) -> None:
     if get_ipython() is None:
         return
     tag = {"id": sidecar["id"], "sidecar": f"{sidecar['id']}.json", "caption": sidecar["caption"],
-           "cell": sidecar["cell"], "notebook": sidecar["notebook"]}
+           "cell": sidecar["cell"], "execution_count": sidecar["execution_count"], "notebook": sidecar["notebook"]}
     display({"image/png": base64.b64encode(png).decode("ascii"), "text/plain": f"<{sidecar['id']}>"},
             raw=True, metadata={PROVENANCE_METADATA_KEY: tag})
 
 
 def save_figure(fig: Any, figure_id: str, *, notebook: str, parameters: Mapping[str, Any],
-                inputs: Iterable[str | os.PathLike], caption: str = "", out_dir: str | os.PathLike = FIGURES_DIR,
+                inputs: Iterable[str | os.PathLike], caption: str = "", out_dir: str | os.PathLike | None = None,
                 dpi: int = 150, display: bool = True) -> dict[str, Any]:
     """Write ``<figure_id>.png``, ``.svg`` and the ``.json`` sidecar atomically; return the sidecar.
 
@@ -217,7 +299,7 @@ def save_figure(fig: Any, figure_id: str, *, notebook: str, parameters: Mapping[
     """
     _check_id(figure_id, FIGURE_ID_PATTERN, "figure")
     inputs = list(inputs)
-    target = Path(out_dir)
+    target = artifact_dir(notebook, parameters, out_dir)
     png_buffer, svg_buffer = io.BytesIO(), io.BytesIO()
     fig.savefig(png_buffer, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": None})
     fig.savefig(svg_buffer, format="svg", bbox_inches="tight", metadata={"Date": None})
@@ -237,12 +319,12 @@ def save_figure(fig: Any, figure_id: str, *, notebook: str, parameters: Mapping[
 
 
 def save_table(df: Any, table_id: str, *, notebook: str, parameters: Mapping[str, Any],
-               inputs: Iterable[str | os.PathLike], caption: str = "", out_dir: str | os.PathLike = FIGURES_DIR,
+               inputs: Iterable[str | os.PathLike], caption: str = "", out_dir: str | os.PathLike | None = None,
                index: bool = False) -> dict[str, Any]:
     """Write ``<table_id>.csv`` and its ``.json`` sidecar atomically; return the sidecar."""
     _check_id(table_id, TABLE_ID_PATTERN, "table")
     inputs = list(inputs)
-    target = Path(out_dir)
+    target = artifact_dir(notebook, parameters, out_dir)
     csv_path = atomic_write_bytes(target / f"{table_id}.csv", df.to_csv(index=index, lineterminator="\n").encode())
     sidecar = build_sidecar(table_id, "table", notebook=notebook, parameters=parameters, inputs=inputs,
                             caption=caption, outputs={"csv": csv_path})

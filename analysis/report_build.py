@@ -20,13 +20,13 @@ from typing import Any
 from tqdm import tqdm
 
 from analysis.notebook_params import ParameterError, check_values
-from analysis.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars
+from analysis.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
 from analysis.site.landing import landing_markdown, placeholder_markdown
 from analysis.site.offline import SitePage, render_offline
 from analysis.site.plan import (PageSpec, PageStatus, ReportPlan, Requirement, load_navbar, load_plan,
                                 nav_sections, nav_titles)
 from analysis.site.quarto import Renderer, choose_renderer, quarto_version, render_quarto, stage_quarto_project
-from runners.atomic_io import atomic_write_json, sha256_bytes
+from runners.atomic_io import atomic_write_json, sha256_bytes, sha256_file
 from runners.config import ARCHIVE_NAME, ENV_VARS, EXECUTED_DIR, FIGURES_DIR, PROJECT_ROOT, SITE_DIR, resolve_inputs, shared_dir
 
 DEFAULT_PLAN = PROJECT_ROOT / "notebooks" / "report_plan.yml"
@@ -128,14 +128,17 @@ def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], opt
     if not options.force and target.is_file() and key_file.is_file():
         previous = json.loads(key_file.read_text(encoding="utf-8"))
         if previous.get("key") == key and previous.get("status") == PageStatus.OK.value:
-            return {"status": PageStatus.CACHED.value, "reason": "up to date, not re-executed",
-                    "executed": str(target), "duration_s": None}
+            problem = artifact_problem(previous.get("artifacts") or {}, options.figures_dir)
+            if problem is None:
+                return {"status": PageStatus.CACHED.value, "reason": "up to date, not re-executed",
+                        "executed": str(target), "duration_s": None}
     target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_name(f".{target.stem}.running.ipynb")
     kernel_env = {**KERNEL_ENV, **input_environment(options), EXECUTED_NOTEBOOK_ENV: str(target)}
     previous_env = {name: os.environ.get(name) for name in kernel_env}
     os.environ.update(kernel_env)
     started = time.monotonic()
+    started_at = datetime.now(timezone.utc).replace(microsecond=0)
     record: dict[str, Any] = {"executed": str(target)}
     try:
         papermill.execute_notebook(str(notebook), str(partial), parameters=parameters, kernel_name="python3",
@@ -157,8 +160,45 @@ def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], opt
     if partial.is_file():
         os.replace(partial, target)
     atomic_write_json(key_file, {"key": key, "status": record["status"], "reason": record["reason"],
-                                 "parameters": parameters, "duration_s": record["duration_s"]})
+                                 "parameters": parameters, "duration_s": record["duration_s"],
+                                 "artifacts": page_artifacts(page.stem, options.figures_dir, started_at)})
     return record
+
+
+def page_artifacts(stem: str, figures_dir: Path, since: datetime) -> dict[str, dict[str, Any]]:
+    """What a page's run left in ``figures_dir``: per artifact id, its sidecar's parameters and output hashes."""
+    if not figures_dir.is_dir():
+        return {}
+    kept = {}
+    for artifact_id, sidecar in load_sidecars(figures_dir).items():
+        created = datetime.fromisoformat(str(sidecar.get("created", "1970-01-01T00:00:00+00:00")))
+        if page_stem(sidecar) == stem and created >= since:
+            kept[artifact_id] = {"parameters": sidecar.get("parameters"),
+                                 "outputs": {fmt: o.get("sha256") for fmt, o in (sidecar.get("outputs") or {}).items()}}
+    return kept
+
+
+def artifact_problem(artifacts: dict[str, dict[str, Any]], figures_dir: Path) -> str | None:
+    """Why a cached page's figures and tables are no longer what its run wrote (None: all intact).
+
+    A direct papermill run, an edit or a deletion can change ``figures/`` behind the build's back; the cache
+    keeps a page only when each artifact's sidecar still has the recorded parameters and every output file
+    still has the recorded sha256.
+    """
+    for artifact_id, expected in artifacts.items():
+        path = figures_dir / f"{artifact_id}.json"
+        try:
+            sidecar = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            return f"{path.name} missing or unreadable"
+        if sidecar.get("parameters") != expected.get("parameters"):
+            return f"{path.name}: parameters changed since this page ran"
+        for fmt, sha in (expected.get("outputs") or {}).items():
+            output = figures_dir / f"{artifact_id}.{fmt}"
+            if (sidecar.get("outputs") or {}).get(fmt, {}).get("sha256") != sha or not output.is_file() \
+                    or sha256_file(output) != sha:
+                return f"{output.name} changed since this page ran"
+    return None
 
 
 def _missing_reason(requirement: str) -> str:

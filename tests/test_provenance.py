@@ -63,7 +63,9 @@ def test_command_line_types_parameters_for_papermill():
     command = provenance.papermill_command("notebooks/demo.ipynb",
                                            {"seq": "05", "severity": 3, "enabled": True, "grid": [1, 2], "none": None})
     words = shlex.split(command)
-    assert words[0] == "papermill" and words[1].endswith("demo.ipynb") and words[2].endswith("demo.ipynb")
+    assert words[:3] == [".venv/bin/python", "-m", "papermill"]
+    assert words[3].endswith("demo.ipynb") and words[4].endswith("demo.ipynb")
+    assert not any(w.startswith("/") for w in words), "no absolute build paths"
     pairs = {tuple(words[i:i + 3]) for i in range(len(words) - 2)}
     assert ("-r", "seq", "05") in pairs, "strings go through -r so '05' stays a string"
     assert ("-p", "severity", "3") in pairs and ("-p", "enabled", "True") in pairs and ("-p", "none", "None") in pairs
@@ -132,8 +134,11 @@ def test_sidecar_cell_is_the_code_cell_ordinal_and_command_regenerates(tmp_path)
     sidecar = json.loads((tmp_path / "figs" / "fig-probe.json").read_text())
     nb = nbformat.read(executed, as_version=4)
     code_cells = [c for c in nb.cells if c.cell_type == "code"]
-    # parameters, injected-parameters, import, figure: the figure is the 4th code cell
-    assert sidecar["cell"] == 4 == code_cells[3].execution_count
+    # parameters, injected-parameters, import, figure: the figure is the 4th code cell executed, and the
+    # sidecar names it by its stable id in the source notebook (not by the shifted execution count)
+    assert sidecar["execution_count"] == 4 == code_cells[3].execution_count
+    source_cells = [c for c in nbformat.read(source, as_version=4).cells if c.cell_type == "code"]
+    assert sidecar["cell"] == source_cells[2].id == code_cells[3].id
     assert sidecar["executed_notebook"] == str(executed)
     assert sidecar["parameters"] == {"out_dir": "figs", "points": 4}
     tagged = [o for o in code_cells[3].outputs if provenance.PROVENANCE_METADATA_KEY in o.get("metadata", {})]
@@ -142,12 +147,15 @@ def test_sidecar_cell_is_the_code_cell_ordinal_and_command_regenerates(tmp_path)
         "the inline backend must not show the saved figure a second time"
 
     (tmp_path / "figs" / "fig-probe.json").unlink()
-    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
-    done = subprocess.run(sidecar["command"], shell=True, cwd=tmp_path, env=env, capture_output=True, text=True,
-                          timeout=120)
+    # as written, from the project root, in a plain shell: no PATH to the venv, no absolute build paths
+    assert sidecar["command"].startswith(".venv/bin/python -m papermill ")
+    env = {k: v for k, v in os.environ.items() if k != provenance.EXECUTED_NOTEBOOK_ENV}
+    env["PATH"] = "/usr/bin:/bin"
+    done = subprocess.run(sidecar["command"], shell=True, cwd=provenance.PROJECT_ROOT, env=env, capture_output=True,
+                          text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     regenerated = json.loads((tmp_path / "figs" / "fig-probe.json").read_text())
-    assert regenerated["parameters"] == sidecar["parameters"] and regenerated["cell"] == 4
+    assert regenerated["parameters"] == sidecar["parameters"] and regenerated["cell"] == sidecar["cell"]
 
 
 def test_sidecar_shows_as_one_line_in_a_notebook(tmp_path):
@@ -165,3 +173,33 @@ def test_notebook_path_is_resolved_from_the_project_root_inside_the_notebooks_fo
     monkeypatch.chdir(PROJECT_ROOT / "notebooks")
     assert resolve_notebook("notebooks/inputs.ipynb") == (PROJECT_ROOT / "notebooks" / "inputs.ipynb").resolve()
     assert resolve_notebook("inputs.ipynb") == (PROJECT_ROOT / "notebooks" / "inputs.ipynb").resolve()
+
+
+def test_absolute_path_parameters_become_relative_to_the_kernel_folder(tmp_path):
+    archive = provenance.PROJECT_ROOT.parent / "shared"
+    if not archive.is_dir():
+        pytest.skip("../shared absent")
+    command = provenance.papermill_command("notebooks/paper_numbers.ipynb", {"archive": str(archive)})
+    assert "-r archive ../../shared" in command and str(archive) not in command
+
+
+def test_a_parameterised_direct_run_leaves_the_report_figures_untouched(tmp_path, monkeypatch):
+    """A run outside the report build with non-default parameters writes to figures/runs/<hash>/ only."""
+    monkeypatch.setattr(provenance, "FIGURES_DIR", tmp_path)
+    monkeypatch.delenv(provenance.EXECUTED_NOTEBOOK_ENV, raising=False)
+    report = provenance.save_table(pd.DataFrame({"v": [8.2]}), "tbl-claims", notebook="notebooks/paper_numbers.ipynb",
+                                   parameters={"metric": "ape_rmse", "workers": 2}, inputs=[])
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    assert Path(report["outputs"]["csv"]["path"]).parent == tmp_path  # defaults (workers aside): the report's place
+    rerun = provenance.save_table(pd.DataFrame({"v": [686.0]}), "tbl-claims", notebook="notebooks/paper_numbers.ipynb",
+                                  parameters={"metric": "rpe_rmse", "workers": 2}, inputs=[])
+    run_dir = Path(rerun["outputs"]["csv"]["path"]).parent
+    assert run_dir.parent == tmp_path / provenance.RUNS_SUBDIR and (run_dir / "tbl-claims.json").is_file()
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+    again = provenance.save_table(pd.DataFrame({"v": [686.0]}), "tbl-claims", notebook="notebooks/paper_numbers.ipynb",
+                                  parameters={"metric": "rpe_rmse", "workers": 1}, inputs=[])
+    assert Path(again["outputs"]["csv"]["path"]).parent == run_dir  # same parameters, same folder
+    monkeypatch.setenv(provenance.EXECUTED_NOTEBOOK_ENV, str(tmp_path / "executed" / "paper_numbers.ipynb"))
+    built = provenance.save_table(pd.DataFrame({"v": [1.0]}), "tbl-claims", notebook="notebooks/paper_numbers.ipynb",
+                                  parameters={"metric": "rpe_rmse"}, inputs=[])
+    assert Path(built["outputs"]["csv"]["path"]).parent == tmp_path  # the report build's own pages

@@ -75,9 +75,9 @@ def test_figures_link_to_their_cell_and_sidecar(built):
     block = page.find(id=DEMO_FIGURE_ID)
     assert block is not None and "A demo line" in block.get_text()
     hrefs = [a["href"] for a in block.find_all("a")]
-    assert f"alpha.html#cell-{sidecar['cell']}" in hrefs and f"figures/{DEMO_FIGURE_ID}.json" in hrefs
+    assert f"alpha.html#cell-{sidecar['execution_count']}" in hrefs and f"figures/{DEMO_FIGURE_ID}.json" in hrefs
     assert "executed/alpha.ipynb" in hrefs and (demo.site_dir / "executed" / "alpha.ipynb").is_file()
-    anchor = page.find("a", id=f"cell-{sidecar['cell']}")
+    anchor = page.find("a", id=f"cell-{sidecar['execution_count']}")
     assert anchor is not None and "save_figure" in anchor.find_next_sibling("div").get_text()
     untagged = [d for d in page.select(".fod-provenance") if d.get("id") != DEMO_FIGURE_ID]
     assert len(untagged) == 1 and "alpha.html#cell-5" in [a["href"] for a in untagged[0].find_all("a")]
@@ -288,3 +288,35 @@ def test_widget_state_is_dropped_so_the_offline_site_loads_nothing_from_a_cdn(tm
     page = (site / "widgets.html").read_text()
     assert "runs: 100%" in page
     assert "unpkg.com" not in page and "widget-state" not in page
+
+
+def test_cache_rejects_a_page_whose_figures_changed_behind_its_back(built):
+    demo, _ = built
+    png = demo.figures_dir / f"{DEMO_FIGURE_ID}.png"
+    original = png.read_bytes()
+    png.write_bytes(original + b"overwritten by a direct papermill run")
+    key = json.loads((demo.executed_dir / f"alpha{report_build.KEY_SUFFIX}").read_text())
+    assert DEMO_FIGURE_ID in key["artifacts"]
+    assert "changed since this page ran" in report_build.artifact_problem(key["artifacts"], demo.figures_dir)
+    record = report_build.build(_options(demo, only=("alpha",)))
+    assert _statuses(record)["alpha"] == PageStatus.OK.value  # re-executed, not kept
+    assert report_build.artifact_problem(json.loads((demo.executed_dir / f"alpha{report_build.KEY_SUFFIX}")
+                                                    .read_text())["artifacts"], demo.figures_dir) is None
+    sidecar = json.loads((demo.figures_dir / f"{DEMO_FIGURE_ID}.json").read_text())
+    sidecar["parameters"]["n_points"] = 99
+    (demo.figures_dir / f"{DEMO_FIGURE_ID}.json").write_text(json.dumps(sidecar))
+    assert "parameters changed" in report_build.artifact_problem(
+        json.loads((demo.executed_dir / f"alpha{report_build.KEY_SUFFIX}").read_text())["artifacts"], demo.figures_dir)
+    report_build.build(_options(demo, only=("alpha",)))  # leave the demo as the other tests expect it
+
+
+def test_plan_parameters_are_checked_before_a_kernel_starts(built, tmp_path):
+    demo, _ = built
+    plan = tmp_path / "plan.yml"
+    plan.write_text(demo.plan.read_text().replace("  - notebook: beta.ipynb\n",
+                                                   "  - notebook: beta.ipynb\n    parameters: {valu: 2}\n"))
+    (tmp_path / "beta.ipynb").write_text((demo.notebooks_dir / "beta.ipynb").read_text())
+    options = _options(demo, plan=plan, only=("beta",))
+    record = report_build.build(options)
+    beta = next(p for p in record["pages"] if p["stem"] == "beta")
+    assert beta["status"] == PageStatus.FAILED.value and "unknown parameter(s) ['valu']" in beta["reason"]

@@ -45,7 +45,7 @@ def figure_table(sidecars: Mapping[str, Mapping[str, Any]], rendered_stems: set[
     rows = ["| Id | Kind | Caption | Made by | Files |", "|---|---|---|---|---|"]
     for artifact_id, sidecar in sorted(sidecars.items()):
         stem = page_stem(sidecar)
-        cell = sidecar.get("cell")
+        cell = sidecar.get("execution_count", sidecar.get("cell"))
         made_by = (f"[{stem}, cell {cell}]({stem}.html#cell-{cell})" if stem in rendered_stems
                    else f"{stem}, cell {cell} (page not rendered)")
         files = " · ".join(f"[{fmt}](figures/{artifact_id}.{fmt})" for fmt in sidecar.get("outputs", {}))

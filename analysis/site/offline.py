@@ -147,11 +147,11 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
         for output in cell.get("outputs", []):
             output.get("data", {}).pop("application/vnd.jupyter.widget-view+json", None)
     sidecars = current_sidecars(sidecars, nb)
-    by_cell = {(page_stem(s), s.get("cell")): i for i, s in sidecars.items() if s.get("kind") == "figure"}
+    by_cell = {(page_stem(s), s.get("execution_count", s.get("cell"))): i for i, s in sidecars.items() if s.get("kind") == "figure"}
     tables_by_cell: dict[tuple[str, Any], list[str]] = {}
     for table_id, sidecar in sorted(sidecars.items()):
         if sidecar.get("kind") == "table":
-            tables_by_cell.setdefault((page_stem(sidecar), sidecar.get("cell")), []).append(table_id)
+            tables_by_cell.setdefault((page_stem(sidecar), sidecar.get("execution_count", sidecar.get("cell"))), []).append(table_id)
     ordinals: dict[str, int] = {}
     code_ordinal = 0
     for index, cell in enumerate(nb.cells):

@@ -377,10 +377,7 @@ def stamp_findings(audit: pd.DataFrame) -> list[str]:
                 f"times (mean step {resynth['gt_step_mean_s'].median():.5f} s); the offset to the same frame's "
                 f"ground-truth stamp grows to {resynth['offset_max_abs_s'].max():.3f} s, so only "
                 f"{int(resynth['n_within_own_frame'].median())} frames lie within {MAX_DIFF_S} s of their own "
-                f"ground-truth pose, and nearest-time association pairs "
-                f"{int(resynth['n_nearest_matched'].min())}-{int(resynth['n_nearest_matched'].max())} frames, "
-                f"{int(resynth['n_nearest_wrong_frame'].min())}-{int(resynth['n_nearest_wrong_frame'].max())} of "
-                f"them with the wrong frame's pose.")
+                f"ground-truth pose, and " + _association_clause(method, resynth))
         if len(match):
             sentences.append(f"{group}/{method}: {len(match)} of {len(rows)} runs were given the ground truth's own "
                              f"timestamps (max deviation {match['offset_max_abs_s'].max():.1e} s).")
@@ -394,6 +391,25 @@ def stamp_findings(audit: pd.DataFrame) -> list[str]:
         if rows["subsampled"].astype(bool).any():
             sentences.append(f"{group}/{method}: {int(rows['subsampled'].sum())} runs skip frames (subsampled input).")
     return sentences
+
+
+# Trackers that export one pose per keyframe: the frame-list counts (the same for every tracker given the
+# same frames) are not their association counts.
+KEYFRAME_EXPORTERS = frozenset({"orb"})
+
+
+def _association_clause(method: str, runs: pd.DataFrame) -> str:
+    """How many poses nearest-time association paired, in the terms that are true for this tracker."""
+    if method in KEYFRAME_EXPORTERS:
+        assoc = pd.to_numeric(runs["n_assoc"], errors="coerce").dropna()
+        poses = pd.to_numeric(runs["n_est"], errors="coerce").dropna()
+        if assoc.empty:
+            return "no exported pose associates by time."
+        return (f"nearest-time association pairs {int(assoc.min())}-{int(assoc.max())} of its "
+                f"{int(poses.min())}-{int(poses.max())} exported keyframe poses.")
+    return (f"nearest-time association pairs {int(runs['n_nearest_matched'].min())}-"
+            f"{int(runs['n_nearest_matched'].max())} frames, {int(runs['n_nearest_wrong_frame'].min())}-"
+            f"{int(runs['n_nearest_wrong_frame'].max())} of them with the wrong frame's pose.")
 
 
 def reevaluation_summary(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:

@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
 from analysis.ground_truth import KITTI_POSES_LABEL  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
@@ -23,6 +24,11 @@ METHOD_MARKER = {"orb": "s", "dpvo": "o", "droid": "D"}
 BRANCH_LABEL = {"clean": "clean", "image_space": "image-space", "geometry_aware": "geometry-aware",
                 "compound": "compound", "real": "real (4Seasons)"}
 CORRUPTED_BRANCHES = ("image_space", "geometry_aware", "compound")
+
+
+def condition_label(condition: str) -> str:
+    """A family identifier as a reader writes it (``low_light`` -> ``low light``, ``fog+contrast`` -> ``fog + contrast``)."""
+    return str(condition).replace("_", " ").replace("+", " + ")
 REFERENCE_SEQUENCE = "00"
 
 
@@ -43,7 +49,8 @@ def draw_valid_rate(ax: plt.Axes, rates: pd.DataFrame,
                       label=METHOD_LABEL[method])
         for bar, (_, row) in zip(bars, sub[have].iterrows()):
             ax.annotate(f"{int(row['n_valid'])}/{int(row['n_attempts'])}", (bar.get_x() + bar.get_width() / 2,
-                        bar.get_height()), ha="center", va="bottom", fontsize=6, rotation=90)
+                        bar.get_height()), ha="center", va="bottom", fontsize=9, rotation=90,
+                        xytext=(0, 2), textcoords="offset points")
     ax.set_xticks(np.arange(len(branches)), [BRANCH_LABEL[b] for b in branches], rotation=20)
     ax.set_ylim(0, 1.4)
     ax.set_yticks(np.linspace(0, 1, 6))
@@ -95,7 +102,7 @@ def draw_paired_ape(ax: plt.Axes, paired: pd.DataFrame, branches: tuple[str, ...
 
 def figure_failure(rates: pd.DataFrame, per_sequence: pd.DataFrame, paired: pd.DataFrame) -> Figure:
     """Figure 1 (fig-failure): valid-run rates, clean APE per sequence, paired conditional APE."""
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.4), constrained_layout=True)
     draw_valid_rate(axes[0], rates)
     draw_clean_ape(axes[1], per_sequence)
     draw_paired_ape(axes[2], paired)
@@ -121,6 +128,11 @@ def figure_selection(paired: pd.DataFrame, wins: pd.DataFrame,
         else:
             labels.append(f"{BRANCH_LABEL[branch]}\n(no paired settings)")
     ax.set_xticks(range(len(branches)), labels, fontsize=8)
+    ax.legend(handles=[Line2D([], [], marker="o", linestyle="", color=METHOD_COLOR["droid"],
+                              label=r"DROID-SLAM lower APE ($\Delta$APE > 0)"),
+                       Line2D([], [], marker="o", linestyle="", color=METHOD_COLOR["dpvo"],
+                              label=r"DPVO lower APE ($\Delta$APE < 0)")], fontsize=7, loc="best", title="point colour",
+              title_fontsize=7)
     ax.set_ylabel(r"$\Delta$APE = APE$_{DPVO}$ - APE$_{DROID}$ [m]  (>0 favors DROID-SLAM)")
     ax.set_title("Paired settings: lower APE per branch")
     return fig
@@ -132,12 +144,15 @@ LADDER_STYLE = {"rainy": ("tab:cyan", "o"), "winter": ("tab:purple", "s"), "even
 
 def draw_ladder(ax: plt.Axes, ladder: pd.DataFrame) -> None:
     """Figure 3a: severity-averaged dAPE along image-space -> geometry-aware -> compound -> real."""
-    for real, rows in ladder.groupby("real_condition", sort=False):
+    groups = list(ladder.groupby("real_condition", sort=False))
+    for i, (real, rows) in enumerate(groups):
         rows = rows.set_index("rung").reindex(list(LADDER_ORDER))
         color, marker = LADDER_STYLE.get(real, ("gray", "o"))
-        chain = " / ".join(str(c) for c in rows["condition"].fillna("-"))
-        ax.plot(range(len(LADDER_ORDER)), rows["margin"].to_numpy(dtype=float), marker=marker, color=color,
-                label=f"{real}: {chain}")
+        chain = " / ".join(condition_label(c) for c in rows["condition"].fillna("-"))
+        # dodge each condition sideways: rainy and winter share the contrast rung and would hide each other
+        shift = (i - (len(groups) - 1) / 2) * 0.08
+        ax.plot(np.arange(len(LADDER_ORDER)) + shift, rows["margin"].to_numpy(dtype=float), marker=marker,
+                color=color, markersize=7, markerfacecolor="none" if i % 2 else color, label=f"{real}: {chain}")
     ax.axhline(0.0, color="black", linewidth=0.8)
     ax.set_xticks(range(len(LADDER_ORDER)), [BRANCH_LABEL[r] for r in LADDER_ORDER], rotation=15)
     ax.set_ylabel(r"mean $\Delta$APE [m] (>0 favors DROID-SLAM)")
@@ -153,7 +168,8 @@ def draw_correlations(ax: plt.Axes, rhos: pd.DataFrame) -> None:
         ax.scatter(np.arange(len(conditions)) + shift, rows["rho"], color=METHOD_COLOR[method],
                    marker=METHOD_MARKER[method], s=45, label=METHOD_LABEL[method])
     pairs = rhos.drop_duplicates("geometry_condition").set_index("geometry_condition")["compound_condition"]
-    ax.set_xticks(range(len(conditions)), [f"{c}\nvs {pairs[c]}" for c in conditions], fontsize=7)
+    ax.set_xticks(range(len(conditions)), [f"{condition_label(c)}\nvs {condition_label(pairs[c])}" for c in conditions],
+                  fontsize=8)
     ax.axhline(0.0, color="black", linewidth=0.8)
     ax.set_ylim(-1.1, 1.1)
     ax.set_ylabel(r"Spearman $\rho$ (geometry-aware vs compound)")

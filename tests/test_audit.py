@@ -169,3 +169,15 @@ def test_rpe_findings_name_the_keyframe_problem():
     (sentence,) = audit.rpe_findings(comparison, 100.0)
     assert "orb 0.21 m, dpvo 0.35 m, droid 0.43 m" in sentence and "100 m apart" in sentence
     assert "orb 686, dpvo 1201" in sentence and "orb 7.37 m" in sentence
+
+
+def test_stamp_findings_do_not_give_orb_rows_the_learned_trackers_counts():
+    base = {"group": "kitti_2d", "cause": audit.StampCause.RESYNTHESIZED.value, "given_step_s": 0.10375,
+            "gt_step_mean_s": 0.1036, "offset_max_abs_s": 0.44, "n_within_own_frame": 900, "n_nearest_matched": 4000,
+            "n_nearest_wrong_frame": 3000, "truncated": False, "subsampled": False, "condition": "fog", "severity": 1}
+    stamps = pd.DataFrame([{**base, "method": "dpvo", "n_assoc": 4000, "n_est": 4541},
+                           {**base, "method": "orb", "n_assoc": 310, "n_est": 1500}])
+    findings = audit.stamp_findings(stamps)
+    orb = next(s for s in findings if s.startswith("kitti_2d/orb"))
+    dpvo = next(s for s in findings if s.startswith("kitti_2d/dpvo"))
+    assert "4000" in dpvo and "4000" not in orb and "310-310 of its 1500-1500 exported keyframe poses" in orb

@@ -116,3 +116,24 @@ def test_run_input_files_roles_containers_and_missing(tmp_path):
                              "source_files": json.dumps([{"path": "run/none.txt", "role": "trajectory"}])}])
     with pytest.raises(FileNotFoundError, match="run b"):
         pf.run_input_files(missing, tmp_path)
+
+
+def test_figures_a_reader_can_read(table):
+    paired = st.paired_delta(table)
+    fig = pf.figure_selection(paired, st.win_counts(paired))
+    legend = fig.axes[0].get_legend()
+    assert legend is not None and any("DROID-SLAM lower APE" in t.get_text() for t in legend.get_texts())
+    plt.close(fig)
+    fig = pf.figure_failure(st.valid_run_rate(table), st.clean_per_sequence(table), paired)
+    assert min(t.get_fontsize() for t in fig.axes[0].texts) >= 8  # n/N labels readable
+    plt.close(fig)
+    ladder = pd.DataFrame({"real_condition": ["rainy", "winter"], "rung": ["image_space", "image_space"],
+                           "condition": ["contrast", "contrast"], "margin": [-2.68, -2.68], "n": [5, 5]})
+    rhos = st.severity_correlations(table, pairs={"low_light": "brightness+contrast"})
+    fig = pf.figure_transfer(ladder, rhos)
+    ax_a, ax_b = fig.axes[:2]
+    xs = {ln.get_label().split(":")[0]: ln.get_xdata()[0] for ln in ax_a.lines if ":" in ln.get_label()}
+    assert xs["rainy"] != xs["winter"]  # the shared contrast rung: the rainy marker is not hidden under winter
+    ticks = [t.get_text() for t in ax_b.get_xticklabels()]
+    assert ticks == ["low light\nvs brightness + contrast"] and not any("_" in t for t in ticks)
+    plt.close(fig)

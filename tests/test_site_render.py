@@ -316,7 +316,15 @@ def test_plan_parameters_are_checked_before_a_kernel_starts(built, tmp_path):
     plan.write_text(demo.plan.read_text().replace("  - notebook: beta.ipynb\n",
                                                    "  - notebook: beta.ipynb\n    parameters: {valu: 2}\n"))
     (tmp_path / "beta.ipynb").write_text((demo.notebooks_dir / "beta.ipynb").read_text())
-    options = _options(demo, plan=plan, only=("beta",))
+    options = _options(demo, plan=plan, only=("beta",), site_dir=tmp_path / "site", executed_dir=tmp_path / "executed")
     record = report_build.build(options)
     beta = next(p for p in record["pages"] if p["stem"] == "beta")
     assert beta["status"] == PageStatus.FAILED.value and "unknown parameter(s) ['valu']" in beta["reason"]
+
+
+def test_every_image_alt_text_is_its_caption(built):
+    demo, _ = built
+    page = _soup(demo.site_dir / "alpha.html")
+    alts = [img.get("alt", "") for img in page.select(".jp-OutputArea-output img")]
+    assert "A demo line" in alts and not any("No description" in a for a in alts)
+    assert any("no caption was saved" in a for a in alts)

@@ -95,13 +95,15 @@ def _provenance_links(sidecar: dict[str, Any] | None, page: SitePage, cell: int,
     cell_link = f'<a href="{page.href}#cell-{cell}">{html.escape(page.stem)}.ipynb, cell {cell}</a>'
     executed = f'<a href="{SITE_EXECUTED}/{page.stem}.ipynb">executed notebook</a>'
     if figure_id is None:
-        return (f'<div class="fod-provenance">Made by {cell_link} ({executed}); '
+        alt = html.escape(f"Figure made by {page.stem}.ipynb, cell {cell} (no caption was saved)", quote=True)
+        return (f'<div class="fod-provenance" data-alt="{alt}">Made by {cell_link} ({executed}); '
                 f"no provenance sidecar was saved for this image.</div>")
     safe_id = html.escape(figure_id)
     caption = html.escape(sidecar.get("caption", "")) if sidecar else ""
     extra = (f' · <a href="{SITE_FIGURES}/{safe_id}.json">provenance (JSON)</a>'
              f' · <a href="{SITE_FIGURES}/{safe_id}.svg">SVG</a>') if sidecar else " · sidecar missing from figures/"
-    return (f'<div class="fod-provenance" id="{safe_id}"><strong>{safe_id}</strong>'
+    alt = html.escape((sidecar or {}).get("caption") or figure_id, quote=True)
+    return (f'<div class="fod-provenance" id="{safe_id}" data-alt="{alt}"><strong>{safe_id}</strong>'
             f'{": " + caption if caption else ""} — made by {cell_link} ({executed}){extra}</div>')
 
 
@@ -200,6 +202,10 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
             anchor = soup.new_tag("a", id=f"cell-{ordinal}")
             anchor["class"] = "fod-cell-anchor"
             node.insert_before(anchor)
+    for line in soup.select("div.fod-provenance[data-alt]"):  # every figure's alt text is its caption
+        image = line.find_previous("img")
+        if image is not None:
+            image["alt"] = line["data-alt"]
     problems: list[str] = []
     for image in soup.find_all("img"):
         src = image.get("src", "")

@@ -201,6 +201,19 @@ def artifact_problem(artifacts: dict[str, dict[str, Any]], figures_dir: Path) ->
     return None
 
 
+LEDGER_TABLE = "tbl-ledger.csv"
+
+
+def ledger_findings(figures_dir: Path) -> str | None:
+    """The landing page's findings, computed from the claims ledger the ledger page saved (None if absent)."""
+    path = figures_dir / LEDGER_TABLE
+    if not path.is_file():
+        return None
+    import pandas as pd
+    from analysis.ledger import findings_markdown
+    return findings_markdown(pd.read_csv(path, keep_default_na=False))
+
+
 def _missing_reason(requirement: str) -> str:
     how = f"set {ENV_VARS[requirement]}"
     if requirement != Requirement.SHARED.value:
@@ -284,7 +297,8 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
                               "inputs": {req.value: where for req, where in available_inputs(options).items()}}
     sidecars = load_sidecars(options.figures_dir) if options.figures_dir.is_dir() else {}
     intro = options.index.read_text(encoding="utf-8") if options.index.is_file() else "---\ntitle: Report\n---\n"
-    title, markdown, qmd = landing_markdown(intro, records, sidecars, record)
+    findings = ledger_findings(options.figures_dir)
+    title, markdown, qmd = landing_markdown(intro, records, sidecars, record, findings)
     pages = site_pages(plan, records)
     if renderer is Renderer.QUARTO:
         stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir,
@@ -299,7 +313,7 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
             renderer = Renderer.OFFLINE
             renderer_label = "offline renderer (nbconvert HTML; Quarto on PATH failed, see build.json)"
             record.update(renderer=renderer.value, renderer_label=renderer_label, quarto_error=str(error)[-4000:])
-            title, markdown, qmd = landing_markdown(intro, records, sidecars, record)
+            title, markdown, qmd = landing_markdown(intro, records, sidecars, record, findings)
     if renderer is Renderer.OFFLINE:
         record["render_problems"] = render_offline(
             options.site_dir, pages, landing_title=title, landing_markdown=markdown, site_title=site_title,

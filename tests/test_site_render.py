@@ -328,3 +328,34 @@ def test_every_image_alt_text_is_its_caption(built):
     alts = [img.get("alt", "") for img in page.select(".jp-OutputArea-output img")]
     assert "A demo line" in alts and not any("No description" in a for a in alts)
     assert any("no caption was saved" in a for a in alts)
+
+
+def test_code_is_folded_and_parameters_are_a_small_table(built):
+    demo, _ = built
+    page = _soup(demo.site_dir / "alpha.html")
+    folded = page.select("details.fod-code")
+    assert folded and all(d.find("summary").get_text() == "Code" for d in folded)
+    assert not page.select("div.jp-Cell-inputWrapper:not(details div)")  # no unfolded code
+    table = next(t for t in page.find_all("table") if "Parameter" in t.get_text())
+    rows = {tr.find_all("td")[0].get_text(): tr.get_text(" ", strip=True) for tr in table.find_all("tr")[1:]}
+    assert "7" in rows["n_points"] and "this page" in rows["n_points"]
+    assert "n_points = 3" not in page.get_text()  # the parameters cell is not shown as code
+
+
+def test_parameter_paths_and_progress_bars_for_a_reader():
+    from analysis.site import offline
+    v4 = nbformat.v4
+    nb = v4.new_notebook(cells=[
+        v4.new_code_cell('archive = ""', metadata={"tags": ["parameters"]}),
+        v4.new_code_cell(f'archive = "{PROJECT_ROOT.parent / "shared" / "archive.tar.xz"}"',
+                         metadata={"tags": ["injected-parameters"]}),
+        v4.new_code_cell("work()", outputs=[
+            v4.new_output("display_data", data={"text/plain": "corrupting:   0%|          | 0/135",
+                                                "application/vnd.jupyter.widget-view+json": {"model_id": "x"}}),
+            v4.new_output("stream", name="stderr", text="evaluating: 10%\revaluating: 50%\revaluating: 100%\ndone\n")])])
+    offline._drop_frozen_progress(nb)
+    offline._parameters_as_table(nb)
+    assert "`../shared/archive.tar.xz`" in nb.cells[0].source and "this page" in nb.cells[0].source
+    assert str(PROJECT_ROOT) not in nb.cells[0].source and nb.cells[1].source == ""
+    outputs = nb.cells[2].outputs
+    assert len(outputs) == 1 and outputs[0]["text"] == "evaluating: 100%\ndone\n"

@@ -55,9 +55,17 @@ def figure_table(sidecars: Mapping[str, Mapping[str, Any]], rendered_stems: set[
     return "\n".join(rows)
 
 
+NO_FINDINGS = ("The claims ledger has not been built in this site yet (page `paper_ledger`, which needs the "
+               "authors' archive), so no finding is summarised here.")
+
+
 def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars: Mapping[str, Mapping[str, Any]],
-                     build: Mapping[str, Any]) -> tuple[str, str, str]:
-    """(title, markdown body without front matter, full .qmd text) of the landing page."""
+                     build: Mapping[str, Any], findings: str | None = None) -> tuple[str, str, str]:
+    """(title, markdown body without front matter, full .qmd text) of the landing page.
+
+    ``findings``: the summary of which of the paper's conclusions hold (``analysis.ledger.findings_markdown``),
+    shown first; the build dashboard follows it.
+    """
     fields, intro = strip_front_matter(intro_qmd)
     title = fields.get("title", "Report")
     counts: dict[str, int] = {}
@@ -71,7 +79,7 @@ def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars:
     rendered = {r["stem"] for r in records if r.get("executed")}
     inputs = "".join(f"  - {name}: {f'`{where}`' if where else '**not available** (pages that need it are skipped)'}\n"
                      for name, where in sorted((build.get("inputs") or {}).items()))
-    body = (f"{intro.rstrip()}\n\n## Build\n\n"
+    body = (f"{intro.rstrip()}\n\n## Findings\n\n{findings or NO_FINDINGS}\n\n## Build\n\n"
             f"- Renderer: **{build['renderer_label']}**\n- Built: {build['finished']}\n- Code version: {code}\n"
             f"- Pages: {summary}\n- Command: `{build['command']}`\n"
             f"- Inputs found for this build:\n{inputs}\n"

@@ -148,6 +148,8 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
     for cell in nb.cells:
         for output in cell.get("outputs", []):
             output.get("data", {}).pop("application/vnd.jupyter.widget-view+json", None)
+    _drop_frozen_progress(nb)
+    _parameters_as_table(nb)
     sidecars = current_sidecars(sidecars, nb)
     by_cell = {(page_stem(s), s.get("execution_count", s.get("cell"))): i for i, s in sidecars.items() if s.get("kind") == "figure"}
     tables_by_cell: dict[tuple[str, Any], list[str]] = {}
@@ -159,6 +161,9 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
     for index, cell in enumerate(nb.cells):
         if not cell.get("id"):
             cell["id"] = f"fod-cell-{index}"
+        if cell.get("metadata", {}).get(PARAMETERS_TABLE_KEY):
+            code_ordinal += 1  # was a code cell (execution counts include it): keep the anchors aligned
+            continue
         if cell.cell_type == "markdown" and degrade:
             cell.source = degrade_markdown(cell.source, lambda fid: fid in figures_present)
             continue
@@ -183,6 +188,75 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
     return nb, ordinals
 
 
+PARAMETERS_TABLE_KEY = "fod_parameters_table"
+PARAMETER_TAGS = ("parameters", "injected-parameters")
+
+
+def _drop_frozen_progress(nb: nbformat.NotebookNode) -> None:
+    """Progress bars as they ended: a widget's text form is its first state (0 %), so drop it; a text bar
+    rewritten with carriage returns keeps its last state."""
+    for cell in nb.cells:
+        kept = []
+        for output in cell.get("outputs", []):
+            if "application/vnd.jupyter.widget-view+json" in output.get("data", {}):
+                continue
+            if output.get("output_type") == "stream" and "\r" in output.get("text", ""):
+                output["text"] = "\n".join(line.rsplit("\r", 1)[-1] for line in output["text"].split("\n"))
+            kept.append(output)
+        if cell.cell_type == "code":
+            cell.outputs = kept
+
+
+def _shown_value(value: Any) -> str:
+    """A parameter value for a reader: absolute paths relative to the project (no build machine paths)."""
+    import os
+    from runners.config import PROJECT_ROOT
+    if isinstance(value, str) and os.path.isabs(value):
+        return os.path.relpath(value, PROJECT_ROOT)
+    return repr(value) if not isinstance(value, str) else (value or '""')
+
+
+def _assignments(source: str) -> dict[str, Any]:
+    import ast
+    values: dict[str, Any] = {}
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return values
+    for node in tree.body:
+        target = node.targets[0] if isinstance(node, ast.Assign) else getattr(node, "target", None)
+        if isinstance(target, ast.Name) and getattr(node, "value", None) is not None:
+            try:
+                values[target.id] = ast.literal_eval(node.value)
+            except ValueError:
+                values[target.id] = ast.unparse(node.value)
+    return values
+
+
+def _parameters_as_table(nb: nbformat.NotebookNode) -> None:
+    """The parameters cell and papermill's injected cell shown as one small table instead of code."""
+    defaults: dict[str, Any] = {}
+    given: dict[str, Any] = {}
+    first = None
+    for cell in nb.cells:
+        tags = cell.get("metadata", {}).get("tags", [])
+        if cell.cell_type != "code" or not any(t in tags for t in PARAMETER_TAGS):
+            continue
+        (given if "injected-parameters" in tags else defaults).update(_assignments(cell.source))
+        cell.cell_type, cell.source = "markdown", ""
+        cell.pop("outputs", None)
+        cell.pop("execution_count", None)
+        cell.metadata[PARAMETERS_TABLE_KEY] = True
+        first = first or cell
+    if first is None:
+        return
+    rows = ["| Parameter | Value | Set by |", "|---|---|---|"]
+    for name in list(defaults) + [n for n in given if n not in defaults]:
+        value = given.get(name, defaults.get(name))
+        rows.append(f"| `{name}` | `{_shown_value(value)}` | {'this page' if name in given else 'default'} |")
+    first.source = "**Parameters of this page**\n\n" + "\n".join(rows)
+
+
 def _copy_asset(source: Path, site_root: Path) -> str:
     digest = hashlib.sha256(source.read_bytes()).hexdigest()[:12]
     relative = f"{SITE_ASSETS}/{digest}-{source.name}"
@@ -202,6 +276,13 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
             anchor = soup.new_tag("a", id=f"cell-{ordinal}")
             anchor["class"] = "fod-cell-anchor"
             node.insert_before(anchor)
+    for wrapper in soup.select("div.jp-Cell-inputWrapper"):  # code folded by default, one click away
+        details = soup.new_tag("details")
+        details["class"] = "fod-code"
+        summary = soup.new_tag("summary")
+        summary.string = "Code"
+        wrapper.wrap(details)
+        details.insert(0, summary)
     for line in soup.select("div.fod-provenance[data-alt]"):  # every figure's alt text is its caption
         image = line.find_previous("img")
         if image is not None:

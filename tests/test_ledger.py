@@ -95,3 +95,20 @@ def test_subsampled_claim_is_contradicted_by_the_stamp_audit():
     finding = ledger.subsampled(View("p", _table("dpvo"), ledger.Evidence(stamps=stamps)))
     assert finding.holds is False and "0 subsampled, 1 truncated" in finding.value
     assert ledger.subsampled(View("p", _table("dpvo"))).holds is None  # no audit: not decided, never guessed
+
+
+def test_landing_page_opens_with_findings_from_the_saved_ledger(tmp_path, monkeypatch):
+    from analysis import report_build
+    from analysis.site.landing import landing_markdown
+    claims = (LedgerClaim("abstract_ordering", "Abstract", "q", ClaimType.QUALITATIVE, "d", "ordering_changes"),
+              LedgerClaim("box2", "Result box 2", "q2", ClaimType.QUALITATIVE, "d", "box2"))
+    monkeypatch.setattr(ledger, "all_claims", lambda: claims)
+    table = ledger.evaluate_ledger(View("p", _table("dpvo")), View("c", _table("droid")), tex="")
+    assert report_build.ledger_findings(tmp_path) is None
+    table.to_csv(tmp_path / report_build.LEDGER_TABLE, index=False)
+    findings = report_build.ledger_findings(tmp_path)
+    assert "2 fails under the corrected evaluation" in findings and "paper_ledger.html" in findings
+    assert "Fidelity changes the preferred tracker" in findings and "image-space droid" in findings
+    build = {"renderer_label": "offline", "finished": "now", "command": "x", "inputs": {}}
+    _, body, _ = landing_markdown("---\ntitle: T\n---\nIntro.", [], {}, build, findings)
+    assert body.index("## Findings") < body.index("## Build") and findings in body

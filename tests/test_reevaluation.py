@@ -70,3 +70,16 @@ def test_records_are_keyed_on_the_convention(archive, rows, kitti00, tmp_path):
                                          convention=convention_from(max_diff=0.5))
     assert wide["time_n_assoc"].iloc[0] > sim3["time_n_assoc"].iloc[0]  # the time association widens
     assert wide["index_ape_rmse"].iloc[0] == pytest.approx(sim3["index_ape_rmse"].iloc[0], rel=1e-12)
+
+
+def test_the_tolerance_parameter_changes_an_archived_runs_status(archive, kitti00, tmp_path):
+    """The one archived ORB-SLAM2 run no pose of which is within 0.01 s associates at 0.05 s."""
+    from analysis.evaluate import EvalTask, evaluate_runs
+    from runners.atomic_io import sha256_file
+    est = archive / ("VSLAM-LAB-Evaluation/exp_orb2_kitti_corrupted_seq00_corrected/KITTI_CORRUPTED/"
+                     "00_gaussian_noise_s1/00000_KeyFrameTrajectory.txt")
+    task = EvalTask("kitti_2d/orb/00_gaussian_noise_s1", str(est), sha256_file(est), "00", "kitti00")
+    default = evaluate_runs([task], {"00": kitti00}, workers=1, cache_root=tmp_path, progress=False)
+    wide = evaluate_runs([task], {"00": kitti00}, workers=1, cache_root=tmp_path, progress=False,
+                         convention=convention_from(max_diff=0.05))
+    assert default[task.run_id]["outcome"] == "UNASSOCIABLE" and wide[task.run_id]["outcome"] == "OK"

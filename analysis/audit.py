@@ -51,10 +51,10 @@ def _fast_frame_index(text: str) -> pd.DataFrame | None:
     if not rows or len(rows) != sum(1 for line in text.splitlines() if line.strip()):
         return None
     try:
-        stamps = np.array([r[0] for r in rows]).astype(float)
+        stamps = np.fromiter((float(r[0]) for r in rows), dtype=float, count=len(rows))
     except ValueError:
         return None
-    return pd.DataFrame({"stamp": stamps, "frame": np.array([r[1] for r in rows]).astype(int)})
+    return pd.DataFrame({"stamp": stamps, "frame": np.fromiter((int(r[1]) for r in rows), dtype=int, count=len(rows))})
 
 
 def read_frame_index(path: str | os.PathLike) -> pd.DataFrame:

@@ -2,10 +2,11 @@
 
 Why a module of its own: ``analysis.audit.reevaluate`` computes the same record through evo's trajectory
 objects, which spend ~0.6 s per KITTI run converting quaternions and forming one 4x4 product per pose pair
-in Python (profile in ``benchmarks/bench_reevaluation.py``). Here evo still decides everything that defines
-the metric (time association ``sync.matching_time_indices``, Umeyama ``geometry.umeyama_alignment``, RPE
-pair selection ``metrics.id_pairs_from_delta``), while the per-pose algebra runs on stacked ``(n, 4, 4)``
-arrays. ``tests/test_reevaluation.py`` checks the records equal evo's to 1e-9 m.
+in Python (profile in ``benchmarks/bench_reevaluation.py``). Here the same evo definitions run on stacked
+``(n, 4, 4)`` arrays: RPE pairs from evo's ``metrics.id_pairs_from_delta`` (distance pairs: its
+``filter_pairs_by_path`` vectorised), evo's nearest-time association and Umeyama equations vectorised
+(evo loops over poses in Python), the per-pair algebra batched. ``tests/test_reevaluation.py`` checks each
+piece and the records against evo's own objects (equal to 1e-9 m).
 
 Records are content-addressed like the standard evaluation's (``analysis.record_cache``): the key holds
 the estimate, frame list and ground truth sha256, the evaluation convention, the distance-RPE delta and
@@ -64,17 +65,52 @@ def _inverse(poses: np.ndarray) -> np.ndarray:
     out = np.zeros_like(poses)
     rt = np.swapaxes(poses[:, :3, :3], 1, 2)
     out[:, :3, :3] = rt
-    out[:, :3, 3] = -np.einsum("nij,nj->ni", rt, poses[:, :3, 3])
+    out[:, :3, 3] = -(rt @ poses[:, :3, 3, np.newaxis])[:, :, 0]
     out[:, 3, 3] = 1.0
     return out
 
 
 def _left(transform: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    return np.einsum("ij,njk->nik", transform, poses)
+    return transform @ poses  # broadcast over the stack (batched BLAS)
+
+
+def umeyama_alignment(x: np.ndarray, y: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float]:
+    """evo's ``geometry.umeyama_alignment`` (same equations, same degeneracy check) with the covariance as
+    one matrix product instead of evo's Python loop of outer products (its cost on 4541 poses)."""
+    m, n = x.shape
+    mean_x, mean_y = x.mean(axis=1), y.mean(axis=1)
+    sigma_x = 1.0 / n * (np.linalg.norm(x - mean_x[:, np.newaxis]) ** 2)
+    cov_xy = np.multiply(1.0 / n, (y - mean_y[:, np.newaxis]) @ (x - mean_x[:, np.newaxis]).T)
+    u, d, v = np.linalg.svd(cov_xy)
+    if np.count_nonzero(d > np.finfo(d.dtype).eps) < m - 1:
+        raise GeometryException("Degenerate covariance rank, Umeyama alignment is not possible")
+    s = np.eye(m)
+    if np.linalg.det(u) * np.linalg.det(v) < 0.0:
+        s[m - 1, m - 1] = -1
+    r = u.dot(s).dot(v)
+    c = 1 / sigma_x * np.trace(np.diag(d).dot(s)) if with_scale else 1.0
+    return r, mean_y - np.multiply(c, r.dot(mean_x)), float(c)
+
+
+def matching_time_indices(stamps_1: np.ndarray, stamps_2: np.ndarray, max_diff: float) -> tuple[np.ndarray, np.ndarray]:
+    """evo's ``sync.matching_time_indices`` (sorted ``stamps_2``) in one vectorised pass, same arithmetic and
+    tie rules; unsorted stamps go to evo's own function."""
+    stamps_1, stamps_2 = np.asarray(stamps_1, dtype=float), np.asarray(stamps_2, dtype=float)
+    if len(stamps_2) == 0 or not np.all(np.diff(stamps_2) >= 0):
+        ids_1, ids_2 = sync.matching_time_indices(stamps_1, stamps_2, max_diff)
+        return np.asarray(ids_1, dtype=int), np.asarray(ids_2, dtype=int)
+    inside = ~((stamps_1 < stamps_2[0] - max_diff) | (stamps_1 > stamps_2[-1] + max_diff))
+    index = np.minimum(np.searchsorted(stamps_2, stamps_1, side="right"), len(stamps_2) - 1)
+    diff_ub = stamps_2[index] - stamps_1
+    diff_lb = np.where(index > 0, stamps_1 - stamps_2[np.maximum(index - 1, 0)], np.inf)
+    upper = (diff_ub <= max_diff) & (diff_ub < diff_lb)
+    lower = ~upper & (diff_lb <= max_diff) & (diff_lb <= diff_ub)
+    keep = inside & (upper | lower)
+    return np.nonzero(keep)[0], np.where(upper, index, index - 1)[keep]
 
 
 def _umeyama(est: np.ndarray, ref: np.ndarray, with_scale: bool) -> tuple[np.ndarray, float]:
-    r, t, c = geometry.umeyama_alignment(est[:, :3, 3].T, ref[:, :3, 3].T, with_scale)
+    r, t, c = umeyama_alignment(est[:, :3, 3].T, ref[:, :3, 3].T, with_scale)
     transform = np.eye(4)
     transform[:3, :3], transform[:3, 3] = r, t
     scaled = est.copy()
@@ -128,7 +164,21 @@ def pairs_by_path_all(positions: np.ndarray, delta: float, tol: float) -> np.nda
     return np.stack([i[keep], best[keep]], axis=1)
 
 
+def pairs_by_index(n: int, delta: int, all_pairs: bool) -> np.ndarray:
+    """evo's ``filters.filter_pairs_by_index`` as an array (consecutive pairs ``delta`` apart, or all)."""
+    if all_pairs:
+        i = np.arange(max(n - delta, 0))
+        return np.stack([i, i + delta], axis=1)
+    ids = np.arange(0, n, delta)
+    return np.stack([ids[:-1], ids[1:]], axis=1)
+
+
 def _pairs(est: np.ndarray, delta: float, unit: metrics.Unit, all_pairs: bool) -> np.ndarray:
+    if unit is metrics.Unit.frames:
+        pairs = pairs_by_index(len(est), int(delta), all_pairs)
+        if len(pairs) == 0:
+            raise FilterException(f"delta = {delta} ({unit.value}) produced an empty index list")
+        return pairs
     if unit is metrics.Unit.meters and all_pairs:
         pairs = pairs_by_path_all(est[:, :3, 3], delta, delta * RPE_PATH_REL_TOL)
         if len(pairs) == 0:
@@ -142,10 +192,10 @@ def rpe_translation_rmse(ref: np.ndarray, est: np.ndarray, delta: float, unit: m
     """evo's translation-part RPE RMSE (pairs chosen on the estimate, as evo's default) on stacked poses."""
     pairs = _pairs(est, delta, unit, all_pairs)
     i, j = pairs[:, 0], pairs[:, 1]
-    q_rel = np.einsum("nij,njk->nik", _inverse(ref[i]), ref[j])
-    p_rel = np.einsum("nij,njk->nik", _inverse(est[i]), est[j])
+    q_rel = _inverse(ref[i]) @ ref[j]
+    p_rel = _inverse(est[i]) @ est[j]
     # translation of q_rel^-1 p_rel = R_q^T (t_p - t_q)
-    err = np.einsum("nji,nj->ni", q_rel[:, :3, :3], p_rel[:, :3, 3] - q_rel[:, :3, 3])
+    err = (np.swapaxes(q_rel[:, :3, :3], 1, 2) @ (p_rel[:, :3, 3] - q_rel[:, :3, 3])[:, :, np.newaxis])[:, :, 0]
     return _rmse(np.linalg.norm(err, axis=1))
 
 
@@ -179,9 +229,9 @@ def associated_metrics(ref: np.ndarray, est: np.ndarray, convention: EvaluationC
 def _time_pairs(gt_stamps: np.ndarray, est_stamps: np.ndarray, max_diff: float) -> tuple[np.ndarray, np.ndarray]:
     """(gt ids, est ids) of evo's nearest-time association (``sync.associate_trajectories``' order)."""
     if len(est_stamps) < len(gt_stamps):
-        est_ids, gt_ids = sync.matching_time_indices(est_stamps, gt_stamps, max_diff)
+        est_ids, gt_ids = matching_time_indices(est_stamps, gt_stamps, max_diff)
     else:
-        gt_ids, est_ids = sync.matching_time_indices(gt_stamps, est_stamps, max_diff)
+        gt_ids, est_ids = matching_time_indices(gt_stamps, est_stamps, max_diff)
     return np.asarray(gt_ids, dtype=int), np.asarray(est_ids, dtype=int)
 
 

@@ -74,7 +74,9 @@ def main() -> None:
         audit.reevaluate_table(table, root, truths, cache_root=cache, progress=False, workers=args.workers)
         warm_s = time.perf_counter() - started
     worst = _max_difference(old, new)
-    print(f"runs re-evaluated: {len(new)} of {n_all}; cores: {os.cpu_count()}; workers: {args.workers}")
+    load = os.getloadavg()
+    print(f"runs re-evaluated: {len(new)} of {n_all}; cores: {os.cpu_count()}; workers: {args.workers}; "
+          f"load average during the run: {load[0]:.1f} (1 min), {load[2]:.1f} (15 min)")
     print(f"largest difference between the two paths: {worst:.2e} m")
     print(f"baseline (uncached evo objects): {baseline_s:.1f} s on {len(base_rows)} runs"
           + (f" -> {baseline_all_s:.1f} s for all {n_all} (extrapolated)" if len(base_rows) < n_all else ""))

@@ -83,3 +83,25 @@ def test_the_tolerance_parameter_changes_an_archived_runs_status(archive, kitti0
     wide = evaluate_runs([task], {"00": kitti00}, workers=1, cache_root=tmp_path, progress=False,
                          convention=convention_from(max_diff=0.05))
     assert default[task.run_id]["outcome"] == "UNASSOCIABLE" and wide[task.run_id]["outcome"] == "OK"
+
+
+def test_vectorised_umeyama_and_time_matching_equal_evos(archive, rows, kitti00):
+    from evo.core import geometry, sync
+    est = read_tum_array(archive / rows.iloc[0]["run_dir"] / "00000_KeyFrameTrajectory.txt")
+    x, y = est[:, 1:4].T, kitti00[: len(est), 1:4].T
+    for with_scale in (True, False):
+        ours, evos = reevaluation.umeyama_alignment(x, y, with_scale), geometry.umeyama_alignment(x, y, with_scale)
+        for a, b in zip(ours, evos):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+    for max_diff in (0.01, 0.05, 0.5):
+        for s1, s2 in ((est[:, 0], kitti00[:, 0]), (kitti00[:, 0], est[:, 0])):
+            ours = reevaluation.matching_time_indices(s1, s2, max_diff)
+            evos = sync.matching_time_indices(s1, s2, max_diff)
+            np.testing.assert_array_equal(ours[0], evos[0])
+            np.testing.assert_array_equal(ours[1], evos[1])
+
+
+def test_index_pairs_equal_evos():
+    for n, delta, all_pairs in ((10, 1, False), (10, 3, False), (10, 3, True), (4541, 1, False), (5, 7, True)):
+        expected = np.array(filters.filter_pairs_by_index(list(range(n)), delta, all_pairs)).reshape(-1, 2)
+        np.testing.assert_array_equal(reevaluation.pairs_by_index(n, delta, all_pairs).reshape(-1, 2), expected)

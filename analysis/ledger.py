@@ -538,8 +538,14 @@ class LedgerRun:
     claims: pd.DataFrame
 
 
+# The degenerate-run analysis' hook (issue 11): maps the corrected run table to one where every run judged
+# degenerate is no longer a valid run. None: not assessed (the ledger column says so, nothing is guessed).
+DegenerateAnalysis = Callable[[pd.DataFrame], pd.DataFrame]
+
+
 def compute(archive_root: Path, kitti_poses: str | Path | None = None, *, convention: Any = None, workers: int = 2,
-            metric: str = "ape_rmse", rpe_delta_m: float = 100.0) -> LedgerRun:
+            metric: str = "ape_rmse", rpe_delta_m: float = 100.0,
+            degenerate: DegenerateAnalysis | None = None) -> LedgerRun:
     """Evaluate the archive (cached), re-evaluate it by frame index (cached), audit its stamps, run the ledger."""
     from analysis import audit
     from analysis.archive_layout import locate_runs
@@ -553,4 +559,7 @@ def compute(archive_root: Path, kitti_poses: str | Path | None = None, *, conven
     corrected = audit.corrected_run_table(table, reevaluated)
     stamps = audit.stamp_audit(table, archive_root, truths, progress=False)
     published, after = build_views(table, corrected, stamps, archive_root, metric)
-    return LedgerRun(table, reevaluated, corrected, stamps, truths, evaluate_ledger(published, after))
+    degenerate_view = (View("degenerate", degenerate(corrected), published.evidence, metric)
+                       if degenerate is not None else None)
+    return LedgerRun(table, reevaluated, corrected, stamps, truths,
+                     evaluate_ledger(published, after, degenerate=degenerate_view))

@@ -36,6 +36,8 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "alignment": tuple(a.value for a in Alignment),
     "rpe_unit": tuple(u.value for u in RpeUnit) + ("meters",),
 }
+# List parameters whose every element must be one of a fixed set.
+ELEMENT_CHOICES: dict[str, tuple[str, ...]] = {"sensitivity_alignments": CHOICES["alignment"]}
 CONVENTION_NAMES: tuple[str, ...] = tuple(DEFAULT_CONVENTION.as_dict())
 # Names a kernel defines before any cell runs (never parameters).
 KERNEL_NAMES = frozenset({"In", "Out", "get_ipython", "exit", "quit", "open"})
@@ -141,6 +143,9 @@ def check_values(notebook: str | os.PathLike, values: Mapping[str, Any]) -> None
             problems.append(f"{name}={value!r} is a {type(value).__name__}; {name} accepts {spec.described}")
         elif name in CHOICES and value not in CHOICES[name]:
             problems.append(f"{name}={value!r} is not allowed; {name} accepts {spec.described}")
+        elif name in ELEMENT_CHOICES and any(v not in ELEMENT_CHOICES[name] for v in value):
+            allowed = ", ".join(repr(c) for c in ELEMENT_CHOICES[name])
+            problems.append(f"{name}={value!r} is not allowed; each element must be one of {allowed}")
     if not problems:
         convention = {k: values.get(k, specs[k].default) for k in CONVENTION_NAMES if k in specs}
         try:

@@ -32,6 +32,7 @@ def test_every_notebook_declares_typed_parameters_and_checks_them_first(path: Pa
     ({"workers": True}, "workers accepts int"),
     ({"max_diff": -1.0}, "max_diff=-1.0 is not accepted"),
     ({"rpe_delta": 1.5}, "whole number"),
+    ({"sensitivity_alignments": ["sim3", "foo"]}, "each element must be one of 'sim3'"),
 ])
 def test_bad_values_name_the_parameter_and_what_it_accepts(values, expected):
     with pytest.raises(ParameterError) as info:

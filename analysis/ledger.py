@@ -92,6 +92,10 @@ class Finding:
     holds: bool | None
     note: str = ""
 
+    def __post_init__(self) -> None:
+        if self.holds is not None and not isinstance(self.holds, bool):  # numpy / pandas booleans
+            object.__setattr__(self, "holds", None if pd.isna(self.holds) else bool(self.holds))
+
 
 class Verdict(str, Enum):
     """A claim's verdict, computed from its findings."""

@@ -112,3 +112,39 @@ def test_landing_page_opens_with_findings_from_the_saved_ledger(tmp_path, monkey
     build = {"renderer_label": "offline", "finished": "now", "command": "x", "inputs": {}}
     _, body, _ = landing_markdown("---\ntitle: T\n---\nIntro.", [], {}, build, findings)
     assert body.index("## Findings") < body.index("## Build") and findings in body
+
+
+@pytest.fixture(scope="module")
+def archive_ledger(shared):
+    from runners.archive_source import open_archive
+    return ledger.compute(open_archive(progress=False), shared / "kitti_odometry_poses", workers=2).claims.set_index("claim_id")
+
+
+def test_the_archive_ledger_states_what_the_issue_found(archive_ledger):
+    L = archive_ledger
+    assert L.loc["wins_image_space", "reproduced"] == "30/43" and L.loc["wins_image_space", "reproduced_corrected"] == "0/43"
+    for claim in ("abstract_ordering", "contribution_3", "reversal_systematic", "would_select_dpvo", "box2",
+                  "fig2_caption", "fig3a_image_rung", "discussion_reversal", "conclusion_mostly_dpvo"):
+        assert L.loc[claim, "verdict"] == Verdict.FAILS_CORRECTED.value, claim
+    assert "contrast -2.68 m" in L.loc["fig3a_image_rung", "reproduced"]
+    assert "contrast +5.92 m, brightness +11.82 m" in L.loc["fig3a_image_rung", "reproduced_corrected"]
+    assert L.loc["design_variants", "reproduced"] == "115 = 65 / 35 / 15"
+    assert L.loc["fourseasons_sequences", "verdict"] == Verdict.HOLDS.value
+    assert L.loc["executions", "reproduced"] == "362 executed cells, 350 with a trajectory file"
+    assert L.loc["subsampled", "reproduced"].startswith("0 subsampled, 3 truncated")
+    assert L.loc["subsampled", "verdict"] == Verdict.NOT_REPRODUCED.value
+    assert "15/23 over archived trajectories; 15/35 counting the 12 crashed runs" == L.loc["valid_rate_definition", "reproduced"]
+    assert L.loc["hardware", "verdict"] == Verdict.NOT_VERIFIABLE.value
+    for claim in ("margin_rainy", "margin_winter", "margin_evening", "transfer_same_sign"):
+        assert L.loc[claim, "verdict"] == Verdict.ARCHIVED_ONLY.value, claim
+    for claim in ("exceeds_100m", "brightness_jpeg", "one_execution"):
+        assert L.loc[claim, "verdict"] == Verdict.HOLDS.value, claim
+    assert (L["survives_degenerate"] == ledger.NOT_ASSESSED).all()
+    assert L["tex"].notna().all()
+
+
+def test_numpy_booleans_are_verdicts_too():
+    import numpy as np
+    claim = LedgerClaim("x", "4.2", "q", ClaimType.QUALITATIVE, "d", "ordering_changes")
+    assert ledger.verdict(claim, Finding("a", np.bool_(True)), Finding("b", np.bool_(False))) is Verdict.FAILS_CORRECTED
+    assert Finding("a", pd.NA).holds is None

@@ -75,9 +75,9 @@ def test_figures_link_to_their_cell_and_sidecar(built):
     block = page.find(id=DEMO_FIGURE_ID)
     assert block is not None and "A demo line" in block.get_text()
     hrefs = [a["href"] for a in block.find_all("a")]
-    assert f"alpha.html#cell-{sidecar['cell']}" in hrefs and f"figures/{DEMO_FIGURE_ID}.json" in hrefs
+    assert f"alpha.html#cell-{sidecar['execution_count']}" in hrefs and f"figures/{DEMO_FIGURE_ID}.json" in hrefs
     assert "executed/alpha.ipynb" in hrefs and (demo.site_dir / "executed" / "alpha.ipynb").is_file()
-    anchor = page.find("a", id=f"cell-{sidecar['cell']}")
+    anchor = page.find("a", id=f"cell-{sidecar['execution_count']}")
     assert anchor is not None and "save_figure" in anchor.find_next_sibling("div").get_text()
     untagged = [d for d in page.select(".fod-provenance") if d.get("id") != DEMO_FIGURE_ID]
     assert len(untagged) == 1 and "alpha.html#cell-5" in [a["href"] for a in untagged[0].find_all("a")]
@@ -288,3 +288,74 @@ def test_widget_state_is_dropped_so_the_offline_site_loads_nothing_from_a_cdn(tm
     page = (site / "widgets.html").read_text()
     assert "runs: 100%" in page
     assert "unpkg.com" not in page and "widget-state" not in page
+
+
+def test_cache_rejects_a_page_whose_figures_changed_behind_its_back(built):
+    demo, _ = built
+    png = demo.figures_dir / f"{DEMO_FIGURE_ID}.png"
+    original = png.read_bytes()
+    png.write_bytes(original + b"overwritten by a direct papermill run")
+    key = json.loads((demo.executed_dir / f"alpha{report_build.KEY_SUFFIX}").read_text())
+    assert DEMO_FIGURE_ID in key["artifacts"]
+    assert "changed since this page ran" in report_build.artifact_problem(key["artifacts"], demo.figures_dir)
+    record = report_build.build(_options(demo, only=("alpha",)))
+    assert _statuses(record)["alpha"] == PageStatus.OK.value  # re-executed, not kept
+    assert report_build.artifact_problem(json.loads((demo.executed_dir / f"alpha{report_build.KEY_SUFFIX}")
+                                                    .read_text())["artifacts"], demo.figures_dir) is None
+    sidecar = json.loads((demo.figures_dir / f"{DEMO_FIGURE_ID}.json").read_text())
+    sidecar["parameters"]["n_points"] = 99
+    (demo.figures_dir / f"{DEMO_FIGURE_ID}.json").write_text(json.dumps(sidecar))
+    assert "parameters changed" in report_build.artifact_problem(
+        json.loads((demo.executed_dir / f"alpha{report_build.KEY_SUFFIX}").read_text())["artifacts"], demo.figures_dir)
+    report_build.build(_options(demo, only=("alpha",)))  # leave the demo as the other tests expect it
+
+
+def test_plan_parameters_are_checked_before_a_kernel_starts(built, tmp_path):
+    demo, _ = built
+    plan = tmp_path / "plan.yml"
+    plan.write_text(demo.plan.read_text().replace("  - notebook: beta.ipynb\n",
+                                                   "  - notebook: beta.ipynb\n    parameters: {valu: 2}\n"))
+    (tmp_path / "beta.ipynb").write_text((demo.notebooks_dir / "beta.ipynb").read_text())
+    options = _options(demo, plan=plan, only=("beta",), site_dir=tmp_path / "site", executed_dir=tmp_path / "executed")
+    record = report_build.build(options)
+    beta = next(p for p in record["pages"] if p["stem"] == "beta")
+    assert beta["status"] == PageStatus.FAILED.value and "unknown parameter(s) ['valu']" in beta["reason"]
+
+
+def test_every_image_alt_text_is_its_caption(built):
+    demo, _ = built
+    page = _soup(demo.site_dir / "alpha.html")
+    alts = [img.get("alt", "") for img in page.select(".jp-OutputArea-output img")]
+    assert "A demo line" in alts and not any("No description" in a for a in alts)
+    assert any("no caption was saved" in a for a in alts)
+
+
+def test_code_is_folded_and_parameters_are_a_small_table(built):
+    demo, _ = built
+    page = _soup(demo.site_dir / "alpha.html")
+    folded = page.select("details.fod-code")
+    assert folded and all(d.find("summary").get_text() == "Code" for d in folded)
+    assert not page.select("div.jp-Cell-inputWrapper:not(details div)")  # no unfolded code
+    table = next(t for t in page.find_all("table") if "Parameter" in t.get_text())
+    rows = {tr.find_all("td")[0].get_text(): tr.get_text(" ", strip=True) for tr in table.find_all("tr")[1:]}
+    assert "7" in rows["n_points"] and "this page" in rows["n_points"]
+    assert "n_points = 3" not in page.get_text()  # the parameters cell is not shown as code
+
+
+def test_parameter_paths_and_progress_bars_for_a_reader():
+    from analysis.site import offline
+    v4 = nbformat.v4
+    nb = v4.new_notebook(cells=[
+        v4.new_code_cell('archive = ""', metadata={"tags": ["parameters"]}),
+        v4.new_code_cell(f'archive = "{PROJECT_ROOT.parent / "shared" / "archive.tar.xz"}"',
+                         metadata={"tags": ["injected-parameters"]}),
+        v4.new_code_cell("work()", outputs=[
+            v4.new_output("display_data", data={"text/plain": "corrupting:   0%|          | 0/135",
+                                                "application/vnd.jupyter.widget-view+json": {"model_id": "x"}}),
+            v4.new_output("stream", name="stderr", text="evaluating: 10%\revaluating: 50%\revaluating: 100%\ndone\n")])])
+    offline._drop_frozen_progress(nb)
+    offline._parameters_as_table(nb)
+    assert "`../shared/archive.tar.xz`" in nb.cells[0].source and "this page" in nb.cells[0].source
+    assert str(PROJECT_ROOT) not in nb.cells[0].source and nb.cells[1].source == ""
+    outputs = nb.cells[2].outputs
+    assert len(outputs) == 1 and outputs[0]["text"] == "evaluating: 100%\ndone\n"

@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 
 from analysis import record_cache
 from analysis.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
-from analysis.trajectory_io import TrajectoryFormatError, read_tum_array
+from analysis.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.config import cache_dir
 
@@ -208,9 +208,13 @@ def associated_metrics(ref: np.ndarray, est: np.ndarray, convention: EvaluationC
         out["error"] = f"only {len(ref)} associated pose(s)"
         return out
     try:
-        aligned, _ = ARRAY_ALIGNERS[convention.alignment](est, ref)
+        aligned, scale = ARRAY_ALIGNERS[convention.alignment](est, ref)
     except GeometryException as exc:
         out["error"] = f"{convention.alignment.value} alignment failed: {exc}"
+        return out
+    if overflowing_row(aligned[:, :3, 3]) is not None or not np.isfinite(scale) or scale <= 0:
+        out["error"] = (f"{convention.alignment.value} alignment of {len(ref)} associated pose(s) is degenerate "
+                        f"(scale {float(scale):.6g}, or non-finite / overflowing aligned positions)")
         return out
     out["ape_rmse"] = _rmse(np.linalg.norm(aligned[:, :3, 3] - ref[:, :3, 3], axis=1))
     try:

@@ -21,7 +21,8 @@ JPEG_END = b"\xff\xd9"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 TUM_DEPTH_ASSOCIATION_MAX_DIFF_S = 0.02  # VSLAM-LAB's TIME_DIFF_THRESH for TUM rgb/depth association
 TUM_DEPTH_SCALE = 5000.0  # TUM RGB-D: 5000 depth units = 1 m
-# TUM RGB-D per-camera intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), as published by TUM and VSLAM-LAB.
+# TUM RGB-D per-camera intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), as published by TUM and VSLAM-LAB
+# (https://cvg.cit.tum.de/data/datasets/rgbd-dataset/file_formats: freiburg3 images are already undistorted).
 TUM_CAMERA_DEFAULTS: dict[str, tuple[float, ...]] = {
     "freiburg1": (517.306408, 516.469215, 318.643040, 255.313989, 0.262383, -0.953104, -0.005358, 0.002628, 1.163314),
     "freiburg2": (520.908620, 521.007327, 325.141443, 249.701764, 0.231222, -0.784899, -0.003257, -0.000105, 0.917205),
@@ -73,6 +74,7 @@ class Sequence:
     depth_scale: float | None = None
     groundtruth_path: Path | None = None
     metadata_files: list[Path] = field(default_factory=list)
+    camera_source: str = ""  # where the intrinsics were read: a file relative to root, or the dataset identity
 
     def __len__(self) -> int:
         return len(self.frame_paths)
@@ -408,7 +410,7 @@ def _load_kitti(root: Path) -> Sequence:
         gt = None
     metadata = [root / "times.txt", calib] + poses
     return Sequence(root, root.name, SequenceLayout.KITTI.value, frames, np.array([times[i] for i in indices]),
-                    intrinsics, groundtruth_path=gt, metadata_files=metadata)
+                    intrinsics, groundtruth_path=gt, metadata_files=metadata, camera_source="calib.txt (P0)")
 
 
 def _associate_nearest(stamps: np.ndarray, candidates: np.ndarray, max_diff: float) -> list[int | None]:
@@ -429,15 +431,44 @@ def _associate_nearest(stamps: np.ndarray, candidates: np.ndarray, max_diff: flo
     return result
 
 
-def _tum_intrinsics(root: Path, width: int, height: int) -> Intrinsics:
+# A TUM camera named in a folder name: ``rgbd_dataset_freiburg2_desk``, ``tum_fr1_xyz_head90``, ``fr3_office``.
+_TUM_CAMERA_NAME = re.compile(r"(?<![a-z0-9])(?:freiburg|fr)([123])(?![0-9])")
+TUM_INTRINSICS_FILE = "intrinsics/Monocular_camera.yaml"  # written into copies whose camera had no file
+
+
+def tum_camera_of(name: str) -> str | None:
+    """``freiburgN`` when ``name`` names exactly one TUM RGB-D camera, else None (no or conflicting names)."""
+    found = {f"freiburg{digit}" for digit in _TUM_CAMERA_NAME.findall(name.lower())}
+    return found.pop() if len(found) == 1 else None
+
+
+def _tum_intrinsics(root: Path, width: int, height: int) -> tuple[Intrinsics, str]:
+    """Intrinsics of a raw TUM folder and where they came from: an intrinsics YAML in the folder, else the
+    official values of the one TUM camera its name identifies; anything else is refused (never a guess)."""
     for pattern in ("intrinsics*/*Monocular*.yaml", "intrinsics*/*.yaml", "*.yaml"):
         for candidate in sorted(root.glob(pattern)):
             pairs = parse_opencv_yaml(candidate)
             if "Camera.fx" in pairs:
-                return _intrinsics_from_opencv_yaml(candidate, width, height)
-    camera = next((c for c in TUM_CAMERA_DEFAULTS if c in root.name.replace("fr", "freiburg")), "freiburg1")
+                return _intrinsics_from_opencv_yaml(candidate, width, height), candidate.relative_to(root).as_posix()
+    camera = tum_camera_of(root.name)
+    if camera is None:
+        raise SequenceError(
+            f"{root}: no camera calibration. Add calibration.yaml (VSLAM-LAB format, see README 'Sequence formats'), "
+            f"or an OpenCV-style intrinsics/<name>.yaml with Camera.fx/fy/cx/cy, or name the folder after its TUM "
+            f"camera (e.g. rgbd_dataset_freiburg2_desk)")
     fx, fy, cx, cy, *dist = TUM_CAMERA_DEFAULTS[camera]
-    return Intrinsics(fx, fy, cx, cy, width, height, tuple(dist) if any(dist) else ())
+    return (Intrinsics(fx, fy, cx, cy, width, height, tuple(dist) if any(dist) else ()),
+            f"TUM {camera} (official intrinsics, camera named by the folder name)")
+
+
+def intrinsics_yaml(intrinsics: Intrinsics) -> str:
+    """An OpenCV/ORB-SLAM style YAML of ``intrinsics`` (what the TUM reader accepts in ``intrinsics/``)."""
+    names = ("k1", "k2", "p1", "p2", "k3")
+    lines = ["%YAML:1.0", f"Camera.fx: {intrinsics.fx!r}", f"Camera.fy: {intrinsics.fy!r}",
+             f"Camera.cx: {intrinsics.cx!r}", f"Camera.cy: {intrinsics.cy!r}"]
+    lines += [f"Camera.{k}: {float(v)!r}" for k, v in zip(names, intrinsics.distortion)]
+    lines += [f"Camera.width: {intrinsics.width}", f"Camera.height: {intrinsics.height}"]
+    return "\n".join(lines) + "\n"
 
 
 def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
@@ -451,11 +482,12 @@ def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
     if layout == SequenceLayout.VSLAMLAB_OLD:
         intrinsics, depth_scale = _intrinsics_from_vslamlab_yaml(root / "calibration.yaml", width, height)
         metadata.append(root / "calibration.yaml")
+        camera_source = "calibration.yaml"
         pairs = parse_opencv_yaml(root / "calibration.yaml")
         if "depth_factor" in pairs:
             depth_scale = float(pairs["depth_factor"])
     else:
-        intrinsics = _tum_intrinsics(root, width, height)
+        intrinsics, camera_source = _tum_intrinsics(root, width, height)
         metadata += sorted(p for p in root.glob("intrinsics*/*") if p.is_file())
         metadata += [p for p in (root / "accelerometer.txt",) if p.is_file()]
     if (root / "depth.txt").is_file():
@@ -468,7 +500,7 @@ def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
         gt = root / "groundtruth.txt"
         metadata.append(gt)
     return Sequence(root, root.name, layout.value, frames, stamps, intrinsics, depth_paths, depth_scale, gt,
-                    metadata)
+                    metadata, camera_source)
 
 
 def _load_vslamlab(root: Path) -> Sequence:
@@ -501,7 +533,7 @@ def _load_vslamlab(root: Path) -> Sequence:
     gt = root / "groundtruth.csv" if (root / "groundtruth.csv").is_file() else None
     metadata = [csv_path, root / "calibration.yaml"] + ([gt] if gt else [])
     return Sequence(root, root.name, SequenceLayout.VSLAMLAB.value, frames, stamps, intrinsics,
-                    depth_paths, depth_scale if depth_paths else None, gt, metadata)
+                    depth_paths, depth_scale if depth_paths else None, gt, metadata, "calibration.yaml")
 
 
 def load_sequence(path: str | Path) -> Sequence:
@@ -523,15 +555,22 @@ def output_frame_path(sequence: Sequence, out_dir: Path, index: int) -> Path:
     return Path(out_dir) / sequence.relative_frame_path(index).with_suffix(".png")
 
 
-def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bool = True) -> list[Path]:
+def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bool = True,
+                            frame_names: list[str] | None = None) -> list[Path]:
     """Write everything of ``sequence`` except its frames into ``out_dir``, in the same layout.
 
-    Frame lists are rewritten for exactly the frames of ``sequence`` (so a ``head()`` stays consistent);
-    calibration and ground-truth files are copied byte for byte. Returns the files written.
+    Frame lists are rewritten for exactly the frames of ``sequence`` (so a ``head()`` stays consistent),
+    naming ``frame_names`` (the files actually written, relative to ``out_dir``; default: the PNG paths of
+    ``output_frame_path``); calibration and ground-truth files are copied byte for byte, and a TUM camera
+    known only from the folder name is written as ``TUM_INTRINSICS_FILE`` (a copy's folder name says
+    nothing about its camera). Returns the files written.
     """
     out_dir = Path(out_dir)
     written: list[Path] = []
-    rel = [output_frame_path(sequence, out_dir, i).relative_to(out_dir).as_posix() for i in range(len(sequence))]
+    rel = frame_names if frame_names is not None else [
+        output_frame_path(sequence, out_dir, i).relative_to(out_dir).as_posix() for i in range(len(sequence))]
+    if len(rel) != len(sequence):
+        raise SequenceError(f"{out_dir}: {len(rel)} frame names given for a sequence of {len(sequence)}")
     layout = SequenceLayout(sequence.layout)
     frame_list_names = {"rgb.txt", "rgb.csv", "depth.txt"}
     if layout in (SequenceLayout.TUM, SequenceLayout.VSLAMLAB_OLD):
@@ -563,6 +602,9 @@ def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bo
             continue
         target = out_dir / source.relative_to(sequence.root)
         written.append(atomic_write_bytes(target, source.read_bytes()))
+    from_file = any(p.relative_to(sequence.root).as_posix() == sequence.camera_source for p in sequence.metadata_files)
+    if layout == SequenceLayout.TUM and not from_file:
+        written.append(atomic_write_text(out_dir / TUM_INTRINSICS_FILE, intrinsics_yaml(sequence.intrinsics)))
     return written
 
 
@@ -589,9 +631,11 @@ def write_sequence_layout(sequence: Sequence, out_dir: Path, frames: Iterable[np
 def copy_sequence(sequence: Sequence, out_dir: Path) -> Path:
     """Byte-for-byte copy of a sequence's frames and metadata into ``out_dir`` (same layout)."""
     out_dir = Path(out_dir)
+    names = []
     for path in sequence.frame_paths:
         target = out_dir / path.relative_to(sequence.root)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(path, target)
-    write_sequence_metadata(sequence, out_dir)
+        names.append(target.relative_to(out_dir).as_posix())
+    write_sequence_metadata(sequence, out_dir, frame_names=names)  # the frames keep their own format (.jpg)
     return out_dir

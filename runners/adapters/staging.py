@@ -112,6 +112,7 @@ def input_digest(sequence: Sequence, hash_frame_content: bool = False) -> dict[s
         "t_last": float(sequence.timestamps[-1]),
         "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width,
                        "height": intr.height, "distortion": list(intr.distortion)},
+        "camera_source": sequence.camera_source,
         "frame_manifest_sha256": manifest.hexdigest(),
         "frame_content_sha256": content.hexdigest() if hash_frame_content else None,
         "metadata_sha256": {path.relative_to(sequence.root).as_posix(): sha256_file(path)

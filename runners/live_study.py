@@ -205,7 +205,7 @@ def plan_summary(plan: LivePlan) -> pd.DataFrame:
 def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str | Path | None = None,
                           progress: bool = True) -> Path:
     """Render (synthetic) or copy the head of a shared sequence into ``paths.sequence_root/<name>``."""
-    from runners.sequence_io import copy_sequence, load_sequence
+    from runners.sequence_io import SequenceError, copy_sequence, load_sequence
 
     target = paths.sequence_root / plan.sequence
     if plan.sequence == LiveSequence.SYNTHETIC.value:
@@ -222,7 +222,13 @@ def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str 
     if target.exists():
         shutil.rmtree(target)  # an interrupted copy (no marker): start it again
     copy_sequence(head, target)
-    atomic_write_json(marker, {"source": str(source.root), "n_frames": len(head)})
+    copy = load_sequence(target)  # marked complete only once it reads back: every frame, as the trackers will
+    if len(copy) != len(head):
+        raise SequenceError(f"{target}: the copy lists {len(copy)} frames, expected {len(head)}")
+    for index in range(len(copy)):
+        copy.read_frame(index, "gray")
+    atomic_write_json(marker, {"source": str(source.root), "n_frames": len(head), "layout": copy.layout,
+                               "camera_source": copy.camera_source})
     return target
 
 

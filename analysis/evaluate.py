@@ -19,6 +19,7 @@ from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
 from tqdm.auto import tqdm
 
+from analysis.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
 from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_tum_array, trajectory_from_array
 from runners.atomic_io import atomic_write_json, sha256_bytes
 from runners.config import cache_dir
@@ -30,7 +31,7 @@ ARCHIVE_CONVENTION: dict[str, Any] = {
     "ape": "translation_part_rmse", "rpe": "translation_part_rmse", "rpe_delta": 1, "rpe_unit": "frames",
     "rpe_all_pairs": False,
 }
-_EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py")
+_EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py", "degeneracy.py")
 
 
 class Outcome:
@@ -72,7 +73,8 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
     out: dict[str, Any] = {"n_gt": int(gt.num_poses), "n_est": int(est.num_poses), "n_assoc": 0,
                            "coverage": 0.0, "t_first": float("nan"), "t_last": float("nan"),
                            "time_span_s": float("nan"), "ape_rmse": float("nan"), "rpe_rmse": float("nan"),
-                           "scale": float("nan"), "associable": False, "error": None}
+                           "scale": float("nan"), "associable": False, "error": None,
+                           **dict.fromkeys(DEGENERACY_COLUMNS, float("nan"))}
     try:
         gt_sync, est_sync = sync.associate_trajectories(gt, est, max_diff=max_diff)
     except sync.SyncException as exc:
@@ -82,6 +84,7 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
     out.update(n_assoc=n, coverage=n / gt.num_poses if gt.num_poses else float("nan"),
                t_first=float(gt_sync.timestamps[0]), t_last=float(gt_sync.timestamps[-1]),
                time_span_s=float(gt_sync.timestamps[-1] - gt_sync.timestamps[0]))
+    shape = degeneracy_metrics(gt_sync, est_sync)  # no-information APE, thirds' Sim(3) scales (on copies)
     est_aligned = est_sync  # associate_trajectories returns copies: aligning it leaves ``est`` untouched
     try:
         _, _, scale = est_aligned.align(gt_sync, correct_scale=correct_scale)
@@ -98,7 +101,7 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
         out["rpe_rmse"] = float(rpe.get_statistic(metrics.StatisticsType.rmse))
     except metrics.MetricsException as exc:
         out["rpe_error"] = str(exc)
-    out.update(scale=float(scale), associable=True)
+    out.update(shape, ape_ratio=ape_ratio(out["ape_rmse"], shape["ape_noinfo"]), scale=float(scale), associable=True)
     return out
 
 

@@ -21,6 +21,7 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
+from analysis.degeneracy import VERDICT_COLUMN, verdicts
 from analysis.evaluate import EvalTask, evaluate_runs
 from analysis.run_status import RunStatus as TableStatus
 from analysis.run_status import validity
@@ -195,4 +196,5 @@ def _to_frame(rows: list[dict]) -> pd.DataFrame:
             table[name] = pd.to_numeric(table[name], errors="coerce").astype("float64")
     for name in [*INT_COLUMNS, "seed", "peak_rss_bytes", "n_frames"]:
         table[name] = pd.to_numeric(table[name], errors="coerce").astype("Int64")
+    table[VERDICT_COLUMN] = verdicts(table)
     return table.sort_values("run_id").reset_index(drop=True)

@@ -10,6 +10,7 @@ import pandas as pd
 
 from analysis.archive_layout import (FRAME_LIST_NAME, RUN_TIME_NAME, STDOUT_NAME, TRAJECTORY_NAME, Group,
                                      RunLocation, locate_runs)
+from analysis.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, verdicts
 from analysis.evaluate import ARCHIVE_CONVENTION, EvalTask, Outcome, evaluate_runs
 from analysis.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, load_ground_truths
 from analysis.run_status import RunStatus, Verdict, execution_verdict, validity
@@ -25,9 +26,11 @@ COLUMNS = [
     # extra evidence columns (after the agreed schema)
     "archived_status", "consolidation_status", "exp_log", "alternatives", "n_frames", "frame_times_max_dev_s",
     "gt_source", "evidence_notes",
+    # degenerate estimates (analysis.degeneracy): no-information APE, APE ratio, thirds' scales, verdict
+    *DEGENERACY_COLUMNS, VERDICT_COLUMN,
 ]
 FLOAT_COLUMNS = ["ape_rmse", "rpe_rmse", "coverage", "t_first", "t_last", "time_span_s", "archived_ape",
-                 "archived_rpe", "archived_coverage_pct", "frame_times_max_dev_s"]
+                 "archived_rpe", "archived_coverage_pct", "frame_times_max_dev_s", *DEGENERACY_COLUMNS]
 INT_COLUMNS = ["severity", "n_est", "n_gt", "n_assoc", "n_frames"]
 SUMMARY_GLOB = "Results_Consolidated/*/*/summary.csv"
 
@@ -265,7 +268,7 @@ def apply_evaluation(row: dict, evaluation: dict) -> None:
     the status with APE/RPE (OK: the row keeps its message unless the evaluation gives one) or the reason."""
     outcome, message = evaluation["outcome"], evaluation.get("message", "")
     metrics = evaluation.get("metrics") or {}
-    for key in ("n_est", "n_gt", "n_assoc", "coverage", "t_first", "t_last", "time_span_s"):
+    for key in ("n_est", "n_gt", "n_assoc", "coverage", "t_first", "t_last", "time_span_s", *DEGENERACY_COLUMNS):
         if key in metrics:
             row[key] = metrics[key]
     if outcome == Outcome.OK:
@@ -280,7 +283,9 @@ def _to_frame(rows: list[dict]) -> pd.DataFrame:
     table["status_message"] = table["status_message"].fillna("")
     table["evidence_notes"] = table["evidence_notes"].fillna("")
     table["valid"] = pd.array([validity(RunStatus(s)) for s in table["status"]], dtype="boolean")
-    return _coerce(table)
+    table = _coerce(table)
+    table[VERDICT_COLUMN] = verdicts(table)
+    return table
 
 
 def _coerce(table: pd.DataFrame) -> pd.DataFrame:
@@ -289,6 +294,8 @@ def _coerce(table: pd.DataFrame) -> pd.DataFrame:
     for col in INT_COLUMNS:
         table[col] = pd.to_numeric(table[col], errors="coerce").astype("Int64")
     table["valid"] = table["valid"].astype("boolean")
+    if VERDICT_COLUMN in table:
+        table[VERDICT_COLUMN] = table[VERDICT_COLUMN].astype("string")
     return table
 
 

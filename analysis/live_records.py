@@ -8,8 +8,10 @@ Sim(3) alignment, translation RMSE of APE and of RPE at delta 1 frame), plus the
 Runner status -> table status: OK -> evaluated (OK / UNASSOCIABLE / EMPTY); EMPTY -> EMPTY; CRASH ->
 CRASH; TIMEOUT and KILLED_MEMORY -> KILLED; SETUP_ERROR (tracker never started) -> MISSING, whose
 validity stays missing. A trajectory with fewer poses than evaluation needs (``MIN_POSES``) is
-UNASSOCIABLE: the tracker returned something, but nothing evaluable. An unreadable trajectory file is
-MALFORMED (no verdict, validity missing). A cell never run has no row.
+UNASSOCIABLE: the tracker returned something, but nothing evaluable. An unreadable trajectory file of a
+run the runner called OK is MALFORMED (no verdict, validity missing); one the runner already judged (a
+NaN or 7-column trajectory of a diverged tracker: CRASH) keeps the runner's verdict. A cell never run
+has no row.
 """
 from __future__ import annotations
 
@@ -156,7 +158,7 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
         if est is not None:
             row["est_path"] = str(est)
         committed = est is not None and est == folder / TRAJECTORY_FILE
-        if malformed is not None:
+        if malformed is not None and record.status is RunStatus.OK:  # a diverged tracker's CRASH stays CRASH
             row.update(status=TableStatus.MALFORMED.value, status_message=malformed)
         elif record.status is RunStatus.OK and committed and len(pose_times) >= MIN_POSES:
             row.update(status=None, gt_path=gt.path)

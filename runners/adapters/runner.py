@@ -9,6 +9,7 @@ from typing import Any
 from runners.adapters.base import SetupError, TrackerSpec, classify
 from runners.adapters.registry import make_adapter
 from runners.adapters.staging import input_digest, load_checked_sequence
+from runners.preflight import preflight
 from runners.process_runner import MemoryLimitMode, run_process
 from runners.run_paths import RunKey, is_complete, run_dir
 from runners.run_record import (STDERR_FILE, STDOUT_FILE, TRACKER_OUTPUT_DIR, RunRecord, RunStatus, TrajectoryError,
@@ -71,7 +72,7 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
         record.tracker["version"] = adapter.version()
         try:
             adapter.check_installation()
-            sequence = load_checked_sequence(sequence_dir)
+            sequence = preflight(load_checked_sequence(sequence_dir))  # decode every frame: bad input is no failure
             record.inputs = digest if digest is not None else input_digest(sequence)
             work.mkdir()
             prepared = adapter.prepare(sequence, work, key.seed)

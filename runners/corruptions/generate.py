@@ -488,7 +488,10 @@ def _run_frame_major(plans: list[_Plan], workers: int, bar: Any) -> None:
 
 def _finish(plan: _Plan) -> None:
     """Copy the sequence's metadata next to the frames and mark the manifest complete (written last)."""
-    write_sequence_metadata(plan.job.sequence, plan.job.out_dir, copy_depth=True)
+    sequence = plan.job.sequence
+    depth_present = sequence.depth_paths is not None and all(p is None or p.is_file() for p in sequence.depth_paths)
+    # A variant that never reads depth does not fail on a missing depth file: its copy then has no depth list.
+    write_sequence_metadata(sequence, plan.job.out_dir, copy_depth=depth_present or _needs_depth(plan.job))
     plan.manifest.update(complete=True, output_sha256=plan.hashes,
                          elapsed_s=round(time.perf_counter() - plan.started, 3))
     atomic_write_json(plan.manifest_path, plan.manifest)

@@ -177,6 +177,8 @@ def reversals(paired: pd.DataFrame, branch: str, majority: str | None = None) ->
 def conditions_always_won(paired: pd.DataFrame, branch: str, method: str) -> list[str]:
     """Families of a branch where ``method`` has lower APE at every paired severity."""
     rows = paired[paired["branch"] == branch]
+    if rows.empty:  # no paired setting (e.g. every run of one method set aside): no family is always won
+        return []
     always = rows.groupby("condition")["winner"].apply(lambda w: bool((w == method).all()))
     return sorted(always.index[always.to_numpy()].tolist())
 

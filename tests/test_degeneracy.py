@@ -108,3 +108,15 @@ def test_live_rows_carry_the_measures_and_the_verdict(tmp_path):
     assert bool(clean.loc["sparse_vo", "valid"])  # valid by the paper's rule, named degenerate beside it
     assert table[table["condition"] == "fog"]["verdict"].tolist() == ["failed"]
     assert clean["ape_noinfo"].nunique() == 1 and clean["ape_noinfo"].iloc[0] > 0
+
+
+def test_verdict_counts_per_branch_and_tracker():
+    from analysis.degeneracy import verdict_counts, verdict_findings
+
+    table = pd.DataFrame({"branch": ["clean"] * 4, "method": ["a", "a", "a", "b"],
+                          "valid": pd.array([True, True, False, None], dtype="boolean"),
+                          "ape_ratio": [0.1, 0.9, np.nan, np.nan], "scale_drift": [1.0, 1.0, np.nan, np.nan]})
+    counts = verdict_counts(table).set_index("method")
+    assert counts.loc["a", ["tracked", "degenerate", "failed", "no verdict"]].tolist() == [1, 1, 1, 0]
+    assert counts.loc["b", "no verdict"] == 1 and counts.loc["a", "median_ape_ratio"] == pytest.approx(0.5)
+    assert "clean, a: 1 tracked, 1 degenerate" in verdict_findings(table)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-TRACKERS_VERSION = "0.1.0"
+TRACKERS_VERSION = "0.2.0"  # 0.2.0: the seed drives every RANSAC draw (runners.trackers.seeded)
 
 
 class TrackerName(str, Enum):

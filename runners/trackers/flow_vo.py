@@ -8,6 +8,7 @@ import numpy as np
 
 from runners.trackers import TrackingState
 from runners.trackers.geometry import PinholeCamera, invert_pose, make_pose, transform_points, triangulate
+from runners.trackers.seeded import find_essential, frame_rng
 from runners.trackers.trajectory_writer import FrameRecord
 
 
@@ -55,6 +56,7 @@ class FlowVO:
         self.camera = camera
         self.config = config or FlowVOConfig()
         self.seed = seed
+        self._rng = frame_rng(seed, 0)
         self._records: list[FrameRecord] = []
         self._previous_gray: np.ndarray | None = None
         self._tracks = np.zeros((0, 2), np.float32)      # raw pixel positions in the previous frame
@@ -67,7 +69,7 @@ class FlowVO:
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
-        cv2.setRNGSeed(self.seed * 100003 + frame_index)
+        self._rng = frame_rng(self.seed, frame_index)  # drives the RANSAC draws of this frame (trackers.seeded)
         if self._previous_gray is None:
             self._reset_reference(gray, frame_index, np.eye(4), None)
             record = FrameRecord(frame_index, timestamp, TrackingState.OK, 0, len(self._tracks), True,
@@ -149,8 +151,8 @@ class FlowVO:
             return None, TrackingState.INIT, 0, None
         K = self.camera.K
         try:
-            E, mask = cv2.findEssentialMat(self._ref_pixels, current, K, cv2.RANSAC, 0.999, c.ransac_threshold_px,
-                                           c.ransac_max_iterations)
+            E, mask = find_essential(self._rng, self._ref_pixels, current, K, 0.999, c.ransac_threshold_px,
+                                     c.ransac_max_iterations)
             if E is None or E.shape != (3, 3):
                 return None, TrackingState.MOTION_MODEL, 0, None
             n_good, R, t, mask, _ = cv2.recoverPose(E, self._ref_pixels, current, K, distanceThresh=1e7, mask=mask)

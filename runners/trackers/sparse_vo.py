@@ -10,6 +10,7 @@ from runners.trackers import TrackingState
 from runners.trackers.bundle_adjustment import BundleSolver, local_bundle_adjustment
 from runners.trackers.features import (FrameFeatures, GridOrbExtractor, match_brute_force,
                                        match_by_projection)
+from runners.trackers.seeded import find_essential, frame_rng, solve_pnp_ransac
 from runners.trackers.geometry import (PinholeCamera, camera_center, invert_pose, make_pose,
                                        parallax_degrees, pose_to_rvec_tvec, rvec_tvec_to_pose,
                                        transform_points, triangulate)
@@ -76,6 +77,7 @@ class SparseVO:
         self.camera = camera
         self.config = config or SparseVOConfig()
         self.seed = seed
+        self._rng = frame_rng(seed, 0)
         c = self.config
         self.extractor = GridOrbExtractor(c.n_features, c.n_levels, c.scale_factor, c.fast_threshold,
                                           c.cell_size, min_fast_threshold=c.min_fast_threshold)
@@ -91,7 +93,7 @@ class SparseVO:
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
-        cv2.setRNGSeed(self.seed * 100003 + frame_index)
+        self._rng = frame_rng(self.seed, frame_index)  # drives every RANSAC draw of this frame (trackers.seeded)
         features = self.extractor.extract(gray, self.camera)
         if self.state == TrackingState.INIT:
             record = self._initialise(frame_index, timestamp, features)
@@ -137,7 +139,7 @@ class SparseVO:
             self._init_frames = self._init_frames[:1] + self._init_frames[1:][-c.init_max_frames:]
             return record
         try:
-            E, mask = cv2.findEssentialMat(p_ref, p_cur, K, cv2.RANSAC, 0.999, 1.0)
+            E, mask = find_essential(self._rng, p_ref, p_cur, K, 0.999, 1.0)
         except cv2.error:  # degenerate correspondences
             E = None
         if E is None or E.shape != (3, 3):
@@ -227,12 +229,13 @@ class SparseVO:
         try:
             if guess is not None:
                 rvec, tvec = pose_to_rvec_tvec(guess)
-                ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-                    world, pixels, K, None, rvec, tvec, useExtrinsicGuess=True, iterationsCount=iterations,
-                    reprojectionError=c.pnp_reprojection_px, confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
+                ok, rvec, tvec, inliers = solve_pnp_ransac(
+                    self._rng, world, pixels, K, rvec=rvec, tvec=tvec, useExtrinsicGuess=True,
+                    iterationsCount=iterations, reprojectionError=c.pnp_reprojection_px, confidence=0.999,
+                    flags=cv2.SOLVEPNP_ITERATIVE)
             else:
-                ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-                    world, pixels, K, None, iterationsCount=iterations,
+                ok, rvec, tvec, inliers = solve_pnp_ransac(
+                    self._rng, world, pixels, K, iterationsCount=iterations,
                     reprojectionError=c.pnp_reprojection_px, confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
         except cv2.error:  # degenerate point configuration: no pose from this set
             return None, np.zeros(0, dtype=np.int64)

@@ -1,0 +1,44 @@
+"""OpenCV's RANSAC estimators driven by the tracker's seed.
+
+OpenCV 5's ``findEssentialMat`` and ``solvePnPRansac`` draw their minimal samples from an internal
+generator that ``cv2.setRNGSeed`` does not reach: the same correspondences give the same draws, so
+``--seed`` changed nothing and every repeat of a run was a byte-identical copy. Here the seed decides
+which correspondences the draws hit: every call presents the correspondences in an order drawn from a
+seeded ``numpy.random.Generator`` (one per tracker and frame: ``frame_rng``) and maps the result back.
+No correspondence is dropped, so each call solves the same problem with other random samples; the
+estimate (and so the trajectory) changes with the seed exactly as far as RANSAC's randomness reaches.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def frame_rng(seed: int, frame_index: int) -> np.random.Generator:
+    """The generator of one frame of one run: independent streams per (seed, frame), reproducible."""
+    return np.random.default_rng([int(seed), int(frame_index)])
+
+
+def _order(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    perm = rng.permutation(n)
+    inverse = np.empty_like(perm)
+    inverse[perm] = np.arange(n)
+    return perm, inverse
+
+
+def find_essential(rng: np.random.Generator, p_ref: np.ndarray, p_cur: np.ndarray, K: np.ndarray, prob: float,
+                   threshold: float, max_iters: int | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``cv2.findEssentialMat`` (RANSAC) on a seeded order of the pairs; the inlier mask in the callers' order."""
+    perm, inverse = _order(rng, len(p_ref))
+    args = (p_ref[perm], p_cur[perm], K, cv2.RANSAC, prob, threshold) + ((max_iters,) if max_iters else ())
+    E, mask = cv2.findEssentialMat(*args)
+    return E, None if mask is None else mask[inverse]
+
+
+def solve_pnp_ransac(rng: np.random.Generator, world: np.ndarray, pixels: np.ndarray, K: np.ndarray,
+                     **kwargs) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray | None]:
+    """``cv2.solvePnPRansac`` on a seeded order of the 3D-2D pairs; inlier indices in the callers' order."""
+    perm, _ = _order(rng, len(world))
+    extra = [kwargs.pop(k) for k in ("rvec", "tvec") if k in kwargs]
+    ok, rvec, tvec, inliers = cv2.solvePnPRansac(world[perm], pixels[perm], K, None, *extra, **kwargs)
+    return ok, rvec, tvec, None if inliers is None else perm[inliers.ravel()].reshape(-1, 1)

@@ -240,3 +240,26 @@ def set_aside_findings(comparison: SetAsideComparison) -> list[str]:
     sentences += [f"{r.statement}: published {r.published}, with every valid run {getattr(r, AS_PUBLISHED)}, "
                   f"tracked runs only {getattr(r, TRACKED_ONLY) or 'none'} ({r.verdict})." for r in changed.itertuples()]
     return sentences
+
+
+def verdict_counts(table: pd.DataFrame, by: tuple[str, ...] = ("branch", "method"),
+                   thresholds: DegeneracyThresholds = DEFAULT_THRESHOLDS) -> pd.DataFrame:
+    """Runs per tracked / degenerate / failed (and without a verdict) for each group, with the median APE ratio."""
+    judged = with_verdicts(table, thresholds)
+    keys = [k for k in by if k in judged.columns]
+    labels = judged[VERDICT_COLUMN].astype("object").where(judged[VERDICT_COLUMN].notna(), "no verdict")
+    counts = pd.crosstab([judged[k] for k in keys], labels)
+    order = [v.value for v in RunVerdict] + ["no verdict"]
+    counts = counts.reindex(columns=order, fill_value=0)
+    counts.columns.name = None
+    ratio = judged[judged[VERDICT_COLUMN].isin([RunVerdict.TRACKED.value, RunVerdict.DEGENERATE.value])]
+    counts["median_ape_ratio"] = ratio.groupby(keys, observed=True)["ape_ratio"].median().reindex(counts.index)
+    return counts.reset_index()
+
+
+def verdict_findings(table: pd.DataFrame, thresholds: DegeneracyThresholds = DEFAULT_THRESHOLDS) -> str:
+    """Markdown bullets: per branch and tracker, how many valid runs are tracked and how many degenerate."""
+    lines = [f"- {r.branch}, {r.method}: {r.tracked} tracked, {r.degenerate} degenerate (valid by the paper's rule, "
+             f"APE ratio >= {thresholds.max_ape_ratio:g} or scale drift >= {thresholds.max_scale_drift:g}x), "
+             f"{r.failed} failed" for r in verdict_counts(table, thresholds=thresholds).itertuples()]
+    return "\n".join(lines) if lines else "- no run records yet"

@@ -27,6 +27,7 @@ from analysis.bootstrap import (  # noqa: E402
     delta_intervals, resample_cells, rho_intervals, seed_aggregated_table, win_count_intervals,
 )
 from analysis.time_coverage import coverage_summary  # noqa: E402
+from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary  # noqa: E402
 
 BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
 CORRUPTED = ("image_space", "geometry_aware", "compound")
@@ -103,16 +104,24 @@ class LivePageData:
     coverage: pd.DataFrame
     method_a: str
     method_b: str
+    repeats: pd.DataFrame | None = None  # per branch x tracker: runs, byte-identical repeats, distinct runs
 
 
 def live_page_data(table: pd.DataFrame, method_a: str, method_b: str, *, n_boot: int = 1000,
                    rng_seed: int = 0, ci: float = 0.95) -> LivePageData:
-    """Valid rates, conditional metrics, paired dAPE + wins + rho (paper functions) and their seed CIs."""
+    """Valid rates, conditional metrics, paired dAPE + wins + rho (paper functions) and their seed CIs.
+
+    Byte-identical repeats (``analysis.repeats``) are counted once (``data.table`` holds the distinct runs,
+    ``data.repeats`` how many were set aside) and the bootstrap resamples only the seeds that vary.
+    """
+    marked = mark_identical_repeats(table)
+    table = distinct_runs(marked)
     aggregated = seed_aggregated_table(table)
     paired = paired_delta_live(aggregated, method_a, method_b)
-    boot = resample_cells(table, (method_a, method_b), n_boot=n_boot, rng_seed=rng_seed, ci=ci)
+    boot = resample_cells(distinct_seeds(marked, (method_a, method_b)), (method_a, method_b), n_boot=n_boot,
+                          rng_seed=rng_seed, ci=ci)
     return LivePageData(
-        table=table, aggregated=aggregated,
+        table=table, aggregated=aggregated, repeats=repeat_summary(marked),
         rates=st.valid_run_rate(table, st.Denominator.INCLUDING_CRASHES),
         conditional=conditional_summary(table), paired=paired, wins=win_counts_live(paired, method_a, method_b),
         rho=severity_correlations_live(aggregated, method_a, method_b),
@@ -125,6 +134,10 @@ def findings_markdown(data: LivePageData) -> str:
     """The page's key numbers as markdown bullet points (every number taken from ``data``)."""
     a, b = data.method_a, data.method_b
     lines = []
+    if data.repeats is not None and data.repeats["n_identical_repeats"].sum():
+        lines.append(f"- {int(data.repeats['n_identical_repeats'].sum())} of {int(data.repeats['n_runs'].sum())} "
+                     "runs are byte-identical repeats of another seed's run on the same input: counted once, "
+                     "never resampled as independent")
     for row in data.rates.itertuples():
         lines.append(f"- {BRANCH_LABEL.get(row.branch, row.branch)}, {row.method}: valid in "
                      f"{row.n_valid} of {row.n_attempts} attempts ({row.rate:.0%})")

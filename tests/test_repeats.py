@@ -1,0 +1,67 @@
+"""Byte-identical repeats (same trajectory sha256 on the same input) are detected and counted once."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary
+from runners.run_paths import RunKey, run_dir
+from runners.run_record import RunRecord, RunStatus, commit_run, new_staging_dir, write_trajectory
+from test_live_records import SEQ, _similar_copy
+
+
+def _commit(root, key: RunKey, poses: np.ndarray, input_dir: str) -> None:
+    staging = new_staging_dir(run_dir(root, key))
+    record = RunRecord(key=key, tracker={"name": key.tracker}, parameters={"seed": key.seed}, status=RunStatus.OK,
+                       message="", inputs={"n_frames": len(poses), "sequence_dir": input_dir})
+    record.trajectory = write_trajectory(staging, poses)
+    assert commit_run(staging, run_dir(root, key), record)
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    from analysis.live_records import ground_truth_of, load_live_runs
+    from runners.synthetic_scene import SceneConfig, write_sequence
+
+    root = tmp_path_factory.mktemp("repeats")
+    config = SceneConfig(width=64, height=48, n_frames=20, n_boxes=4, supersample=1, seed=1)
+    base = write_sequence(root / SEQ, config, progress=False)
+    truth = ground_truth_of(SEQ, base)
+    for seed in (0, 1, 2):  # a deterministic tracker: the same bytes for every seed on one input folder
+        _commit(root / "runs", RunKey(SEQ, "none", 0, "sparse_vo", seed), _similar_copy(truth.data, 0.5), str(base))
+    for seed, noise_seed in ((0, 0), (1, 0), (2, 2)):  # seeds 0 and 1 identical, seed 2 different
+        _commit(root / "runs", RunKey(SEQ, "none", 0, "flow_vo", seed),
+                _similar_copy(truth.data, 1.0, noise=0.01, seed=noise_seed), str(base))
+    for seed in (0, 1):  # a stochastic corruption: each seed its own input folder, identical bytes are no repeat
+        _commit(root / "runs", RunKey(SEQ, "fog", 3, "sparse_vo", seed), _similar_copy(truth.data, 0.5),
+                str(root / f"fog_repeat{seed}"))
+    return load_live_runs(root / "runs", {SEQ: truth}, cache=False, progress=False)
+
+
+def test_identical_repeats_are_marked_against_the_lowest_seed(table):
+    marked = mark_identical_repeats(table).set_index("run_id")
+    key = lambda tracker, seed, corruption="none", sev=0: RunKey(SEQ, corruption, sev, tracker, seed).run_id  # noqa: E731
+    assert marked.loc[key("sparse_vo", 1), "repeat_of"] == key("sparse_vo", 0)
+    assert marked.loc[key("sparse_vo", 2), "repeat_of"] == key("sparse_vo", 0)
+    assert marked.loc[key("flow_vo", 1), "repeat_of"] == key("flow_vo", 0)
+    assert marked[["repeat_of"]].loc[[key("flow_vo", 0), key("flow_vo", 2), key("sparse_vo", 0, "fog", 3),
+                                      key("sparse_vo", 1, "fog", 3)]].isna().all().all()
+    assert len(distinct_runs(table)) == len(table) - 3
+
+
+def test_bootstrap_resamples_only_seeds_that_vary(table):
+    seeds = distinct_seeds(table, ("sparse_vo", "flow_vo"))
+    clean = seeds[seeds["condition"] == "clean"]
+    assert sorted(set(clean["seed"])) == [0, 2]  # seed 1 repeats seed 0 for both trackers
+    summary = repeat_summary(table).set_index(["branch", "method"])
+    assert summary.loc[("clean", "sparse_vo"), ["n_runs", "n_identical_repeats", "n_distinct"]].tolist() == [3, 2, 1]
+    assert summary.loc[("geometry_aware", "sparse_vo"), "n_identical_repeats"] == 0
+
+
+def test_live_page_counts_repeats_once(table):
+    from analysis.live_figures import findings_markdown, live_page_data
+
+    data = live_page_data(table, "sparse_vo", "flow_vo", n_boot=50)
+    rates = data.rates.set_index(["branch", "method"])
+    assert rates.loc[("clean", "sparse_vo"), "n_attempts"] == 1 and rates.loc[("clean", "flow_vo"), "n_attempts"] == 2
+    assert "3 of 8 runs are byte-identical repeats" in findings_markdown(data)

@@ -50,9 +50,9 @@ def evaluate(records, sequence) -> dict[str, float]:
             "n_matched": int(result["n_assoc"])}
 
 
-def measure(label: str, factory, config, sequence) -> dict:
+def measure(label: str, factory, config, sequence, seed: int = 0) -> dict:
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    records, info = run_tracker(factory, config, sequence, seed=0)
+    records, info = run_tracker(factory, config, sequence, seed=seed)
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     row = {"tracker": label, "sequence": sequence.name, "n_frames": len(sequence),
            "n_poses": info["n_poses"], "states": state_counts(records),
@@ -68,11 +68,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-frames", type=int, default=None, help="use only the first N frames")
     parser.add_argument("--no-baseline", action="store_true", help="skip the scipy least_squares baseline")
     parser.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="instead: APE of each tracker under these seeds (seeded RANSAC) against the unseeded "
+                             "baseline (OpenCV's fixed draws, seeded_ransac=false), measured in this run")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     root = Path(args.sequences) if args.sequences else resolve_inputs().sequences
     if root is None or not root.is_dir():
         parser.error("no sequences folder: pass --sequences or set FOD_SHARED / FOD_SEQUENCES")
+    if args.seeds:
+        return seed_comparison(root, args.seeds, args.max_frames)
     rows = []
     for name in SEQUENCES:
         sequence = load_sequence(root / name)
@@ -107,6 +112,25 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         atomic_write_json(args.json, {"rows": rows, "cv2_threads": cv2.getNumThreads(),
                                       "load_average_1min": os.getloadavg()[0]})
+    return 0
+
+
+def seed_comparison(root: Path, seeds: list[int], max_frames: int | None) -> int:
+    """APE % of distance with seeded RANSAC (one run per seed) vs the unseeded baseline, per tracker and sequence."""
+    import numpy as np
+
+    print(f"{'tracker':<12}{'sequence':<22}{'baseline APE %':>15}{'seeded median':>15}{'min':>8}{'max':>8}"
+          f"{'ratio':>8}  distinct trajectories")
+    for name in SEQUENCES:
+        sequence = load_sequence(root / name)
+        sequence = sequence.head(max_frames) if max_frames else sequence
+        for label, factory, config_cls in (("sparse_vo", SparseVO, SparseVOConfig), ("flow_vo", FlowVO, FlowVOConfig)):
+            base = measure(label, factory, dataclasses.replace(config_cls(), seeded_ransac=False), sequence)
+            runs = [measure(label, factory, config_cls(), sequence, seed) for seed in seeds]
+            apes = np.array([r["ape_pct"] for r in runs])
+            distinct = len({round(r["ape_m"], 12) for r in runs})
+            print(f"{label:<12}{name:<22}{base['ape_pct']:>15.2f}{np.median(apes):>15.2f}{apes.min():>8.2f}"
+                  f"{apes.max():>8.2f}{np.median(apes) / base['ape_pct']:>8.2f}  {distinct} of {len(runs)}")
     return 0
 
 

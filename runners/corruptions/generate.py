@@ -528,3 +528,9 @@ def corrupt_single_frame(sequence: Sequence, family: str, severity: int, frame_i
     job = _Job(sequence, Path("."), resolved, family, int(severity), sequence_id or sequence.name, mode,
                int(repeat), Backend(backend), OutputChannels.RGB, depth_provider)
     return corrupt_frame(job, frame_index)
+
+
+if __name__ == "__main__":  # python -m runners.corruptions.generate --help
+    from runners.corruptions.generate_cli import main
+
+    raise SystemExit(main())

@@ -31,6 +31,7 @@ class FlowVOConfig:
     min_scale_tracks: int = 15
     max_scale_change: float = 3.0
     min_parallax_deg: float = 0.5
+    seeded_ransac: bool = True  # the seed orders RANSAC's correspondences (False: OpenCV's fixed draws)
 
 
 def _scale_motion(relative: np.ndarray, factor: float) -> np.ndarray:
@@ -56,7 +57,7 @@ class FlowVO:
         self.camera = camera
         self.config = config or FlowVOConfig()
         self.seed = seed
-        self._rng = frame_rng(seed, 0)
+        self._rng = frame_rng(seed, 0) if self.config.seeded_ransac else None
         self._records: list[FrameRecord] = []
         self._previous_gray: np.ndarray | None = None
         self._tracks = np.zeros((0, 2), np.float32)      # raw pixel positions in the previous frame
@@ -69,7 +70,7 @@ class FlowVO:
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
-        self._rng = frame_rng(self.seed, frame_index)  # drives the RANSAC draws of this frame (trackers.seeded)
+        self._rng = frame_rng(self.seed, frame_index) if self.config.seeded_ransac else None  # RANSAC draws
         if self._previous_gray is None:
             self._reset_reference(gray, frame_index, np.eye(4), None)
             record = FrameRecord(frame_index, timestamp, TrackingState.OK, 0, len(self._tracks), True,

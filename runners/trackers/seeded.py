@@ -19,14 +19,16 @@ def frame_rng(seed: int, frame_index: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), int(frame_index)])
 
 
-def _order(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
-    perm = rng.permutation(n)
+def _order(rng: np.random.Generator | None, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A seeded order of ``n`` items and its inverse; ``rng`` None keeps the callers' order (OpenCV's fixed draws,
+    the trackers' behaviour before 0.2.0, kept as the benchmark's baseline: ``seeded_ransac=False``)."""
+    perm = np.arange(n) if rng is None else rng.permutation(n)
     inverse = np.empty_like(perm)
     inverse[perm] = np.arange(n)
     return perm, inverse
 
 
-def find_essential(rng: np.random.Generator, p_ref: np.ndarray, p_cur: np.ndarray, K: np.ndarray, prob: float,
+def find_essential(rng: np.random.Generator | None, p_ref: np.ndarray, p_cur: np.ndarray, K: np.ndarray, prob: float,
                    threshold: float, max_iters: int | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
     """``cv2.findEssentialMat`` (RANSAC) on a seeded order of the pairs; the inlier mask in the callers' order."""
     perm, inverse = _order(rng, len(p_ref))
@@ -35,7 +37,7 @@ def find_essential(rng: np.random.Generator, p_ref: np.ndarray, p_cur: np.ndarra
     return E, None if mask is None else mask[inverse]
 
 
-def solve_pnp_ransac(rng: np.random.Generator, world: np.ndarray, pixels: np.ndarray, K: np.ndarray,
+def solve_pnp_ransac(rng: np.random.Generator | None, world: np.ndarray, pixels: np.ndarray, K: np.ndarray,
                      **kwargs) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray | None]:
     """``cv2.solvePnPRansac`` on a seeded order of the 3D-2D pairs; inlier indices in the callers' order."""
     perm, _ = _order(rng, len(world))

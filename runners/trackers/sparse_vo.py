@@ -54,6 +54,7 @@ class SparseVOConfig:
     ba_max_iterations: int = 10
     ba_solver: str = BundleSolver.SCHUR_LM.value
     cull_min_found_ratio: float = 0.25
+    seeded_ransac: bool = True  # the seed orders RANSAC's correspondences (False: OpenCV's fixed draws)
 
 
 @dataclass
@@ -77,7 +78,7 @@ class SparseVO:
         self.camera = camera
         self.config = config or SparseVOConfig()
         self.seed = seed
-        self._rng = frame_rng(seed, 0)
+        self._rng = frame_rng(seed, 0) if self.config.seeded_ransac else None
         c = self.config
         self.extractor = GridOrbExtractor(c.n_features, c.n_levels, c.scale_factor, c.fast_threshold,
                                           c.cell_size, min_fast_threshold=c.min_fast_threshold)
@@ -93,7 +94,7 @@ class SparseVO:
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
-        self._rng = frame_rng(self.seed, frame_index)  # drives every RANSAC draw of this frame (trackers.seeded)
+        self._rng = frame_rng(self.seed, frame_index) if self.config.seeded_ransac else None  # RANSAC draws
         features = self.extractor.extract(gray, self.camera)
         if self.state == TrackingState.INIT:
             record = self._initialise(frame_index, timestamp, features)

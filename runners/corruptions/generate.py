@@ -71,6 +71,7 @@ class _Job:
     depth_provider: Any
     compact_gray_png: bool = True
     frame_encoding: FrameEncoding = FrameEncoding.AUTO
+    family_parameters: Any = None  # physical parameters replacing the severity's (severity_scale), or None
 
 
 def _evolving_image_space(job: _Job) -> bool:
@@ -172,13 +173,15 @@ def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = 
             from runners.corruptions.geometry_aware import apply_geometry
 
             image = apply_geometry(job.family, rgb, job.severity, depth, seed, frame_index=index,
-                                   temporal_state=temporal_state, intrinsics=job.sequence.intrinsics)
+                                   temporal_state=temporal_state, intrinsics=job.sequence.intrinsics,
+                                   parameters=job.family_parameters)
         else:
             from runners.corruptions.compound import apply_compound
 
             image = apply_compound(job.family, rgb, job.severity, depth, seed, frame_index=index,
                                    temporal_state=temporal_state, intrinsics=job.sequence.intrinsics,
-                                   backend=job.backend.value)
+                                   backend=job.backend.value,
+                                   **({"parameters": job.family_parameters} if job.family_parameters else {}))
     if job.output is OutputChannels.GRAY and image.ndim == 3:
         import cv2
 
@@ -266,7 +269,9 @@ def _parameters(job: _Job, seed_policy: SeedPolicy) -> dict[str, Any]:
             "compact_gray_png": job.compact_gray_png, "depth_source": depth_source,
             **({"fast_paths_version": FAST_PATHS_VERSION}
                if job.branch in (Branch.IMAGE_SPACE, Branch.COMPOUND) and job.backend is Backend.FAST else {}),
-            **(_evolving_parameters() if _evolving_image_space(job) else {})}
+            **(_evolving_parameters() if _evolving_image_space(job) else {}),
+            **({"severity_scale": "scene_relative", "fog_beta_per_m": job.family_parameters.beta_per_m}
+               if job.family_parameters is not None else {})}
 
 
 def _evolving_parameters() -> dict[str, Any]:
@@ -338,7 +343,7 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
                      backend: Backend | str = Backend.FAST, output_channels: OutputChannels | str = OutputChannels.RGB,
                      depth_provider: Any = None, repeat: int = 0, sequence_id: str | None = None,
                      compact_gray_png: bool = True, frame_encoding: FrameEncoding | str = FrameEncoding.AUTO,
-                     progress: bool = True) -> GenerationResult:
+                     progress: bool = True, severity_scale: str = "absolute") -> GenerationResult:
     """Write ``sequence`` corrupted by ``family`` at ``severity`` into ``out_dir`` (same layout) + manifest.json.
 
     A complete output with matching parameters and hashes is reused; an interrupted one is completed (only
@@ -356,7 +361,7 @@ def generate_variant(sequence: Sequence | str | Path, family: str, severity: int
                              temporal=temporal, workers=workers, backend=backend, output_channels=output_channels,
                              depth_provider=depth_provider, repeat=repeat, sequence_id=sequence_id,
                              compact_gray_png=compact_gray_png, frame_encoding=frame_encoding,
-                             progress=progress)[0]
+                             progress=progress, severity_scale=severity_scale)[0]
 
 
 def generate_variants(sequence: Sequence | str | Path, variants: list[VariantSpec], *,
@@ -366,13 +371,14 @@ def generate_variants(sequence: Sequence | str | Path, variants: list[VariantSpe
                       output_channels: OutputChannels | str = OutputChannels.RGB, depth_provider: Any = None,
                       repeat: int = 0, sequence_id: str | None = None, compact_gray_png: bool = True,
                       frame_encoding: FrameEncoding | str = FrameEncoding.AUTO,
-                      progress: bool = True) -> list[GenerationResult]:
+                      progress: bool = True, severity_scale: str = "absolute") -> list[GenerationResult]:
     """:func:`generate_variant` for several variants of one sequence (results in the order of ``variants``).
 
     The work is frame-major: each input frame (and its depth) is read once for all variants that still need
     it, and one pool of ``workers`` processes serves every variant. Each variant keeps its own manifest with
     the same reuse / resume / refuse rules; an error in one frame leaves every finished frame on disk and
-    every variant whose frames were all written complete.
+    every variant whose frames were all written complete. ``severity_scale``: "absolute" (the paper's fog beta
+    per metre) or "scene_relative" (fog beta from the sequence's median depth, ``severity_scale`` module).
     """
     from tqdm.auto import tqdm
 
@@ -380,7 +386,8 @@ def generate_variants(sequence: Sequence | str | Path, variants: list[VariantSpe
     options = dict(seed_policy=SeedPolicy(seed_policy), temporal=TemporalMode(temporal), backend=Backend(backend),
                    output=OutputChannels(output_channels), depth_provider=depth_provider, repeat=int(repeat),
                    sequence_id=sequence_id or seq.name, compact_gray_png=compact_gray_png,
-                   frame_encoding=FrameEncoding(frame_encoding))
+                   frame_encoding=FrameEncoding(frame_encoding),
+                   scale=_scale_of(seq, variants, severity_scale, depth_provider))
     inputs = _input_record(seq)
     prepared = [_prepare(seq, spec, inputs, **options) for spec in variants]
     plans = [p for p in prepared if isinstance(p, _Plan)]
@@ -406,9 +413,22 @@ def _progress_label(plans: list[_Plan]) -> str:
     return names[0] if len(names) == 1 else f"{len(names)} variants"
 
 
+def _scale_of(seq: Sequence, variants: list[VariantSpec], scale: str, provider: Any) -> tuple[str, float | None]:
+    """(severity scale, the scene's median depth when a scene-relative fog needs it)."""
+    from runners.corruptions.severity_scale import SeverityScale, fog_component, median_scene_depth
+
+    mode = SeverityScale(scale)
+    fogs = [v for v in variants if fog_component(getattr(v.family, "value", v.family))
+            and branch_of(getattr(v.family, "value", v.family), v.branch) is not Branch.IMAGE_SPACE]
+    if mode is SeverityScale.ABSOLUTE or not fogs:
+        return mode.value, None
+    return mode.value, median_scene_depth(seq, _with_dataset_depth(provider, seq, Branch.GEOMETRY_AWARE))
+
+
 def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_policy: SeedPolicy,
              temporal: TemporalMode, backend: Backend, output: OutputChannels, depth_provider: Any, repeat: int,
-             sequence_id: str, compact_gray_png: bool, frame_encoding: FrameEncoding) -> _Plan | GenerationResult:
+             sequence_id: str, compact_gray_png: bool, frame_encoding: FrameEncoding,
+             scale: tuple[str, float | None] = ("absolute", None)) -> _Plan | GenerationResult:
     """Check ``spec``'s folder against its manifest: a reused result, or the plan of the frames still to write."""
     started = time.perf_counter()
     family = getattr(spec.family, "value", spec.family)
@@ -417,8 +437,12 @@ def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_p
         raise ValueError(f"severity must be 1..5, got {spec.severity!r}")
     depth_provider = _with_dataset_depth(depth_provider, seq, resolved_branch)
     out = Path(spec.out_dir).expanduser().resolve()
+    from runners.corruptions.severity_scale import family_parameters, physical_parameters
+
+    depth_aware = resolved_branch in (Branch.GEOMETRY_AWARE, Branch.COMPOUND)
+    override = family_parameters(family, int(spec.severity), scale[0], scale[1]) if depth_aware else None
     job = _Job(seq, out, resolved_branch, family, int(spec.severity), sequence_id, temporal, repeat, backend,
-               output, depth_provider, compact_gray_png, frame_encoding)
+               output, depth_provider, compact_gray_png, frame_encoding, override)
     parameters = _parameters(job, seed_policy)
     manifest_path = out / MANIFEST_NAME
     existing = _read_manifest(manifest_path)
@@ -435,7 +459,9 @@ def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_p
                 "frame_encoding": job.frame_encoding.value,
                 "frames": len(seq), "output_layout": seq.layout,
                 "output_frames": [output_frame_path(seq, out, i).relative_to(out).as_posix() for i in range(len(seq))],
-                "seeds": [_frame_seed(job, i) for i in range(len(seq))]}
+                "seeds": [_frame_seed(job, i) for i in range(len(seq))],
+                "severity_scale": scale[0] if depth_aware else None, "scene_median_depth_m": scale[1],
+                "physical_parameters": physical_parameters(family, int(spec.severity), override) if depth_aware else None}
     atomic_write_json(manifest_path, manifest)  # marked incomplete until every frame is written
     for stale in out.rglob(".*.tmp"):  # temporary files of writes interrupted by a kill
         stale.unlink(missing_ok=True)

@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-frames", type=int, default=0, help="corrupt only the first N frames (0: all)")
     parser.add_argument("--temporal", choices=[m.value for m in TemporalMode], default=TemporalMode.PER_FRAME.value,
                         help="per_frame (the paper's redraw), fixed (one field), evolving (slow drift)")
+    parser.add_argument("--severity-scale", choices=["absolute", "scene_relative"], default="absolute",
+                        help="fog density: the paper's beta per metre, or from the scene's median depth")
     parser.add_argument("--workers", type=int, default=1, help="worker processes")
     parser.add_argument("--depth-cache", default=None, help="where plane-sweep depth is cached")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -52,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
                                    depth_cache=args.depth_cache)
             print(f"{plan.sequence.name}: {len(plan.sequence)} frames, {len(plan.specs)} variants, repeat {seed}",
                   file=sys.stderr)
-            for result in run_generation(plan, workers=args.workers, progress=not args.quiet):
+            for result in run_generation(plan, workers=args.workers, progress=not args.quiet,
+                                         severity_scale=args.severity_scale):
                 print(f"{result.status}\t{result.frames_written}/{result.frames_total}\t{result.out_dir}")
     except (ProjectError, ValueError, OSError) as error:
         print(f"generate: error: {error}", file=sys.stderr)

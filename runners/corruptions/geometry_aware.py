@@ -443,7 +443,8 @@ def _rng(seed: int, frame_index: int, family: GeometryFamily, state: dict | None
 
 def apply_geometry(family: str, image: np.ndarray, severity: int, depth_m: np.ndarray | None, seed: int, *,
                    frame_index: int = 0, temporal_state: dict | None = None, intrinsics: Any = None,
-                   frame_interval_s: float = DEFAULT_FRAME_INTERVAL_S, camera_pose: Any = None) -> np.ndarray:
+                   frame_interval_s: float = DEFAULT_FRAME_INTERVAL_S, camera_pose: Any = None,
+                   parameters: Any = None) -> np.ndarray:
     """Apply one geometry-aware corruption to an HxWx3 uint8 RGB image and return a new uint8 image.
 
     ``depth_m`` is HxW metric depth (NaN/0 unknown; filled smoothly from known pixels) and may be None for
@@ -453,9 +454,10 @@ def apply_geometry(family: str, image: np.ndarray, severity: int, depth_m: np.nd
     ``camera_pose`` (4x4 camera-to-world [m], e.g. ``plane_sweep.frame_poses(sequence)[i]``) is used by rain in
     temporal mode only: drops then stay fixed in the world and are re-projected as the camera moves; once given it
     is needed on every frame of that state. Other families and the per-frame default ignore it.
+    ``parameters`` replaces the family's record at ``severity`` (e.g. a scene-relative fog, ``severity_scale``).
     """
     fam = family_of(family)
-    params = parameters_for(fam, severity)
+    params = parameters if parameters is not None else parameters_for(fam, severity)
     _validate_image(image)
     shape = image.shape[:2]
     state = None if temporal_state is None else temporal_state.setdefault(fam.value, {})

@@ -58,8 +58,11 @@ def plan_generation(sequence: str | Path, families: Iterable[str] | None, severi
     return GenerationPlan(seq, conditions, specs, mode, int(repeat), provider, root)
 
 
-def run_generation(plan: GenerationPlan, workers: int = 1, progress: bool = True) -> list[GenerationResult]:
+def run_generation(plan: GenerationPlan, workers: int = 1, progress: bool = True,
+                   severity_scale: str = "absolute") -> list[GenerationResult]:
     """Generate (reuse, or complete) every planned variant. Depth is computed by the workers, once per frame for
-    all variants (generation reads each frame's inputs once), and cached by the plan's provider."""
+    all variants (generation reads each frame's inputs once), and cached by the plan's provider.
+    ``severity_scale``: "absolute" (the paper's fog) or "scene_relative" (``runners.corruptions.severity_scale``)."""
     return generate_variants(plan.sequence, plan.specs, temporal=plan.temporal, repeat=plan.repeat,
-                             workers=workers, depth_provider=plan.depth_provider, progress=progress)
+                             workers=workers, depth_provider=plan.depth_provider, progress=progress,
+                             severity_scale=severity_scale)

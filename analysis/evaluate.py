@@ -17,7 +17,7 @@ import numpy as np
 from evo.core import metrics, sync
 from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
-from tqdm.auto import tqdm
+from runners.progress import tqdm
 
 from analysis.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
 from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_tum_array, trajectory_from_array

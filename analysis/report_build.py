@@ -139,6 +139,7 @@ def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], opt
     try:
         papermill.execute_notebook(str(notebook), str(partial), parameters=parameters, kernel_name="python3",
                                    cwd=str(notebook.parent), progress_bar=False, log_output=False,
+                                   stderr_file=sys.stderr,  # the pages' progress bars, live (runners.progress)
                                    execution_timeout=options.execution_timeout_s)
         record.update(status=PageStatus.OK.value, reason="")
     except Exception as error:  # noqa: BLE001 - report every failure, keep building the other pages

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import pandas as pd
-from tqdm.auto import tqdm
+from runners.progress import tqdm
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_json
 from runners.config import DATA_DIR, resolve_inputs

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import pandas as pd
-from tqdm.auto import tqdm
+from runners.progress import tqdm
 
 from runners.adapters.base import SetupError, TrackerSpec
 from runners.adapters.runner import RunLimits, run_tracker

@@ -380,7 +380,7 @@ def generate_variants(sequence: Sequence | str | Path, variants: list[VariantSpe
     every variant whose frames were all written complete. ``severity_scale``: "absolute" (the paper's fog beta
     per metre) or "scene_relative" (fog beta from the sequence's median depth, ``severity_scale`` module).
     """
-    from tqdm.auto import tqdm
+    from runners.progress import tqdm
 
     seq = sequence if isinstance(sequence, Sequence) else load_sequence(sequence)
     options = dict(seed_policy=SeedPolicy(seed_policy), temporal=TemporalMode(temporal), backend=Backend(backend),

@@ -120,3 +120,21 @@ def test_verdict_counts_per_branch_and_tracker():
     assert counts.loc["a", ["tracked", "degenerate", "failed", "no verdict"]].tolist() == [1, 1, 1, 0]
     assert counts.loc["b", "no verdict"] == 1 and counts.loc["a", "median_ape_ratio"] == pytest.approx(0.5)
     assert "clean, a: 1 tracked, 1 degenerate" in verdict_findings(table)
+
+
+def test_cached_records_carry_the_measures_and_are_keyed_by_the_degeneracy_code(tmp_path):
+    """Records written before these measures existed have another key (code version): they are recomputed."""
+    from analysis import evaluate
+    from analysis.evaluate import EvalTask, evaluate_runs
+    from analysis.trajectory_io import read_tum_array  # noqa: F401 (the estimate is read as the pipeline does)
+
+    assert "degeneracy.py" in evaluate._EVAL_MODULES
+    gt = drive(30)
+    rows = np.column_stack([np.arange(30) * 0.1, 2.0 * gt, np.tile([0, 0, 0, 1.0], (30, 1))])
+    est = tmp_path / "est.tum"
+    np.savetxt(est, rows, fmt="%.9f")
+    gt_rows = np.column_stack([np.arange(30) * 0.1, gt, np.tile([0, 0, 0, 1.0], (30, 1))])
+    task = EvalTask("run", str(est), "sha", "gt", "fp")
+    record = evaluate_runs([task], {"gt": gt_rows}, workers=1, cache_root=tmp_path / "cache", progress=False)["run"]
+    assert all(name in record["metrics"] for name in DEGENERACY_COLUMNS)
+    assert record["metrics"]["scale_drift"] == pytest.approx(1.0) and record["code_version"] == evaluate.code_version()

@@ -431,46 +431,6 @@ def _associate_nearest(stamps: np.ndarray, candidates: np.ndarray, max_diff: flo
     return result
 
 
-# A TUM camera named in a folder name: ``rgbd_dataset_freiburg2_desk``, ``tum_fr1_xyz_head90``, ``fr3_office``.
-_TUM_CAMERA_NAME = re.compile(r"(?<![a-z0-9])(?:freiburg|fr)([123])(?![0-9])")
-TUM_INTRINSICS_FILE = "intrinsics/Monocular_camera.yaml"  # written into copies whose camera had no file
-
-
-def tum_camera_of(name: str) -> str | None:
-    """``freiburgN`` when ``name`` names exactly one TUM RGB-D camera, else None (no or conflicting names)."""
-    found = {f"freiburg{digit}" for digit in _TUM_CAMERA_NAME.findall(name.lower())}
-    return found.pop() if len(found) == 1 else None
-
-
-def _tum_intrinsics(root: Path, width: int, height: int) -> tuple[Intrinsics, str]:
-    """Intrinsics of a raw TUM folder and where they came from: an intrinsics YAML in the folder, else the
-    official values of the one TUM camera its name identifies; anything else is refused (never a guess)."""
-    for pattern in ("intrinsics*/*Monocular*.yaml", "intrinsics*/*.yaml", "*.yaml"):
-        for candidate in sorted(root.glob(pattern)):
-            pairs = parse_opencv_yaml(candidate)
-            if "Camera.fx" in pairs:
-                return _intrinsics_from_opencv_yaml(candidate, width, height), candidate.relative_to(root).as_posix()
-    camera = tum_camera_of(root.name)
-    if camera is None:
-        raise SequenceError(
-            f"{root}: no camera calibration. Add calibration.yaml (VSLAM-LAB format, see README 'Sequence formats'), "
-            f"or an OpenCV-style intrinsics/<name>.yaml with Camera.fx/fy/cx/cy, or name the folder after its TUM "
-            f"camera (e.g. rgbd_dataset_freiburg2_desk)")
-    fx, fy, cx, cy, *dist = TUM_CAMERA_DEFAULTS[camera]
-    return (Intrinsics(fx, fy, cx, cy, width, height, tuple(dist) if any(dist) else ()),
-            f"TUM {camera} (official intrinsics, camera named by the folder name)")
-
-
-def intrinsics_yaml(intrinsics: Intrinsics) -> str:
-    """An OpenCV/ORB-SLAM style YAML of ``intrinsics`` (what the TUM reader accepts in ``intrinsics/``)."""
-    names = ("k1", "k2", "p1", "p2", "k3")
-    lines = ["%YAML:1.0", f"Camera.fx: {intrinsics.fx!r}", f"Camera.fy: {intrinsics.fy!r}",
-             f"Camera.cx: {intrinsics.cx!r}", f"Camera.cy: {intrinsics.cy!r}"]
-    lines += [f"Camera.{k}: {float(v)!r}" for k, v in zip(names, intrinsics.distortion)]
-    lines += [f"Camera.width: {intrinsics.width}", f"Camera.height: {intrinsics.height}"]
-    return "\n".join(lines) + "\n"
-
-
 def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
     stamps, names = read_timestamped_list(root / "rgb.txt")
     if not names:
@@ -487,7 +447,9 @@ def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
         if "depth_factor" in pairs:
             depth_scale = float(pairs["depth_factor"])
     else:
-        intrinsics, camera_source = _tum_intrinsics(root, width, height)
+        from runners.tum_camera import tum_intrinsics
+
+        intrinsics, camera_source = tum_intrinsics(root, width, height)
         metadata += sorted(p for p in root.glob("intrinsics*/*") if p.is_file())
         metadata += [p for p in (root / "accelerometer.txt",) if p.is_file()]
     if (root / "depth.txt").is_file():
@@ -604,6 +566,8 @@ def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bo
         written.append(atomic_write_bytes(target, source.read_bytes()))
     from_file = any(p.relative_to(sequence.root).as_posix() == sequence.camera_source for p in sequence.metadata_files)
     if layout == SequenceLayout.TUM and not from_file:
+        from runners.tum_camera import TUM_INTRINSICS_FILE, intrinsics_yaml
+
         written.append(atomic_write_text(out_dir / TUM_INTRINSICS_FILE, intrinsics_yaml(sequence.intrinsics)))
     return written
 

@@ -8,9 +8,10 @@ import pytest
 from runners.adapters.staging import input_digest
 from runners.corruptions.generate import generate_variant, variant_dir
 from runners.sequence_io import (
-    TUM_CAMERA_DEFAULTS, SequenceError, SequenceLayout, copy_sequence, load_sequence, tum_camera_of,
+    TUM_CAMERA_DEFAULTS, SequenceError, SequenceLayout, copy_sequence, load_sequence,
 )
 from runners.synthetic_sequence import write_synthetic_sequence
+from runners.tum_camera import tum_camera_of
 
 # TUM RGB-D official intrinsics (fx, fy, cx, cy) and distortion per camera (cvg.cit.tum.de file formats page);
 # freiburg3 images are already undistorted.

@@ -74,6 +74,13 @@ def test_good_input_passes_and_runs(tmp_path):
     record = run_tracker(root, TrackerSpec("flow_vo", "embedded", {"threads": 1}), RunKey("seq", "none", 0, "flow_vo", 0),
                          tmp_path / "runs", limits=RunLimits(timeout_s=120))
     assert record.status is RunStatus.OK, record.message
+    import json
+
+    from runners.run_paths import run_dir
+
+    recorded = json.loads((run_dir(tmp_path / "runs", RunKey("seq", "none", 0, "flow_vo", 0)) / "run.json").read_text())
+    assert recorded["inputs"]["layout"] == "vslamlab" and recorded["inputs"]["camera_source"] == "calibration.yaml"
+    assert recorded["inputs"]["intrinsics"]["fx"] == pytest.approx(0.8 * 96)
 
 
 @pytest.mark.parametrize("bad_line", ["nan 0 0 0 0 0 0 1", "0.5 1 2 3 0 0 0"])

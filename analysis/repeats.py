@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from analysis.bootstrap import CELL_KEYS
 from runners.atomic_io import sha256_file
 from runners.run_paths import RUN_RECORD_FILE
 
-CELL_KEYS: tuple[str, ...] = ("branch", "condition", "severity", "sequence")
 REPEAT_COLUMNS: tuple[str, ...] = ("trajectory_sha256", "input_dir", "repeat_of")
 
 

@@ -25,10 +25,10 @@ def check_calibration(sequence: Sequence) -> None:
               **{f"distortion[{i}]": v for i, v in enumerate(intr.distortion)}}
     bad = {name: value for name, value in values.items() if not math.isfinite(float(value))}
     if bad:
-        raise PreflightError(f"bad input sequence: {sequence.root / where}: non-finite camera values {bad}")
+        raise PreflightError(f"bad input sequence: {sequence.root}: camera from {where} has non-finite values {bad}")
     if intr.fx <= 0 or intr.fy <= 0 or intr.width <= 0 or intr.height <= 0:
-        raise PreflightError(f"bad input sequence: {sequence.root / where}: focal lengths and image size must be "
-                             f"positive (fx={intr.fx}, fy={intr.fy}, {intr.width}x{intr.height})")
+        raise PreflightError(f"bad input sequence: {sequence.root}: camera from {where}: focal lengths and image "
+                             f"size must be positive (fx={intr.fx}, fy={intr.fy}, {intr.width}x{intr.height})")
 
 
 def check_frames(sequence: Sequence) -> None:

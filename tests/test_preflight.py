@@ -99,8 +99,7 @@ def test_a_diverged_trackers_crash_stays_a_crash(tmp_path, bad_line):
     atomic_write_text(run_dir(tmp_path / "runs", key) / TRACKER_OUTPUT_DIR / "trajectory.tum",
                       f"0.0 0 0 0 0 0 0 1\n{bad_line}\n")
     row = load_live_runs(tmp_path / "runs", {SEQ: truth}, cache=False, progress=False).iloc[0]
-    assert row["status"] == "CRASH" and row["valid"] is False or bool(row["valid"]) is False
-    assert row["status"] == "CRASH" and row["verdict"] == "failed"
+    assert row["status"] == "CRASH" and not bool(row["valid"]) and row["verdict"] == "failed"
     # an OK run with such a file is still MALFORMED (no verdict): the runner's word decides
     ok_key = RunKey(SEQ, "fog", 3, "sparse_vo", 0)
     _commit(tmp_path / "runs2", ok_key, RunStatus.OK, _similar_copy(truth.data, 1.0))

@@ -11,7 +11,8 @@ own scale grew along the run (1: none).
 
 The verdict beside validity (``RunVerdict``): a valid run is *tracked*, or *degenerate* when
 ``ape_ratio >= max_ape_ratio`` or its scale changed by at least ``max_scale_drift`` (either direction);
-an invalid run is *failed*; a run without a validity verdict has none. Thresholds are parameters
+an invalid run is *failed*; a run without a validity verdict, or a valid one without either measure (its
+metrics taken from the archive: no ground truth here), has none. Thresholds are parameters
 (``DegeneracyThresholds``); the defaults are documented there. This answers the paper's own question,
 "failure or drift", per run.
 """
@@ -114,6 +115,8 @@ def run_verdict(valid, ratio: float, drift: float,
         return None
     if not bool(valid):
         return RunVerdict.FAILED
+    if not (np.isfinite(ratio) or np.isfinite(drift)):
+        return None  # valid, but neither measure exists (metrics taken from the archive, no ground truth here)
     return RunVerdict.DEGENERATE if _is_degenerate(ratio, drift, thresholds) else RunVerdict.TRACKED
 
 

@@ -67,11 +67,11 @@ def test_unassociable_pair_has_the_columns_as_nan():
 
 
 def test_verdicts_follow_validity_and_thresholds():
-    table = pd.DataFrame({"valid": pd.array([True, True, True, False, None], dtype="boolean"),
-                          "ape_ratio": [0.1, 0.92, 0.1, np.nan, np.nan],
-                          "scale_drift": [1.2, 1.0, 1e-3, np.nan, np.nan]})
+    table = pd.DataFrame({"valid": pd.array([True, True, True, False, None, True], dtype="boolean"),
+                          "ape_ratio": [0.1, 0.92, 0.1, np.nan, np.nan, np.nan],
+                          "scale_drift": [1.2, 1.0, 1e-3, np.nan, np.nan, np.nan]})
     assert verdicts(table).tolist()[:4] == ["tracked", "degenerate", "degenerate", "failed"]
-    assert pd.isna(verdicts(table).iloc[4])
+    assert pd.isna(verdicts(table).iloc[4]) and pd.isna(verdicts(table).iloc[5])  # no measure: no verdict
     with pytest.raises(ValueError):
         DegeneracyThresholds(max_scale_drift=0.5)
 

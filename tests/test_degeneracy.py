@@ -126,7 +126,6 @@ def test_cached_records_carry_the_measures_and_are_keyed_by_the_degeneracy_code(
     """Records written before these measures existed have another key (code version): they are recomputed."""
     from analysis import evaluate
     from analysis.evaluate import EvalTask, evaluate_runs
-    from analysis.trajectory_io import read_tum_array  # noqa: F401 (the estimate is read as the pipeline does)
 
     assert "degeneracy.py" in evaluate._EVAL_MODULES
     gt = drive(30)

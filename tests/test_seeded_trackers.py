@@ -9,7 +9,6 @@ from runners.trackers.flow_vo import FlowVO, FlowVOConfig
 from runners.trackers.seeded import find_essential, frame_rng
 from runners.trackers.sparse_vo import SparseVO, SparseVOConfig
 from runners.trackers.tracker_cli import run_tracker
-from runners.trackers.trajectory_writer import records_to_trajectory
 
 TRACKERS = {"sparse_vo": (SparseVO, SparseVOConfig), "flow_vo": (FlowVO, FlowVOConfig)}
 

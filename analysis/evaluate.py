@@ -16,11 +16,12 @@ from evo.core import metrics, sync
 from evo.core.filters import FilterException
 from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
-from tqdm.auto import tqdm
+from runners.progress import tqdm
 
 from analysis import record_cache
 from analysis.convention import (DEFAULT_CONVENTION, Alignment, EvaluationConvention, align_trajectory,
                                  convention_from, rpe_metric)
+from analysis.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
 from analysis.trajectory_io import (EmptyTrajectoryError, TrajectoryFormatError, overflowing_row, read_tum_array,
                                    trajectory_from_array)
 from runners.atomic_io import atomic_write_json
@@ -29,7 +30,7 @@ from runners.config import cache_dir
 RECORD_SCHEMA = "failure-or-drift/evaluation/1"
 # The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.convention).
 ARCHIVE_CONVENTION: dict[str, Any] = DEFAULT_CONVENTION.as_dict()
-_EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py", "convention.py")
+_EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py", "convention.py", "degeneracy.py")
 
 
 class Outcome:
@@ -69,7 +70,8 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
     out: dict[str, Any] = {"n_gt": int(gt.num_poses), "n_est": int(est.num_poses), "n_assoc": 0,
                            "coverage": 0.0, "t_first": float("nan"), "t_last": float("nan"),
                            "time_span_s": float("nan"), "ape_rmse": float("nan"), "rpe_rmse": float("nan"),
-                           "scale": float("nan"), "associable": False, "error": None}
+                           "scale": float("nan"), "associable": False, "error": None,
+                           **dict.fromkeys(DEGENERACY_COLUMNS, float("nan"))}
     try:
         gt_sync, est_sync = sync.associate_trajectories(gt, est, max_diff=max_diff)
     except sync.SyncException as exc:
@@ -79,6 +81,7 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
     out.update(n_assoc=n, coverage=n / gt.num_poses if gt.num_poses else float("nan"),
                t_first=float(gt_sync.timestamps[0]), t_last=float(gt_sync.timestamps[-1]),
                time_span_s=float(gt_sync.timestamps[-1] - gt_sync.timestamps[0]))
+    shape = degeneracy_metrics(gt_sync, est_sync)  # no-information APE, thirds' Sim(3) scales (on copies)
     est_aligned = est_sync  # associate_trajectories returns copies: aligning it leaves ``est`` untouched
     try:
         scale = align_trajectory(est_aligned, gt_sync, convention.alignment)
@@ -86,8 +89,8 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
         out["error"] = f"{convention.alignment.value} alignment failed on {n} associated pose(s): {exc}"
         return out
     if overflowing_row(est_aligned.positions_xyz) is not None or not np.isfinite(scale) or scale <= 0:
-        out["error"] = (f"{convention.alignment.value} alignment of {n} associated pose(s) is degenerate (scale {float(scale):.6g}, "
-                        "or non-finite / overflowing aligned positions)")
+        out["error"] = (f"{convention.alignment.value} alignment of {n} associated pose(s) is degenerate "
+                        f"(scale {float(scale):.6g}, or non-finite / overflowing aligned positions)")
         return out
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((gt_sync, est_aligned))
@@ -98,7 +101,7 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
         out["rpe_rmse"] = float(rpe.get_statistic(metrics.StatisticsType.rmse))
     except (metrics.MetricsException, FilterException) as exc:
         out["rpe_error"] = str(exc)
-    out.update(scale=float(scale), associable=True)
+    out.update(shape, ape_ratio=ape_ratio(out["ape_rmse"], shape["ape_noinfo"]), scale=float(scale), associable=True)
     return out
 
 

@@ -24,7 +24,7 @@ from analysis.convention import DEFAULT_CONVENTION, METRIC_COLUMNS, Alignment, C
 from runners.errors import ProjectError
 
 
-class ParameterError(ProjectError, ValueError):
+class NotebookParameterError(ProjectError, ValueError):
     """A notebook parameter that is not declared, has the wrong type or a value outside the allowed ones."""
 
 
@@ -78,7 +78,7 @@ def _annotation_types(node: ast.expr, where: str) -> tuple[str, ...]:
     names = tuple(part.strip() for part in inner.replace("|", ",").split(","))
     unknown = [n for n in names if n not in _TYPES]
     if unknown:
-        raise ParameterError(f"{where}: annotation {text!r} uses {unknown}; declare with {sorted(_TYPES)}")
+        raise NotebookParameterError(f"{where}: annotation {text!r} uses {unknown}; declare with {sorted(_TYPES)}")
     return names
 
 
@@ -99,7 +99,7 @@ def parameters_cell(notebook: str | os.PathLike) -> str:
     for cell in nb.cells:
         if cell.cell_type == "code" and "parameters" in cell.metadata.get("tags", []):
             return cell.source
-    raise ParameterError(f"{notebook}: no cell tagged 'parameters'")
+    raise NotebookParameterError(f"{notebook}: no cell tagged 'parameters'")
 
 
 def declared_parameters(notebook: str | os.PathLike) -> dict[str, ParamSpec]:
@@ -114,7 +114,7 @@ def declared_parameters(notebook: str | os.PathLike) -> dict[str, ParamSpec]:
             default = ast.literal_eval(node.value)
             types = _literal_type(default)
             if types == ("None",):
-                raise ParameterError(f"{where}: {node.targets[0].id} = None needs a type annotation "
+                raise NotebookParameterError(f"{where}: {node.targets[0].id} = None needs a type annotation "
                                      f"(e.g. {node.targets[0].id}: \"Optional[str]\" = None)")
             if types == ("int",) and node.targets[0].id in CONVENTION_NAMES:
                 types = ("float",)
@@ -128,7 +128,7 @@ def _resolve(notebook: str | os.PathLike) -> Path:
 
 
 def check_values(notebook: str | os.PathLike, values: Mapping[str, Any]) -> None:
-    """Raise ``ParameterError`` listing every unknown, mistyped or disallowed parameter in ``values``."""
+    """Raise ``NotebookParameterError`` listing every unknown, mistyped or disallowed parameter in ``values``."""
     path = _resolve(notebook)
     specs = declared_parameters(path)
     problems: list[str] = []
@@ -153,7 +153,7 @@ def check_values(notebook: str | os.PathLike, values: Mapping[str, Any]) -> None
         except ConventionError as error:
             problems.append(str(error))
     if problems:
-        raise ParameterError(f"{path.name}: " + "; ".join(problems))
+        raise NotebookParameterError(f"{path.name}: " + "; ".join(problems))
 
 
 def _user_values(namespace: Mapping[str, Any]) -> dict[str, Any]:

@@ -21,7 +21,8 @@ JPEG_END = b"\xff\xd9"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 TUM_DEPTH_ASSOCIATION_MAX_DIFF_S = 0.02  # VSLAM-LAB's TIME_DIFF_THRESH for TUM rgb/depth association
 TUM_DEPTH_SCALE = 5000.0  # TUM RGB-D: 5000 depth units = 1 m
-# TUM RGB-D per-camera intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), as published by TUM and VSLAM-LAB.
+# TUM RGB-D per-camera intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), as published by TUM and VSLAM-LAB
+# (https://cvg.cit.tum.de/data/datasets/rgbd-dataset/file_formats: freiburg3 images are already undistorted).
 TUM_CAMERA_DEFAULTS: dict[str, tuple[float, ...]] = {
     "freiburg1": (517.306408, 516.469215, 318.643040, 255.313989, 0.262383, -0.953104, -0.005358, 0.002628, 1.163314),
     "freiburg2": (520.908620, 521.007327, 325.141443, 249.701764, 0.231222, -0.784899, -0.003257, -0.000105, 0.917205),
@@ -73,6 +74,7 @@ class Sequence:
     depth_scale: float | None = None
     groundtruth_path: Path | None = None
     metadata_files: list[Path] = field(default_factory=list)
+    camera_source: str = ""  # where the intrinsics were read: a file relative to root, or the dataset identity
 
     def __len__(self) -> int:
         return len(self.frame_paths)
@@ -412,7 +414,7 @@ def _load_kitti(root: Path) -> Sequence:
         gt = None
     metadata = [root / "times.txt", calib] + poses
     return Sequence(root, root.name, SequenceLayout.KITTI.value, frames, np.array([times[i] for i in indices]),
-                    intrinsics, groundtruth_path=gt, metadata_files=metadata)
+                    intrinsics, groundtruth_path=gt, metadata_files=metadata, camera_source="calib.txt (P0)")
 
 
 def _associate_nearest(stamps: np.ndarray, candidates: np.ndarray, max_diff: float) -> list[int | None]:
@@ -433,17 +435,6 @@ def _associate_nearest(stamps: np.ndarray, candidates: np.ndarray, max_diff: flo
     return result
 
 
-def _tum_intrinsics(root: Path, width: int, height: int) -> Intrinsics:
-    for pattern in ("intrinsics*/*Monocular*.yaml", "intrinsics*/*.yaml", "*.yaml"):
-        for candidate in sorted(root.glob(pattern)):
-            pairs = parse_opencv_yaml(candidate)
-            if "Camera.fx" in pairs:
-                return _intrinsics_from_opencv_yaml(candidate, width, height)
-    camera = next((c for c in TUM_CAMERA_DEFAULTS if c in root.name.replace("fr", "freiburg")), "freiburg1")
-    fx, fy, cx, cy, *dist = TUM_CAMERA_DEFAULTS[camera]
-    return Intrinsics(fx, fy, cx, cy, width, height, tuple(dist) if any(dist) else ())
-
-
 def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
     stamps, names = read_timestamped_list(root / "rgb.txt")
     if not names:
@@ -455,11 +446,14 @@ def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
     if layout == SequenceLayout.VSLAMLAB_OLD:
         intrinsics, depth_scale = _intrinsics_from_vslamlab_yaml(root / "calibration.yaml", width, height)
         metadata.append(root / "calibration.yaml")
+        camera_source = "calibration.yaml"
         pairs = parse_opencv_yaml(root / "calibration.yaml")
         if "depth_factor" in pairs:
             depth_scale = float(pairs["depth_factor"])
     else:
-        intrinsics = _tum_intrinsics(root, width, height)
+        from runners.tum_camera import tum_intrinsics
+
+        intrinsics, camera_source = tum_intrinsics(root, width, height)
         metadata += sorted(p for p in root.glob("intrinsics*/*") if p.is_file())
         metadata += [p for p in (root / "accelerometer.txt",) if p.is_file()]
     if (root / "depth.txt").is_file():
@@ -472,7 +466,7 @@ def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
         gt = root / "groundtruth.txt"
         metadata.append(gt)
     return Sequence(root, root.name, layout.value, frames, stamps, intrinsics, depth_paths, depth_scale, gt,
-                    metadata)
+                    metadata, camera_source)
 
 
 def _load_vslamlab(root: Path) -> Sequence:
@@ -505,7 +499,7 @@ def _load_vslamlab(root: Path) -> Sequence:
     gt = root / "groundtruth.csv" if (root / "groundtruth.csv").is_file() else None
     metadata = [csv_path, root / "calibration.yaml"] + ([gt] if gt else [])
     return Sequence(root, root.name, SequenceLayout.VSLAMLAB.value, frames, stamps, intrinsics,
-                    depth_paths, depth_scale if depth_paths else None, gt, metadata)
+                    depth_paths, depth_scale if depth_paths else None, gt, metadata, "calibration.yaml")
 
 
 def load_sequence(path: str | Path) -> Sequence:
@@ -527,15 +521,22 @@ def output_frame_path(sequence: Sequence, out_dir: Path, index: int) -> Path:
     return Path(out_dir) / sequence.relative_frame_path(index).with_suffix(".png")
 
 
-def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bool = True) -> list[Path]:
+def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bool = True,
+                            frame_names: list[str] | None = None) -> list[Path]:
     """Write everything of ``sequence`` except its frames into ``out_dir``, in the same layout.
 
-    Frame lists are rewritten for exactly the frames of ``sequence`` (so a ``head()`` stays consistent);
-    calibration and ground-truth files are copied byte for byte. Returns the files written.
+    Frame lists are rewritten for exactly the frames of ``sequence`` (so a ``head()`` stays consistent),
+    naming ``frame_names`` (the files actually written, relative to ``out_dir``; default: the PNG paths of
+    ``output_frame_path``); calibration and ground-truth files are copied byte for byte, and a TUM camera
+    known only from the folder name is written as ``TUM_INTRINSICS_FILE`` (a copy's folder name says
+    nothing about its camera). Returns the files written.
     """
     out_dir = Path(out_dir)
     written: list[Path] = []
-    rel = [output_frame_path(sequence, out_dir, i).relative_to(out_dir).as_posix() for i in range(len(sequence))]
+    rel = frame_names if frame_names is not None else [
+        output_frame_path(sequence, out_dir, i).relative_to(out_dir).as_posix() for i in range(len(sequence))]
+    if len(rel) != len(sequence):
+        raise SequenceError(f"{out_dir}: {len(rel)} frame names given for a sequence of {len(sequence)}")
     layout = SequenceLayout(sequence.layout)
     frame_list_names = {"rgb.txt", "rgb.csv", "depth.txt"}
     if layout in (SequenceLayout.TUM, SequenceLayout.VSLAMLAB_OLD):
@@ -567,6 +568,11 @@ def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bo
             continue
         target = out_dir / source.relative_to(sequence.root)
         written.append(atomic_write_bytes(target, source.read_bytes()))
+    from_file = any(p.relative_to(sequence.root).as_posix() == sequence.camera_source for p in sequence.metadata_files)
+    if layout == SequenceLayout.TUM and not from_file:
+        from runners.tum_camera import TUM_INTRINSICS_FILE, intrinsics_yaml
+
+        written.append(atomic_write_text(out_dir / TUM_INTRINSICS_FILE, intrinsics_yaml(sequence.intrinsics)))
     return written
 
 
@@ -593,9 +599,11 @@ def write_sequence_layout(sequence: Sequence, out_dir: Path, frames: Iterable[np
 def copy_sequence(sequence: Sequence, out_dir: Path) -> Path:
     """Byte-for-byte copy of a sequence's frames and metadata into ``out_dir`` (same layout)."""
     out_dir = Path(out_dir)
+    names = []
     for path in sequence.frame_paths:
         target = out_dir / path.relative_to(sequence.root)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(path, target)
-    write_sequence_metadata(sequence, out_dir)
+        names.append(target.relative_to(out_dir).as_posix())
+    write_sequence_metadata(sequence, out_dir, frame_names=names)  # the frames keep their own format (.jpg)
     return out_dir

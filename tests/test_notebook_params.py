@@ -7,7 +7,7 @@ import nbformat
 import papermill as pm
 import pytest
 
-from analysis.notebook_params import ParameterError, check_parameters, check_values, declared_parameters
+from analysis.notebook_params import NotebookParameterError, check_parameters, check_values, declared_parameters
 from runners.errors import ProjectError
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
@@ -35,7 +35,7 @@ def test_every_notebook_declares_typed_parameters_and_checks_them_first(path: Pa
     ({"sensitivity_alignments": ["sim3", "foo"]}, "each element must be one of 'sim3'"),
 ])
 def test_bad_values_name_the_parameter_and_what_it_accepts(values, expected):
-    with pytest.raises(ParameterError) as info:
+    with pytest.raises(NotebookParameterError) as info:
         check_values(AUDIT, values)
     assert expected in str(info.value) and isinstance(info.value, ProjectError)
 
@@ -46,7 +46,7 @@ def test_good_values_pass_and_ints_are_floats():
 
 def test_kernel_namespace_check_sees_injected_unknowns():
     namespace = {"archive": "", "metric": "ape_rmse", "typo_param": 3, "In": [], "_": None, "print": print}
-    with pytest.raises(ParameterError, match="typo_param"):
+    with pytest.raises(NotebookParameterError, match="typo_param"):
         check_parameters(AUDIT, namespace)
     assert check_parameters(AUDIT, {"archive": "", "In": []}) == {"archive": ""}
 
@@ -58,5 +58,5 @@ def test_a_direct_papermill_run_fails_at_the_check(tmp_path, parameters, expecte
         pm.execute_notebook(str(NOTEBOOKS[0].parent / "paper_numbers.ipynb"), str(tmp_path / "out.ipynb"),
                             parameters=parameters, kernel_name="python3", progress_bar=False,
                             cwd=str(NOTEBOOKS[0].parent))
-    assert info.value.ename == "ParameterError" and expected in info.value.evalue
+    assert info.value.ename == "NotebookParameterError" and expected in info.value.evalue
     assert info.value.exec_count == 3  # the cell right after the parameters and papermill's injected cell

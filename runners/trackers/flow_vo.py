@@ -8,6 +8,7 @@ import numpy as np
 
 from runners.trackers import TrackingState
 from runners.trackers.geometry import PinholeCamera, invert_pose, make_pose, transform_points, triangulate
+from runners.trackers.seeded import find_essential, frame_rng
 from runners.trackers.trajectory_writer import FrameRecord
 
 
@@ -30,6 +31,7 @@ class FlowVOConfig:
     min_scale_tracks: int = 15
     max_scale_change: float = 3.0
     min_parallax_deg: float = 0.5
+    seeded_ransac: bool = True  # the seed orders RANSAC's correspondences (False: OpenCV's fixed draws)
 
 
 def _scale_motion(relative: np.ndarray, factor: float) -> np.ndarray:
@@ -55,6 +57,7 @@ class FlowVO:
         self.camera = camera
         self.config = config or FlowVOConfig()
         self.seed = seed
+        self._rng = frame_rng(seed, 0) if self.config.seeded_ransac else None
         self._records: list[FrameRecord] = []
         self._previous_gray: np.ndarray | None = None
         self._tracks = np.zeros((0, 2), np.float32)      # raw pixel positions in the previous frame
@@ -67,7 +70,7 @@ class FlowVO:
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
-        cv2.setRNGSeed(self.seed * 100003 + frame_index)
+        self._rng = frame_rng(self.seed, frame_index) if self.config.seeded_ransac else None  # RANSAC draws
         if self._previous_gray is None:
             self._reset_reference(gray, frame_index, np.eye(4), None)
             record = FrameRecord(frame_index, timestamp, TrackingState.OK, 0, len(self._tracks), True,
@@ -149,8 +152,8 @@ class FlowVO:
             return None, TrackingState.INIT, 0, None
         K = self.camera.K
         try:
-            E, mask = cv2.findEssentialMat(self._ref_pixels, current, K, cv2.RANSAC, 0.999, c.ransac_threshold_px,
-                                           c.ransac_max_iterations)
+            E, mask = find_essential(self._rng, self._ref_pixels, current, K, 0.999, c.ransac_threshold_px,
+                                     c.ransac_max_iterations)
             if E is None or E.shape != (3, 3):
                 return None, TrackingState.MOTION_MODEL, 0, None
             n_good, R, t, mask, _ = cv2.recoverPose(E, self._ref_pixels, current, K, distanceThresh=1e7, mask=mask)

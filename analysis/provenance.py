@@ -247,10 +247,10 @@ LOCATION_PARAMETERS = frozenset({"archive", "kitti_poses", "sequences", "samples
 
 def changed_parameters(notebook: str | os.PathLike, parameters: Mapping[str, Any]) -> dict[str, Any]:
     """The parameters that differ from the notebook's declared defaults (locations and workers excepted)."""
-    from analysis.notebook_params import ParameterError, declared_parameters
+    from analysis.notebook_params import NotebookParameterError, declared_parameters
     try:
         defaults = {name: spec.default for name, spec in declared_parameters(resolve_notebook(notebook)).items()}
-    except (OSError, ValueError, ParameterError):
+    except (OSError, ValueError, NotebookParameterError):
         return {}
     canonical = lambda v: json.dumps(v, sort_keys=True, default=str)  # noqa: E731
     return {k: v for k, v in parameters.items() if k not in LOCATION_PARAMETERS and k in defaults

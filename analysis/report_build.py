@@ -19,7 +19,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from analysis.notebook_params import ParameterError, check_values
+from analysis.notebook_params import NotebookParameterError, check_values
 from analysis.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
 from analysis.site.landing import landing_markdown, placeholder_markdown
 from analysis.site.offline import SitePage, render_offline
@@ -259,7 +259,7 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
             record["parameters"] = parameters
             try:
                 check_values(notebook, parameters)  # the notebook's own check, before a kernel starts
-            except ParameterError as error:
+            except NotebookParameterError as error:
                 record.update(status=PageStatus.FAILED.value, reason=str(error))
                 records.append(record)
                 continue

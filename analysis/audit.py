@@ -17,6 +17,7 @@ from evo.core.trajectory import PoseTrajectory3D
 from tqdm.auto import tqdm
 
 from analysis.convention import DEFAULT_CONVENTION, EvaluationConvention
+from analysis.degeneracy import DEGENERACY_COLUMNS
 from analysis.trajectory_io import (EmptyTrajectoryError, TrajectoryFormatError, read_tum_array,
                                     trajectory_from_array)
 
@@ -322,6 +323,7 @@ def reevaluate_table_uncached(table: pd.DataFrame, archive_root: str | os.PathLi
 def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:
     """The run table with re-evaluated KITTI runs' metrics (frame-index association) in ape_rmse / rpe_rmse.
 
+    The degenerate-estimate measures (``analysis.degeneracy``) are replaced by their frame-index values too.
     The as-published values stay in ``ape_rmse_time`` / ``rpe_rmse_time``; a run that now associates becomes
     valid (status OK); rows not re-evaluated (4Seasons, runs without trajectory, MISSING) are unchanged.
     """
@@ -339,6 +341,9 @@ def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.Da
     out.loc[hit, "rpe_rmse"] = ids.map(re_idx["index_rpe_rmse"]).to_numpy()
     out.loc[hit, "n_assoc"] = ids.map(re_idx["index_n_assoc"]).to_numpy()
     out.loc[hit, "coverage"] = ids.map(re_idx["index_coverage"]).to_numpy()
+    for column in DEGENERACY_COLUMNS:  # the degenerate-estimate measures under the same (frame-index) association
+        if f"index_{column}" in re_idx:
+            out.loc[hit, column] = ids.map(re_idx[f"index_{column}"]).to_numpy()
     out.loc[hit, "association"] = "frame_index"
     newly = hit & (out["status"] != "OK")
     out.loc[newly, "status_message"] = "associable by frame index (not by time): " + out.loc[newly, "status"].astype(str)

@@ -266,3 +266,21 @@ def verdict_findings(table: pd.DataFrame, thresholds: DegeneracyThresholds = DEF
              f"APE ratio >= {thresholds.max_ape_ratio:g} or scale drift >= {thresholds.max_scale_drift:g}x), "
              f"{r.failed} failed" for r in verdict_counts(table, thresholds=thresholds).itertuples()]
     return "\n".join(lines) if lines else "- no run records yet"
+
+
+def threshold_sensitivity(table: pd.DataFrame, ape_ratios: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9),
+                          max_scale_drift: float = DEFAULT_THRESHOLDS.max_scale_drift,
+                          by: tuple[str, ...] = ("branch", "method")) -> pd.DataFrame:
+    """Degenerate share of the valid runs per group under several APE-ratio thresholds.
+
+    The verdict rests on a chosen threshold; a reader needs to see which conclusions move with it (on
+    KITTI 00 even the clean learned runs sit near a ratio of 0.5, so their corrupted runs do too).
+    """
+    columns = {}
+    for ratio in ape_ratios:
+        counts = verdict_counts(table, by, DegeneracyThresholds(max_ape_ratio=ratio, max_scale_drift=max_scale_drift))
+        valid = counts[RunVerdict.TRACKED.value] + counts[RunVerdict.DEGENERATE.value]
+        columns[f"degenerate at ratio >= {ratio:g}"] = (counts[RunVerdict.DEGENERATE.value].astype(str) + "/"
+                                                       + valid.astype(str))
+        keys = counts[[k for k in by if k in counts.columns]]
+    return pd.concat([keys, pd.DataFrame(columns)], axis=1)

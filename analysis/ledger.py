@@ -316,8 +316,10 @@ def win_triple(view: View) -> Finding:
 
 def reversal_systematic(view: View) -> Finding:
     image = view.paired[view.paired["branch"] == "image_space"]
-    by_family = image.groupby("condition")["winner"].agg(lambda w: (w == "dpvo").mean() > 0.5)
+    by_family = image.groupby("condition")["winner"].agg(lambda w: (w == "dpvo").mean() > 0.5).astype(bool)
     geometry_all = _wins(view, "geometry_aware", "droid")
+    if by_family.empty:
+        return Finding("no paired image-space setting", None)
     return Finding(f"{int(by_family.sum())} of {len(by_family)} image-space families mostly favor DPVO; "
                    f"geometry-aware DROID-SLAM {_fraction(*geometry_all)}",
                    bool(len(by_family)) and by_family.mean() > 0.5 and geometry_all[0] == geometry_all[1] > 0)

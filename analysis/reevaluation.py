@@ -30,11 +30,12 @@ from tqdm.auto import tqdm
 
 from analysis import record_cache
 from analysis.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
+from analysis.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_information_ape
 from analysis.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.config import cache_dir
 
-SCHEMA = "failure-or-drift/audit-reevaluation/2"
+SCHEMA = "failure-or-drift/audit-reevaluation/3"  # 3: degenerate-estimate measures per association
 FRAME_LIST_NAME = "rgb_exp.txt"
 KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
 REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")
@@ -47,7 +48,7 @@ def code_version() -> str:
     import evo
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for name in ("reevaluation.py", "convention.py", "trajectory_io.py", "audit.py"):
+    for name in ("reevaluation.py", "convention.py", "trajectory_io.py", "audit.py", "degeneracy.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
 
@@ -199,6 +200,29 @@ def rpe_translation_rmse(ref: np.ndarray, est: np.ndarray, delta: float, unit: m
     return _rmse(np.linalg.norm(err, axis=1))
 
 
+def _third_scale(ref: np.ndarray, est: np.ndarray, ids: np.ndarray) -> float:
+    """Sim(3) scale of ``est``'s poses ``ids`` onto ``ref``'s (evo Umeyama), NaN where undefined."""
+    if len(ids) < MIN_POSES_PER_THIRD:
+        return float("nan")
+    try:
+        with np.errstate(all="ignore"):
+            _, _, scale = umeyama_alignment(est[ids, :3, 3].T, ref[ids, :3, 3].T, True)
+    except (GeometryException, np.linalg.LinAlgError, ValueError):
+        return float("nan")
+    return float(scale) if np.isfinite(scale) and scale > 0 else float("nan")
+
+
+def degeneracy_of_arrays(ref: np.ndarray, est: np.ndarray, ape_rmse: float) -> dict[str, float]:
+    """The degenerate-estimate measures of ``analysis.degeneracy`` for one associated pair of pose arrays."""
+    n, third = len(ref), len(ref) // 3
+    first, last = _third_scale(ref, est, np.arange(third)), _third_scale(ref, est, np.arange(n - third, n))
+    noinfo = no_information_ape(ref[:, :3, 3])
+    with np.errstate(all="ignore"):
+        drift = first / last if np.isfinite(first) and np.isfinite(last) else float("nan")
+    return {"ape_noinfo": noinfo, "ape_ratio": ape_ratio(ape_rmse, noinfo), "scale_first": first,
+            "scale_last": last, "scale_drift": float(drift)}
+
+
 def associated_metrics(ref: np.ndarray, est: np.ndarray, convention: EvaluationConvention,
                        rpe_delta_m: float) -> dict[str, Any]:
     """Alignment, translation APE RMSE, RPE under ``convention`` and RPE over all pairs ``rpe_delta_m`` apart."""
@@ -217,6 +241,7 @@ def associated_metrics(ref: np.ndarray, est: np.ndarray, convention: EvaluationC
                         f"(scale {float(scale):.6g}, or non-finite / overflowing aligned positions)")
         return out
     out["ape_rmse"] = _rmse(np.linalg.norm(aligned[:, :3, 3] - ref[:, :3, 3], axis=1))
+    out.update(degeneracy_of_arrays(ref, est, out["ape_rmse"]))
     try:
         out["rpe_rmse"] = rpe_translation_rmse(ref, aligned, convention.evo_delta, EVO_UNIT[convention.rpe_unit],
                                                convention.rpe_all_pairs)

@@ -30,6 +30,7 @@ ENV_VARS = {
     "kitti_poses": "FOD_KITTI_POSES",  # folder with KITTI odometry NN.txt pose files
     "sequences": "FOD_SEQUENCES",    # folder with VSLAM-LAB / KITTI / TUM sequences
     "cache": "FOD_CACHE",            # where extracted / downloaded inputs and caches live
+    "orb_vocabulary": "FOD_ORB_VOCABULARY",  # a DBoW2 ORB vocabulary (the official ORBvoc.txt) for ORB-SLAM3
 }
 
 
@@ -50,6 +51,11 @@ def shared_dir() -> Path | None:
 def cache_dir() -> Path:
     """Root of caches and fetched inputs (``$FOD_CACHE`` or ``data/cache``)."""
     return _env_path("cache") or CACHE_DIR
+
+
+def orb_vocabulary_path() -> Path | None:
+    """The ORB vocabulary named by ``$FOD_ORB_VOCABULARY`` (e.g. the official ``ORBvoc.txt``), if set."""
+    return _env_path("orb_vocabulary")
 
 
 @dataclass(frozen=True)

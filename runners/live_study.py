@@ -397,8 +397,9 @@ def generate_variants(plan: LivePlan, base: Path, paths: StudyPaths, variants: l
 def tracker_specs(plan: LivePlan) -> list:
     """Embedded-adapter specs of the planned trackers (one cv2 thread each; the pool gives parallelism)."""
     from runners.adapters.base import TrackerSpec
+    from runners.adapters.registry import kind_of_named_tracker
 
-    return [TrackerSpec(name, "embedded", {"threads": 1, **({"config": dict(plan.tracker_config[name])}
+    return [TrackerSpec(name, kind_of_named_tracker(name), {"threads": 1, **({"config": dict(plan.tracker_config[name])}
                                                              if plan.tracker_config.get(name) else {})})
             for name in plan.trackers]
 

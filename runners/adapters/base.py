@@ -26,6 +26,7 @@ class AdapterKind(str, Enum):
     DROID_SLAM = "droid_slam"
     VSLAMLAB = "vslamlab"
     EMBEDDED = "embedded"
+    ORBSLAM3 = "orbslam3"          # ORB-SLAM3 monocular through pyorbslam3 (runners.adapters.orbslam3)
 
 
 class SetupError(ProjectError, RuntimeError):

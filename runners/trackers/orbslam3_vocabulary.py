@@ -118,15 +118,25 @@ def default_training() -> str:
 # ------------------------------------------------------------------------------------------------- build
 def built_vocabulary(training: str | None = None, params: VocabularyParams = VocabularyParams(),
                      cache_root: str | Path | None = None) -> ResolvedVocabulary:
-    """The vocabulary built from ``training`` (built once, then read from the content-addressed cache)."""
-    training = training or default_training()
+    """The vocabulary built from ``training`` (built once, then read from the content-addressed cache;
+    within one process the frames are read and hashed once)."""
+    resolved = _built_vocabulary(training or default_training(), params, str(cache_root or config.cache_dir()))
+    if not resolved.path.is_file():          # the cache was cleared under a running process
+        _built_vocabulary.cache_clear()
+        resolved = _built_vocabulary(training or default_training(), params, str(cache_root or config.cache_dir()))
+    return resolved
+
+
+@lru_cache(maxsize=8)
+def _built_vocabulary(training: str, params: VocabularyParams, cache_root: str) -> ResolvedVocabulary:
     if training not in TRAINING_SETS:
         raise VocabularySetupError(f"unknown vocabulary training set {training!r}; known: {sorted(TRAINING_SETS)}")
     images, described = TRAINING_SETS[training]()
     key_source = json.dumps({"builder": BUILDER_VERSION, "params": params.as_dict(), "training": training,
-                             "frames": described}, sort_keys=True)
+                             "frames": [{k: v for k, v in d.items() if k != "root"} for d in described]},
+                            sort_keys=True)
     key = hashlib.sha256(key_source.encode()).hexdigest()[:20]
-    folder = Path(cache_root or config.cache_dir()) / "orb_vocabulary" / key
+    folder = Path(cache_root) / "orb_vocabulary" / key
     path, info_path = folder / BUILT_FILE, folder / BUILD_INFO
     if not (path.is_file() and info_path.is_file()):
         started = time.perf_counter()
@@ -137,8 +147,7 @@ def built_vocabulary(training: str | None = None, params: VocabularyParams = Voc
                                       "build_seconds": time.perf_counter() - started, **stats})
     info = json.loads(info_path.read_text(encoding="utf-8"))
     check_vocabulary_file(path)
-    return ResolvedVocabulary(path, VocabularyKind.BUILT, f"built:{training}:{params.k}x{params.levels}",
-                              sha256_file(path), "built", info)
+    return ResolvedVocabulary(path, VocabularyKind.BUILT, _built_name(info), sha256_file(path), "built", info)
 
 
 @lru_cache(maxsize=8)
@@ -157,7 +166,15 @@ def _official_vocabulary(path: Path, source: str) -> ResolvedVocabulary:
         digest = _official(str(path), stat.st_size, stat.st_mtime)
     except VocabularyError as error:
         raise VocabularySetupError(f"corrupt ORB vocabulary ({source}): {error}") from error
+    sidecar = path.parent / BUILD_INFO
+    if path.name == BUILT_FILE and sidecar.is_file():   # a built vocabulary handed on by path stays 'built'
+        info = json.loads(sidecar.read_text(encoding="utf-8"))
+        return ResolvedVocabulary(path.resolve(), VocabularyKind.BUILT, _built_name(info), digest, source, info)
     return ResolvedVocabulary(path.resolve(), VocabularyKind.OFFICIAL, path.name, digest, source)
+
+
+def _built_name(info: dict) -> str:
+    return f"built:{info['training_set']}:{info['params']['k']}x{info['params']['levels']}"
 
 
 def resolve_vocabulary(path: str | Path | None = None, *, training: str | None = None, download: bool = False,

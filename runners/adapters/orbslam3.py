@@ -21,7 +21,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from runners.adapters.base import AdapterKind, PreparedRun, SetupError
+from runners.adapters.base import AdapterKind, PreparedRun, SetupError, TrackerSpec
 from runners.adapters.embedded import EmbeddedAdapter
 from runners.sequence_io import Sequence
 from runners.trackers.orbslam3 import (INSTALL_HINT, KEYFRAME_MAPS, KEYFRAME_TRAJECTORY, SETTINGS_FILE,
@@ -64,10 +64,13 @@ class Orbslam3Adapter(EmbeddedAdapter):
 
     kind = AdapterKind.ORBSLAM3
 
-    def _entry(self) -> list[str]:
-        return ["-m", self.options.get("module") or MODULE]
+    def __init__(self, spec: TrackerSpec) -> None:
+        super().__init__(spec)
+        if not self.options.get("script"):          # a contract-following script (tests) replaces the module
+            self.options.setdefault("module", MODULE)
 
     def check_installation(self) -> None:
+        super().check_installation()
         python = self.options.get("python") or sys.executable
         failure = probe_import(python)
         if failure is not None:

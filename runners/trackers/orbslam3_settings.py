@@ -96,7 +96,7 @@ def check_settings_file(path: str | Path) -> dict[str, float]:
         raise SettingsError(f"{path}: ORB-SLAM3 settings file not found")
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as error:
+    except (cv2.error, SystemError) as error:   # OpenCV 5 raises SystemError wrapping its parse error
         raise SettingsError(f"{path}: not a readable OpenCV YAML settings file ({error})") from error
     if not storage.isOpened():
         raise SettingsError(f"{path}: not a readable OpenCV YAML settings file")

@@ -1,0 +1,140 @@
+"""The real ORB-SLAM3 (pyorbslam3) on a few dozen shared frames, through its CLI and through the runner.
+
+The vocabulary is built once per session from the shared heads (cached under the project's cache folder,
+so later sessions reuse it). Skips with a reason when pyorbslam3 cannot load or ../shared is absent.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from runners.adapters.base import AdapterKind, TrackerSpec
+from runners.adapters.orbslam3 import probe_import
+from runners.adapters.runner import run_tracker
+from runners.run_paths import RunKey, run_dir
+from runners.run_record import TRACKER_OUTPUT_DIR, RunStatus
+from runners.sequence_io import load_sequence
+from runners.trackers.orbslam3 import KEYFRAME_TRAJECTORY, ORB_STATE_COLUMNS, main
+from runners.trackers.orbslam3_maps import OrbState
+
+TUM = "tum_fr1_xyz_head90"
+KITTI = "kitti_07_head160"
+ROOT = Path(__file__).resolve().parent.parent
+SKIP_NO_ORBSLAM3 = ("needs pyorbslam3 (pip install pyorbslam3==0.1.1) and its Debian libraries "
+                    "(libgl1 libegl1 libopengl0 libsm6 libice6 libx11-6 libxext6); scripts/setup_env.sh installs both")
+
+
+@pytest.fixture(scope="session")
+def orbslam3_available():
+    failure = probe_import(sys.executable)
+    if failure is not None:
+        pytest.skip(f"{SKIP_NO_ORBSLAM3} ({failure})")
+
+
+@pytest.fixture(scope="session")
+def vocabulary(shared, orbslam3_available):
+    """The default built vocabulary (both shared heads, 10-ary, 6 levels): built once, cached."""
+    from runners.trackers.orbslam3_vocabulary import built_vocabulary
+
+    return built_vocabulary("shared")
+
+
+def _sequence(shared: Path, name: str) -> Path:
+    return shared / "sequences" / name
+
+
+def test_cli_tracks_tum_head_with_orbslam3_states_and_keyframes(shared, vocabulary, tmp_path):
+    out = tmp_path / "out"
+    code = main(["--sequence", str(_sequence(shared, TUM)), "--out", str(out), "--max-frames", "40",
+                 "--vocabulary", str(vocabulary.path)])
+    assert code == 0
+    states = pd.read_csv(out / "tracking_state.csv", dtype={"timestamp": str})
+    assert tuple(states.columns) == ORB_STATE_COLUMNS and len(states) == 40
+    assert set(states["orbslam3_state"]) <= {s.value for s in OrbState}
+    assert (states["orbslam3_state"] == "OK").sum() >= 15            # measured: initialises at frame ~14
+    poses = np.loadtxt(out / "trajectory.tum", ndmin=2)
+    frame_times = load_sequence(_sequence(shared, TUM)).timestamps[:40]
+    assert np.isin(poses[:, 0], frame_times).all()                   # the sequence's own timestamps
+    ok_times = states.loc[states["orbslam3_state"] == "OK", "timestamp"].astype(float).to_numpy()
+    np.testing.assert_array_equal(poses[:, 0], ok_times)             # one pose per OK frame, none else
+    assert (states.loc[states["orbslam3_state"] == "OK", "map_id"] >= 0).all()
+    keyframes = np.loadtxt(out / KEYFRAME_TRAJECTORY, ndmin=2)
+    assert 2 <= len(keyframes) < len(poses) + 1 and np.isin(keyframes[:, 0], frame_times).all()
+    info = json.loads((out / "tracker_info.json").read_text())
+    assert info["vocabulary"]["kind"] == "built" and info["vocabulary"]["sha256"] == vocabulary.sha256
+    assert info["vocabulary"]["training"]["training_frames"][0]["sequence"] == TUM
+    assert info["orb"]["n_features"] == 1000 and info["maps"]["n_maps"] >= 1
+    assert "Camera1.k3" in (out / "settings.yaml").read_text()
+
+
+def test_runner_records_kitti_head_run_with_vocabulary_and_maps(shared, vocabulary, tmp_path):
+    spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 40, "vocabulary": str(vocabulary.path)})
+    record = run_tracker(_sequence(shared, KITTI), spec, RunKey(KITTI, tracker="orbslam3"), tmp_path / "runs")
+    assert record.status is RunStatus.OK, record.message
+    assert record.parameters["vocabulary"]["sha256"] == vocabulary.sha256
+    assert record.parameters["vocabulary"]["kind"] == "built"
+    summary = record.diagnostics["orbslam3"]
+    assert summary["n_maps"] >= 1 and 0 < summary["coverage"] <= 1
+    folder = run_dir(tmp_path / "runs", RunKey(KITTI, tracker="orbslam3"))
+    for name in ("settings.yaml", "keyframe_trajectory.tum", "keyframes.csv", "tracking_state.csv"):
+        assert (folder / TRACKER_OUTPUT_DIR / name).is_file(), name
+
+
+def test_never_initialised_run_is_empty(shared, vocabulary, tmp_path):
+    spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 3, "vocabulary": str(vocabulary.path)})
+    record = run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3"), tmp_path / "runs")
+    assert record.status is RunStatus.EMPTY, record.message
+    assert record.diagnostics["orbslam3"]["outcome"] == "never_initialised"
+
+
+@pytest.mark.parametrize("problem", ["missing_vocabulary", "corrupt_vocabulary", "unreadable_settings"])
+def test_setup_problems_are_setup_errors_naming_what_to_set(shared, orbslam3_available, tmp_path, problem):
+    bad_vocabulary = tmp_path / "ORBvoc.txt"
+    bad_vocabulary.write_text("10 6 0 0\n0 1 1 2 3\n")
+    bad_settings = tmp_path / "settings.yaml"
+    bad_settings.write_text("%YAML:1.0\nCamera1.fx: [\n")
+    options = {"missing_vocabulary": {"vocabulary": str(tmp_path / "absent" / "ORBvoc.txt")},
+               "corrupt_vocabulary": {"vocabulary": str(bad_vocabulary)},
+               "unreadable_settings": {"settings": str(bad_settings)}}[problem]
+    spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 5, **options})
+    record = run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3"), tmp_path / "runs")
+    assert record.status is RunStatus.SETUP_ERROR
+    assert ("vocabulary" in record.message) if "vocabulary" in problem else ("settings" in record.message)
+
+
+def test_interpreter_without_pyorbslam3_is_a_setup_error_naming_the_install(shared, tmp_path):
+    python = "/usr/bin/python3"
+    if not Path(python).is_file() or probe_import(python) is None:
+        pytest.skip(f"needs an interpreter without pyorbslam3 at {python}")
+    spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"python": python, "max_frames": 5})
+    record = run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3"), tmp_path / "runs")
+    assert record.status is RunStatus.SETUP_ERROR
+    assert "pip install pyorbslam3" in record.message and "libgl1" in record.message
+
+
+SEGFAULTING = r'''
+import os, signal, sys
+import pyorbslam3  # the native library is loaded, then the process dies as ORB-SLAM3 does when it segfaults
+os.kill(os.getpid(), signal.SIGSEGV)
+'''
+
+
+def test_segfault_becomes_a_crash_record_not_a_hang(shared, vocabulary, tmp_path):
+    script = tmp_path / "segfaulting_orbslam3.py"
+    script.write_text(SEGFAULTING)
+    spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"script": str(script), "vocabulary": str(vocabulary.path)})
+    record = run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3"), tmp_path / "runs")
+    assert record.status is RunStatus.CRASH and record.signal is not None, record.message
+
+
+def test_cli_exits_2_with_a_message_on_a_missing_vocabulary(shared, orbslam3_available, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "runners.trackers.orbslam3", "--sequence", str(_sequence(shared, TUM)),
+                           "--out", str(tmp_path / "out"), "--vocabulary", str(tmp_path / "none.txt")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert done.returncode == 2 and "setup error" in done.stderr and "none.txt" in done.stderr

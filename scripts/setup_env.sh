@@ -26,3 +26,13 @@ if [ "${FOD_SYSTEM_PACKAGES:-1}" = "1" ] && ! command -v chromium >/dev/null 2>&
     echo "note: chromium not found and not root: the browser test will be skipped" >&2
   fi
 fi
+# ORB-SLAM3 (pyorbslam3, in environment.lock) loads Pangolin's GL/X11 libraries even when headless.
+ORBSLAM3_DEBS="libgl1 libegl1 libopengl0 libsm6 libice6 libx11-6 libxext6"
+if [ "${FOD_SYSTEM_PACKAGES:-1}" = "1" ] && ! .venv/bin/python -c "import pyorbslam3._core" >/dev/null 2>&1; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+    echo "installing Debian runtime libraries for ORB-SLAM3 ($ORBSLAM3_DEBS) ..."
+    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $ORBSLAM3_DEBS >/dev/null
+  else
+    echo "note: ORB-SLAM3 does not load and not root: apt-get install $ORBSLAM3_DEBS; its tests will be skipped" >&2
+  fi
+fi

@@ -88,6 +88,8 @@ class LivePlan:
     severities: tuple[int, ...] = (1, 2, 3, 4, 5)
     trackers: tuple[str, ...] = DEFAULT_TRACKERS
     tracker_config: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # per-tracker parameters
+    # a tracker named here runs only on clean + these families (a reduced grid for a slower tracker)
+    tracker_families: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     seeds: tuple[int, ...] = (0, 1, 2)
     temporal: str = TemporalMode.PER_FRAME.value
     include_clean: bool = True
@@ -100,6 +102,13 @@ class LivePlan:
         object.__setattr__(self, "severities", tuple(int(s) for s in self.severities))
         object.__setattr__(self, "seeds", tuple(sorted({int(s) for s in self.seeds})))
         object.__setattr__(self, "trackers", tuple(self.trackers))
+        object.__setattr__(self, "tracker_families", {str(t): tuple(str(f) for f in fams)
+                                                      for t, fams in dict(self.tracker_families).items()})
+        planned_families = {family for _, family in self.families}
+        for tracker, fams in self.tracker_families.items():
+            if tracker not in self.trackers or not set(fams) <= planned_families:
+                raise ValueError(f"LivePlan: tracker_families[{tracker!r}] must name a planned tracker and planned "
+                                 f"families; unknown: {sorted(set(fams) - planned_families)}")
         TemporalMode(self.temporal)
         if not self.seeds or not self.trackers:
             raise ValueError("LivePlan: needs at least one seed and one tracker")
@@ -192,9 +201,13 @@ def plan_summary(plan: LivePlan) -> pd.DataFrame:
         "families": len(plan.families), "severities": ", ".join(map(str, plan.severities)),
         "conditions (incl. clean)": len(conditions), "trackers": ", ".join(plan.trackers),
         "seeds": ", ".join(map(str, plan.seeds)), "temporal mode": plan.temporal,
-        "runs planned": len(conditions) * len(plan.trackers) * len(plan.seeds),
+        "runs planned": len(plan.seeds) * sum(
+            sum(c.branch is Branch.CLEAN or t not in plan.tracker_families or c.family in plan.tracker_families[t]
+                for c in conditions) for t in plan.trackers),
         "workers": plan.workers, "timeout per run [s]": plan.timeout_s,
     }
+    for tracker, families in plan.tracker_families.items():
+        rows[f"{tracker}: reduced grid"] = "clean + " + ", ".join(families)
     if plan.sequence == LiveSequence.SYNTHETIC.value:
         config = plan.scene_config()
         rows["resolution"] = f"{config.width}x{config.height} at {config.fps:g} Hz"
@@ -414,7 +427,9 @@ def build_live_grid(plan: LivePlan, variants: list[PlannedVariant]) -> list:
         clean = variant.condition.branch is Branch.CLEAN
         sweep_variant = Variant(variant.folder, plan.sequence, CLEAN_CORRUPTION if clean else variant.condition.family,
                                 0 if clean else variant.condition.severity)
-        grid += build_grid([sweep_variant], tracker_specs(plan), variant.seeds)
+        specs = [spec for spec in tracker_specs(plan) if clean or spec.name not in plan.tracker_families
+                 or variant.condition.family in plan.tracker_families[spec.name]]
+        grid += build_grid([sweep_variant], specs, variant.seeds)
     keys = [entry.key for entry in grid]
     if len(set(keys)) != len(keys):
         raise ValueError("live grid: two entries share a run key (a family planned twice?)")

@@ -129,3 +129,9 @@ def tracker_seconds(table: pd.DataFrame, workers: int) -> pd.DataFrame:
                                       median_run_s=("wall_time_s", "median"))
     out["page_seconds_at_workers"] = out["tracker_seconds"] / max(1, int(workers))
     return out.reset_index()
+
+
+def orbslam3_ids(tag: str) -> dict[str, str]:
+    """Figure and table ids of the ORB-SLAM3 section of one sequence's live page."""
+    return {"fig_orbslam3": f"fig-live-{tag}-orbslam3", "tbl_orbslam3_keyframes": f"tbl-live-{tag}-orbslam3-keyframes",
+            "tbl_orbslam3_repeats": f"tbl-live-{tag}-orbslam3-repeats"}

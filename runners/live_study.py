@@ -102,13 +102,7 @@ class LivePlan:
         object.__setattr__(self, "severities", tuple(int(s) for s in self.severities))
         object.__setattr__(self, "seeds", tuple(sorted({int(s) for s in self.seeds})))
         object.__setattr__(self, "trackers", tuple(self.trackers))
-        object.__setattr__(self, "tracker_families", {str(t): tuple(str(f) for f in fams)
-                                                      for t, fams in dict(self.tracker_families).items()})
-        planned_families = {family for _, family in self.families}
-        for tracker, fams in self.tracker_families.items():
-            if tracker not in self.trackers or not set(fams) <= planned_families:
-                raise ValueError(f"LivePlan: tracker_families[{tracker!r}] must name a planned tracker and planned "
-                                 f"families; unknown: {sorted(set(fams) - planned_families)}")
+        self._reduce_tracker_families()
         TemporalMode(self.temporal)
         if not self.seeds or not self.trackers:
             raise ValueError("LivePlan: needs at least one seed and one tracker")
@@ -121,6 +115,20 @@ class LivePlan:
             branch_of(family, branch)  # unknown family or wrong branch: ValueError naming both
         if self.sequence == LiveSequence.SYNTHETIC.value:
             self.scene_config()  # validates the overrides
+
+    def _reduce_tracker_families(self) -> None:
+        """Keep, per tracker with a reduced grid, the planned ones of its families (a name that is no family at
+        all is an error); a tracker that is not planned has nothing to reduce."""
+        planned = {family for _, family in self.families}
+        known = planned | {family for _, family in paper_families()}
+        reduced = {}
+        for tracker, families in dict(self.tracker_families).items():
+            unknown = sorted(set(map(str, families)) - known)
+            if unknown:
+                raise ValueError(f"LivePlan: tracker_families[{tracker!r}] names unknown families {unknown}")
+            if tracker in self.trackers:
+                reduced[str(tracker)] = tuple(str(f) for f in families if str(f) in planned)
+        object.__setattr__(self, "tracker_families", reduced)
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig(**dict(self.scene))

@@ -138,3 +138,46 @@ def test_cli_exits_2_with_a_message_on_a_missing_vocabulary(shared, orbslam3_ava
                            "--out", str(tmp_path / "out"), "--vocabulary", str(tmp_path / "none.txt")],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert done.returncode == 2 and "setup error" in done.stderr and "none.txt" in done.stderr
+
+
+def test_live_page_section_evaluates_maps_repeats_and_names_the_vocabulary(shared, vocabulary, tmp_path):
+    from analysis.live_orbslam3 import (BUILT_CAVEAT, keyframe_vs_frame, orbslam3_runs, repeat_spread,
+                                        tracker_seconds, vocabulary_markdown)
+    from analysis.live_records import ground_truth_of, load_live_runs
+
+    spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 40, "vocabulary": str(vocabulary.path)})
+    for seed in (0, 1):
+        run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3", seed=seed), tmp_path / "runs")
+    gt = ground_truth_of(TUM, load_sequence(_sequence(shared, TUM)).head(40).root)
+    table = load_live_runs(tmp_path / "runs", {TUM: gt}, cache=False, progress=False)
+    runs = orbslam3_runs(table, gt)
+    assert len(runs) == 2 and (runs["n_maps"] >= 1).all()
+    assert np.isfinite(runs["ape_per_frame_m"]).all() and (runs["ape_per_frame_m"] < 0.05).all()
+    assert np.isfinite(runs["ape_keyframes_m"]).all()
+    text = vocabulary_markdown(runs)
+    assert vocabulary.sha256[:16] in text and BUILT_CAVEAT in text
+    spread = repeat_spread(runs)
+    assert spread["repeats"].tolist() == [2] and (spread["ape_range_m"] >= 0).all()
+    assert keyframe_vs_frame(runs)["runs"].tolist() == [2]
+    seconds = tracker_seconds(table, workers=2)
+    assert seconds.loc[0, "runs"] == 2 and seconds.loc[0, "tracker_seconds"] > 0
+
+
+def test_live_plan_reduced_grid_for_orbslam3():
+    from runners.live_study import LivePlan, PlannedVariant, build_live_grid, plan_summary
+
+    plan = LivePlan(trackers=("orbslam3", "flow_vo"), severities=(1, 3), seeds=(0,),
+                    families=(("image_space", "gaussian_noise"), ("geometry_aware", "fog")),
+                    tracker_families={"orbslam3": ["fog"], "sparse_vo": ["fog"]})
+    assert plan.tracker_families == {"orbslam3": ("fog",)}       # an unplanned tracker has nothing to reduce
+    assert str(plan_summary(plan).loc["runs planned", "value"]) == str(5 + 3)
+    variants = [PlannedVariant(condition, 0, (0,), Path(f"/tmp/{condition.family}_{condition.severity}"))
+                for condition in plan.conditions()]
+    grid = build_live_grid(plan, variants)
+    by_tracker = {name: sorted((e.key.corruption, e.key.severity) for e in grid if e.key.tracker == name)
+                  for name in plan.trackers}
+    assert by_tracker["orbslam3"] == [("fog", 1), ("fog", 3), ("none", 0)]
+    assert len(by_tracker["flow_vo"]) == 5
+    assert {e.tracker.kind for e in grid if e.key.tracker == "orbslam3"} == {AdapterKind.ORBSLAM3}
+    with pytest.raises(ValueError, match="unknown families"):
+        LivePlan(trackers=("orbslam3",), tracker_families={"orbslam3": ["no_such_family"]})

@@ -53,6 +53,7 @@ pages:
     parameters: {coherent_mode: evolving}
   # The same live-study notebook on the shared real sequences, reduced for the report build
   # (40-frame heads, severities 1/3/5, 3 seeds). The full study: n_frames 0 and severities [1, 2, 3, 4, 5].
+  # ORB-SLAM3 (tracker orbslam3) runs on every live page on its reduced grid (notebook parameter tracker_families).
   - notebook: live_study_kitti07.ipynb
     source: live_study.ipynb
     requires: [sequences]

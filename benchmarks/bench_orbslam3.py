@@ -111,6 +111,7 @@ def summarize(rows: pd.DataFrame) -> pd.DataFrame:
     for metric in ("longest_map_pct", "ape_cm"):
         table[f"{metric}_range"] = grouped[metric].agg(lambda s: f"{s.min():.1f}–{s.max():.1f}")
     table["repeats"] = grouped.size()
+    table["one_map_repeats"] = grouped["longest_map_pct"].agg(lambda s: int((s >= 90.0).sum()))
     return table.reset_index()
 
 
@@ -164,6 +165,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {name} {row['tracker']}: {GOALS[name]}: tracked {row['tracked_pct']:.1f} %, longest map "
                       f"{row['longest_map_pct']:.1f} %, APE {row['ape_cm']:.2f} cm = {row['ape_pct']:.2f} % -> "
                       f"{'met' if goal_met(name, row) else 'NOT met'}")
+    print("\nframes/s against sparse_vo measured in this run (baseline):")
+    for name in (TUM, KITTI):
+        rows_of = table[table["sequence"] == name].set_index("tracker")
+        base = rows_of.loc["sparse_vo", "fps"]
+        for tracker, row in rows_of.iterrows():
+            if str(tracker).startswith("orbslam3"):
+                print(f"  {name} {tracker}: {row['fps']:.1f} frames/s = {row['fps'] / base:.2f}x sparse_vo ({base:.1f})")
     if args.json:
         atomic_write_json(args.json, {"rows": rows, "load_average_1min": os.getloadavg()[0]})
     return 0

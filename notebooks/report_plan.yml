@@ -53,12 +53,13 @@ pages:
     parameters: {coherent_mode: evolving}
   # The same live-study notebook on the shared real sequences, reduced for the report build
   # (40-frame heads, severities 1/3/5, 3 seeds). The full study: n_frames 0 and severities [1, 2, 3, 4, 5].
-  # ORB-SLAM3 (tracker orbslam3) runs on every live page on its reduced grid (notebook parameter tracker_families).
+  # ORB-SLAM3 (tracker orbslam3) runs on every live page on its reduced grid (notebook parameter tracker_families);
+  # the real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
   - notebook: live_study_kitti07.ipynb
     source: live_study.ipynb
     requires: [sequences]
-    parameters: {sequence: kitti_07_head160, n_frames: 40}
+    parameters: {sequence: kitti_07_head160, n_frames: 40, tracker_config: {}}
   - notebook: live_study_tum.ipynb
     source: live_study.ipynb
     requires: [sequences]
-    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 40}
+    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 40, tracker_config: {}}

@@ -70,3 +70,28 @@ def test_unreadable_or_incomplete_settings_are_rejected(tmp_path):
         check_settings_file(partial)
     with pytest.raises(SettingsError, match="not found"):
         check_settings_file(tmp_path / "absent.yaml")
+
+
+def test_run_record_trajectory_is_the_longest_map_only(tmp_path):
+    """Two ORB-SLAM3 maps never enter one trajectory: the adapter hands the runner the longest map's poses."""
+    import numpy as np
+
+    from runners.adapters.base import PreparedRun, TrackerSpec
+    from runners.adapters.orbslam3 import Orbslam3Adapter
+    from runners.run_record import TimestampSource
+    from runners.trackers.orbslam3 import ORB_STATE_COLUMNS
+
+    states = [N, OK, OK, OK, LOST, N, OK, OK, OK, OK, OK]
+    maps = assign_maps(states)
+    times = [round(0.1 * i, 1) for i in range(len(states))]
+    out = tmp_path / "out"
+    out.mkdir()
+    lines = [",".join(ORB_STATE_COLUMNS)] + [f"{i},{t!r},X,0,0,0,{s.value},{m}"
+                                             for i, (t, s, m) in enumerate(zip(times, states, maps))]
+    (out / "tracking_state.csv").write_text("\n".join(lines) + "\n")
+    tracked = [i for i, s in enumerate(states) if s is OK]
+    (out / "trajectory.tum").write_text("".join(f"{times[i]!r} {i} 0 0 0 0 0 1\n" for i in tracked))
+    prepared = PreparedRun(command=[], cwd=tmp_path, raw_trajectory=out / "trajectory.tum",
+                           timestamp_source=TimestampSource.FRAME_TIME, frame_times=np.array(times))
+    poses = Orbslam3Adapter(TrackerSpec("orbslam3", "orbslam3")).read_trajectory(prepared)
+    np.testing.assert_array_equal(poses[:, 1], [6, 7, 8, 9, 10])     # map 1 (5 frames), not map 0 (3 frames)

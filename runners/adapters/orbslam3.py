@@ -14,6 +14,7 @@ with a message naming what to install or set; a crash while tracking is a CRASH 
 """
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -21,12 +22,16 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from runners.adapters.base import AdapterKind, PreparedRun, SetupError, TrackerSpec
 from runners.adapters.embedded import EmbeddedAdapter
 from runners.sequence_io import Sequence
 from runners.trackers.orbslam3 import (INSTALL_HINT, KEYFRAME_MAPS, KEYFRAME_TRAJECTORY, SETTINGS_FILE,
                                        SUMMARY_PREFIX)
+from runners.trackers.orbslam3_maps import longest_map_frames
 from runners.trackers.orbslam3_settings import SettingsError, check_settings_file
+from runners.trackers.trajectory_writer import STATE_FILE
 from runners.trackers.orbslam3_vocabulary import VocabularySetupError, resolve_vocabulary
 
 MODULE = "runners.trackers.orbslam3"
@@ -108,9 +113,25 @@ class Orbslam3Adapter(EmbeddedAdapter):
                         "source": vocabulary.source, "training_set": training.get("training_set"),
                         "training_frames": [f"{t['sequence']} ({t['frames']} frames)"
                                             for t in training.get("training_frames", [])]},
-            seed_applied=False, note="ORB-SLAM3 takes no seed and is multi-threaded: repeats are real repeats")
+            seed_applied=False, note="ORB-SLAM3 takes no seed and is multi-threaded: repeats are real repeats",
+            evaluated_trajectory="the longest map only (maps are never aligned together); every map is in "
+                                 "tracker_output/trajectory.tum with its id in tracking_state.csv")
         prepared.keep_files += [out / KEYFRAME_TRAJECTORY, out / KEYFRAME_MAPS, out / SETTINGS_FILE]
         return prepared
 
     def parse_log(self, text: str) -> dict[str, Any]:
         return {**super().parse_log(text), **parse_summary(text)}
+
+    def read_trajectory(self, prepared: PreparedRun) -> np.ndarray | None:
+        """The poses of the longest map only: poses of different ORB-SLAM3 maps live in different frames and
+        scales, so the run record's trajectory (what the run table evaluates) never joins them; every map
+        stays in ``tracker_output/trajectory.tum`` with its id in ``tracking_state.csv``."""
+        poses = super().read_trajectory(prepared)
+        state_file = prepared.raw_trajectory.parent / STATE_FILE
+        if poses is None or poses.shape[0] == 0 or not state_file.is_file():
+            return poses
+        with open(state_file, newline="", encoding="utf-8") as handle:
+            rows = list(csv.DictReader(handle))
+        keep = longest_map_frames([r["orbslam3_state"] for r in rows], [int(r["map_id"]) for r in rows])
+        keep_times = np.asarray([prepared.frame_times[int(rows[i]["frame"])] for i in keep], dtype=np.float64)
+        return poses[np.isin(poses[:, 0], keep_times)]

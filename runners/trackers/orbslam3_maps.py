@@ -142,3 +142,10 @@ def summarize(states: Sequence[OrbState]) -> RunSummary:
                       per_map[longest] / n if n else 0.0,
                       Outcome.LOST if lost_at is not None else Outcome.TRACKED_TO_END, tracked[0], lost_at,
                       _gaps(states, map_ids, tracked[0], tracked[-1]))
+
+
+def longest_map_frames(states: Sequence[OrbState], map_ids: Sequence[int]) -> list[int]:
+    """Frame indices tracked in the run's longest map (the one a run is scored on; maps are never joined)."""
+    longest = summarize(states).longest_map
+    return [i for i, (s, m) in enumerate(zip(states, map_ids)) if m == longest and OrbState(s) in TRACKED] \
+        if longest is not None else []

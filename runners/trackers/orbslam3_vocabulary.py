@@ -10,6 +10,7 @@ built one) that the tracker writes into ``tracker_info.json`` and hence every ru
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import time
@@ -138,13 +139,16 @@ def _built_vocabulary(training: str, params: VocabularyParams, cache_root: str) 
     key = hashlib.sha256(key_source.encode()).hexdigest()[:20]
     folder = Path(cache_root) / "orb_vocabulary" / key
     path, info_path = folder / BUILT_FILE, folder / BUILD_INFO
-    if not (path.is_file() and info_path.is_file()):
-        started = time.perf_counter()
-        text, stats = build_vocabulary(images, params)
-        atomic_write_text(path, text)
-        atomic_write_json(info_path, {"training_set": training, "training_frames": described,
-                                      "params": params.as_dict(), "builder_version": BUILDER_VERSION,
-                                      "build_seconds": time.perf_counter() - started, **stats})
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".build.lock", "a+b") as lock:   # parallel sweep workers build it once, the others wait
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (path.is_file() and info_path.is_file()):
+            started = time.perf_counter()
+            text, stats = build_vocabulary(images, params)
+            atomic_write_text(path, text)
+            atomic_write_json(info_path, {"training_set": training, "training_frames": described,
+                                          "params": params.as_dict(), "builder_version": BUILDER_VERSION,
+                                          "build_seconds": time.perf_counter() - started, **stats})
     info = json.loads(info_path.read_text(encoding="utf-8"))
     check_vocabulary_file(path)
     return ResolvedVocabulary(path, VocabularyKind.BUILT, _built_name(info), sha256_file(path), "built", info)

@@ -135,3 +135,22 @@ def orbslam3_ids(tag: str) -> dict[str, str]:
     """Figure and table ids of the ORB-SLAM3 section of one sequence's live page."""
     return {"fig_orbslam3": f"fig-live-{tag}-orbslam3", "tbl_orbslam3_keyframes": f"tbl-live-{tag}-orbslam3-keyframes",
             "tbl_orbslam3_repeats": f"tbl-live-{tag}-orbslam3-repeats"}
+
+
+def outcome_counts(table: pd.DataFrame, tracker: str = ORBSLAM3) -> pd.DataFrame:
+    """Per branch: ORB-SLAM3 runs never initialised (EMPTY), lost for good (with the median frame lost at),
+    tracked to the end; from each run record's ``orbslam3`` diagnostics. Runs that never started are left out."""
+    rows = []
+    for _, row in table[table["method"] == tracker].iterrows():
+        record = load_run_record(Path(str(row["run_dir"])))
+        summary = (record.diagnostics or {}).get("orbslam3")
+        if summary:
+            rows.append({"branch": row["branch"], "outcome": summary.get("outcome"),
+                         "lost_at_frame": summary.get("lost_at_frame"), "n_maps": summary.get("n_maps")})
+    if not rows:
+        return pd.DataFrame()
+    frame = pd.DataFrame(rows)
+    counts = frame.pivot_table(index="branch", columns="outcome", values="n_maps", aggfunc="size", fill_value=0)
+    counts["median_lost_at_frame"] = frame.groupby("branch")["lost_at_frame"].median()
+    counts["runs_with_new_maps"] = frame.groupby("branch")["n_maps"].agg(lambda s: int((s > 1).sum()))
+    return counts.reset_index()

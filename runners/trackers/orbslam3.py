@@ -244,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
                                                            "runners.trackers.orbslam3_vocabulary)")
     parser.add_argument("--settings", default=None, help="ORB-SLAM3 settings YAML (default: generated)")
     args = parser.parse_args(argv)
+    if args.threads is not None:   # our own OpenCV (frame decoding); ORB-SLAM3's threads are its own
+        import cv2
+        cv2.setNumThreads(args.threads)
     try:
         config = load_config(Orbslam3Config, args.config)
         sequence = load_sequence(args.sequence)

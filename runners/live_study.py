@@ -88,6 +88,8 @@ class LivePlan:
     severities: tuple[int, ...] = (1, 2, 3, 4, 5)
     trackers: tuple[str, ...] = DEFAULT_TRACKERS
     tracker_config: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # per-tracker parameters
+    # a tracker named here runs only on clean + these families (a reduced grid for a slower tracker)
+    tracker_families: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     seeds: tuple[int, ...] = (0, 1, 2)
     temporal: str = TemporalMode.PER_FRAME.value
     include_clean: bool = True
@@ -107,6 +109,7 @@ class LivePlan:
         positive_number("memory_limit_mb", self.memory_limit_mb)
         count("workers", self.workers, minimum=1)
         object.__setattr__(self, "trackers", tuple(self.trackers))
+        self._reduce_tracker_families()
         TemporalMode(self.temporal)
         if not self.seeds or not self.trackers:
             raise ValueError("LivePlan: needs at least one seed and one tracker")
@@ -119,6 +122,20 @@ class LivePlan:
             branch_of(family, branch)  # unknown family or wrong branch: ValueError naming both
         if self.sequence == LiveSequence.SYNTHETIC.value:
             self.scene_config()  # validates the overrides
+
+    def _reduce_tracker_families(self) -> None:
+        """Keep, per tracker with a reduced grid, the planned ones of its families (a name that is no family at
+        all is an error); a tracker that is not planned has nothing to reduce."""
+        planned = {family for _, family in self.families}
+        known = planned | {family for _, family in paper_families()}
+        reduced = {}
+        for tracker, families in dict(self.tracker_families).items():
+            unknown = sorted(set(map(str, families)) - known)
+            if unknown:
+                raise ValueError(f"LivePlan: tracker_families[{tracker!r}] names unknown families {unknown}")
+            if tracker in self.trackers:
+                reduced[str(tracker)] = tuple(str(f) for f in families if str(f) in planned)
+        object.__setattr__(self, "tracker_families", reduced)
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig(**dict(self.scene))
@@ -199,9 +216,13 @@ def plan_summary(plan: LivePlan) -> pd.DataFrame:
         "families": len(plan.families), "severities": ", ".join(map(str, plan.severities)),
         "conditions (incl. clean)": len(conditions), "trackers": ", ".join(plan.trackers),
         "seeds": ", ".join(map(str, plan.seeds)), "temporal mode": plan.temporal,
-        "runs planned": len(conditions) * len(plan.trackers) * len(plan.seeds),
+        "runs planned": len(plan.seeds) * sum(
+            sum(c.branch is Branch.CLEAN or t not in plan.tracker_families or c.family in plan.tracker_families[t]
+                for c in conditions) for t in plan.trackers),
         "workers": plan.workers, "timeout per run [s]": plan.timeout_s,
     }
+    for tracker, families in plan.tracker_families.items():
+        rows[f"{tracker}: reduced grid"] = "clean + " + ", ".join(families)
     if plan.sequence == LiveSequence.SYNTHETIC.value:
         config = plan.scene_config()
         rows["resolution"] = f"{config.width}x{config.height} at {config.fps:g} Hz"
@@ -410,8 +431,9 @@ def generate_variants(plan: LivePlan, base: Path, paths: StudyPaths, variants: l
 def tracker_specs(plan: LivePlan) -> list:
     """Embedded-adapter specs of the planned trackers (one cv2 thread each; the pool gives parallelism)."""
     from runners.adapters.base import TrackerSpec
+    from runners.adapters.registry import kind_of_named_tracker
 
-    return [TrackerSpec(name, "embedded", {"threads": 1, **({"config": dict(plan.tracker_config[name])}
+    return [TrackerSpec(name, kind_of_named_tracker(name), {"threads": 1, **({"config": dict(plan.tracker_config[name])}
                                                              if plan.tracker_config.get(name) else {})})
             for name in plan.trackers]
 
@@ -426,7 +448,9 @@ def build_live_grid(plan: LivePlan, variants: list[PlannedVariant]) -> list:
         clean = variant.condition.branch is Branch.CLEAN
         sweep_variant = Variant(variant.folder, plan.sequence, CLEAN_CORRUPTION if clean else variant.condition.family,
                                 0 if clean else variant.condition.severity)
-        grid += build_grid([sweep_variant], tracker_specs(plan), variant.seeds)
+        specs = [spec for spec in tracker_specs(plan) if clean or spec.name not in plan.tracker_families
+                 or variant.condition.family in plan.tracker_families[spec.name]]
+        grid += build_grid([sweep_variant], specs, variant.seeds)
     keys = [entry.key for entry in grid]
     if len(set(keys)) != len(keys):
         raise ValueError("live grid: two entries share a run key (a family planned twice?)")

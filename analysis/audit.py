@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import re
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from enum import Enum
 from pathlib import Path
@@ -18,13 +17,13 @@ from tqdm.auto import tqdm
 
 from analysis.convention import DEFAULT_CONVENTION, EvaluationConvention
 from analysis.degeneracy import DEGENERACY_COLUMNS
-from analysis.trajectory_io import (EmptyTrajectoryError, TrajectoryFormatError, read_tum_array,
+from analysis.frame_index import FRAME_MAP_TOL_S, map_poses_to_frames, read_frame_index  # noqa: F401 (re-exported)
+from analysis.trajectory_io import (TrajectoryFormatError, read_tum_array,
                                     trajectory_from_array)
 
 FRAME_LIST_NAME = "rgb_exp.txt"
 MAX_DIFF_S = DEFAULT_CONVENTION.max_diff  # the paper's association window (analysis.convention)
 STAMP_MATCH_TOL_S = 1e-6   # frame stamps 'equal' the ground truth's within this
-FRAME_MAP_TOL_S = 1e-3     # an estimated pose belongs to the frame whose stamp is this close
 KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
 REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")
 
@@ -36,54 +35,6 @@ class StampCause(str, Enum):
     RESYNTHESIZED = "resynthesized_constant_step"
     OFFSET = "constant_offset"
     OTHER = "other_mismatch"
-
-
-_FRAME_STEM = re.compile(r"(\d+)$")
-
-
-_FRAME_LINE = re.compile(r"^[ \t]*(\S+)[ \t]+(?:\S*/)?[^/\s]*?(\d+)(?:\.[^./\s]*)?[ \t]*$", re.M)
-
-
-def _fast_frame_index(text: str) -> pd.DataFrame | None:
-    """All lines parsed by one regex pass, or None when any line needs the validating loop (for its message)."""
-    if "#" in text:
-        return None
-    rows = _FRAME_LINE.findall(text)
-    if not rows or len(rows) != sum(1 for line in text.splitlines() if line.strip()):
-        return None
-    try:
-        stamps = np.fromiter((float(r[0]) for r in rows), dtype=float, count=len(rows))
-    except ValueError:
-        return None
-    return pd.DataFrame({"stamp": stamps, "frame": np.fromiter((int(r[1]) for r in rows), dtype=int, count=len(rows))})
-
-
-def read_frame_index(path: str | os.PathLike) -> pd.DataFrame:
-    """``rgb_exp.txt`` as (stamp, frame): the timestamp given to the tracker and the image's frame number."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: frame list does not exist")
-    text = path.read_text(encoding="utf-8")
-    fast = _fast_frame_index(text)
-    if fast is not None:
-        return fast
-    stamps, frames = [], []
-    for no, line in enumerate(text.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        tokens = line.split()
-        match = (_FRAME_STEM.search(os.path.splitext(os.path.basename(tokens[-1]))[0]) if len(tokens) == 2
-                 else None)
-        if match is None:
-            raise TrajectoryFormatError(path, f"line {no}: expected 'timestamp .../<frame number>.png': {line[:80]!r}")
-        try:
-            stamps.append(float(tokens[0]))
-        except ValueError:
-            raise TrajectoryFormatError(path, f"line {no}: non-numeric timestamp {tokens[0]!r}") from None
-        frames.append(int(match.group(1)))
-    if not stamps:
-        raise EmptyTrajectoryError(path, "frame list has no frames")
-    return pd.DataFrame({"stamp": np.asarray(stamps, dtype=float), "frame": np.asarray(frames, dtype=int)})
 
 
 def audit_frame_stamps(frames: pd.DataFrame, gt_stamps: np.ndarray, max_diff: float = MAX_DIFF_S) -> dict[str, Any]:
@@ -126,17 +77,6 @@ def audit_frame_stamps(frames: pd.DataFrame, gt_stamps: np.ndarray, max_diff: fl
         "n_nearest_wrong_frame": int((matched & (nearest != index)).sum()),
         "cause": cause.value,
     }
-
-
-def map_poses_to_frames(est_stamps: np.ndarray, frames: pd.DataFrame,
-                        tol: float = FRAME_MAP_TOL_S) -> tuple[np.ndarray, np.ndarray]:
-    """Frame number of each estimated pose (the frame whose given stamp is within ``tol``); mask of mapped poses."""
-    given = frames["stamp"].to_numpy()
-    pos = np.clip(np.searchsorted(given, est_stamps), 1, max(len(given) - 1, 1))
-    left_closer = np.abs(est_stamps - given[pos - 1]) <= np.abs(given[np.minimum(pos, len(given) - 1)] - est_stamps)
-    pos = np.where(left_closer, pos - 1, pos) if len(given) > 1 else np.zeros_like(pos)
-    mapped = np.abs(given[pos] - est_stamps) <= tol
-    return frames["frame"].to_numpy()[pos], mapped
 
 
 def index_associated(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray) -> tuple[PoseTrajectory3D, PoseTrajectory3D, int]:

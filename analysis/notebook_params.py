@@ -21,6 +21,7 @@ from typing import Any, Mapping
 import nbformat
 
 from analysis.convention import DEFAULT_CONVENTION, METRIC_COLUMNS, Alignment, ConventionError, RpeUnit, convention_from
+from runners.config import PROJECT_ROOT
 from runners.errors import ProjectError
 
 
@@ -123,8 +124,22 @@ def declared_parameters(notebook: str | os.PathLike) -> dict[str, ParamSpec]:
 
 
 def _resolve(notebook: str | os.PathLike) -> Path:
-    from analysis.provenance import resolve_notebook
     return resolve_notebook(notebook)
+
+
+def resolve_notebook(notebook: str | os.PathLike) -> Path:
+    """The notebook's file: as given (absolute or from the working directory), else from the project root.
+
+    Papermill runs a kernel in the notebook's own folder, so ``notebooks/x.ipynb`` written in a notebook
+    must not become ``notebooks/notebooks/x.ipynb``.
+    """
+    path = Path(notebook).expanduser()
+    if path.is_absolute():
+        return path.resolve()
+    for candidate in (Path.cwd() / path, PROJECT_ROOT / path, PROJECT_ROOT / "notebooks" / path.name):
+        if candidate.is_file():
+            return candidate.resolve()
+    return (Path.cwd() / path).resolve()
 
 
 def check_values(notebook: str | os.PathLike, values: Mapping[str, Any]) -> None:

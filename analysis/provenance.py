@@ -14,6 +14,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from analysis.notebook_params import NotebookParameterError, declared_parameters, resolve_notebook
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
 from runners.config import EXECUTED_DIR, FIGURES_DIR, PROJECT_ROOT
 
@@ -158,21 +159,6 @@ def _cli_value(value: Any, kernel_cwd: Path | None = None) -> tuple[str, str]:
     return "-y", json.dumps(value)
 
 
-def resolve_notebook(notebook: str | os.PathLike) -> Path:
-    """The notebook's file: as given (absolute or from the working directory), else from the project root.
-
-    Papermill runs a kernel in the notebook's own folder, so ``notebooks/x.ipynb`` written in a notebook
-    must not become ``notebooks/notebooks/x.ipynb``.
-    """
-    path = Path(notebook).expanduser()
-    if path.is_absolute():
-        return path.resolve()
-    for candidate in (Path.cwd() / path, PROJECT_ROOT / path, PROJECT_ROOT / "notebooks" / path.name):
-        if candidate.is_file():
-            return candidate.resolve()
-    return (Path.cwd() / path).resolve()
-
-
 def page_stem(sidecar: Mapping[str, Any]) -> str:
     """The report page an artifact belongs to: its executed notebook's stem (a notebook may serve several pages)."""
     return Path(sidecar.get("executed_notebook") or sidecar.get("notebook") or "").stem
@@ -247,7 +233,6 @@ LOCATION_PARAMETERS = frozenset({"archive", "kitti_poses", "sequences", "samples
 
 def changed_parameters(notebook: str | os.PathLike, parameters: Mapping[str, Any]) -> dict[str, Any]:
     """The parameters that differ from the notebook's declared defaults (locations and workers excepted)."""
-    from analysis.notebook_params import NotebookParameterError, declared_parameters
     try:
         defaults = {name: spec.default for name, spec in declared_parameters(resolve_notebook(notebook)).items()}
     except (OSError, ValueError, NotebookParameterError):

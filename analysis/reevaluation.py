@@ -31,6 +31,7 @@ from tqdm.auto import tqdm
 from analysis import record_cache
 from analysis.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
 from analysis.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_information_ape
+from analysis.frame_index import map_poses_to_frames, read_frame_index
 from analysis.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.config import cache_dir
@@ -267,7 +268,6 @@ def _time_pairs(gt_stamps: np.ndarray, est_stamps: np.ndarray, max_diff: float) 
 def reevaluate_arrays(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray, gt_se3: np.ndarray,
                       convention: EvaluationConvention, rpe_delta_m: float) -> dict[str, Any]:
     """One run's record: frame-index (``index_*``) and time (``time_*``) association, same metrics."""
-    from analysis.audit import map_poses_to_frames
     est_se3 = se3_from_tum(est)
     out: dict[str, Any] = {"n_est": int(len(est)), "n_frames": int(len(frames)), "n_gt": int(len(gt))}
     frame_of, mapped = map_poses_to_frames(est[:, 0], frames)
@@ -300,7 +300,6 @@ def _init_worker(gts: dict[str, np.ndarray], convention: dict, rpe_delta_m: floa
 
 
 def _evaluate_one(seq: str, est_path: str, frames_path: str) -> dict[str, Any]:
-    from analysis.audit import read_frame_index
     gt, gt_se3 = _WORKER["gts"][seq]
     try:
         return reevaluate_arrays(read_tum_array(est_path), read_frame_index(frames_path), gt, gt_se3,

@@ -9,3 +9,7 @@ from __future__ import annotations
 
 class ProjectError(Exception):
     """Root of every error this project raises deliberately (as evo's ``EvoException``)."""
+
+
+class SequenceError(ProjectError, ValueError):
+    """A sequence file is missing, unreadable, truncated or inconsistent (the message names the file)."""

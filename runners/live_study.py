@@ -11,12 +11,11 @@ generated once and tracked with every seed.
 Layout under ``<live root>/<study id>/`` (study id = sequence + what changes the input frames):
 ``sequence/<name>/`` the tracked base sequence, ``variants/...`` corrupted copies
 (``generate.variant_dir``), ``depth/`` cached depth, ``runs/<temporal>/seq=.../`` run records
-(``runners.sweep``), ``run_table_<temporal>.csv`` the evaluated table, ``plan_<temporal>.json``.
+(``runners.sweep``), ``run_table_<temporal>.csv`` the evaluated table (written by ``analysis.live_results``), ``plan_<temporal>.json``.
 Every step skips finished work, so an interrupted study resumes where it stopped.
 """
 from __future__ import annotations
 
-import io
 import shutil
 import tempfile
 from concurrent.futures import as_completed
@@ -28,7 +27,7 @@ from typing import Any, Mapping
 import pandas as pd
 from runners.progress import tqdm
 
-from runners.atomic_io import atomic_write_bytes, atomic_write_json
+from runners.atomic_io import atomic_write_json
 from runners.config import DATA_DIR, resolve_inputs
 from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import (
@@ -459,8 +458,11 @@ def build_live_grid(plan: LivePlan, variants: list[PlannedVariant]) -> list:
 
 def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
                    sequences_dir: str | Path | None = None,
-                   progress: bool = True, evaluate: bool = True) -> dict[str, Any]:
-    """Corrupt -> track -> evaluate the whole plan (resuming finished work); returns paths, tables, timings."""
+                   progress: bool = True) -> dict[str, Any]:
+    """Corrupt -> track the whole plan (resuming finished work); returns paths, tables, run ids, timings.
+
+    Evaluating the records is the consumer's step: ``analysis.live_results.run_and_evaluate``.
+    """
     import time
 
     from runners.adapters.runner import RunLimits
@@ -483,54 +485,9 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     grid = build_live_grid(plan, variants)
     sweep = run_sweep(grid, paths.runs, workers=plan.workers, limits=limits, progress=progress)
     timings["track_s"] = time.perf_counter() - step
-    result = {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,
-              "timings": timings}
-    if evaluate:
-        step = time.perf_counter()
-        result["table"] = evaluate_live_study(plan, live_root, workers=plan.workers, progress=progress,
-                                              run_ids={entry.key.run_id for entry in grid})
-        timings["evaluate_s"] = time.perf_counter() - step
     timings["total_s"] = time.perf_counter() - started
-    return result
-
-
-def live_study_results(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *, execute: bool = True,
-                       sequences_dir: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
-    """``run_live_study`` (``execute``), or only re-evaluate the study's existing run records (no new work)."""
-    import time
-
-    if execute:
-        return run_live_study(plan, live_root, sequences_dir=sequences_dir, progress=progress)
-    started = time.perf_counter()
-    paths = study_paths(plan, live_root)
-    base = paths.sequence_root / plan.sequence
-    variants = plan_variants(plan, base, paths, cached_probe(plan, base, paths))
-    run_ids = {entry.key.run_id for entry in build_live_grid(plan, variants)}
-    table = evaluate_live_study(plan, live_root, workers=plan.workers, progress=progress, run_ids=run_ids)
-    return {"paths": paths, "table": table,
-            "timings": {"evaluate_s": time.perf_counter() - started}}
-
-
-def evaluate_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *, workers: int | None = None,
-                        progress: bool = True, cache_root: str | Path | None = None,
-                        run_ids: set[str] | None = None) -> pd.DataFrame:
-    """Evaluate the study's finished runs (those of ``run_ids`` if given) into the run-table schema; save as CSV.
-
-    Records of other plans sharing the folder (e.g. more seeds run earlier) are left out when ``run_ids``
-    is given; a planned run without a record has no row (missing, not failed).
-    """
-    from analysis.live_records import ground_truth_of, load_live_runs
-
-    paths = study_paths(plan, live_root)
-    base = paths.sequence_root / plan.sequence
-    truths = {plan.sequence: ground_truth_of(plan.sequence, base)}
-    table = load_live_runs(paths.runs, truths, temporal=plan.temporal, workers=workers, progress=progress,
-                           cache_root=cache_root if cache_root is not None else paths.root / "evaluation",
-                           run_ids=run_ids)
-    buffer = io.StringIO()
-    table.to_csv(buffer, index=False)
-    atomic_write_bytes(paths.run_table, buffer.getvalue().encode())
-    return table
+    return {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,
+            "run_ids": {entry.key.run_id for entry in grid}, "timings": timings}
 
 
 def with_temporal(plan: LivePlan, temporal: str, families: tuple[tuple[str, str], ...] | None = None) -> LivePlan:

@@ -1,7 +1,6 @@
 """Read and write monocular image sequences in VSLAM-LAB, raw KITTI odometry and raw TUM RGB-D layouts."""
 from __future__ import annotations
 
-import re
 import shutil
 import struct
 from dataclasses import dataclass, field, replace
@@ -13,7 +12,11 @@ import cv2
 import numpy as np
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_text
-from runners.errors import ProjectError
+from runners.camera import (  # noqa: F401 (re-exported: the sequence's camera types)
+    TUM_CAMERA_DEFAULTS, Intrinsics, intrinsics_from_opencv_yaml, parse_opencv_yaml, read_text_file,
+)
+from runners.errors import SequenceError  # noqa: F401 (re-exported)
+from runners.tum_camera import TUM_INTRINSICS_FILE, intrinsics_yaml, tum_intrinsics
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
@@ -21,19 +24,6 @@ JPEG_END = b"\xff\xd9"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 TUM_DEPTH_ASSOCIATION_MAX_DIFF_S = 0.02  # VSLAM-LAB's TIME_DIFF_THRESH for TUM rgb/depth association
 TUM_DEPTH_SCALE = 5000.0  # TUM RGB-D: 5000 depth units = 1 m
-# TUM RGB-D per-camera intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), as published by TUM and VSLAM-LAB
-# (https://cvg.cit.tum.de/data/datasets/rgbd-dataset/file_formats: freiburg3 images are already undistorted).
-TUM_CAMERA_DEFAULTS: dict[str, tuple[float, ...]] = {
-    "freiburg1": (517.306408, 516.469215, 318.643040, 255.313989, 0.262383, -0.953104, -0.005358, 0.002628, 1.163314),
-    "freiburg2": (520.908620, 521.007327, 325.141443, 249.701764, 0.231222, -0.784899, -0.003257, -0.000105, 0.917205),
-    "freiburg3": (535.4, 539.2, 320.1, 247.6, 0.0, 0.0, 0.0, 0.0, 0.0),
-}
-
-
-class SequenceError(ProjectError, ValueError):
-    """A sequence file is missing, unreadable, truncated or inconsistent (the message names the file)."""
-
-
 class SequenceLayout(str, Enum):
     """On-disk layouts understood by :func:`load_sequence`; values are the config strings."""
 
@@ -41,23 +31,6 @@ class SequenceLayout(str, Enum):
     VSLAMLAB = "vslamlab"           # rgb_0/ + rgb.csv + calibration.yaml (+ groundtruth.csv)
     KITTI = "kitti"                 # image_0/ + times.txt + calib.txt (+ poses/NN.txt)
     TUM = "tum"                     # rgb/ + rgb.txt (+ depth.txt, groundtruth.txt), no calibration.yaml
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics in pixels plus OpenCV radtan distortion (k1, k2, p1, p2[, k3]) if any."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    distortion: tuple[float, ...] = ()
-
-    def matrix(self) -> np.ndarray:
-        """The 3x3 camera matrix K."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
 @dataclass
@@ -228,19 +201,10 @@ def write_frame(path: Path, image: np.ndarray) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------- text formats
-def _read_text(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError as error:
-        raise SequenceError(f"{path}: file is missing") from error
-    except (OSError, UnicodeDecodeError) as error:
-        raise SequenceError(f"{path}: cannot read ({error})") from error
-
-
 def _data_rows(path: Path, *, separator: str | None = None) -> list[list[str]]:
     """Non-empty, non-comment rows whose first field is numeric (drops '#' comments and header lines)."""
     rows = []
-    for line in _read_text(path).splitlines():
+    for line in read_text_file(path).splitlines():
         stripped = line.strip()
         if not stripped or stripped.startswith("#"):
             continue
@@ -261,38 +225,13 @@ def read_timestamped_list(path: Path) -> tuple[np.ndarray, list[str]]:
     return np.array([float(row[0]) for row in rows], dtype=np.float64), [row[1] for row in rows]
 
 
-def parse_opencv_yaml(path: Path) -> dict[str, str]:
-    """Flat ``key: value`` pairs of an OpenCV/ORB-SLAM style YAML (``%YAML:1.0``), values as strings."""
-    pairs: dict[str, str] = {}
-    for line in _read_text(path).splitlines():
-        match = re.match(r"^\s*([A-Za-z_][\w.]*)\s*:\s*([^#]*?)\s*(#.*)?$", line)
-        if match and match.group(2):
-            pairs[match.group(1)] = match.group(2)
-    return pairs
-
-
-def _intrinsics_from_opencv_yaml(path: Path, width: int, height: int) -> Intrinsics:
-    pairs = parse_opencv_yaml(path)
-    try:
-        fx, fy, cx, cy = (float(pairs[f"Camera.{k}"]) for k in ("fx", "fy", "cx", "cy"))
-    except (KeyError, ValueError) as error:
-        raise SequenceError(f"{path}: missing or invalid Camera.fx/fy/cx/cy ({error})") from error
-    distortion = tuple(float(pairs[f"Camera.{k}"]) for k in ("k1", "k2", "p1", "p2", "k3")
-                       if f"Camera.{k}" in pairs)
-    if distortion and not any(distortion):
-        distortion = ()
-    w = int(float(pairs.get("Camera.w", pairs.get("Camera.width", width))))
-    h = int(float(pairs.get("Camera.h", pairs.get("Camera.height", height))))
-    return Intrinsics(fx, fy, cx, cy, w, h, distortion)
-
-
 def _intrinsics_from_vslamlab_yaml(path: Path, width: int, height: int) -> tuple[Intrinsics, float | None]:
     """VSLAM-LAB calibration.yaml: ``cameras: [{cam_name: rgb_0, focal_length, principal_point, ...}]``."""
     import yaml
 
-    text = _read_text(path)
+    text = read_text_file(path)
     if text.lstrip().startswith("%YAML:1.0"):
-        return _intrinsics_from_opencv_yaml(path, width, height), None
+        return intrinsics_from_opencv_yaml(path, width, height), None
     try:
         data = yaml.safe_load(text) or {}
     except yaml.YAMLError as error:
@@ -333,7 +272,7 @@ def read_tum_like_trajectory(path: Path):
         raise SequenceError(f"{path}: non-numeric pose value ({error})") from error
     if table.shape[1] != 8:
         raise SequenceError(f"{path}: expected 8 columns 't tx ty tz qx qy qz qw', found {table.shape[1]}")
-    header = _read_text(path).splitlines()[0] if is_csv else ""
+    header = read_text_file(path).splitlines()[0] if is_csv else ""
     stamps = table[:, 0] / 1e9 if "(ns)" in header else table[:, 0]
     quat_wxyz = np.roll(table[:, 4:8], 1, axis=1)
     return PoseTrajectory3D(positions_xyz=table[:, 1:4], orientations_quat_wxyz=quat_wxyz, timestamps=stamps)
@@ -402,7 +341,7 @@ def _load_kitti(root: Path) -> Sequence:
     width, height = image_size(frames[0])
     calib = root / "calib.txt"
     p0 = None
-    for line in _read_text(calib).splitlines():
+    for line in read_text_file(calib).splitlines():
         if line.startswith("P0:"):
             p0 = [float(v) for v in line.split()[1:]]
     if p0 is None or len(p0) != 12:
@@ -451,7 +390,6 @@ def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
         if "depth_factor" in pairs:
             depth_scale = float(pairs["depth_factor"])
     else:
-        from runners.tum_camera import tum_intrinsics
 
         intrinsics, camera_source = tum_intrinsics(root, width, height)
         metadata += sorted(p for p in root.glob("intrinsics*/*") if p.is_file())
@@ -570,7 +508,6 @@ def write_sequence_metadata(sequence: Sequence, out_dir: Path, *, copy_depth: bo
         written.append(atomic_write_bytes(target, source.read_bytes()))
     from_file = any(p.relative_to(sequence.root).as_posix() == sequence.camera_source for p in sequence.metadata_files)
     if layout == SequenceLayout.TUM and not from_file:
-        from runners.tum_camera import TUM_INTRINSICS_FILE, intrinsics_yaml
 
         written.append(atomic_write_text(out_dir / TUM_INTRINSICS_FILE, intrinsics_yaml(sequence.intrinsics)))
     return written

@@ -10,9 +10,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from runners.sequence_io import (
-    TUM_CAMERA_DEFAULTS, Intrinsics, SequenceError, _intrinsics_from_opencv_yaml, parse_opencv_yaml,
-)
+from runners.camera import TUM_CAMERA_DEFAULTS, Intrinsics, intrinsics_from_opencv_yaml, parse_opencv_yaml
+from runners.errors import SequenceError
 
 # A TUM camera named in a folder name: ``rgbd_dataset_freiburg2_desk``, ``tum_fr1_xyz_head90``, ``fr3_office``.
 _TUM_CAMERA_NAME = re.compile(r"(?<![a-z0-9])(?:freiburg|fr)([123])(?![0-9])")
@@ -32,7 +31,7 @@ def tum_intrinsics(root: Path, width: int, height: int) -> tuple[Intrinsics, str
         for candidate in sorted(root.glob(pattern)):
             pairs = parse_opencv_yaml(candidate)
             if "Camera.fx" in pairs:
-                return _intrinsics_from_opencv_yaml(candidate, width, height), candidate.relative_to(root).as_posix()
+                return intrinsics_from_opencv_yaml(candidate, width, height), candidate.relative_to(root).as_posix()
     camera = tum_camera_of(root.name)
     if camera is None:
         raise SequenceError(

@@ -68,13 +68,14 @@ def test_a_copy_that_does_not_read_back_is_never_marked_complete(jpeg_sequences,
 
 
 def test_live_study_runs_on_a_jpeg_copy_of_the_shared_tum_head(shared, tmp_path):
-    from runners.live_study import LivePlan, run_live_study
+    from analysis.live_results import run_and_evaluate
+    from runners.live_study import LivePlan
 
     sequences = tmp_path / "sequences"
     jpeg_copy(shared / "sequences" / "tum_fr1_xyz_head90", sequences / "tum_fr1_xyz_jpeg", n_frames=8)
     plan = LivePlan(sequence="tum_fr1_xyz_jpeg", n_frames=8, families=(("image_space", "contrast"),),
                     severities=(1,), trackers=("flow_vo",), seeds=(0,), workers=1, timeout_s=120)
-    result = run_live_study(plan, tmp_path / "live", sequences_dir=sequences, progress=False)
+    result = run_and_evaluate(plan, tmp_path / "live", sequences_dir=sequences, progress=False)
     table = result["table"]
     assert len(table) == 2 and set(table["run_status"]) == {"OK"}, table[["run_id", "status_message"]]
     variant = load_sequence(result["variants"]["folder"].iloc[0])

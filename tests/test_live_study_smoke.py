@@ -142,10 +142,10 @@ def test_figures_have_provenance(executed):
 
 
 def test_rerun_resumes_without_new_work(executed):
-    from runners.live_study import run_live_study
+    from analysis.live_results import run_and_evaluate
 
     before = pd.read_csv(next((executed / "live").iterdir()) / "run_table_per_frame.csv")
-    again = run_live_study(_plan(executed), executed / "live", progress=False)
+    again = run_and_evaluate(_plan(executed), executed / "live", progress=False)
     assert set(again["sweep"]["action"]) == {"skipped"}
     assert set(again["variants"]["status"]) == {"reused"}
     after = again["table"]

@@ -11,15 +11,7 @@ import numpy as np
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_file
 from runners.config import cache_dir
-from runners.errors import ProjectError
-
-
-class MissingDepthError(ProjectError, LookupError):
-    """A family that needs metric depth got none for a frame (the message names the frame)."""
-
-
-class MissingWeightsError(ProjectError, FileNotFoundError):
-    """A learned depth model was asked for but its user-supplied weights file is absent (nothing is downloaded)."""
+from runners.corruptions.depth_errors import MissingDepthError, MissingWeightsError, frame_label  # noqa: F401
 
 
 @runtime_checkable
@@ -31,13 +23,6 @@ class DepthProvider(Protocol):
     def depth(self, sequence: Any, frame_index: int) -> np.ndarray: ...
 
     def parameters(self) -> dict[str, Any]: ...
-
-
-def _frame_label(sequence: Any, frame_index: int) -> str:
-    name = getattr(sequence, "name", "<sequence>")
-    paths = getattr(sequence, "frame_paths", None)
-    where = f" ({paths[frame_index]})" if paths is not None and 0 <= frame_index < len(paths) else ""
-    return f"sequence {name!r} frame {frame_index}{where}"
 
 
 def parameters_digest(parameters: dict[str, Any]) -> str:
@@ -56,15 +41,15 @@ class DatasetDepth:
 
     def depth(self, sequence: Any, frame_index: int) -> np.ndarray:
         if getattr(sequence, "depth_paths", None) is None:
-            raise MissingDepthError(f"{_frame_label(sequence, frame_index)}: the sequence has no depth maps "
+            raise MissingDepthError(f"{frame_label(sequence, frame_index)}: the sequence has no depth maps "
                                     f"(use PlaneSweepDepth or LearnedMonocularDepth)")
         depth = sequence.read_depth(frame_index)
         if depth is None:
-            raise MissingDepthError(f"{_frame_label(sequence, frame_index)}: no depth frame within the "
+            raise MissingDepthError(f"{frame_label(sequence, frame_index)}: no depth frame within the "
                                     f"association window of this frame's timestamp")
         depth = np.asarray(depth, dtype=np.float32)
         if not np.any(np.isfinite(depth) & (depth > 0)):
-            raise MissingDepthError(f"{_frame_label(sequence, frame_index)}: depth map has no valid pixel")
+            raise MissingDepthError(f"{frame_label(sequence, frame_index)}: depth map has no valid pixel")
         return depth
 
 

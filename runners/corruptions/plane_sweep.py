@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from runners.corruptions.depth import MissingDepthError, _frame_label
+from runners.corruptions.depth_errors import MissingDepthError, frame_label
 
 POSE_MAX_GAP_S = 0.05  # ground-truth samples farther than this from a frame time leave that frame without pose
 
@@ -123,11 +123,11 @@ class PlaneSweepDepth:
     def depth(self, sequence: Any, frame_index: int) -> np.ndarray:
         poses = self._poses_of(sequence)
         if np.isnan(poses[frame_index]).any():
-            raise MissingDepthError(f"{_frame_label(sequence, frame_index)}: no ground-truth pose near this "
+            raise MissingDepthError(f"{frame_label(sequence, frame_index)}: no ground-truth pose near this "
                                     f"frame's timestamp, plane sweep cannot run")
         sources = self.neighbours(poses, frame_index)
         if not sources:
-            raise MissingDepthError(f"{_frame_label(sequence, frame_index)}: no neighbouring frame with a "
+            raise MissingDepthError(f"{frame_label(sequence, frame_index)}: no neighbouring frame with a "
                                     f"baseline >= {self.settings.min_baseline_m} m within "
                                     f"{self.settings.max_frame_offset} frames")
         reference = sequence.read_frame(frame_index, "gray")

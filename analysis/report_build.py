@@ -17,8 +17,6 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from analysis.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars
 from analysis.site.landing import landing_markdown, placeholder_markdown
 from analysis.site.offline import SitePage, render_offline
@@ -36,6 +34,9 @@ BUILD_RECORD = "build.json"
 KEY_SUFFIX = ".key.json"
 # Kernels inherit the environment: an inherited MPLBACKEND=Agg would hide every inline figure.
 KERNEL_ENV = {"MPLBACKEND": "module://matplotlib_inline.backend_inline"}
+# Kernels talk to the build over Unix sockets (IPC), not TCP on localhost: nothing is reachable from the network,
+# and ipykernel has no reason to print its "Kernel is running over TCP without encryption" warning per page.
+KERNEL_TRANSPORT = "ipc"
 INJECTABLE = (Requirement.ARCHIVE, Requirement.KITTI_POSES, Requirement.SEQUENCES)
 
 
@@ -118,6 +119,13 @@ def _error_summary(error: BaseException) -> str:
     return f"{ename}{where}: {str(evalue)[:500]}"
 
 
+def kernel_manager_config() -> Any:
+    """traitlets config of the kernel manager papermill starts for each page (the transport, see above)."""
+    from traitlets.config import Config
+
+    return Config({"KernelManager": {"transport": KERNEL_TRANSPORT}})
+
+
 def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], options: BuildOptions) -> dict[str, Any]:
     """Execute one notebook with papermill (atomically into executed_dir); never raises for notebook errors."""
     import papermill
@@ -139,7 +147,7 @@ def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], opt
     try:
         papermill.execute_notebook(str(notebook), str(partial), parameters=parameters, kernel_name="python3",
                                    cwd=str(notebook.parent), progress_bar=False, log_output=False,
-                                   execution_timeout=options.execution_timeout_s)
+                                   execution_timeout=options.execution_timeout_s, config=kernel_manager_config())
         record.update(status=PageStatus.OK.value, reason="")
     except Exception as error:  # noqa: BLE001 - report every failure, keep building the other pages
         record.update(status=PageStatus.FAILED.value, reason=_error_summary(error))
@@ -184,7 +192,8 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
     """Execute (or skip, with the reason) every plan entry; one record per entry, in plan order."""
     inputs = available_inputs(options)
     records: list[dict[str, Any]] = []
-    for page in tqdm(plan.pages, desc="notebooks", unit="nb", file=sys.stderr):
+    for number, page in enumerate(plan.pages, start=1):
+        page_started = time.monotonic()
         notebook = plan.notebook_path(page)
         record: dict[str, Any] = {"notebook": page.notebook, "stem": page.stem, "title": titles.get(page.stem, page.stem),
                                   "section": sections.get(page.stem, ""), "parameters": dict(page.parameters),
@@ -204,7 +213,38 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
             record["parameters"] = parameters
             record.update(execute_page(page, notebook, parameters, options))
         records.append(record)
+        print(page_line(number, len(plan.pages), record, time.monotonic() - page_started), flush=True)
     return records
+
+
+def _duration(seconds: float) -> str:
+    """``4.2 s``, ``3 min 07 s``: what a newcomer reads at a glance."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, rest = divmod(int(round(seconds)), 60)
+    return f"{minutes} min {rest:02d} s"
+
+
+def page_line(number: int, total: int, record: dict[str, Any], seconds: float) -> str:
+    """The line printed when a page is done: position, name, status, time (and why, if it did not run)."""
+    why = record.get("reason") if record["status"] in (PageStatus.FAILED.value, PageStatus.SKIPPED.value,
+                                                       PageStatus.NOT_PRESENT.value) else ""
+    line = f"[{number:>{len(str(total))}}/{total}] {record['stem']:<24} {record['status']:<12} {_duration(seconds):>12}"
+    return f"{line}  {why[:160]}" if why else line
+
+
+def closing_lines(record: dict[str, Any], site_dir: Path, elapsed_s: float) -> list[str]:
+    """The build's last lines: what happened to the pages, where the site is and how to open it."""
+    counts: dict[str, int] = {}
+    for page in record["pages"]:
+        counts[page["status"]] = counts.get(page["status"], 0) + 1
+    summary = ", ".join(f"{n} {status}" for status, n in counts.items())
+    index = site_dir / "index.html"
+    return [f"{len(record['pages'])} pages ({summary}) in {_duration(elapsed_s)}; "
+            f"rendered with {record['renderer_label']}",
+            f"Site: {index}",
+            f"Open it:  xdg-open {shlex.quote(str(index))}",
+            f"or serve it:  python -m http.server -d {shlex.quote(str(site_dir))}  (then http://localhost:8000)"]
 
 
 def site_pages(plan: ReportPlan, records: list[dict[str, Any]]) -> list[SitePage]:
@@ -298,18 +338,16 @@ def main(argv: list[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
     options = parse_args(argv)
+    started = time.monotonic()
     record = build(options, argv)
-    width = max((len(p["stem"]) for p in record["pages"]), default=10)
-    for page in record["pages"]:
-        print(f"  {page['stem']:<{width}}  {page['status']:<12}  {page['reason']}")
     for problem in record["render_problems"]:
         print(f"  render problem: {problem}")
     failed = [p["stem"] for p in record["pages"] if p["status"] == PageStatus.FAILED.value]
-    print(f"Site rendered with {record['renderer_label']} into {options.site_dir}")
-    if failed or record["render_problems"]:
+    broken = bool(failed or record["render_problems"])
+    if broken:
         print(f"Build FAILED: notebooks that raised: {failed or 'none'}; render problems: {len(record['render_problems'])}")
-        return 1
-    return 0
+    print("\n".join(closing_lines(record, options.site_dir, time.monotonic() - started)))
+    return 1 if broken else 0
 
 
 if __name__ == "__main__":

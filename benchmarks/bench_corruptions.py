@@ -4,7 +4,9 @@ For the paper's 23 families x severities, runs ``generate_variants`` (fast backe
 serving all its severities, each input frame read once) on the first ``--frames`` frames of a sequence
 (default: KITTI 07 head from ../shared). For the 13 image-space families the baseline, measured in the same run,
 is a plain single-process loop per severity: cv2.imread -> imagecorruptions.corrupt -> cv2.imwrite per frame.
-Prints frames/s per family (frames x severities / time) and the ratio, and the overall ratio (total times).
+Prints frames/s per family (frames x severities / time) and the ratio, and the overall ratio (total times), with
+the megabytes each side wrote: ours stores frames uncompressed unless deflate saves two thirds of their bytes
+(``FrameEncoding.AUTO``; ``--frame-encoding deflate`` measures ours with the baseline's PNG compression).
 
     .venv/bin/python benchmarks/bench_corruptions.py --frames 8 --severities 1 5
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -23,10 +26,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import cv2  # noqa: E402
 
 from runners.config import resolve_inputs  # noqa: E402
-from runners.corruptions.generate import VariantSpec, generate_variants  # noqa: E402
+from runners.corruptions.generate import FrameEncoding, VariantSpec, generate_variants  # noqa: E402
 from runners.corruptions.imagecorruptions_compat import library_versions, load_imagecorruptions  # noqa: E402
 from runners.corruptions.registry import Branch, paper_conditions  # noqa: E402
 from runners.sequence_io import load_sequence  # noqa: E402
+
+
+def written_mb(folder: Path) -> float:
+    """Megabytes of the frames under ``folder``."""
+    return sum(p.stat().st_size for p in folder.rglob("*.png")) / 1e6 if folder.is_dir() else 0.0
 
 
 def baseline_seconds(frame_paths: list[Path], family: str, severity: int, out_dir: Path) -> float:
@@ -74,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--families", nargs="*", default=None, help="restrict to these family config strings")
     parser.add_argument("--skip-geometry", action="store_true", help="only the image-space families")
+    parser.add_argument("--frame-encoding", choices=[e.value for e in FrameEncoding], default=FrameEncoding.AUTO.value,
+                        help="PNG compression of our frames (the baseline always writes cv2.imwrite's default)")
     args = parser.parse_args(argv)
 
     if args.sequence is None:
@@ -115,25 +125,33 @@ def main(argv: list[str] | None = None) -> int:
             specs = [VariantSpec(family, s, tmp_path / "ours" / branch.value / family / str(s), branch)
                      for s in severities]
             started = time.perf_counter()
-            generate_variants(sequence, specs, workers=args.workers, depth_provider=depth_provider, progress=False)
+            generate_variants(sequence, specs, workers=args.workers, depth_provider=depth_provider, progress=False,
+                              frame_encoding=args.frame_encoding)
             ours_s = time.perf_counter() - started
+            ours_mb = written_mb(tmp_path / "ours" / branch.value / family)
             base_s = None
             if branch is Branch.IMAGE_SPACE:
                 base_s = sum(baseline_seconds(sequence.frame_paths, family, s,
                                               tmp_path / "baseline" / family / str(s)) for s in severities)
-            rows.append((branch, family, severities, ours_s, base_s))
+            base_mb = written_mb(tmp_path / "baseline" / family)
+            rows.append((branch, family, severities, ours_s, base_s, ours_mb, base_mb))
             n = len(sequence) * len(severities)
             ratio = f"ratio {base_s / ours_s:6.1f}x" if base_s else ""
             base = f"{n / base_s:8.2f} fps" if base_s else "     n/a    "
+            size = f"{ours_mb:7.1f} MB / {base_mb:7.1f} MB" if base_s else f"{ours_mb:7.1f} MB"
             print(f"  {branch.value:15s} {family:22s} s{','.join(map(str, severities))}  ours {n / ours_s:8.2f} fps"
-                  f"  baseline {base}  {ratio}", flush=True)
+                  f"  baseline {base}  {ratio}  written {size}", flush=True)
+            shutil.rmtree(tmp_path / "ours" / branch.value / family, ignore_errors=True)  # bounded disk use
+            shutil.rmtree(tmp_path / "baseline" / family, ignore_errors=True)
 
-    image_space = [(o, b) for br, _, _, o, b in rows if b is not None]
+    image_space = [(o, b, om, bm) for br, _, _, o, b, om, bm in rows if b is not None]
     if image_space:
-        total_ours, total_base = sum(o for o, _ in image_space), sum(b for _, b in image_space)
-        print(f"\nimage-space families: ours {total_ours:.1f} s, baseline {total_base:.1f} s")
+        total_ours, total_base = sum(r[0] for r in image_space), sum(r[1] for r in image_space)
+        print(f"\nimage-space families: ours {total_ours:.1f} s, baseline {total_base:.1f} s; written: ours "
+              f"{sum(r[2] for r in image_space):.1f} MB ({args.frame_encoding}), baseline "
+              f"{sum(r[3] for r in image_space):.1f} MB (cv2.imwrite PNG)")
         print(f"overall image-space ratio (total baseline time / total ours): {total_base / total_ours:.1f}x")
-    other = [(br, o, len(sv)) for br, _, sv, o, b in rows if b is None]
+    other = [(br, o, len(sv)) for br, _, sv, o, b, _, _ in rows if b is None]
     if other:
         frames = len(sequence) * sum(k for _, _, k in other)
         print(f"geometry-aware + compound: {frames} frames in {sum(o for _, o, _ in other):.1f} s "

@@ -162,16 +162,17 @@ def test_registry_names_and_conditions():
     assert Family.GLASS_BLUR in STOCHASTIC and Family.ZOOM_BLUR not in STOCHASTIC
 
 
-def test_alias_sampler_reproduces_per_level_laws():
+def test_level_sampler_reproduces_per_level_laws():
     from runners.corruptions import fast_stochastic
+    from runners.corruptions.level_sampler import LevelSampler
 
     rng = np.random.default_rng(0)
     probabilities = rng.random((256, 256)) ** 8  # uneven laws with many tiny probabilities
     probabilities[:, ::3] = 0.0                 # and impossible outcomes
     probabilities /= probabilities.sum(axis=1, keepdims=True)
-    table = fast_stochastic._alias_tables(probabilities)
-    levels = np.repeat(np.array([0, 77, 255], dtype=np.uint8), 400_000)
-    draws = fast_stochastic._sample_per_level(levels, table, fast_stochastic.rng_for(5))
+    sampler = LevelSampler.from_probabilities(probabilities)
+    levels = np.repeat(np.array([0, 77, 255], dtype=np.uint8), 400_000).reshape(-1, 1000)
+    draws = sampler.sample(levels, fast_stochastic.rng_for(5))[..., 0]  # one channel: 400 000 values a level
     for level in (0, 77, 255):
         counts = np.bincount(draws[levels == level], minlength=256) / 400_000
         worst = np.abs(counts - probabilities[level]).max()

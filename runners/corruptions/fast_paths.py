@@ -369,9 +369,10 @@ SAME_DRAW_PATHS: dict[str, Callable[[np.ndarray, int], np.ndarray | None]] = {
     "pixelate": _pixelate,
     "jpeg_compression": _jpeg_compression,
 }
-# Bumped when a fast path's output for a given seed changes (2: PCG64 noise/snow, OpenCV elastic); recorded in
-# manifests so an output of an older version is never completed with frames of a newer one.
-FAST_PATHS_VERSION = 2
+# Bumped when a fast path's output for a given seed changes (2: PCG64 noise/snow, OpenCV elastic; 3: shot
+# noise sampled from its per-level law); recorded in manifests so an output of an older
+# version is never completed with frames of a newer one.
+FAST_PATHS_VERSION = 3
 # Every family with a fast path and how it relates to the library: "same_draws" (the library's global-RNG draws,
 # agreeing within +-1 level) or "distributional" (own PCG64 draws, identically distributed).
 FAST_PATHS: dict[str, str] = {**{f: "same_draws" for f in SAME_DRAW_PATHS},

@@ -2,9 +2,10 @@
 
 These draw from ``np.random.Generator(PCG64(seed))`` instead of NumPy's legacy global RNG, so a frame's
 output differs from the library's for the same seed, but its distribution given the input frame is the
-library's: per-pixel independent noise with the library's law (shot noise: the exact per-intensity output
-law, sampled with alias tables), the same salt-and-pepper probabilities, the same snow layer construction
-(only the centre crop that the library keeps is drawn). Agreement is measured in tests/test_image_space.py.
+library's: per-pixel independent noise with the library's law (gaussian: float32 normals; impulse: the same
+salt-and-pepper probabilities; shot noise: each value drawn from the library's exact output law for its input
+level, inverse CDF on a 2**-32 grid, :mod:`level_sampler`), the same snow layer construction (only the centre
+crop that the library keeps is drawn). Agreement is measured in tests/test_image_space.py.
 Each function takes a gray frame (HxW uint8, the paper's gray-stacked channel policy) or an RGB frame
 (HxWx3) and returns uint8: HxW when all three output channels are equal, else HxWx3.
 """
@@ -17,8 +18,7 @@ import cv2
 import numpy as np
 
 from runners.corruptions.imagecorruptions_compat import load_imagecorruptions
-
-ALIAS_BITS = 24  # resolution of the alias acceptance test (uint32 draw: 8 bits column, 24 bits threshold)
+from runners.corruptions.level_sampler import LevelSampler
 
 
 class Draws(Protocol):
@@ -57,9 +57,12 @@ def _interleave(planes: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------ gaussian noise
+GAUSSIAN_SCALES = (.08, .12, 0.18, 0.26, 0.38)  # the library's standard deviation c (x in [0, 1])
+
+
 def gaussian_noise(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
     """clip(x + N(0, c)) in level units: float32 normals, independent per pixel and channel, as the library."""
-    c = [.08, .12, 0.18, 0.26, 0.38][severity - 1]
+    c = GAUSSIAN_SCALES[severity - 1]
     noisy = rng.standard_normal(_noise_shape(image), dtype=np.float32)
     noisy *= np.float32(255.0 * c)
     noisy += _levels(image)
@@ -67,55 +70,7 @@ def gaussian_noise(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
     return _interleave(noisy.astype(np.uint8))  # truncation, as np.uint8 of the library's float output
 
 
-# -------------------------------------------------------------------------- per-level discrete laws (alias)
-def _alias_tables(probabilities: np.ndarray) -> np.ndarray:
-    """Walker/Vose alias tables for each row of a (256 levels, 256 outcomes) probability matrix.
-
-    Returns uint32 (256*256,), index v * 256 + j: low 24 bits the threshold (column j of row v is kept when
-    the 24-bit draw is below it), high 8 bits the alias that replaces it otherwise.
-    """
-    levels, outcomes = probabilities.shape
-    threshold = np.zeros((levels, outcomes), dtype=np.uint32)
-    alias = np.zeros((levels, outcomes), dtype=np.uint8)
-    scale = float(1 << ALIAS_BITS)
-    for v in range(levels):
-        p = (probabilities[v] / probabilities[v].sum() * outcomes).tolist()
-        small = [j for j in range(outcomes) if p[j] < 1.0]  # zero-probability columns too: always replaced
-        large = [j for j in range(outcomes) if p[j] >= 1.0]
-        keep = [1.0] * outcomes
-        row_alias = list(range(outcomes))  # a kept column's alias is itself (threshold is capped at 2**24 - 1)
-        while small and large:
-            s, g = small.pop(), large.pop()
-            keep[s] = p[s]
-            row_alias[s] = g
-            p[g] -= 1.0 - p[s]
-            (small if p[g] < 1.0 else large).append(g)
-        # leftovers (rounding residue) keep probability 1
-        threshold[v] = np.minimum(np.round(np.array(keep) * scale), scale - 1).astype(np.uint32)
-        alias[v] = row_alias
-    return (threshold | (alias.astype(np.uint32) << np.uint32(ALIAS_BITS))).ravel()
-
-
-def _sample_per_level(levels: np.ndarray, table: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Draw one output level per element from its input level's law (alias method, one uint32 draw each)."""
-    mask = np.uint32((1 << ALIAS_BITS) - 1)
-    draws = rng.integers(0, 2**32, size=levels.shape, dtype=np.uint32)
-    column = (draws >> np.uint32(ALIAS_BITS)).astype(np.uint8)
-    index = levels.astype(np.uint16) << np.uint16(8)
-    index |= column
-    entry = table[index]
-    draws &= mask
-    keep = draws < (entry & mask)
-    entry >>= np.uint32(ALIAS_BITS)
-    return np.where(keep, column, entry.astype(np.uint8))
-
-
-@lru_cache(maxsize=8)
-def _shot_noise_tables(severity: int) -> np.ndarray:
-    """Alias tables of :func:`shot_noise_probabilities`."""
-    return _alias_tables(shot_noise_probabilities(severity))
-
-
+# -------------------------------------------------------------------------------------------- shot noise
 def shot_noise_probabilities(severity: int) -> np.ndarray:
     """(256 levels, 256 outcomes): exact law of the library's uint8(clip(Poisson(v/255 * c) / c, 0, 1) * 255)
     for every input level v."""
@@ -136,12 +91,10 @@ def shot_noise_probabilities(severity: int) -> np.ndarray:
     return probabilities
 
 
-def shot_noise(image: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
-    """Poisson noise: each value drawn from the library's exact output law for its input level."""
-    return _interleave(_sample_per_level(_levels(image), _shot_noise_tables(severity), rng))
-
-
 # ------------------------------------------------------------------------------------------ impulse noise
+IMPULSE_AMOUNTS = (.03, .06, .09, 0.17, 0.27)  # the library's s&p amount: each value flipped with this probability
+
+
 @lru_cache(maxsize=1)
 def _float_roundtrip_lut() -> np.ndarray:
     """np.uint8(clip(v / 255., 0, 1) * 255) for every level v (the library's float round trip)."""
@@ -150,7 +103,7 @@ def _float_roundtrip_lut() -> np.ndarray:
 
 def impulse_noise(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
     """Salt and pepper: each value independently salt with p = amount/2, pepper with p = amount/2."""
-    amount = [.03, .06, .09, 0.17, 0.27][severity - 1]
+    amount = IMPULSE_AMOUNTS[severity - 1]
     out = np.empty(_noise_shape(image), dtype=np.uint8)
     if image.ndim == 2:
         out[...] = cv2.LUT(image, _float_roundtrip_lut())  # broadcast over the three planes
@@ -160,6 +113,27 @@ def impulse_noise(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
     np.putmask(out, draws < np.float32(amount), 0)           # flipped: pepper ...
     np.putmask(out, draws < np.float32(amount * 0.5), 255)   # ... half of them salt (salt_vs_pepper 0.5)
     return _interleave(out)
+
+
+# ------------------------------------------------------------------------------- per-frame: sampled laws
+# family -> (256 levels, 256 outcomes) exact output law of the library given the input level. Only shot noise
+# is sampled this way: the table look-up (~15 ms a 3-channel KITTI frame) beats its Poisson construction, not the
+# float32 normals of gaussian noise (~15 ms) nor impulse noise's two comparisons (~8 ms).
+LEVEL_LAWS: dict[str, Callable[[int], np.ndarray]] = {"shot_noise": shot_noise_probabilities}
+
+
+@lru_cache(maxsize=16)
+def level_sampler(family: str, severity: int) -> LevelSampler:
+    """The inverse-CDF sampler of a pixel-wise noise family's law (built once per process or before forking)."""
+    return LevelSampler.from_probabilities(LEVEL_LAWS[family](severity))
+
+
+def _sampled_law(family: str) -> Callable[[np.ndarray, int, np.random.Generator], np.ndarray]:
+    def sample(image: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+        return level_sampler(family, severity).sample(image, rng)
+    sample.__name__ = sample.__qualname__ = family
+    sample.__doc__ = f"Per-frame {family}: every value drawn from the library's exact law for its input level."
+    return sample
 
 
 # ---------------------------------------------------------------------------------------------------- snow
@@ -217,7 +191,7 @@ def snow(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
 # family -> function(image HxW or HxWx3 uint8, severity, generator) -> uint8 (HxW: equal channels)
 DISTRIBUTIONAL_PATHS: dict[str, Callable[[np.ndarray, int, np.random.Generator], np.ndarray]] = {
     "gaussian_noise": gaussian_noise,
-    "shot_noise": shot_noise,
+    **{family: _sampled_law(family) for family in LEVEL_LAWS},
     "impulse_noise": impulse_noise,
     "snow": snow,
 }
@@ -225,8 +199,8 @@ DISTRIBUTIONAL_PATHS: dict[str, Callable[[np.ndarray, int, np.random.Generator],
 
 def warm_up(family: str, severity: int) -> None:
     """Build the cached tables of a family once (call before forking workers)."""
-    if family == "shot_noise":
-        _shot_noise_tables(severity)
+    if family in LEVEL_LAWS:
+        level_sampler(family, severity)
     elif family == "impulse_noise":
         _float_roundtrip_lut()
     elif family == "snow":

@@ -30,12 +30,17 @@ MANIFEST_VERSION = 1
 class FrameEncoding(str, Enum):
     """How output PNG frames are compressed (lossless either way: the pixels are the same)."""
 
-    AUTO = "auto"        # STORED for frames that barely compress (noise), DEFLATE otherwise (see _is_incompressible)
+    AUTO = "auto"        # DEFLATE where it saves most of the bytes, STORED otherwise (see _deflate_pays)
     DEFLATE = "deflate"  # OpenCV's default PNG encoding (zlib level 1, sub filter)
     STORED = "stored"    # zlib level 0, no filter: ~10x faster to encode and decode, ~2x larger for smooth frames
 
 
-STORED_RATIO = 0.85  # AUTO stores a frame uncompressed when sampled rows compress to more than this fraction
+# AUTO deflates a frame only when its sampled rows deflate to at most this fraction of their size. Deflate costs
+# ~15 ns a raw byte (~5 ms a gray KITTI frame, ~20 ms a 3-channel one, 10-20x storing it, and more than most
+# corruptions), so it is spent only where it saves at least two thirds of the disk; noise, frost, blur and
+# brightness frames (0.4-0.97 of their size deflated) are stored. Pixels are the same either way.
+DEFLATE_RATIO = 1 / 3
+SAMPLED_ROWS = 12  # rows the estimate deflates (evenly spaced): ~3 % of a KITTI frame's encoding cost
 
 
 class GenerationError(ProjectError, RuntimeError):
@@ -232,15 +237,19 @@ def _write_frame_for_jobs(jobs: tuple[_Job, ...], task: tuple[int, list[int]]
     return written, None
 
 
-def _is_incompressible(image: np.ndarray) -> bool:
-    """True when ~8 sampled rows deflate to more than STORED_RATIO of their size (noise-like frames)."""
-    rows = np.ascontiguousarray(image[:: max(1, image.shape[0] // 8)]).tobytes()
-    return len(zlib.compress(rows, 1)) > STORED_RATIO * len(rows)
+def _deflate_pays(image: np.ndarray) -> bool:
+    """True when SAMPLED_ROWS evenly spaced rows, PNG-Sub filtered (as libpng would), deflate to at most
+    DEFLATE_RATIO of their size. A pure function of the pixels, so a frame's bytes stay reproducible."""
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    rows = image[:: max(1, image.shape[0] // SAMPLED_ROWS)].reshape(-1, image.shape[1] * channels)
+    filtered = rows.copy()
+    np.subtract(rows[:, channels:], rows[:, :-channels], out=filtered[:, channels:])  # uint8: modulo 256
+    return len(zlib.compress(filtered.tobytes(), 1)) <= DEFLATE_RATIO * filtered.nbytes
 
 
 def _png_bytes(image: np.ndarray, path: Path, encoding: FrameEncoding) -> bytes:
     """PNG bytes of a gray (HxW) or RGB (HxWx3) frame under ``encoding``."""
-    stored = encoding is FrameEncoding.STORED or (encoding is FrameEncoding.AUTO and _is_incompressible(image))
+    stored = encoding is FrameEncoding.STORED or (encoding is FrameEncoding.AUTO and not _deflate_pays(image))
     return encode_png(image, path, stored=stored)
 
 

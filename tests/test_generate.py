@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -268,3 +270,22 @@ def test_peak_memory_does_not_grow_with_sequence_length(tmp_path):
     short, long = traced_peak(12), traced_peak(48)
     print(f"traced peak: 12 frames {short / 1e6:.2f} MB, 48 frames {long / 1e6:.2f} MB")
     assert long < short + 4 * frame_bytes  # holding the 36 extra frames would add 8.3 MB
+
+
+def test_auto_deflates_only_frames_where_it_saves_two_thirds():
+    from runners.corruptions.generate import DEFLATE_RATIO, FrameEncoding, _deflate_pays, _png_bytes
+
+    rng = np.random.default_rng(3)
+    smooth = np.tile(np.arange(320, dtype=np.uint8)[None, :] // 3, (120, 1))   # a ramp: deflates to a few %
+    noisy = rng.integers(0, 256, size=(120, 320, 3), dtype=np.uint8)          # does not deflate at all
+    textured = np.clip(smooth.astype(int) + rng.integers(-12, 13, size=smooth.shape), 0, 255).astype(np.uint8)
+    assert _deflate_pays(smooth) and not _deflate_pays(noisy) and not _deflate_pays(textured)
+    for image in (smooth, noisy, textured):
+        stored = _png_bytes(image, Path("x.png"), FrameEncoding.STORED)
+        auto = _png_bytes(image, Path("x.png"), FrameEncoding.AUTO)
+        deflated = _png_bytes(image, Path("x.png"), FrameEncoding.DEFLATE)
+        assert auto == (deflated if _deflate_pays(image) else stored)  # one of the two, chosen by the pixels alone
+        assert auto == _png_bytes(image.copy(), Path("y.png"), FrameEncoding.AUTO)  # reproducible bytes
+        decoded = cv2.imdecode(np.frombuffer(auto, np.uint8), cv2.IMREAD_UNCHANGED)
+        assert np.array_equal(decoded if image.ndim == 2 else cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB), image)
+    assert len(_png_bytes(smooth, Path("x.png"), FrameEncoding.AUTO)) < DEFLATE_RATIO * smooth.nbytes

@@ -171,6 +171,7 @@ def test_level_sampler_reproduces_per_level_laws():
     probabilities[:, ::3] = 0.0                 # and impossible outcomes
     probabilities /= probabilities.sum(axis=1, keepdims=True)
     sampler = LevelSampler.from_probabilities(probabilities)
+    assert (sampler.guide == 256).mean() > 0.01  # many buckets straddle a CDF step: the binary search is exercised
     levels = np.repeat(np.array([0, 77, 255], dtype=np.uint8), 400_000).reshape(-1, 1000)
     draws = sampler.sample(levels, fast_stochastic.rng_for(5))[..., 0]  # one channel: 400 000 values a level
     for level in (0, 77, 255):

@@ -60,7 +60,8 @@ class LevelSampler:
         outcome = np.take(self.guide, index)
         open_draws = np.flatnonzero(outcome == _OPEN)
         if open_draws.size:
-            level = np.broadcast_to(levels, draws.shape).reshape(-1)[open_draws].astype(np.uint64)
+            pixel = open_draws // 3 if image.ndim == 2 else open_draws  # a gray level serves three values
+            level = np.ascontiguousarray(image).reshape(-1)[pixel].astype(np.uint64)
             key = (level << np.uint64(32)) + draws.reshape(-1)[open_draws]
             below = np.searchsorted(self.keys, key, side="right").astype(np.uint64)  # every key of lower levels too
             outcome.reshape(-1)[open_draws] = (below - (level << np.uint64(8))).astype(np.uint16)

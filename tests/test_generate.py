@@ -289,3 +289,13 @@ def test_auto_deflates_only_frames_where_it_saves_two_thirds():
         decoded = cv2.imdecode(np.frombuffer(auto, np.uint8), cv2.IMREAD_UNCHANGED)
         assert np.array_equal(decoded if image.ndim == 2 else cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB), image)
     assert len(_png_bytes(smooth, Path("x.png"), FrameEncoding.AUTO)) < DEFLATE_RATIO * smooth.nbytes
+
+
+def test_fast_paths_version_is_per_family(kitti_like, tmp_path):
+    # A change to one family's fast path (shot noise: version 3) must not turn the others' folders stale.
+    from runners.corruptions.fast_paths import FAMILY_VERSIONS, FAST_PATHS_VERSION
+
+    shot = generate_variant(kitti_like, "shot_noise", 2, tmp_path / "shot", progress=False)
+    zoom = generate_variant(kitti_like, "zoom_blur", 2, tmp_path / "zoom", progress=False)
+    assert _manifest(shot.out_dir)["parameters"]["fast_paths_version"] == FAMILY_VERSIONS["shot_noise"] == 3
+    assert _manifest(zoom.out_dir)["parameters"]["fast_paths_version"] == FAST_PATHS_VERSION == 2

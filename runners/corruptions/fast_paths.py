@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Callable
+from typing import Callable, Iterable
 
 import numpy as np
 from skimage.filters import gaussian
@@ -369,10 +369,16 @@ SAME_DRAW_PATHS: dict[str, Callable[[np.ndarray, int], np.ndarray | None]] = {
     "pixelate": _pixelate,
     "jpeg_compression": _jpeg_compression,
 }
-# Bumped when a fast path's output for a given seed changes (2: PCG64 noise/snow, OpenCV elastic; 3: shot
-# noise sampled from its per-level law); recorded in manifests so an output of an older
-# version is never completed with frames of a newer one.
-FAST_PATHS_VERSION = 3
+# Bumped when a fast path's output for a given seed changes (2: PCG64 noise/snow, OpenCV elastic); recorded in
+# manifests so an output of an older version is never completed with frames of a newer one. A change to one
+# family bumps only that family (FAMILY_VERSIONS), so the folders of the others stay valid.
+FAST_PATHS_VERSION = 2
+FAMILY_VERSIONS: dict[str, int] = {"shot_noise": 3}  # 3: sampled from its exact per-level law (level_sampler)
+
+
+def fast_paths_version(families: Iterable[str]) -> int:
+    """The fast-path version recorded for an output made with these image-space families."""
+    return max((FAMILY_VERSIONS.get(family, FAST_PATHS_VERSION) for family in families), default=FAST_PATHS_VERSION)
 # Every family with a fast path and how it relates to the library: "same_draws" (the library's global-RNG draws,
 # agreeing within +-1 level) or "distributional" (own PCG64 draws, identically distributed).
 FAST_PATHS: dict[str, str] = {**{f: "same_draws" for f in SAME_DRAW_PATHS},

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
-from runners.corruptions.fast_paths import FAST_PATHS_VERSION, warm_up
+from runners.corruptions.fast_paths import fast_paths_version, warm_up
 from runners.corruptions.image_space import Backend, OutputChannels, compact_channels, corrupt_compact, expand_channels
 from runners.corruptions.imagecorruptions_compat import library_versions
 from runners.corruptions.registry import Branch, SeedPolicy, TemporalMode, branch_of, frame_seed
@@ -273,9 +273,19 @@ def _parameters(job: _Job, seed_policy: SeedPolicy) -> dict[str, Any]:
             "sequence_id": job.sequence_id, "seed_policy": seed_policy.value, "temporal": job.temporal.value,
             "repeat": job.repeat, "backend": job.backend.value, "output_channels": job.output.value,
             "compact_gray_png": job.compact_gray_png, "depth_source": depth_source,
-            **({"fast_paths_version": FAST_PATHS_VERSION}
+            **({"fast_paths_version": fast_paths_version(_image_space_families(job))}
                if job.branch in (Branch.IMAGE_SPACE, Branch.COMPOUND) and job.backend is Backend.FAST else {}),
             **(_evolving_parameters() if _evolving_image_space(job) else {})}
+
+
+def _image_space_families(job: _Job) -> list[str]:
+    """The image-space families whose fast paths make this variant's frames (a compound's image-space stages)."""
+    if job.branch is Branch.COMPOUND:
+        from runners.corruptions.compound import parse_compound
+
+        composition = parse_compound(job.family)
+        return [stage.family for stage in (composition.first, composition.second) if not stage.geometry_aware]
+    return [job.family]
 
 
 def _evolving_parameters() -> dict[str, Any]:

@@ -18,8 +18,7 @@ from tqdm.auto import tqdm
 from analysis.convention import DEFAULT_CONVENTION, EvaluationConvention
 from analysis.degeneracy import DEGENERACY_COLUMNS
 from analysis.frame_index import FRAME_MAP_TOL_S, map_poses_to_frames, read_frame_index  # noqa: F401 (re-exported)
-from analysis.trajectory_io import (TrajectoryFormatError, read_tum_array,
-                                    trajectory_from_array)
+from analysis.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 
 FRAME_LIST_NAME = "rgb_exp.txt"
 MAX_DIFF_S = DEFAULT_CONVENTION.max_diff  # the paper's association window (analysis.convention)

@@ -251,7 +251,11 @@ def temporal_behaviour_table() -> pd.DataFrame:
     """Per image-space family: stochastic or not, and what the fixed and evolving temporal modes do."""
     from runners.corruptions.fast_paths import FAST_PATHS
     from runners.corruptions.registry import (
-        EVOLVING_TEMPORAL_BEHAVIOUR, FIXED_TEMPORAL_BEHAVIOUR, PAPER_IMAGE_SPACE, STOCHASTIC, Family,
+        EVOLVING_TEMPORAL_BEHAVIOUR,
+        FIXED_TEMPORAL_BEHAVIOUR,
+        PAPER_IMAGE_SPACE,
+        STOCHASTIC,
+        Family,
     )
 
     return pd.DataFrame([{"family": f.value, "in_paper": f in PAPER_IMAGE_SPACE, "stochastic": f in STOCHASTIC,

@@ -18,7 +18,11 @@ from runners.corruptions.geometry_aware import apply_geometry
 from runners.corruptions.geometry_params import TEMPORAL_BEHAVIOUR
 from runners.corruptions.plane_sweep import PlaneSweepDepth
 from runners.corruptions.registry import (
-    EVOLVING_TEMPORAL_BEHAVIOUR, FIXED_TEMPORAL_BEHAVIOUR, PAPER_IMAGE_SPACE, Branch, Family,
+    EVOLVING_TEMPORAL_BEHAVIOUR,
+    FIXED_TEMPORAL_BEHAVIOUR,
+    PAPER_IMAGE_SPACE,
+    Branch,
+    Family,
 )
 
 TUM_SEQUENCE = "tum_fr1_xyz_head90"

@@ -16,16 +16,27 @@ from evo.core import metrics, sync
 from evo.core.filters import FilterException
 from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
-from runners.progress import tqdm
 
 from analysis import record_cache
-from analysis.convention import (DEFAULT_CONVENTION, Alignment, EvaluationConvention, align_trajectory,
-                                 convention_from, rpe_metric)
+from analysis.convention import (
+    DEFAULT_CONVENTION,
+    Alignment,
+    EvaluationConvention,
+    align_trajectory,
+    convention_from,
+    rpe_metric,
+)
 from analysis.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
-from analysis.trajectory_io import (EmptyTrajectoryError, TrajectoryFormatError, overflowing_row, read_tum_array,
-                                   trajectory_from_array)
+from analysis.trajectory_io import (
+    EmptyTrajectoryError,
+    TrajectoryFormatError,
+    overflowing_row,
+    read_tum_array,
+    trajectory_from_array,
+)
 from runners.atomic_io import atomic_write_json
 from runners.config import cache_dir
+from runners.progress import tqdm
 
 RECORD_SCHEMA = "failure-or-drift/evaluation/1"
 # The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.convention).
@@ -134,7 +145,7 @@ def _init_worker(gt_arrays: dict[str, np.ndarray]) -> None:
     _WORKER_GT.clear()
     for key, arr in gt_arrays.items():
         traj = trajectory_from_array(arr, name=key)
-        traj.poses_se3  # convert once per worker: associated copies keep the cached SE(3) matrices
+        _ = traj.poses_se3  # convert once per worker: associated copies keep the cached SE(3) matrices
         _WORKER_GT[key] = traj
 
 

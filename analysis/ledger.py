@@ -504,8 +504,8 @@ def findings_markdown(ledger: pd.DataFrame, ledger_href: str = "paper_ledger.htm
     counts = verdict_counts(ledger)
     head = (f"The [claims ledger]({ledger_href}) checks {len(ledger)} claims of the paper against the authors' "
             f"archive: " + ", ".join(f"{int(n)} {v}" for v, n in counts.items() if n) + ". \"Corrected\" is the "
-            f"[audit](paper_audit.html)'s re-evaluation that pairs each pose with its own frame's ground truth; "
-            f"the numbers are on the [numbers page](paper_numbers.html).")
+            "[audit](paper_audit.html)'s re-evaluation that pairs each pose with its own frame's ground truth; "
+            "the numbers are on the [numbers page](paper_numbers.html).")
     return head + "\n\n" + "\n".join(lines)
 
 

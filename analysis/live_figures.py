@@ -24,10 +24,14 @@ from matplotlib.figure import Figure  # noqa: E402
 from analysis import statistics as st  # noqa: E402
 from analysis.archive_layout import Branch, Method  # noqa: E402
 from analysis.bootstrap import (  # noqa: E402
-    delta_intervals, resample_cells, rho_intervals, seed_aggregated_table, win_count_intervals,
+    delta_intervals,
+    resample_cells,
+    rho_intervals,
+    seed_aggregated_table,
+    win_count_intervals,
 )
-from analysis.time_coverage import coverage_summary  # noqa: E402
 from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary  # noqa: E402
+from analysis.time_coverage import coverage_summary  # noqa: E402
 
 BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
 CORRUPTED = ("image_space", "geometry_aware", "compound")

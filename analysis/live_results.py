@@ -15,8 +15,15 @@ import pandas as pd
 
 from analysis.live_records import ground_truth_of, load_live_runs
 from runners.atomic_io import atomic_write_bytes
-from runners.live_study import (LIVE_ROOT, LivePlan, build_live_grid, cached_probe, plan_variants, run_live_study,
-                                study_paths)
+from runners.live_study import (
+    LIVE_ROOT,
+    LivePlan,
+    build_live_grid,
+    cached_probe,
+    plan_variants,
+    run_live_study,
+    study_paths,
+)
 
 
 def evaluate_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *, workers: int | None = None,

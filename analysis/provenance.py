@@ -50,8 +50,8 @@ def current_cell_id(notebook: str | os.PathLike) -> str | None:
     last input in IPython's history; it is found in the source notebook by its code.
     """
     try:
-        from IPython import get_ipython
         import nbformat
+        from IPython import get_ipython
     except ImportError:  # pragma: no cover
         return None
     shell = get_ipython()

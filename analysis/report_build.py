@@ -21,11 +21,28 @@ from analysis.notebook_params import NotebookParameterError, check_values
 from analysis.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
 from analysis.site.landing import landing_markdown, placeholder_markdown
 from analysis.site.offline import SitePage, render_offline
-from analysis.site.plan import (PageSpec, PageStatus, ReportPlan, Requirement, load_navbar, load_plan,
-                                nav_sections, nav_titles)
+from analysis.site.plan import (
+    PageSpec,
+    PageStatus,
+    ReportPlan,
+    Requirement,
+    load_navbar,
+    load_plan,
+    nav_sections,
+    nav_titles,
+)
 from analysis.site.quarto import Renderer, choose_renderer, quarto_version, render_quarto, stage_quarto_project
 from runners.atomic_io import atomic_write_json, sha256_bytes, sha256_file
-from runners.config import ARCHIVE_NAME, ENV_VARS, EXECUTED_DIR, FIGURES_DIR, PROJECT_ROOT, SITE_DIR, resolve_inputs, shared_dir
+from runners.config import (
+    ARCHIVE_NAME,
+    ENV_VARS,
+    EXECUTED_DIR,
+    FIGURES_DIR,
+    PROJECT_ROOT,
+    SITE_DIR,
+    resolve_inputs,
+    shared_dir,
+)
 
 DEFAULT_PLAN = PROJECT_ROOT / "notebooks" / "report_plan.yml"
 DEFAULT_QUARTO = PROJECT_ROOT / "_quarto.yml"
@@ -219,6 +236,7 @@ def ledger_findings(figures_dir: Path) -> str | None:
     if not path.is_file():
         return None
     import pandas as pd
+
     from analysis.ledger import findings_markdown
     return findings_markdown(pd.read_csv(path, keep_default_na=False))
 

@@ -8,8 +8,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.archive_layout import (FRAME_LIST_NAME, RUN_TIME_NAME, STDOUT_NAME, TRAJECTORY_NAME, Group,
-                                     RunLocation, locate_runs)
+from analysis.archive_layout import (
+    FRAME_LIST_NAME,
+    RUN_TIME_NAME,
+    STDOUT_NAME,
+    TRAJECTORY_NAME,
+    Group,
+    RunLocation,
+    locate_runs,
+)
 from analysis.convention import EvaluationConvention, convention_from
 from analysis.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, verdicts
 from analysis.evaluate import EvalTask, Outcome, evaluate_runs

@@ -6,7 +6,7 @@ notebooks take the same values as papermill parameters and pass them to ``resolv
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent

@@ -25,14 +25,19 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import pandas as pd
-from runners.progress import tqdm
 
 from runners.atomic_io import atomic_write_json
 from runners.config import DATA_DIR, resolve_inputs
 from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import (
-    PAPER_COMPOUND, PAPER_GEOMETRY_AWARE, PAPER_IMAGE_SPACE, Branch, Condition, TemporalMode,
+    PAPER_COMPOUND,
+    PAPER_GEOMETRY_AWARE,
+    PAPER_IMAGE_SPACE,
+    Branch,
+    Condition,
+    TemporalMode,
 )
+from runners.progress import tqdm
 from runners.synthetic_scene import DEFAULT_SEQUENCE_NAME, SceneConfig, write_sequence
 
 LIVE_ROOT = DATA_DIR / "live"

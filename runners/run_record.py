@@ -21,8 +21,8 @@ import psutil
 
 from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_bytes, sha256_file
 from runners.config import PROJECT_ROOT
-from runners.run_paths import RUN_RECORD_FILE, RunKey
 from runners.errors import ProjectError
+from runners.run_paths import RUN_RECORD_FILE, RunKey
 
 SCHEMA = "fod.run/1"
 TRAJECTORY_FILE = "trajectory.tum"

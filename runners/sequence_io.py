@@ -13,7 +13,11 @@ import numpy as np
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_text
 from runners.camera import (  # noqa: F401 (re-exported: the sequence's camera types)
-    TUM_CAMERA_DEFAULTS, Intrinsics, intrinsics_from_opencv_yaml, parse_opencv_yaml, read_text_file,
+    TUM_CAMERA_DEFAULTS,
+    Intrinsics,
+    intrinsics_from_opencv_yaml,
+    parse_opencv_yaml,
+    read_text_file,
 )
 from runners.errors import SequenceError  # noqa: F401 (re-exported)
 from runners.tum_camera import TUM_INTRINSICS_FILE, intrinsics_yaml, tum_intrinsics

@@ -23,16 +23,16 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import pandas as pd
-from runners.progress import tqdm
 
 from runners.adapters.base import SetupError, TrackerSpec
 from runners.adapters.runner import RunLimits, run_tracker
 from runners.adapters.staging import input_digest, load_checked_sequence
-from runners.process_runner import MemoryLimitMode
-from runners.run_paths import CLEAN_CORRUPTION, DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
-from runners.run_record import RunStatus, load_run_record, remove_stale_temp_dirs
 from runners.corruptions.registry import SEVERITIES, family_labels, is_family_label
 from runners.errors import ProjectError
+from runners.process_runner import MemoryLimitMode
+from runners.progress import tqdm
+from runners.run_paths import CLEAN_CORRUPTION, DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
+from runners.run_record import RunStatus, load_run_record, remove_stale_temp_dirs
 from runners.validation import ParameterError, choice, count, known_keys, positive_number, seed_list, text
 from runners.worker_pool import worker_pool
 
@@ -284,7 +284,8 @@ def _iter_local(tasks: list[_Task], workers: int | None) -> Iterator[dict[str, A
 
 def _iter_dask(tasks: list[_Task], client=None, address: str | None = None) -> Iterator[dict[str, Any]]:
     try:
-        from distributed import Client, as_completed as dask_as_completed
+        from distributed import Client
+        from distributed import as_completed as dask_as_completed
     except ImportError as error:  # pragma: no cover - distributed is in the project's environment
         raise RuntimeError("the Dask executor needs 'distributed' (pip install distributed)") from error
     own = client is None

@@ -7,9 +7,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from fake_trackers import (
+    DPVO_DEMO_FAKE,
+    DROID_MODULE_FAKE,
+    EMBEDDED_FAKE,
+    MONO_TUM_FAKE,
+    PIXI_FAKE,
+    write_kitti_sequence,
+    write_script,
+)
 
-from fake_trackers import (DPVO_DEMO_FAKE, DROID_MODULE_FAKE, EMBEDDED_FAKE, MONO_TUM_FAKE, PIXI_FAKE,
-                           write_kitti_sequence, write_script)
 from runners.adapters import RunLimits, TrackerSpec, make_adapter, run_tracker
 from runners.adapters.dpvo import SEED_BOOTSTRAP
 from runners.adapters.droid_slam import WRAPPER

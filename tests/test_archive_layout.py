@@ -6,8 +6,17 @@ import collections
 import pandas as pd
 import pytest
 
-from analysis.archive_layout import (COMPOUND_FAMILIES, Branch, Group, Method, design_grid, locate_runs,
-                                     parse_consolidation_manifest, read_exp_log, strip_cluster_prefix)
+from analysis.archive_layout import (
+    COMPOUND_FAMILIES,
+    Branch,
+    Group,
+    Method,
+    design_grid,
+    locate_runs,
+    parse_consolidation_manifest,
+    read_exp_log,
+    strip_cluster_prefix,
+)
 
 PREFIX = "/pfs/work9/workspace/scratch/ma_abthomas-thomas_thesis/"
 

@@ -6,7 +6,11 @@ import pandas as pd
 import pytest
 
 from analysis.bootstrap import (
-    delta_intervals, resample_cells, rho_intervals, seed_aggregated_table, win_count_intervals,
+    delta_intervals,
+    resample_cells,
+    rho_intervals,
+    seed_aggregated_table,
+    win_count_intervals,
 )
 
 METHODS = ("sparse_vo", "flow_vo")

@@ -8,7 +8,11 @@ import pytest
 from runners.adapters.staging import input_digest
 from runners.corruptions.generate import generate_variant, variant_dir
 from runners.sequence_io import (
-    TUM_CAMERA_DEFAULTS, SequenceError, SequenceLayout, copy_sequence, load_sequence,
+    TUM_CAMERA_DEFAULTS,
+    SequenceError,
+    SequenceLayout,
+    copy_sequence,
+    load_sequence,
 )
 from runners.synthetic_sequence import write_synthetic_sequence
 from runners.tum_camera import tum_camera_of

@@ -6,7 +6,7 @@ import pytest
 from evo.core.trajectory import PoseTrajectory3D
 
 from analysis import evaluate
-from analysis.convention import (DEFAULT_CONVENTION, Alignment, ConventionError, RpeUnit, convention_from)
+from analysis.convention import DEFAULT_CONVENTION, Alignment, ConventionError, RpeUnit, convention_from
 from analysis.evaluate import EvalTask, evaluate_pair, evaluate_runs
 from runners.errors import ProjectError
 
@@ -79,6 +79,7 @@ def test_evaluation_cache_keys_on_the_convention(tmp_path):
 
 def test_headline_counts_and_grid():
     import pandas as pd
+
     from analysis import sensitivity
     rows = []
     for branch, sev in (("image_space", 1), ("image_space", 2), ("geometry_aware", 1), ("compound", 1)):

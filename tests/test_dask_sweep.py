@@ -3,13 +3,12 @@ from __future__ import annotations
 
 import distributed
 import pytest
-
 from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
+
 from runners.adapters import RunLimits, TrackerSpec
 from runners.run_paths import iter_complete_runs
 from runners.run_record import RunStatus, load_run_record
 from runners.sweep import ExecutorKind, Variant, build_grid, run_sweep
-
 
 
 def test_dask_local_cluster_runs_grid_and_skips_finished(tmp_path):

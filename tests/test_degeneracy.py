@@ -6,13 +6,19 @@ import pandas as pd
 import pytest
 from evo.core.trajectory import PoseTrajectory3D
 from scipy.spatial.transform import Rotation
+from test_live_records import SEQ, _commit, _similar_copy  # noqa: F401 (the live-record fixtures' helpers)
 
 from analysis.degeneracy import (
-    DEGENERACY_COLUMNS, DegeneracyThresholds, RunVerdict, degenerate_summary, no_information_ape, run_verdict,
-    tracked_only, verdicts,
+    DEGENERACY_COLUMNS,
+    DegeneracyThresholds,
+    RunVerdict,
+    degenerate_summary,
+    no_information_ape,
+    run_verdict,
+    tracked_only,
+    verdicts,
 )
 from analysis.evaluate import evaluate_pair
-from test_live_records import SEQ, _commit, _similar_copy  # noqa: F401 (the live-record fixtures' helpers)
 
 
 def trajectory(positions: np.ndarray, stamps: np.ndarray | None = None) -> PoseTrajectory3D:

@@ -4,13 +4,13 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from test_sparse_vo import ape_percent
 
 from runners.sequence_io import load_sequence
 from runners.trackers import TrackingState
 from runners.trackers.failure_inputs import FailureFrames, write_sequence_with_failure_tail
 from runners.trackers.flow_vo import FlowVO, FlowVOConfig
 from runners.trackers.tracker_cli import run_tracker
-from test_sparse_vo import ape_percent
 
 KITTI = "sequences/kitti_07_head160"
 TUM = "sequences/tum_fr1_xyz_head90"

@@ -398,13 +398,13 @@ def test_world_fixed_rain_keeps_its_density_and_enters_where_space_becomes_visib
         rain = state["rain"]
         counts.append(len(rain["drop_ids"]))
         if frame:
-            new = rain["drop_ids"] >= previous_next
+            new = rain["drop_ids"] >= previous_next  # noqa: F821 (bound at the end of the previous frame)
             cam = rain["drops_world"][new] - [0, 0, 0.5 * frame]
             uv = _project(cam, camera)
             interior = (uv[:, 0] > 0.2 * image.shape[1]) & (uv[:, 0] < 0.8 * image.shape[1]) & \
                 (uv[:, 1] > 0.2 * image.shape[0]) & (uv[:, 1] < 0.8 * image.shape[0])
             entered_far.append(np.mean(cam[interior, 2] > params.z_far_m - 0.6))  # the camera moved 0.5 m
-        previous_next = rain["next_drop_id"]
+        previous_next = rain["next_drop_id"]  # noqa: F841 (read on the next frame)
     print(f"drop counts over 5 frames moving 0.5 m/frame: {counts}; share of new interior drops entering far: "
           f"{np.round(entered_far, 3)}")
     assert max(counts) / min(counts) < 1.1  # a Poisson process of constant density, not accumulating or draining

@@ -7,8 +7,16 @@ import pytest
 from runners.corruptions.fast_paths import FAST_PATHS
 from runners.corruptions.image_space import apply_image_space, image_space_seed
 from runners.corruptions.registry import (
-    PAPER_IMAGE_SPACE, STOCHASTIC, Branch, Condition, Family, TemporalMode, archive_run_name, branch_of,
-    frame_seed, paper_conditions,
+    PAPER_IMAGE_SPACE,
+    STOCHASTIC,
+    Branch,
+    Condition,
+    Family,
+    TemporalMode,
+    archive_run_name,
+    branch_of,
+    frame_seed,
+    paper_conditions,
 )
 from runners.sequence_io import read_image
 

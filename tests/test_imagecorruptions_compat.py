@@ -7,10 +7,13 @@ import time
 import numpy as np
 import pytest
 
-from runners.corruptions.imagecorruptions_compat import (
-    LIBRARY_FAMILIES, corrupt, library_versions, load_imagecorruptions,
-)
 from runners.corruptions.image_space import apply_image_space
+from runners.corruptions.imagecorruptions_compat import (
+    LIBRARY_FAMILIES,
+    corrupt,
+    library_versions,
+    load_imagecorruptions,
+)
 from runners.corruptions.registry import STOCHASTIC, Family
 
 KITTI_SHAPE = (370, 1226)

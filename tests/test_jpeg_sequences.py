@@ -16,7 +16,7 @@ def jpeg_copy(source_dir: Path, out_dir: Path, n_frames: int | None = None) -> P
     source = load_sequence(source_dir)
     source = source.head(n_frames) if n_frames else source
     lines = []
-    for index, path in enumerate(source.frame_paths):
+    for index in range(len(source.frame_paths)):
         name = source.relative_frame_path(index).with_suffix(".jpg")
         (out_dir / name).parent.mkdir(parents=True, exist_ok=True)
         assert cv2.imwrite(str(out_dir / name), source.read_frame(index, "gray"), [cv2.IMWRITE_JPEG_QUALITY, 95])

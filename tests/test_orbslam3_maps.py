@@ -5,8 +5,12 @@ import pytest
 
 from runners.sequence_io import Intrinsics
 from runners.trackers.orbslam3_maps import NO_MAP, GapKind, OrbState, Outcome, assign_maps, summarize
-from runners.trackers.orbslam3_settings import (SettingsError, check_settings_file, scaled_orb_parameters,
-                                                settings_yaml_text)
+from runners.trackers.orbslam3_settings import (
+    SettingsError,
+    check_settings_file,
+    scaled_orb_parameters,
+    settings_yaml_text,
+)
 
 N, OK, RL, LOST = OrbState.NOT_INITIALIZED, OrbState.OK, OrbState.RECENTLY_LOST, OrbState.LOST
 

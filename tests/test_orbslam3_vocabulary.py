@@ -7,11 +7,24 @@ import numpy as np
 import pytest
 
 from runners.trackers import orbslam3_vocabulary as vocab_mod
-from runners.trackers.orb_vocabulary import (DESCRIPTOR_BYTES, VocabularyError, VocabularyParams, build_tree,
-                                             build_vocabulary, check_vocabulary_file, k_majority,
-                                             read_vocabulary_text, set_idf_weights, vocabulary_text)
-from runners.trackers.orbslam3_vocabulary import (VocabularyKind, VocabularySetupError, built_vocabulary,
-                                                  resolve_vocabulary)
+from runners.trackers.orb_vocabulary import (
+    DESCRIPTOR_BYTES,
+    VocabularyError,
+    VocabularyParams,
+    build_tree,
+    build_vocabulary,
+    check_vocabulary_file,
+    k_majority,
+    read_vocabulary_text,
+    set_idf_weights,
+    vocabulary_text,
+)
+from runners.trackers.orbslam3_vocabulary import (
+    VocabularyKind,
+    VocabularySetupError,
+    built_vocabulary,
+    resolve_vocabulary,
+)
 
 
 def _textured_frames(n: int = 6, size: int = 160) -> list[np.ndarray]:

@@ -5,6 +5,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from test_live_records import SEQ, _commit, _similar_copy
 
 from runners.adapters.base import TrackerSpec
 from runners.adapters.runner import RunLimits, run_tracker
@@ -14,7 +15,6 @@ from runners.run_paths import RunKey
 from runners.run_record import RunStatus
 from runners.sequence_io import SequenceLayout, load_sequence
 from runners.synthetic_sequence import write_synthetic_sequence
-from test_live_records import SEQ, _commit, _similar_copy
 
 
 def _sequence(tmp_path, name="seq"):

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import psutil
 import pytest
+from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
 
 import runners.process_runner as process_runner
-from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
 from runners.adapters import RunLimits, TrackerSpec
 from runners.adapters.runner import run_tracker
 from runners.process_runner import run_process

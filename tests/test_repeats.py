@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_live_records import SEQ, _similar_copy
 
 from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary
 from runners.run_paths import RunKey, run_dir
 from runners.run_record import RunRecord, RunStatus, commit_run, new_staging_dir, write_trajectory
-from test_live_records import SEQ, _similar_copy
 
 
 def _commit(root, key: RunKey, poses: np.ndarray, input_dir: str) -> None:

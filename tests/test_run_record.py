@@ -9,10 +9,21 @@ import sys
 import numpy as np
 import pytest
 
-from runners.run_paths import RunKey, iter_complete_runs, is_complete, run_dir
-from runners.run_record import (RUN_RECORD_FILE, RunRecord, RunStatus, TimestampSource, TrajectoryError,
-                                commit_run, load_run_record, map_to_frame_times, new_staging_dir, read_raw_trajectory,
-                                remove_stale_temp_dirs, write_trajectory)
+from runners.run_paths import RunKey, is_complete, iter_complete_runs, run_dir
+from runners.run_record import (
+    RUN_RECORD_FILE,
+    RunRecord,
+    RunStatus,
+    TimestampSource,
+    TrajectoryError,
+    commit_run,
+    load_run_record,
+    map_to_frame_times,
+    new_staging_dir,
+    read_raw_trajectory,
+    remove_stale_temp_dirs,
+    write_trajectory,
+)
 
 
 def _record(key: RunKey, status: RunStatus = RunStatus.OK) -> RunRecord:

@@ -9,8 +9,7 @@ import pytest
 
 from analysis import evaluate
 from analysis.run_status import RunStatus
-from analysis.run_table import (COLUMNS, archived_agreement, build_run_table, load_run_table, odd_rows,
-                                status_counts)
+from analysis.run_table import COLUMNS, archived_agreement, build_run_table, load_run_table, odd_rows, status_counts
 from runners.atomic_io import sha256_file
 
 # ---------------------------------------------------------------- the real archive

@@ -7,7 +7,11 @@ import numpy as np
 import pytest
 
 from runners.sequence_io import (
-    SequenceError, SequenceLayout, load_sequence, read_image, write_sequence_layout,
+    SequenceError,
+    SequenceLayout,
+    load_sequence,
+    read_image,
+    write_sequence_layout,
 )
 from runners.synthetic_sequence import write_synthetic_sequence
 

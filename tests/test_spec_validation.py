@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
+
 from runners.adapters import RunLimits
 from runners.errors import ProjectError
 from runners.live_study import LivePlan

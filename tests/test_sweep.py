@@ -4,8 +4,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
+
 from runners.adapters import RunLimits, TrackerSpec
 from runners.run_paths import RunKey, iter_complete_runs, run_dir
 from runners.run_record import load_run_record, read_raw_trajectory

@@ -10,6 +10,7 @@ import time
 from collections import Counter
 
 from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
+
 from runners.run_paths import RUN_RECORD_FILE, iter_complete_runs
 from runners.run_record import RunStatus, load_run_record, read_raw_trajectory
 

@@ -9,7 +9,12 @@ import pytest
 import yaml
 
 from runners.synthetic_scene import (
-    GROUNDTRUTH_CSV_HEADER, RGB_CSV_HEADER, SceneConfig, build_scene, camera_poses, render_frame,
+    GROUNDTRUTH_CSV_HEADER,
+    RGB_CSV_HEADER,
+    SceneConfig,
+    build_scene,
+    camera_poses,
+    render_frame,
     write_sequence,
 )
 

@@ -14,7 +14,12 @@ from runners.corruptions import temporal_evolving as evolving
 from runners.corruptions.image_space import corrupt_compact, image_space_seed
 from runners.corruptions.imagecorruptions_compat import as_three_channel, library_corrupt
 from runners.corruptions.registry import (
-    EVOLVING_TEMPORAL_BEHAVIOUR, FIXED_TEMPORAL_BEHAVIOUR, STOCHASTIC, Family, TemporalMode, frame_seed,
+    EVOLVING_TEMPORAL_BEHAVIOUR,
+    FIXED_TEMPORAL_BEHAVIOUR,
+    STOCHASTIC,
+    Family,
+    TemporalMode,
+    frame_seed,
 )
 
 PERIOD = evolving.EVOLVING_PERIOD

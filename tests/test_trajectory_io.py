@@ -5,9 +5,13 @@ import numpy as np
 import pytest
 from evo.tools import file_interface
 
-from analysis.trajectory_io import (EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array,
-                                    read_tum_trajectory)
-
+from analysis.trajectory_io import (
+    EmptyTrajectoryError,
+    TrajectoryFormatError,
+    read_frame_list,
+    read_tum_array,
+    read_tum_trajectory,
+)
 
 
 @pytest.fixture(scope="module")

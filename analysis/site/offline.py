@@ -210,6 +210,7 @@ def _drop_frozen_progress(nb: nbformat.NotebookNode) -> None:
 def _shown_value(value: Any) -> str:
     """A parameter value for a reader: absolute paths relative to the project (no build machine paths)."""
     import os
+
     from runners.config import PROJECT_ROOT
     if isinstance(value, str) and os.path.isabs(value):
         return os.path.relpath(value, PROJECT_ROOT)

@@ -9,10 +9,9 @@ from pathlib import Path
 import nbformat
 import yaml
 
-from analysis.site.offline import SITE_EXECUTED, SITE_FIGURES, SitePage, copy_figures, decorate_notebook
 from analysis.provenance import load_sidecars
+from analysis.site.offline import SITE_EXECUTED, SITE_FIGURES, SitePage, copy_figures, decorate_notebook
 from analysis.site.plan import load_quarto_config
-
 
 STAGED_OUTPUT = "_site"
 

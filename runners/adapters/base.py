@@ -12,10 +12,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from runners.errors import ProjectError
 from runners.process_runner import ProcessResult
 from runners.run_record import RunStatus, TimestampSource, map_to_frame_times, read_raw_trajectory
 from runners.sequence_io import Sequence
-from runners.errors import ProjectError
 
 
 class AdapterKind(str, Enum):

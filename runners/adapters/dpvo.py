@@ -22,8 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from runners.adapters.base import (AdapterKind, PreparedRun, TrackerAdapter, require_executable,
-                                   require_file)
+from runners.adapters.base import AdapterKind, PreparedRun, TrackerAdapter, require_executable, require_file
 from runners.adapters.staging import link_frames, write_pinhole_calib_txt
 from runners.run_record import TimestampSource
 from runners.sequence_io import Sequence

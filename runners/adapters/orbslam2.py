@@ -21,8 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from runners.adapters.base import (AdapterKind, PreparedRun, SetupError, TrackerAdapter,
-                                   require_executable, require_file)
+from runners.adapters.base import AdapterKind, PreparedRun, SetupError, TrackerAdapter, require_executable, require_file
 from runners.adapters.staging import format_time, frame_rate, link_frames, write_frame_list
 from runners.atomic_io import atomic_write_text
 from runners.run_record import TimestampSource

@@ -27,12 +27,11 @@ import numpy as np
 from runners.adapters.base import AdapterKind, PreparedRun, SetupError, TrackerSpec
 from runners.adapters.embedded import EmbeddedAdapter
 from runners.sequence_io import Sequence
-from runners.trackers.orbslam3 import (INSTALL_HINT, KEYFRAME_MAPS, KEYFRAME_TRAJECTORY, SETTINGS_FILE,
-                                       SUMMARY_PREFIX)
+from runners.trackers.orbslam3 import INSTALL_HINT, KEYFRAME_MAPS, KEYFRAME_TRAJECTORY, SETTINGS_FILE, SUMMARY_PREFIX
 from runners.trackers.orbslam3_maps import longest_map_frames
 from runners.trackers.orbslam3_settings import SettingsError, check_settings_file
-from runners.trackers.trajectory_writer import STATE_FILE
 from runners.trackers.orbslam3_vocabulary import VocabularySetupError, resolve_vocabulary
+from runners.trackers.trajectory_writer import STATE_FILE
 
 MODULE = "runners.trackers.orbslam3"
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from runners.adapters.base import AdapterKind, TrackerAdapter, TrackerSpec
 
-
 # Trackers that the live study and notebooks name by ``tracker=`` alone; every other name is an embedded one.
 NAMED_TRACKER_KINDS: dict[str, AdapterKind] = {"orbslam3": AdapterKind.ORBSLAM3}
 

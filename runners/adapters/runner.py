@@ -9,13 +9,24 @@ from typing import Any
 from runners.adapters.base import SetupError, TrackerSpec, classify
 from runners.adapters.registry import make_adapter
 from runners.adapters.staging import input_digest, load_checked_sequence
+from runners.atomic_io import with_path
 from runners.preflight import preflight
 from runners.process_runner import MemoryLimitMode, run_process
-from runners.atomic_io import with_path
-from runners.validation import ParameterError, positive_number
 from runners.run_paths import RunKey, is_complete, run_dir
-from runners.run_record import (STDERR_FILE, STDOUT_FILE, TRACKER_OUTPUT_DIR, RunRecord, RunStatus, TrajectoryError,
-                                commit_run, load_run_record, new_staging_dir, utc_now, write_trajectory)
+from runners.run_record import (
+    STDERR_FILE,
+    STDOUT_FILE,
+    TRACKER_OUTPUT_DIR,
+    RunRecord,
+    RunStatus,
+    TrajectoryError,
+    commit_run,
+    load_run_record,
+    new_staging_dir,
+    utc_now,
+    write_trajectory,
+)
+from runners.validation import ParameterError, positive_number
 
 _LOG_READ_LIMIT = 64 * 2**20
 

@@ -23,8 +23,16 @@ from typing import Any
 
 import numpy as np
 
-from runners.adapters.base import (AdapterKind, PreparedRun, SetupError, TrackerAdapter, classify,
-                                   parse_common_log, require_executable, require_file)
+from runners.adapters.base import (
+    AdapterKind,
+    PreparedRun,
+    SetupError,
+    TrackerAdapter,
+    classify,
+    parse_common_log,
+    require_executable,
+    require_file,
+)
 from runners.adapters.dpvo import parse_dpvo_log
 from runners.adapters.droid_slam import parse_droid_log
 from runners.adapters.orbslam2 import parse_orbslam2_log

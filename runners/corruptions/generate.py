@@ -18,11 +18,16 @@ from runners.corruptions.image_space import Backend, OutputChannels, compact_cha
 from runners.corruptions.imagecorruptions_compat import library_versions
 from runners.corruptions.registry import Branch, SeedPolicy, TemporalMode, branch_of, frame_seed
 from runners.errors import ProjectError
-from runners.worker_pool import worker_pool
 from runners.sequence_io import (
-    Sequence, SequenceError, check_image_complete, encode_png, load_sequence, output_frame_path,
+    Sequence,
+    SequenceError,
+    check_image_complete,
+    encode_png,
+    load_sequence,
+    output_frame_path,
     write_sequence_metadata,
 )
+from runners.worker_pool import worker_pool
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1

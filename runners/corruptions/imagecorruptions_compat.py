@@ -16,8 +16,8 @@ is modified; the fixes live in module-level names of ``imagecorruptions.corrupti
 from __future__ import annotations
 
 import importlib
-import os
 import importlib.resources
+import os
 import sys
 import types
 import warnings

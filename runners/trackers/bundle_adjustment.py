@@ -117,7 +117,7 @@ def _solve_schur_lm(p: _Problem, max_iterations: int) -> tuple[np.ndarray, np.nd
     cost = initial = _robust_cost(residual)
     lam = 1e-3
     iterations = 0
-    for iterations in range(1, max_iterations + 1):
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 (read after the loop)
         z = np.maximum(cam[:, 2], 1e-6)
         s = p.obs_inv_sigma
         J_proj = np.zeros((len(z), 2, 3))

@@ -7,8 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runners.sequence_io import Sequence, load_sequence, output_frame_path, write_frame, \
-    write_sequence_metadata
+from runners.sequence_io import Sequence, load_sequence, output_frame_path, write_frame, write_sequence_metadata
 
 
 class FailureFrames(str, Enum):

@@ -36,12 +36,24 @@ from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_file
 from runners.errors import ProjectError
 from runners.trackers import TRACKERS_VERSION
 from runners.trackers.orbslam3_maps import NO_MAP, ORB_TO_PROJECT_STATE, TRACKED, MapCounter, OrbState, summarize
-from runners.trackers.orbslam3_settings import (SettingsError, check_settings_file, scaled_orb_parameters,
-                                                settings_yaml_text)
+from runners.trackers.orbslam3_settings import (
+    SettingsError,
+    check_settings_file,
+    scaled_orb_parameters,
+    settings_yaml_text,
+)
 from runners.trackers.orbslam3_vocabulary import VocabularySetupError, resolve_vocabulary
 from runners.trackers.tracker_cli import ConfigError, build_parser, load_config
-from runners.trackers.trajectory_writer import (INFO_FILE, STATE_COLUMNS, STATE_FILE, TRAJECTORY_FILE, FrameRecord,
-                                                format_timestamp, state_counts, tum_text)
+from runners.trackers.trajectory_writer import (
+    INFO_FILE,
+    STATE_COLUMNS,
+    STATE_FILE,
+    TRAJECTORY_FILE,
+    FrameRecord,
+    format_timestamp,
+    state_counts,
+    tum_text,
+)
 
 NAME = "orbslam3"
 KEYFRAME_TRAJECTORY = "keyframe_trajectory.tum"

@@ -25,8 +25,13 @@ import numpy as np
 from runners import config
 from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_file
 from runners.errors import ProjectError
-from runners.trackers.orb_vocabulary import (BUILDER_VERSION, VocabularyError, VocabularyParams,
-                                             build_vocabulary, check_vocabulary_file)
+from runners.trackers.orb_vocabulary import (
+    BUILDER_VERSION,
+    VocabularyError,
+    VocabularyParams,
+    build_vocabulary,
+    check_vocabulary_file,
+)
 
 BUILT_FILE = "ORBvoc_built.txt"
 BUILD_INFO = "build.json"
@@ -85,6 +90,7 @@ def _procedural_frames(n_scenes: int = 3, n_frames: int = 60) -> tuple[list[np.n
     """Frames of procedurally rendered courtyards (``runners.synthetic_scene``), seeds 101.. (not the
     live study's seed 0, so a vocabulary trained here never saw the frames it is evaluated on)."""
     import cv2
+
     from runners.synthetic_scene import SceneConfig, build_scene, camera_poses, render_frame
 
     images, described = [], []

@@ -8,13 +8,20 @@ import numpy as np
 
 from runners.trackers import TrackingState
 from runners.trackers.bundle_adjustment import BundleSolver, local_bundle_adjustment
-from runners.trackers.features import (FrameFeatures, GridOrbExtractor, match_brute_force,
-                                       match_by_projection)
-from runners.trackers.seeded import find_essential, frame_rng, solve_pnp_ransac
-from runners.trackers.geometry import (PinholeCamera, camera_center, invert_pose, make_pose,
-                                       parallax_degrees, pose_to_rvec_tvec, rvec_tvec_to_pose,
-                                       transform_points, triangulate)
+from runners.trackers.features import FrameFeatures, GridOrbExtractor, match_brute_force, match_by_projection
+from runners.trackers.geometry import (
+    PinholeCamera,
+    camera_center,
+    invert_pose,
+    make_pose,
+    parallax_degrees,
+    pose_to_rvec_tvec,
+    rvec_tvec_to_pose,
+    transform_points,
+    triangulate,
+)
 from runners.trackers.local_map import Keyframe, PointMap, points_of
+from runners.trackers.seeded import find_essential, frame_rng, solve_pnp_ransac
 from runners.trackers.trajectory_writer import FrameRecord
 
 

@@ -14,10 +14,10 @@ from typing import Any, Callable
 import cv2
 from tqdm import tqdm
 
+from runners.errors import ProjectError
 from runners.trackers import TRACKERS_VERSION
 from runners.trackers.geometry import PinholeCamera
 from runners.trackers.trajectory_writer import FrameRecord, state_counts, write_tracker_outputs
-from runners.errors import ProjectError
 
 
 class ConfigError(ProjectError, ValueError):

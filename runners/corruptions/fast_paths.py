@@ -11,7 +11,6 @@ the library is measured in tests/test_image_space.py.
 """
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 from typing import Callable, Iterable
 
@@ -143,23 +142,6 @@ def _zoom_blur(image: np.ndarray, severity: int) -> np.ndarray:
     return np.clip(_per_channel(x, one_channel), 0, 1) * 255
 
 
-def _motion_kernel(radius: int, sigma: float, angle: float, shape: tuple[int, int]) -> np.ndarray:
-    """The library's sum of edge-replicating shifts as one correlation kernel (centre = no shift)."""
-    corruptions = load_imagecorruptions().corruptions
-    width = radius * 2 + 1
-    weights = corruptions.getMotionBlurKernel(width, sigma)
-    point = (width * np.sin(np.deg2rad(angle)), width * np.cos(np.deg2rad(angle)))
-    hypot = math.hypot(point[0], point[1])
-    kernel = np.zeros((2 * width + 1, 2 * width + 1))
-    for i in range(width):
-        dy = -math.ceil(((i * point[0]) / hypot) - 0.5)
-        dx = -math.ceil(((i * point[1]) / hypot) - 0.5)
-        if abs(dy) >= shape[0] or abs(dx) >= shape[1]:
-            break
-        kernel[width - dy, width - dx] += weights[i]  # shifted(y, x) = image(y - dy, x - dx), edges replicated
-    return kernel
-
-
 def _correlate_replicate(channel: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     import cv2
 
@@ -177,7 +159,7 @@ def _motion_blur(image: np.ndarray, severity: int) -> np.ndarray:
 def motion_blur_at_angle(image: np.ndarray, severity: int, angle: float) -> np.ndarray:
     """The library's motion blur along ``angle`` degrees (its only random draw), float output."""
     radius, sigma = [(10, 3), (15, 5), (15, 8), (15, 12), (20, 15)][severity - 1]
-    kernel = _motion_kernel(radius, sigma, angle, image.shape[:2])
+    kernel = fast_stochastic.motion_kernel(radius, sigma, angle, image.shape[:2])
     return np.clip(_per_channel(image, lambda ch: _correlate_replicate(ch, kernel)), 0, 255)
 
 

@@ -11,6 +11,7 @@ Each function takes a gray frame (HxW uint8, the paper's gray-stacked channel po
 """
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import Callable, Protocol
 
@@ -137,10 +138,24 @@ def _sampled_law(family: str) -> Callable[[np.ndarray, int, np.random.Generator]
 
 
 # ---------------------------------------------------------------------------------------------------- snow
-def _motion_kernel(radius: int, sigma: float, angle: float, shape: tuple[int, int]) -> np.ndarray:
-    from runners.corruptions.fast_paths import _motion_kernel as kernel
+def motion_kernel(radius: int, sigma: float, angle: float, shape: tuple[int, int]) -> np.ndarray:
+    """The library's motion blur (a sum of edge-replicating shifts) as one correlation kernel (centre = no shift).
 
-    return kernel(radius, sigma, angle, shape)
+    Here, not in ``fast_paths``, so that both the motion-blur fast path and snow's streaks use it without
+    the two modules importing each other."""
+    corruptions = load_imagecorruptions().corruptions
+    width = radius * 2 + 1
+    weights = corruptions.getMotionBlurKernel(width, sigma)
+    point = (width * np.sin(np.deg2rad(angle)), width * np.cos(np.deg2rad(angle)))
+    hypot = math.hypot(point[0], point[1])
+    kernel = np.zeros((2 * width + 1, 2 * width + 1))
+    for i in range(width):
+        dy = -math.ceil(((i * point[0]) / hypot) - 0.5)
+        dx = -math.ceil(((i * point[1]) / hypot) - 0.5)
+        if abs(dy) >= shape[0] or abs(dx) >= shape[1]:
+            break
+        kernel[width - dy, width - dx] += weights[i]  # shifted(y, x) = image(y - dy, x - dx), edges replicated
+    return kernel
 
 
 def _zoom_like_scipy(layer: np.ndarray, zoom_factor: float) -> np.ndarray:
@@ -173,7 +188,7 @@ def snow(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
     layer = _zoom_like_scipy(layer, c[2])
     layer[layer < c[3]] = 0
     np.clip(layer, 0, 1, out=layer)
-    kernel = _motion_kernel(c[4], c[5], rng.uniform(-135, -45), layer.shape).astype(np.float32)
+    kernel = motion_kernel(c[4], c[5], rng.uniform(-135, -45), layer.shape).astype(np.float32)
     layer = cv2.filter2D(layer, cv2.CV_32F, kernel, borderType=cv2.BORDER_REPLICATE)
     flakes = np.round(layer * 255)[:height, :width].astype(np.uint16)  # the library rounds the layer to uint8
     np.clip(flakes, 0, 255, out=flakes)

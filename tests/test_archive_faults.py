@@ -16,6 +16,8 @@ import pytest
 from runners import archive_source, config
 from runners.archive_source import ArchiveError, manifest_from_tarball, open_archive
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 N_FILES = 40
 _REAL_ARCHIVE_FILES = archive_source.archive_files
 
@@ -121,6 +123,7 @@ KILLED_EXTRACTION = r'''
 import sys, time, tarfile
 from pathlib import Path
 from runners import archive_source
+
 manifest, tarball, cache = sys.argv[1:4]
 real_files = archive_source.archive_files
 archive_source.archive_files = lambda path=None: real_files(manifest)

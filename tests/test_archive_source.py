@@ -13,6 +13,8 @@ import pytest
 from runners import archive_source, config
 from runners.archive_source import ArchiveError, archive_files, open_archive, verify_tree
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 
 @pytest.fixture(scope="module")
 def tarball(shared) -> Path:

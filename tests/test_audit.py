@@ -8,6 +8,8 @@ import pytest
 from analysis import audit
 from analysis.trajectory_io import TrajectoryFormatError
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 
 def _synthetic_gt(n: int = 60, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)

@@ -10,7 +10,7 @@ from analysis.site.browser_check import check_site, find_chromium
 from analysis.site.demo import DEMO_FIGURE_ID, write_demo_project
 from analysis.site.quarto import Renderer
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 CHROMIUM = find_chromium()
 needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium not installed "

@@ -2,12 +2,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from analysis import corruption_samples as page
 from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import Branch, conditions_for
 from runners.sequence_io import load_sequence
 from runners.synthetic_sequence import write_synthetic_sequence
+
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
 
 def test_sample_rows_and_grid(tmp_path):

@@ -6,6 +6,8 @@ import pytest
 
 from analysis.degeneracy import TRACKED_ONLY, RunVerdict, set_aside_comparison, set_aside_findings
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 
 @pytest.fixture(scope="module")
 def table(shared):

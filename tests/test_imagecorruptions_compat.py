@@ -16,6 +16,8 @@ from runners.corruptions.imagecorruptions_compat import (
 )
 from runners.corruptions.registry import STOCHASTIC, Family
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 KITTI_SHAPE = (370, 1226)
 
 

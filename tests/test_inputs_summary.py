@@ -13,6 +13,8 @@ from runners.archive_source import archive_files, open_archive
 from runners.atomic_io import sha256_file
 from runners.config import PROJECT_ROOT
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 
 @pytest.fixture(scope="module")
 def archive(shared):

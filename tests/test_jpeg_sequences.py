@@ -10,6 +10,8 @@ import pytest
 from runners.sequence_io import SequenceError, SequenceLayout, load_sequence
 from runners.synthetic_sequence import write_synthetic_sequence
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 
 def jpeg_copy(source_dir: Path, out_dir: Path, n_frames: int | None = None) -> Path:
     """The TUM-layout sequence at ``source_dir`` with its frames re-encoded as .jpg (rgb.txt naming them)."""

@@ -9,6 +9,8 @@ from analysis.ledger import Finding, Verdict, View
 from analysis.ledger_claims import ClaimType, LedgerClaim
 from analysis.published_values import PUBLISHED
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 
 @pytest.fixture(scope="module")
 def tex(shared):

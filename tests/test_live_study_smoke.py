@@ -13,6 +13,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 from runners.config import PROJECT_ROOT  # noqa: E402
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 NOTEBOOK = PROJECT_ROOT / "notebooks" / "live_study.ipynb"
 BRANCH_OF = {"none": "clean", "gaussian_noise": "image_space", "fog": "geometry_aware"}
 TRACKERS = ("sparse_vo", "flow_vo")

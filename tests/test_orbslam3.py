@@ -23,6 +23,8 @@ from runners.sequence_io import load_sequence
 from runners.trackers.orbslam3 import KEYFRAME_TRAJECTORY, ORB_STATE_COLUMNS, main
 from runners.trackers.orbslam3_maps import OrbState
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 TUM = "tum_fr1_xyz_head90"
 KITTI = "kitti_07_head160"
 ROOT = Path(__file__).resolve().parent.parent
@@ -121,6 +123,7 @@ def test_interpreter_without_pyorbslam3_is_a_setup_error_naming_the_install(shar
 SEGFAULTING = r'''
 import os, signal, sys
 import pyorbslam3  # the native library is loaded, then the process dies as ORB-SLAM3 does when it segfaults
+
 os.kill(os.getpid(), signal.SIGSEGV)
 '''
 

@@ -26,6 +26,8 @@ from runners.trackers.orbslam3_vocabulary import (
     resolve_vocabulary,
 )
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 
 def _textured_frames(n: int = 6, size: int = 160) -> list[np.ndarray]:
     """Grey frames with corners and blobs (a shifting random texture, so ORB finds features)."""

@@ -22,6 +22,8 @@ from runners.run_paths import RunKey, run_dir
 from runners.run_record import RunStatus, load_run_record
 from runners.validation import ParameterError
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 
 def _alive(pid: int) -> bool:
     try:
@@ -105,6 +107,7 @@ GENERATION = r'''
 import sys
 from runners.corruptions.generate import VariantSpec, generate_variants
 from runners.sequence_io import load_sequence
+
 sequence, out = sys.argv[1:3]
 generate_variants(load_sequence(sequence), [VariantSpec("glass_blur", 5, out + "/glass"),
                                             VariantSpec("zoom_blur", 5, out + "/zoom")], workers=2, progress=False)

@@ -10,6 +10,8 @@ from analysis import audit, reevaluation
 from analysis.convention import convention_from
 from analysis.trajectory_io import read_tum_array
 
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
+
 RUNS = ["kitti_2d/dpvo/00_brightness_s1", "kitti_2d/orb/00_contrast_s2", "kitti_3d/droid/rain_00_3",
         "kitti_mixed/orb/mix_fog_contrast_00_1"]
 

@@ -9,10 +9,13 @@ import sys
 import time
 from collections import Counter
 
+import pytest
 from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
 
 from runners.run_paths import RUN_RECORD_FILE, iter_complete_runs
 from runners.run_record import RunStatus, load_run_record, read_raw_trajectory
+
+pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
 N_SEEDS = 6
 

@@ -205,12 +205,12 @@ def _recorded_angles(monkeypatch, family, frames_and_sequences):
             return image.astype(float)
         monkeypatch.setattr(fast_paths, "motion_blur_at_angle", record)
     else:
-        kernel = fast_stochastic._motion_kernel
+        kernel = fast_stochastic.motion_kernel
 
         def record(radius, sigma, angle, shape):
             angles.append(float(angle))
             return kernel(radius, sigma, angle, shape)
-        monkeypatch.setattr(fast_stochastic, "_motion_kernel", record)
+        monkeypatch.setattr(fast_stochastic, "motion_kernel", record)
     small = np.random.default_rng(1).integers(0, 256, (32, 32), dtype=np.uint8)
     for frame_index, sequence_id in frames_and_sequences:
         _frame(small, family, frame_index, sequence_id=sequence_id)

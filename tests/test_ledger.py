@@ -150,3 +150,15 @@ def test_numpy_booleans_are_verdicts_too():
     claim = LedgerClaim("x", "4.2", "q", ClaimType.QUALITATIVE, "d", "ordering_changes")
     assert ledger.verdict(claim, Finding("a", np.bool_(True)), Finding("b", np.bool_(False))) is Verdict.FAILS_CORRECTED
     assert Finding("a", pd.NA).holds is None
+
+
+def test_landing_page_names_the_trackers_that_ran_from_the_sidecars():
+    from analysis.site.landing import trackers_markdown
+
+    sidecars = {"fig-live-kitti07-failure": {"notebook": "notebooks/live_study.ipynb",
+                                             "executed_notebook": "data/executed/live_study_kitti07.ipynb",
+                                             "parameters": {"trackers": ["orbslam3", "flow_vo"]}},
+                "fig-failure": {"notebook": "notebooks/paper_figures.ipynb", "parameters": {}}}
+    text = trackers_markdown(sidecars)
+    assert "`live_study_kitti07`: flow_vo, orbslam3" in text and "paper_figures" not in text
+    assert trackers_markdown({}) == "- Trackers: no live page in this build\n"

@@ -59,6 +59,19 @@ NO_FINDINGS = ("The claims ledger has not been built in this site yet (page `pap
                "authors' archive), so no finding is summarised here.")
 
 
+def trackers_markdown(sidecars: Mapping[str, Mapping[str, Any]]) -> str:
+    """Which trackers ran on which live page, read from the figures' sidecars (what actually ran, not a plan)."""
+    pages: dict[str, set[str]] = {}
+    for sidecar in sidecars.values():
+        trackers = (sidecar.get("parameters") or {}).get("trackers")
+        if isinstance(trackers, (list, tuple)) and trackers:
+            pages.setdefault(page_stem(sidecar), set()).update(str(t) for t in trackers)
+    if not pages:
+        return "- Trackers: no live page in this build\n"
+    lines = "".join(f"  - `{page}`: {', '.join(sorted(names))}\n" for page, names in sorted(pages.items()))
+    return f"- Trackers run on the live pages:\n{lines}"
+
+
 def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars: Mapping[str, Mapping[str, Any]],
                      build: Mapping[str, Any], findings: str | None = None) -> tuple[str, str, str]:
     """(title, markdown body without front matter, full .qmd text) of the landing page.
@@ -82,7 +95,7 @@ def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars:
     body = (f"{intro.rstrip()}\n\n## Findings\n\n{findings or NO_FINDINGS}\n\n## Build\n\n"
             f"- Renderer: **{build['renderer_label']}**\n- Built: {build['finished']}\n- Code version: {code}\n"
             f"- Pages: {summary}\n- Command: `{build['command']}`\n"
-            f"- Inputs found for this build:\n{inputs}\n"
+            f"- Inputs found for this build:\n{inputs}{trackers_markdown(sidecars)}\n"
             f"## Pages\n\n{page_table(records)}\n\n## Figures and tables\n\n{figure_table(sidecars, rendered)}\n")
     qmd = f"---\ntitle: \"{title}\"\n---\n\n{body}"
     return title, f"# {title}\n\n{body}", qmd

@@ -43,7 +43,7 @@ from runners.trackers.orbslam3_settings import (
     settings_yaml_text,
 )
 from runners.trackers.orbslam3_vocabulary import VocabularySetupError, resolve_vocabulary
-from runners.trackers.tracker_cli import ConfigError, build_parser, load_config
+from runners.trackers.tracker_cli import ConfigError, build_parser, load_cli_inputs
 from runners.trackers.trajectory_writer import (
     INFO_FILE,
     STATE_COLUMNS,
@@ -249,28 +249,15 @@ SETUP_ERRORS = (ConfigError, VocabularySetupError, SettingsError, Orbslam3SetupE
 
 
 def main(argv: list[str] | None = None) -> int:
-    from runners.sequence_io import SequenceError, load_sequence
-
     parser = build_parser("ORB-SLAM3 monocular (pyorbslam3) with the embedded trackers' outputs")
     parser.add_argument("--vocabulary", default=None, help="DBoW2 ORB vocabulary (default: see "
                                                            "runners.trackers.orbslam3_vocabulary)")
     parser.add_argument("--settings", default=None, help="ORB-SLAM3 settings YAML (default: generated)")
     args = parser.parse_args(argv)
-    if args.threads is not None:   # our own OpenCV (frame decoding); ORB-SLAM3's threads are its own
-        import cv2
-        cv2.setNumThreads(args.threads)
-    try:
-        config = load_config(Orbslam3Config, args.config)
-        sequence = load_sequence(args.sequence)
-        if args.max_frames is not None:
-            if args.max_frames < 1:
-                raise ConfigError(f"--max-frames must be >= 1, got {args.max_frames}")
-            sequence = sequence.head(args.max_frames)
-        if len(sequence) == 0:
-            raise SequenceError(f"{args.sequence}: sequence has no frames")
-    except (ConfigError, SequenceError, OSError) as error:
-        print(f"{NAME}: error: {error}", file=sys.stderr)
+    loaded = load_cli_inputs(args, Orbslam3Config, NAME)
+    if loaded is None:
         return 2
+    config, sequence = loaded
     try:
         info = run_orbslam3(sequence, Path(args.out), config, args.vocabulary, args.settings, args.progress)
     except SETUP_ERRORS as error:

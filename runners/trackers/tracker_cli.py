@@ -103,23 +103,38 @@ def build_parser(description: str) -> argparse.ArgumentParser:
     return parser
 
 
-def run_cli(argv: list[str] | None, tracker_cls: type, config_cls: type, description: str) -> int:
-    """Entry point: exit 0 on normal completion (also when tracking was lost), 2 on bad input, 1 on crash."""
+def load_cli_inputs(args: argparse.Namespace, config_cls: type, name: str):
+    """(config, sequence) of a tracker command line, or None after printing why (bad input: exit code 2).
+
+    Every tracker's CLI (embedded or ORB-SLAM3) refuses the same bad input the same way, before any work.
+    """
     from runners.sequence_io import SequenceError, load_sequence
 
-    args = build_parser(description).parse_args(argv)
-    if args.threads is not None:
+    if args.threads is not None:  # our own OpenCV (frame decoding); a wrapped system's threads are its own
         cv2.setNumThreads(args.threads)
     try:
         config = load_config(config_cls, args.config)
         if args.max_frames is not None and args.max_frames < 1:
             raise ConfigError(f"--max-frames must be >= 1, got {args.max_frames}")
         sequence = load_sequence(args.sequence)
+        if args.max_frames is not None:
+            sequence = sequence.head(args.max_frames)
         if len(sequence) == 0:
             raise SequenceError(f"{args.sequence}: sequence has no frames")
     except (ConfigError, SequenceError, OSError) as error:
-        print(f"{tracker_cls.name}: error: {error}", file=sys.stderr)
+        print(f"{name}: error: {error}", file=sys.stderr)
+        return None
+    return config, sequence
+
+
+def run_cli(argv: list[str] | None, tracker_cls: type, config_cls: type, description: str) -> int:
+    """Entry point: exit 0 on normal completion (also when tracking was lost), 2 on bad input, 1 on crash."""
+
+    args = build_parser(description).parse_args(argv)
+    loaded = load_cli_inputs(args, config_cls, tracker_cls.name)
+    if loaded is None:
         return 2
+    config, sequence = loaded
     try:
         records, info = run_tracker(tracker_cls, config, sequence, args.seed, args.max_frames, args.progress)
         info["command"] = [sys.executable, "-m", f"runners.trackers.{tracker_cls.name}"] + list(

@@ -269,3 +269,15 @@ def test_recorded_learned_tracker_runs_map_onto_their_frames(shared, experiment,
         assert np.array_equal(result["poses"][:, 0], frames)
         if experiment == "exp_droid" and "neighborhood_4" in folder.name:
             assert result["diagnostics"]["visualization_failed"]  # Open3D traceback, yet a full trajectory
+
+
+def test_every_adapter_kind_resolves_and_an_unknown_kind_is_refused():
+    from runners.adapters.base import AdapterKind, TrackerAdapter
+    from runners.adapters.registry import ADAPTERS, adapter_class
+
+    assert set(ADAPTERS) == set(AdapterKind)
+    for kind in AdapterKind:
+        assert issubclass(adapter_class(kind), TrackerAdapter)
+        assert adapter_class(kind.value) is adapter_class(kind)
+    with pytest.raises(ValueError):
+        adapter_class("orbslam9")

@@ -1,6 +1,8 @@
 """Map a tracker spec to its adapter class."""
 from __future__ import annotations
 
+import importlib
+
 from runners.adapters.base import AdapterKind, TrackerAdapter, TrackerSpec
 
 # Trackers that the live study and notebooks name by ``tracker=`` alone; every other name is an embedded one.
@@ -12,26 +14,21 @@ def kind_of_named_tracker(name: str) -> AdapterKind:
     return NAMED_TRACKER_KINDS.get(name, AdapterKind.EMBEDDED)
 
 
+# Each kind's adapter, imported lazily (each module documents its tracker's installation): kind -> (module, class).
+ADAPTERS: dict[AdapterKind, tuple[str, str]] = {
+    AdapterKind.EMBEDDED: ("runners.adapters.embedded", "EmbeddedAdapter"),
+    AdapterKind.ORBSLAM2: ("runners.adapters.orbslam2", "OrbSlam2Adapter"),
+    AdapterKind.ORBSLAM3: ("runners.adapters.orbslam3", "Orbslam3Adapter"),
+    AdapterKind.DPVO: ("runners.adapters.dpvo", "DpvoAdapter"),
+    AdapterKind.DROID_SLAM: ("runners.adapters.droid_slam", "DroidSlamAdapter"),
+    AdapterKind.VSLAMLAB: ("runners.adapters.vslamlab", "VslamlabAdapter"),
+}
+
+
 def adapter_class(kind: AdapterKind | str) -> type[TrackerAdapter]:
-    """The adapter class for ``kind`` (imported lazily: each module documents its tracker's installation)."""
-    kind = AdapterKind(kind)
-    if kind is AdapterKind.ORBSLAM2:
-        from runners.adapters.orbslam2 import OrbSlam2Adapter
-        return OrbSlam2Adapter
-    if kind is AdapterKind.DPVO:
-        from runners.adapters.dpvo import DpvoAdapter
-        return DpvoAdapter
-    if kind is AdapterKind.DROID_SLAM:
-        from runners.adapters.droid_slam import DroidSlamAdapter
-        return DroidSlamAdapter
-    if kind is AdapterKind.ORBSLAM3:
-        from runners.adapters.orbslam3 import Orbslam3Adapter
-        return Orbslam3Adapter
-    if kind is AdapterKind.VSLAMLAB:
-        from runners.adapters.vslamlab import VslamlabAdapter
-        return VslamlabAdapter
-    from runners.adapters.embedded import EmbeddedAdapter
-    return EmbeddedAdapter
+    """The adapter class for ``kind``; an unknown kind is a ValueError naming the known ones, never a fallback."""
+    module, name = ADAPTERS[AdapterKind(kind)]
+    return getattr(importlib.import_module(module), name)
 
 
 def make_adapter(spec: TrackerSpec) -> TrackerAdapter:

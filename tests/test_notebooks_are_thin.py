@@ -47,3 +47,14 @@ def test_no_function_or_class_definitions(path: Path):
         for node in ast.walk(ast.parse(source)):
             assert not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Lambda)), \
                 f"{path.name}: code cell {index} defines {type(node).__name__}; move it into a package"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_every_cell_has_a_unique_stable_id(path):
+    """Sidecars name a figure's cell by its id; a cell without one makes nbformat warn on every page."""
+    import json
+
+    cells = json.loads(path.read_text(encoding="utf-8"))["cells"]
+    ids = [cell.get("id") for cell in cells]
+    assert None not in ids, f"{path.name}: cells without an id at {[i for i, c in enumerate(ids) if c is None]}"
+    assert len(set(ids)) == len(ids), f"{path.name}: duplicate cell ids"

@@ -15,16 +15,22 @@ from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
 from tqdm.auto import tqdm
 
+from analysis.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
 from analysis.convention import DEFAULT_CONVENTION, EvaluationConvention
 from analysis.degeneracy import DEGENERACY_COLUMNS
-from analysis.frame_index import FRAME_MAP_TOL_S, map_poses_to_frames, read_frame_index  # noqa: F401 (re-exported)
+from analysis.frame_index import (  # noqa: F401 (re-exported)
+    FRAME_MAP_TOL_S,
+    KITTI_BRANCHES,
+    REEVALUATED_STATUSES,
+    archive_path,
+    ground_truth_arrays,
+    map_poses_to_frames,
+    read_frame_index,
+)
 from analysis.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 
-FRAME_LIST_NAME = "rgb_exp.txt"
 MAX_DIFF_S = DEFAULT_CONVENTION.max_diff  # the paper's association window (analysis.convention)
 STAMP_MATCH_TOL_S = 1e-6   # frame stamps 'equal' the ground truth's within this
-KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
-REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")
 
 
 class StampCause(str, Enum):
@@ -151,31 +157,15 @@ def reevaluate(est_path: str | os.PathLike, frames_path: str | os.PathLike, gt: 
     return out
 
 
-def _resolve(root: Path, text: object) -> Path | None:
-    if not isinstance(text, str) or not text:
-        return None
-    path = Path(text)
-    return path if path.is_absolute() else root / path
-
-
-def _gt_by_sequence(ground_truths: dict[str, Any]) -> dict[str, np.ndarray]:
-    out = {}
-    for seq, truth in ground_truths.items():
-        data = getattr(truth, "data", truth)
-        if data is not None:
-            out[str(seq)] = np.asarray(data)
-    return out
-
-
 def stamp_audit(table: pd.DataFrame, archive_root: str | os.PathLike, ground_truths: dict[str, Any],
                 progress: bool = True) -> pd.DataFrame:
     """Per KITTI run with a frame list: the timestamp audit beside the run table's coverage."""
     root = Path(archive_root)
-    gts = _gt_by_sequence(ground_truths)
+    gts = ground_truth_arrays(ground_truths)
     rows = []
     kitti = table[table["branch"].isin(KITTI_BRANCHES) & table["run_dir"].notna()]
     for _, run in tqdm(kitti.iterrows(), total=len(kitti), desc="auditing frame stamps", disable=not progress):
-        frames_path = _resolve(root, run["run_dir"]) / FRAME_LIST_NAME
+        frames_path = archive_path(root, run["run_dir"]) / FRAME_LIST_NAME
         seq = str(run["sequence"])
         if seq not in gts or not frames_path.is_file():
             continue
@@ -237,14 +227,14 @@ def reevaluate_table_uncached(table: pd.DataFrame, archive_root: str | os.PathLi
     Kept as the reference the fast path is tested against and the baseline of bench_reevaluation.
     """
     root = Path(archive_root)
-    gts = _gt_by_sequence(ground_truths)
+    gts = ground_truth_arrays(ground_truths)
     chosen = table[table["branch"].isin(KITTI_BRANCHES) & table["status"].isin(REEVALUATED_STATUSES)
                    & table["run_dir"].notna()]
     items = []
     for _, run in chosen.iterrows():
         seq = str(run["sequence"])
-        est_path = _resolve(root, run.get("est_path")) or _resolve(root, run["run_dir"]) / "00000_KeyFrameTrajectory.txt"
-        frames_path = _resolve(root, run["run_dir"]) / FRAME_LIST_NAME
+        est_path = archive_path(root, run.get("est_path")) or archive_path(root, run["run_dir"]) / TRAJECTORY_NAME
+        frames_path = archive_path(root, run["run_dir"]) / FRAME_LIST_NAME
         if seq in gts and frames_path.is_file() and est_path.is_file():
             items.append((str(run["run_id"]), str(est_path), str(frames_path), gts[seq]))
     results: dict[str, dict] = {}

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -15,6 +16,8 @@ import pandas as pd
 from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError
 
 FRAME_MAP_TOL_S = 1e-3     # an estimated pose belongs to the frame whose stamp is this close
+KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")  # the groups re-evaluated by frame index
+REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")  # run statuses whose trajectory is re-evaluated
 
 
 _FRAME_STEM = re.compile(r"(\d+)$")
@@ -74,3 +77,21 @@ def map_poses_to_frames(est_stamps: np.ndarray, frames: pd.DataFrame,
     pos = np.where(left_closer, pos - 1, pos) if len(given) > 1 else np.zeros_like(pos)
     mapped = np.abs(given[pos] - est_stamps) <= tol
     return frames["frame"].to_numpy()[pos], mapped
+
+
+def archive_path(root: Path, text: object) -> Path | None:
+    """A run-table path (absolute, or relative to the archive's root), or None when the table has none."""
+    if not isinstance(text, str) or not text:
+        return None
+    path = Path(text)
+    return path if path.is_absolute() else root / path
+
+
+def ground_truth_arrays(ground_truths: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Each sequence's ground truth as an (n, 8) TUM float array (``GroundTruth.data`` or the array itself)."""
+    out = {}
+    for seq, truth in ground_truths.items():
+        data = getattr(truth, "data", truth)
+        if data is not None:
+            out[str(seq)] = np.asarray(data, dtype=float)
+    return out

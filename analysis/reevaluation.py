@@ -29,17 +29,22 @@ from scipy.spatial.transform import Rotation
 from tqdm.auto import tqdm
 
 from analysis import record_cache
+from analysis.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
 from analysis.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
 from analysis.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_information_ape
-from analysis.frame_index import map_poses_to_frames, read_frame_index
+from analysis.frame_index import (
+    KITTI_BRANCHES,
+    REEVALUATED_STATUSES,
+    archive_path,
+    ground_truth_arrays,
+    map_poses_to_frames,
+    read_frame_index,
+)
 from analysis.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.config import cache_dir
 
 SCHEMA = "failure-or-drift/audit-reevaluation/3"  # 3: degenerate-estimate measures per association
-FRAME_LIST_NAME = "rgb_exp.txt"
-KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
-REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")
 MIN_ASSOCIATED = 3
 RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pairs
 
@@ -49,7 +54,7 @@ def code_version() -> str:
     import evo
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for name in ("reevaluation.py", "convention.py", "trajectory_io.py", "audit.py", "degeneracy.py"):
+    for name in ("reevaluation.py", "convention.py", "trajectory_io.py", "audit.py", "degeneracy.py", "frame_index.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
 
@@ -308,22 +313,6 @@ def _evaluate_one(seq: str, est_path: str, frames_path: str) -> dict[str, Any]:
         return {"error": f"{est_path}: {exc}"}
 
 
-def _resolve(root: Path, text: object) -> Path | None:
-    if not isinstance(text, str) or not text:
-        return None
-    path = Path(text)
-    return path if path.is_absolute() else root / path
-
-
-def _gt_arrays(ground_truths: dict[str, Any]) -> dict[str, np.ndarray]:
-    out = {}
-    for seq, truth in ground_truths.items():
-        data = getattr(truth, "data", truth)
-        if data is not None:
-            out[str(seq)] = np.asarray(data, dtype=float)
-    return out
-
-
 def chosen_runs(table: pd.DataFrame) -> pd.DataFrame:
     """KITTI runs with a trajectory (statuses OK / UNASSOCIABLE): the ones re-evaluated."""
     return table[table["branch"].isin(KITTI_BRANCHES) & table["status"].isin(REEVALUATED_STATUSES)
@@ -345,7 +334,7 @@ def reevaluate_table(table: pd.DataFrame, archive_root: str | os.PathLike, groun
     """
     convention = convention_from(convention)
     root = Path(archive_root)
-    gts = _gt_arrays(ground_truths)
+    gts = ground_truth_arrays(ground_truths)
     folder = Path(cache_root) if cache_root is not None else reevaluation_cache_dir()
     version = code_version()
     gt_sha = {seq: sha256_bytes(arr.tobytes()) for seq, arr in gts.items()}
@@ -354,8 +343,8 @@ def reevaluate_table(table: pd.DataFrame, archive_root: str | os.PathLike, groun
     todo: list[tuple[str, str, str, str, str, Path]] = []
     for run in chosen.reindex(columns=["run_id", "sequence", "run_dir", "est_path"]).itertuples(index=False):
         seq, run_id = str(run.sequence), str(run.run_id)
-        est_path = _resolve(root, run.est_path) or _resolve(root, run.run_dir) / "00000_KeyFrameTrajectory.txt"
-        frames_path = _resolve(root, run.run_dir) / FRAME_LIST_NAME
+        est_path = archive_path(root, run.est_path) or archive_path(root, run.run_dir) / TRAJECTORY_NAME
+        frames_path = archive_path(root, run.run_dir) / FRAME_LIST_NAME
         if seq not in gts or not frames_path.is_file() or not est_path.is_file():
             continue
         key = record_cache.content_key({"est": sha256_file(est_path), "frames": sha256_file(frames_path),

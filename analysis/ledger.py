@@ -97,7 +97,7 @@ class Finding:
             object.__setattr__(self, "holds", None if pd.isna(self.holds) else bool(self.holds))
 
 
-class Verdict(str, Enum):
+class ClaimVerdict(str, Enum):
     """A claim's verdict, computed from its findings."""
 
     HOLDS = "holds"
@@ -107,15 +107,15 @@ class Verdict(str, Enum):
     NOT_VERIFIABLE = "not verifiable from the archive"
 
 
-def verdict(claim: LedgerClaim, published: Finding, corrected: Finding) -> Verdict:
+def verdict(claim: LedgerClaim, published: Finding, corrected: Finding) -> ClaimVerdict:
     """Not reproducible as published, then failing after the correction, then archived-only, else holds."""
     if published.holds is None:
-        return Verdict.NOT_VERIFIABLE
+        return ClaimVerdict.NOT_VERIFIABLE
     if not published.holds:
-        return Verdict.NOT_REPRODUCED
+        return ClaimVerdict.NOT_REPRODUCED
     if corrected.holds is False:
-        return Verdict.FAILS_CORRECTED
-    return Verdict.ARCHIVED_ONLY if claim.archived_only else Verdict.HOLDS
+        return ClaimVerdict.FAILS_CORRECTED
+    return ClaimVerdict.ARCHIVED_ONLY if claim.archived_only else ClaimVerdict.HOLDS
 
 
 def _fraction(n: int, m: int) -> str:
@@ -449,7 +449,7 @@ def evaluate_ledger(published: View, corrected: View, degenerate: View | None = 
 
 def verdict_counts(ledger: pd.DataFrame) -> pd.Series:
     """Claims per verdict (every verdict listed, zero included)."""
-    return ledger["verdict"].value_counts().reindex([v.value for v in Verdict], fill_value=0)
+    return ledger["verdict"].value_counts().reindex([v.value for v in ClaimVerdict], fill_value=0)
 
 
 def numbers_view(ledger: pd.DataFrame) -> pd.DataFrame:
@@ -462,7 +462,7 @@ def numbers_view(ledger: pd.DataFrame) -> pd.DataFrame:
 def survival_sentences(ledger: pd.DataFrame) -> list[str]:
     """The audit's survival count, read off the ledger, and one sentence per claim the correction breaks."""
     counts = verdict_counts(ledger)
-    failing = ledger[ledger["verdict"] == Verdict.FAILS_CORRECTED.value]
+    failing = ledger[ledger["verdict"] == ClaimVerdict.FAILS_CORRECTED.value]
     sentences = [f"Of the paper's {len(ledger)} claims in the ledger, "
                  + "; ".join(f"{int(n)} {v}" for v, n in counts.items() if n) + "."]
     for r in failing.itertuples():
@@ -494,11 +494,11 @@ def findings_markdown(ledger: pd.DataFrame, ledger_href: str = "paper_ledger.htm
         if rows.empty:
             continue
         verdicts = rows["verdict"].value_counts()
-        worst = next((v.value for v in (Verdict.NOT_REPRODUCED, Verdict.FAILS_CORRECTED, Verdict.NOT_VERIFIABLE,
-                                        Verdict.ARCHIVED_ONLY, Verdict.HOLDS) if v.value in verdicts), "")
+        worst = next((v.value for v in (ClaimVerdict.NOT_REPRODUCED, ClaimVerdict.FAILS_CORRECTED, ClaimVerdict.NOT_VERIFIABLE,
+                                        ClaimVerdict.ARCHIVED_ONLY, ClaimVerdict.HOLDS) if v.value in verdicts), "")
         example = rows[rows["verdict"] == worst].iloc[0]
         why = (f"as published {example['reproduced']}; corrected {example['reproduced_corrected']}"
-               if worst == Verdict.FAILS_CORRECTED.value else example["reproduced"])
+               if worst == ClaimVerdict.FAILS_CORRECTED.value else example["reproduced"])
         lines.append(f"- **{title}** ({gist}): {worst} — {len(rows)} claims, "
                      + ", ".join(f"{n} {v}" for v, n in verdicts.items()) + f". E.g. {example['section']}: {why}.")
     counts = verdict_counts(ledger)
@@ -520,7 +520,7 @@ HUMAN_COLUMNS: dict[str, str] = {
     "section": "Where", "statement": "Claim (quoted from the paper)", "tex": "Source line", "type": "Kind",
     "published": "Published", "reproduced": "Reproduced (as published: time association)",
     "reproduced_corrected": "Reproduced (corrected: frame index)", "survives_corrected": "Survives the correction",
-    "survives_degenerate": "Survives the degenerate-run analysis", "verdict": "Verdict", "data": "Rests on",
+    "survives_degenerate": "Survives the degenerate-run analysis", "verdict": "ClaimVerdict", "data": "Rests on",
     "check": "Checked by", "note": "Note", "claim_id": "Id", "holds_as_published": "Holds as published",
 }
 

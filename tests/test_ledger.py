@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from analysis import ledger
-from analysis.ledger import Finding, Verdict, View
+from analysis.ledger import ClaimVerdict, Finding, View
 from analysis.ledger_claims import ClaimType, LedgerClaim
 from analysis.published_values import PUBLISHED
 
@@ -55,9 +55,9 @@ CLAIM = LedgerClaim("x", "4.2", "q", ClaimType.QUALITATIVE, "d", "ordering_chang
 
 
 @pytest.mark.parametrize("published, corrected, archived, expected", [
-    (True, True, False, Verdict.HOLDS), (True, False, False, Verdict.FAILS_CORRECTED),
-    (False, True, False, Verdict.NOT_REPRODUCED), (None, None, False, Verdict.NOT_VERIFIABLE),
-    (True, True, True, Verdict.ARCHIVED_ONLY), (True, False, True, Verdict.FAILS_CORRECTED)])
+    (True, True, False, ClaimVerdict.HOLDS), (True, False, False, ClaimVerdict.FAILS_CORRECTED),
+    (False, True, False, ClaimVerdict.NOT_REPRODUCED), (None, None, False, ClaimVerdict.NOT_VERIFIABLE),
+    (True, True, True, ClaimVerdict.ARCHIVED_ONLY), (True, False, True, ClaimVerdict.FAILS_CORRECTED)])
 def test_verdict_is_computed_from_the_findings(published, corrected, archived, expected):
     claim = LedgerClaim("x", "4.2", "q", ClaimType.QUALITATIVE, "d", "ordering_changes", archived_only=archived)
     assert ledger.verdict(claim, Finding("a", published), Finding("b", corrected)) is expected
@@ -87,7 +87,7 @@ def test_degenerate_hook_says_not_assessed_until_a_view_is_given(monkeypatch):
     published, corrected = View("p", _table("dpvo")), View("c", _table("droid"))
     out = ledger.evaluate_ledger(published, corrected, tex="")
     assert out.loc[0, "survives_degenerate"] == ledger.NOT_ASSESSED
-    assert out.loc[0, "verdict"] == Verdict.FAILS_CORRECTED.value
+    assert out.loc[0, "verdict"] == ClaimVerdict.FAILS_CORRECTED.value
     with_hook = ledger.evaluate_ledger(published, corrected, degenerate=View("d", _table("dpvo")), tex="")
     assert with_hook.loc[0, "survives_degenerate"] == "yes"
 
@@ -127,20 +127,20 @@ def test_the_archive_ledger_states_what_the_issue_found(archive_ledger):
     assert L.loc["wins_image_space", "reproduced"] == "30/43" and L.loc["wins_image_space", "reproduced_corrected"] == "0/43"
     for claim in ("abstract_ordering", "contribution_3", "reversal_systematic", "would_select_dpvo", "box2",
                   "fig2_caption", "fig3a_image_rung", "discussion_reversal", "conclusion_mostly_dpvo"):
-        assert L.loc[claim, "verdict"] == Verdict.FAILS_CORRECTED.value, claim
+        assert L.loc[claim, "verdict"] == ClaimVerdict.FAILS_CORRECTED.value, claim
     assert "contrast -2.68 m" in L.loc["fig3a_image_rung", "reproduced"]
     assert "contrast +5.92 m, brightness +11.82 m" in L.loc["fig3a_image_rung", "reproduced_corrected"]
     assert L.loc["design_variants", "reproduced"] == "115 = 65 / 35 / 15"
-    assert L.loc["fourseasons_sequences", "verdict"] == Verdict.HOLDS.value
+    assert L.loc["fourseasons_sequences", "verdict"] == ClaimVerdict.HOLDS.value
     assert L.loc["executions", "reproduced"] == "362 executed cells, 350 with a trajectory file"
     assert L.loc["subsampled", "reproduced"].startswith("0 subsampled, 3 truncated")
-    assert L.loc["subsampled", "verdict"] == Verdict.NOT_REPRODUCED.value
+    assert L.loc["subsampled", "verdict"] == ClaimVerdict.NOT_REPRODUCED.value
     assert "15/23 over archived trajectories; 15/35 counting the 12 crashed runs" == L.loc["valid_rate_definition", "reproduced"]
-    assert L.loc["hardware", "verdict"] == Verdict.NOT_VERIFIABLE.value
+    assert L.loc["hardware", "verdict"] == ClaimVerdict.NOT_VERIFIABLE.value
     for claim in ("margin_rainy", "margin_winter", "margin_evening", "transfer_same_sign"):
-        assert L.loc[claim, "verdict"] == Verdict.ARCHIVED_ONLY.value, claim
+        assert L.loc[claim, "verdict"] == ClaimVerdict.ARCHIVED_ONLY.value, claim
     for claim in ("exceeds_100m", "brightness_jpeg", "one_execution"):
-        assert L.loc[claim, "verdict"] == Verdict.HOLDS.value, claim
+        assert L.loc[claim, "verdict"] == ClaimVerdict.HOLDS.value, claim
     assert (L["survives_degenerate"] == ledger.NOT_ASSESSED).all()
     assert L["tex"].notna().all()
 
@@ -148,7 +148,7 @@ def test_the_archive_ledger_states_what_the_issue_found(archive_ledger):
 def test_numpy_booleans_are_verdicts_too():
     import numpy as np
     claim = LedgerClaim("x", "4.2", "q", ClaimType.QUALITATIVE, "d", "ordering_changes")
-    assert ledger.verdict(claim, Finding("a", np.bool_(True)), Finding("b", np.bool_(False))) is Verdict.FAILS_CORRECTED
+    assert ledger.verdict(claim, Finding("a", np.bool_(True)), Finding("b", np.bool_(False))) is ClaimVerdict.FAILS_CORRECTED
     assert Finding("a", pd.NA).holds is None
 
 

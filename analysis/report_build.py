@@ -22,6 +22,7 @@ from analysis.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sideca
 from analysis.site.landing import landing_markdown, placeholder_markdown
 from analysis.site.offline import SitePage, render_offline
 from analysis.site.plan import (
+    Grid,
     PageSpec,
     PageStatus,
     ReportPlan,
@@ -77,6 +78,7 @@ class BuildOptions:
     force: bool = False
     render_only: bool = False  # execute nothing; render the earlier executed copies
     execution_timeout_s: int | None = None
+    grid: Grid = Grid.DEFAULT  # the plan's reduced default grids, or its full: overrides
 
 
 def available_inputs(options: BuildOptions) -> dict[Requirement, str | None]:
@@ -119,11 +121,12 @@ def execution_key(notebook: Path, parameters: dict[str, Any], environment: dict[
     return sha256_bytes(payload.encode())
 
 
-def page_parameters(page: PageSpec, notebook: Path, inputs: dict[Requirement, str | None]) -> dict[str, Any]:
-    """Plan parameters plus build-level input locations the notebook declares and the plan does not set."""
+def page_parameters(page: PageSpec, notebook: Path, inputs: dict[Requirement, str | None],
+                    grid: Grid = Grid.DEFAULT) -> dict[str, Any]:
+    """Plan parameters (of ``grid``) plus build-level input locations the notebook declares and the plan does not set."""
     import papermill
     declared = papermill.inspect_notebook(str(notebook))
-    parameters = dict(page.parameters)
+    parameters = page.parameters_for(grid)
     for requirement in INJECTABLE:
         if requirement.value in declared and requirement.value not in parameters and inputs[requirement]:
             parameters[requirement.value] = inputs[requirement]
@@ -269,7 +272,7 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
         page_started = time.monotonic()
         notebook = plan.notebook_path(page)
         record: dict[str, Any] = {"notebook": page.notebook, "stem": page.stem, "title": titles.get(page.stem, page.stem),
-                                  "section": sections.get(page.stem, ""), "parameters": dict(page.parameters),
+                                  "section": sections.get(page.stem, ""), "parameters": page.parameters_for(options.grid),
                                   "executed": None, "duration_s": None, "reason": ""}
         missing = [r.value for r in page.requires if not inputs[r]]
         earlier = options.executed_dir / page.notebook
@@ -282,7 +285,7 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
         elif missing:
             record.update(status=PageStatus.SKIPPED.value, reason="; ".join(_missing_reason(m) for m in missing))
         else:
-            parameters = page_parameters(page, notebook, inputs)
+            parameters = page_parameters(page, notebook, inputs, options.grid)
             record["parameters"] = parameters
             try:
                 check_values(notebook, parameters)  # the notebook's own check, before a kernel starts
@@ -320,7 +323,7 @@ def closing_lines(record: dict[str, Any], site_dir: Path, elapsed_s: float) -> l
     summary = ", ".join(f"{n} {status}" for status, n in counts.items())
     index = site_dir / "index.html"
     return [f"{len(record['pages'])} pages ({summary}) in {_duration(elapsed_s)}; "
-            f"rendered with {record['renderer_label']}",
+            f"rendered with {record['renderer_label']}; {record.get('grid', Grid.DEFAULT.value)} grid",
             f"Site: {index}",
             f"Open it:  xdg-open {shlex.quote(str(index))}",
             f"or serve it:  python -m http.server -d {shlex.quote(str(site_dir))}  (then http://localhost:8000)"]
@@ -351,6 +354,7 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
                       else "offline renderer (nbconvert HTML, no Quarto on PATH)")
     record: dict[str, Any] = {"started": started, "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                               "renderer": renderer.value, "renderer_label": renderer_label, "pages": records,
+                              "grid": Grid(options.grid).value,
                               "code_version": code_version(), "command": _command_line(argv),
                               "plan": str(plan.path), "render_problems": [],
                               "inputs": {req.value: where for req, where in available_inputs(options).items()}}
@@ -401,12 +405,16 @@ def parse_args(argv: list[str] | None) -> BuildOptions:
     parser.add_argument("--force", action="store_true", help="re-execute notebooks even when up to date")
     parser.add_argument("--render-only", action="store_true", help="execute nothing; render earlier executed copies")
     parser.add_argument("--execution-timeout", type=int, default=None, help="per-cell timeout in seconds")
+    parser.add_argument("--grid", choices=[g.value for g in Grid], default=Grid.DEFAULT.value,
+                        help="default: the live pages on the plan's reduced grids (the newcomer's build); "
+                             "full: each page's full: overrides from the plan (more seeds, severities, families)")
     args = parser.parse_args(argv)
     return BuildOptions(plan=args.plan.resolve(), quarto_config=args.quarto_config.resolve(), index=args.index.resolve(),
                         executed_dir=args.executed_dir.resolve(), figures_dir=args.figures_dir.resolve(),
                         site_dir=args.site_dir.resolve(), renderer=Renderer(args.renderer), only=tuple(args.only),
                         archive=args.archive, kitti_poses=args.kitti_poses, sequences=args.sequences,
-                        force=args.force, render_only=args.render_only, execution_timeout_s=args.execution_timeout)
+                        force=args.force, render_only=args.render_only, execution_timeout_s=args.execution_timeout,
+                        grid=Grid(args.grid))
 
 
 def _interrupt_on_sigterm(signum: int, frame: Any) -> None:

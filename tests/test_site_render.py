@@ -267,6 +267,33 @@ def test_one_notebook_can_serve_two_pages_via_source(tmp_path):
         load_plan(plan_file)
 
 
+def test_full_grid_overrides_only_the_pages_that_have_one(tmp_path):
+    from analysis.site.plan import Grid
+
+    plan_file = tmp_path / "plan.yml"
+    plan_file.write_text("pages:\n  - notebook: a.ipynb\n    parameters: {seeds: [0, 1], n: 40}\n"
+                         "    full: {seeds: [0, 1, 2]}\n  - notebook: b.ipynb\n    parameters: {n: 3}\n")
+    first, second = load_plan(plan_file).pages
+    assert first.parameters_for(Grid.DEFAULT) == {"seeds": [0, 1], "n": 40}
+    assert first.parameters_for(Grid.FULL) == {"seeds": [0, 1, 2], "n": 40}
+    assert second.parameters_for(Grid.FULL) == second.parameters_for(Grid.DEFAULT) == {"n": 3}
+    plan_file.write_text("pages:\n  - notebook: a.ipynb\n    full: [1]\n")
+    with pytest.raises(ValueError, match="mappings"):
+        load_plan(plan_file)
+
+
+def test_project_plan_parameters_of_both_grids_pass_each_notebooks_check():
+    """A typo in a full: override would otherwise surface only in the hour-long --grid full build."""
+    from analysis.notebook_params import check_values
+    from analysis.site.plan import Grid
+
+    plan = load_plan(PROJECT_ROOT / "notebooks" / "report_plan.yml")
+    assert any(page.full for page in plan.pages), "the plan documents no heavier grid"
+    for page in plan.pages:
+        for grid in Grid:
+            check_values(plan.notebook_path(page), page.parameters_for(grid))
+
+
 def test_widget_state_is_dropped_so_the_offline_site_loads_nothing_from_a_cdn(tmp_path):
     import nbformat
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any, Iterable, Mapping
 
 from analysis.provenance import page_stem
-from analysis.site.plan import PageStatus
+from analysis.site.plan import Grid, PageStatus
 from analysis.site.quarto_compat import strip_front_matter
 
 PLACEHOLDER_TEXT = {
@@ -12,6 +12,11 @@ PLACEHOLDER_TEXT = {
     PageStatus.NOT_PRESENT: "This page's notebook `{notebook}` does not exist yet in this checkout.",
     PageStatus.NOT_SELECTED: "This page was not selected for this build (`--only`) and has no earlier executed copy.",
 }
+
+
+GRID_NOTE = {Grid.DEFAULT: "the live pages on reduced grids that still draw every figure; "
+                        "`python -m analysis.report_build --grid full` runs the heavier grids of notebooks/report_plan.yml",
+             Grid.FULL: "every page with its full: parameters from notebooks/report_plan.yml"}
 
 
 def _cell(text: Any) -> str:
@@ -95,6 +100,7 @@ def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars:
     body = (f"{intro.rstrip()}\n\n## Findings\n\n{findings or NO_FINDINGS}\n\n## Build\n\n"
             f"- Renderer: **{build['renderer_label']}**\n- Built: {build['finished']}\n- Code version: {code}\n"
             f"- Pages: {summary}\n- Command: `{build['command']}`\n"
+            f"- Grid: **{build.get('grid', Grid.DEFAULT.value)}** ({GRID_NOTE[Grid(build.get('grid', Grid.DEFAULT.value))]})\n"
             f"- Inputs found for this build:\n{inputs}{trackers_markdown(sidecars)}\n"
             f"## Pages\n\n{page_table(records)}\n\n## Figures and tables\n\n{figure_table(sidecars, rendered)}\n")
     qmd = f"---\ntitle: \"{title}\"\n---\n\n{body}"

@@ -18,6 +18,15 @@ class Requirement(str, enum.Enum):
     SEQUENCES = "sequences"
 
 
+class Grid(str, enum.Enum):
+    """Which parameter set a build executes: the default build is sized for a newcomer's first run
+    (the live pages on reduced grids that still draw every figure); ``full`` adds each page's
+    ``full:`` overrides from the plan (the heavier grids: more seeds, severities, families)."""
+
+    DEFAULT = "default"
+    FULL = "full"
+
+
 class PageStatus(str, enum.Enum):
     """What happened to a plan entry during a build."""
 
@@ -37,10 +46,15 @@ class PageSpec:
     parameters: dict[str, Any] = field(default_factory=dict)
     requires: tuple[Requirement, ...] = ()
     source: str | None = None  # the notebook file executed for this page, when one notebook serves several pages
+    full: dict[str, Any] = field(default_factory=dict)  # parameter overrides of the full grid (Grid.FULL)
 
     @property
     def stem(self) -> str:
         return Path(self.notebook).stem
+
+    def parameters_for(self, grid: "Grid") -> dict[str, Any]:
+        """The page's parameters under ``grid``: the plan's ``parameters``, then (full) its ``full:`` overrides."""
+        return {**self.parameters, **(self.full if Grid(grid) is Grid.FULL else {})}
 
     @property
     def source_notebook(self) -> str:
@@ -87,12 +101,13 @@ def load_plan(path: str | Path) -> ReportPlan:
         if notebook in seen:
             raise _fail(plan_path, f"notebook {notebook!r} is listed twice")
         seen.add(notebook)
-        unknown = set(entry) - {"notebook", "parameters", "requires", "source"}
+        unknown = set(entry) - {"notebook", "parameters", "requires", "source", "full"}
         if unknown:
             raise _fail(plan_path, f"page {notebook}: unknown keys {sorted(unknown)}")
         parameters = entry.get("parameters") or {}
-        if not isinstance(parameters, dict):
-            raise _fail(plan_path, f"page {notebook}: 'parameters' must be a mapping")
+        full = entry.get("full") or {}
+        if not isinstance(parameters, dict) or not isinstance(full, dict):
+            raise _fail(plan_path, f"page {notebook}: 'parameters' and 'full' must be mappings")
         try:
             requires = tuple(Requirement(r) for r in entry.get("requires") or [])
         except ValueError as error:
@@ -100,7 +115,8 @@ def load_plan(path: str | Path) -> ReportPlan:
         source = entry.get("source")
         if source is not None and (not isinstance(source, str) or not source.endswith(".ipynb") or "/" in source):
             raise _fail(plan_path, f"page {notebook}: source {source!r} must be a .ipynb file name in the plan's folder")
-        pages.append(PageSpec(notebook=notebook, parameters=parameters, requires=requires, source=source))
+        pages.append(PageSpec(notebook=notebook, parameters=parameters, requires=requires, source=source,
+                              full=full))
     return ReportPlan(path=plan_path, notebooks_dir=plan_path.parent, pages=tuple(pages))
 
 

@@ -1,0 +1,82 @@
+"""The main command as a newcomer meets it: a fresh clone, `bash scripts/report.sh` cold, then again warm.
+
+Why a benchmark and not a test: the goal (cold <= 20 min on 2 cores with the default site complete, a warm
+re-run with nothing changed <= 1 min) is a wall-clock property of the whole build on a given machine. This
+script clones the committed HEAD (uncommitted changes are not measured: commit first), runs the main command
+twice in the clone and prints each page's line as the build prints it, both totals and the goals they are
+held to. The clone gets empty data/ and figures/ folders, so every cache (evaluation, ORB vocabulary, live
+runs) starts cold; ``--reuse-venv`` links this checkout's ``.venv`` instead of installing from the lock
+(the install alone is about 3.5 min from PyPI), and the clone's sources are put first on PYTHONPATH so its
+code, not this checkout's editable install, is what runs.
+
+    python benchmarks/bench_report_build.py --reuse-venv            # cold + warm, default grid
+    python benchmarks/bench_report_build.py --keep /tmp/fod_clone   # keep the clone to inspect the site
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+COLD_GOAL_S = 20 * 60
+WARM_GOAL_S = 60
+
+
+def clone(target: Path, reuse_venv: bool) -> None:
+    """A clean clone of HEAD at ``target``; optionally this checkout's virtualenv linked in."""
+    subprocess.run(["git", "clone", "--quiet", "--no-hardlinks", str(PROJECT_ROOT), str(target)], check=True)
+    if reuse_venv:
+        (target / ".venv").symlink_to(PROJECT_ROOT / ".venv")
+
+
+def run_main_command(root: Path, extra: list[str]) -> tuple[float, int]:
+    """Seconds and exit status of ``bash scripts/report.sh`` in ``root``; its output streams through."""
+    shared = os.environ.get("FOD_SHARED") or str(PROJECT_ROOT.parent / "shared")
+    env = {**os.environ, "PYTHONPATH": str(root), "FOD_SHARED": shared}
+    started = time.monotonic()
+    status = subprocess.run(["bash", "scripts/report.sh", *extra], cwd=root, env=env).returncode
+    return time.monotonic() - started, status
+
+
+def verdict(label: str, seconds: float, goal_s: float) -> str:
+    met = "met" if seconds <= goal_s else "NOT met"
+    return f"{label}: {seconds / 60:.1f} min ({seconds:.0f} s); goal <= {goal_s / 60:.0f} min: {met}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reuse-venv", action="store_true", help="link this checkout's .venv into the clone")
+    parser.add_argument("--keep", type=Path, help="clone here and keep it (default: a temporary folder)")
+    parser.add_argument("--no-warm", action="store_true", help="measure the cold build only")
+    parser.add_argument("build_args", nargs="*", help="passed to scripts/report.sh (e.g. -- --grid full)")
+    args = parser.parse_args(argv)
+    workdir = args.keep or Path(tempfile.mkdtemp(prefix="fod_bench_report_"))
+    target = workdir / "clone" if args.keep is None else workdir
+    if target.exists():
+        parser.error(f"{target} exists: give --keep a new folder")
+    clone(target, args.reuse_venv)
+    nproc = os.cpu_count()
+    print(f"fresh clone of {PROJECT_ROOT} HEAD at {target}; {nproc} cores; load average {os.getloadavg()[0]:.1f}",
+          flush=True)
+    lines = []
+    try:
+        cold_s, cold_status = run_main_command(target, args.build_args)
+        lines.append(verdict(f"cold (exit {cold_status})", cold_s, COLD_GOAL_S))
+        if not args.no_warm:
+            warm_s, warm_status = run_main_command(target, args.build_args)
+            lines.append(verdict(f"warm re-run, nothing changed (exit {warm_status})", warm_s, WARM_GOAL_S))
+    finally:
+        if args.keep is None:
+            shutil.rmtree(workdir, ignore_errors=True)
+    print("\n".join(["", "main command (bash scripts/report.sh " + " ".join(args.build_args) + ")", *lines]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -17,8 +17,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from analysis.notebook_params import NotebookParameterError, check_values
-from analysis.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
+from analysis.core.notebook_params import NotebookParameterError, check_values
+from analysis.core.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
 from analysis.site.landing import landing_markdown, placeholder_markdown
 from analysis.site.offline import SitePage, render_offline
 from analysis.site.plan import (
@@ -88,7 +88,7 @@ def available_inputs(options: BuildOptions) -> dict[Requirement, str | None]:
     archive = existing(locations.archive)
     cached_tree = locations.cache / "archive" / ARCHIVE_NAME
     if archive is None and locations.archive is None and cached_tree.is_dir():
-        archive = str(cached_tree)  # extracted earlier by runners.archive_source (verified when opened)
+        archive = str(cached_tree)  # extracted earlier by analysis.archive.archive_source (verified when opened)
     return {Requirement.ARCHIVE: archive, Requirement.KITTI_POSES: existing(locations.kitti_poses),
             Requirement.SEQUENCES: existing(locations.sequences),
             Requirement.SHARED: str(shared) if shared is not None else None}
@@ -237,7 +237,7 @@ def ledger_findings(figures_dir: Path) -> str | None:
         return None
     import pandas as pd
 
-    from analysis.ledger import findings_markdown
+    from analysis.archive.ledger import findings_markdown
     return findings_markdown(pd.read_csv(path, keep_default_na=False))
 
 

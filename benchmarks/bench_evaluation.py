@@ -20,9 +20,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np
 
-from analysis.archive_layout import locate_runs
-from analysis.ground_truth import load_ground_truths, write_tum
-from analysis.run_table import build_run_table
+from analysis.archive.archive_layout import locate_runs
+from analysis.archive.ground_truth import load_ground_truths, write_tum
+from analysis.archive.run_table import build_run_table
 from runners.config import resolve_inputs
 
 EVO_BIN = Path(sys.executable).parent
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, default=8, help="runs timed for the evo command-line baseline")
     args = parser.parse_args(argv)
 
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     locations = resolve_inputs(archive=args.archive, kitti_poses=args.kitti_poses)
     root = open_archive(locations.archive, download=False, progress=False)
     with tempfile.TemporaryDirectory() as cache:

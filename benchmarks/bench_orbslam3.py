@@ -25,8 +25,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from analysis.live_records import ground_truth_of  # noqa: E402
-from analysis.orbslam3_maps import run_map_summary  # noqa: E402
+from analysis.live.live_records import ground_truth_of  # noqa: E402
+from analysis.live.orbslam3_maps import run_map_summary  # noqa: E402
 from runners.atomic_io import atomic_write_json  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 from runners.sequence_io import load_sequence  # noqa: E402
@@ -90,8 +90,8 @@ def embedded_row(label, factory, config, sequence, gt, work) -> dict:
     elapsed = time.perf_counter() - started
     out = work / label
     write_tracker_outputs(out, records, info)
-    from analysis.evaluate import evaluate_pair
-    from analysis.trajectory_io import read_tum_array, trajectory_from_array
+    from analysis.core.evaluate import evaluate_pair
+    from analysis.core.trajectory_io import read_tum_array, trajectory_from_array
 
     result = evaluate_pair(trajectory_from_array(gt.data), trajectory_from_array(read_tum_array(out / "trajectory.tum")))
     inside = gt.data[(gt.data[:, 0] >= result["t_first"]) & (gt.data[:, 0] <= result["t_last"]), 1:4]

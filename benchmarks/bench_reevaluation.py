@@ -2,9 +2,9 @@
 
 Usage: ``.venv/bin/python benchmarks/bench_reevaluation.py [--workers 2] [--limit 0] [--profile]``.
 
-The baseline is the previous path, ``analysis.audit.reevaluate_table_uncached`` (evo trajectory objects,
+The baseline is the previous path, ``analysis.archive.audit.reevaluate_table_uncached`` (evo trajectory objects,
 one process per worker, nothing cached), measured in the same run on the same runs; the new path is
-``analysis.audit.reevaluate_table`` (``analysis.reevaluation``) into an empty cache (cold) and again (warm).
+``analysis.archive.audit.reevaluate_table`` (``analysis.archive.reevaluation``) into an empty cache (cold) and again (warm).
 ``--limit N`` times the baseline on N runs only and extrapolates it to all of them (both printed).
 ``--profile`` prints where the baseline's time goes (cProfile, top functions, one worker, 20 runs).
 Both results are compared value by value before the times are printed.
@@ -22,11 +22,11 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np  # noqa: E402
 
-from analysis import audit, reevaluation  # noqa: E402
-from analysis.archive_layout import locate_runs  # noqa: E402
-from analysis.ground_truth import load_ground_truths  # noqa: E402
-from analysis.run_table import build_run_table  # noqa: E402
-from runners.archive_source import open_archive  # noqa: E402
+from analysis.archive import audit, reevaluation  # noqa: E402
+from analysis.archive.archive_layout import locate_runs  # noqa: E402
+from analysis.archive.archive_source import open_archive  # noqa: E402
+from analysis.archive.ground_truth import load_ground_truths  # noqa: E402
+from analysis.archive.run_table import build_run_table  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 
 

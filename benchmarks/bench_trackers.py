@@ -16,7 +16,7 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 from evo.core import sync  # noqa: E402
 
-from analysis.evaluate import evaluate_pair  # noqa: E402
+from analysis.core.evaluate import evaluate_pair  # noqa: E402
 from runners.atomic_io import atomic_write_json  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 from runners.sequence_io import load_sequence  # noqa: E402
@@ -36,7 +36,7 @@ SPARSE_APE_GOAL_PCT = 2.0
 
 
 def evaluate(records, sequence) -> dict[str, float]:
-    """analysis.evaluate.evaluate_pair (evo: max_diff 0.01 s, Sim(3), APE translation RMSE) and the length of
+    """analysis.core.evaluate.evaluate_pair (evo: max_diff 0.01 s, Sim(3), APE translation RMSE) and the length of
     the associated ground-truth path (the distance travelled over the tracked frames)."""
     nan = float("nan")
     if sum(r.pose_wc is not None for r in records) < 3:

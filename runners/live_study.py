@@ -11,7 +11,7 @@ generated once and tracked with every seed.
 Layout under ``<live root>/<study id>/`` (study id = sequence + what changes the input frames):
 ``sequence/<name>/`` the tracked base sequence, ``variants/...`` corrupted copies
 (``generate.variant_dir``), ``depth/`` cached depth, ``runs/<temporal>/seq=.../`` run records
-(``runners.sweep``), ``run_table_<temporal>.csv`` the evaluated table (written by ``analysis.live_results``), ``plan_<temporal>.json``.
+(``runners.sweep``), ``run_table_<temporal>.csv`` the evaluated table (written by ``analysis.live.live_results``), ``plan_<temporal>.json``.
 Every step skips finished work, so an interrupted study resumes where it stopped.
 """
 from __future__ import annotations
@@ -466,7 +466,7 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
                    progress: bool = True) -> dict[str, Any]:
     """Corrupt -> track the whole plan (resuming finished work); returns paths, tables, run ids, timings.
 
-    Evaluating the records is the consumer's step: ``analysis.live_results.run_and_evaluate``.
+    Evaluating the records is the consumer's step: ``analysis.live.live_results.run_and_evaluate``.
     """
     import time
 

@@ -155,7 +155,7 @@ def write_script(path: Path, body: str, executable: bool = True) -> Path:
 
 def write_kitti_sequence(folder: Path, n_frames: int = 6, missing: int | None = None) -> Path:
     """A tiny raw-KITTI sequence through the project's own writer (optionally with one frame deleted)."""
-    from runners.synthetic_sequence import write_synthetic_sequence
+    from synthetic_sequence import write_synthetic_sequence
 
     write_synthetic_sequence(folder, "kitti", n_frames=n_frames, width=32, height=24)
     times = [0.1038752 * i for i in range(n_frames)]  # KITTI-like times with 7 significant digits

@@ -16,6 +16,7 @@ from fake_trackers import (
     write_kitti_sequence,
     write_script,
 )
+from synthetic_sequence import write_synthetic_sequence
 
 from runners.adapters import RunLimits, TrackerSpec, make_adapter, run_tracker
 from runners.adapters.dpvo import SEED_BOOTSTRAP
@@ -26,7 +27,6 @@ from runners.adapters.vslamlab import VslamlabBaseline, import_recorded_run
 from runners.run_paths import RunKey, run_dir
 from runners.run_record import RunStatus, read_raw_trajectory
 from runners.sequence_io import load_sequence, parse_opencv_yaml
-from runners.synthetic_sequence import write_synthetic_sequence
 
 
 @pytest.fixture()
@@ -214,7 +214,7 @@ def _exp_logs(root: Path) -> pd.DataFrame:
 
 
 def test_recorded_orbslam2_runs_classified_like_the_archive(shared):
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
 
     root = open_archive(progress=False)
     logs = _exp_logs(root)
@@ -241,7 +241,7 @@ def test_recorded_orbslam2_runs_classified_like_the_archive(shared):
 
 
 def test_recorded_std_length_error_and_track_loss_are_parsed(shared):
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
 
     root = open_archive(progress=False) / "VSLAM-LAB-Evaluation"
     crash = import_recorded_run(root / "exp_kitti3d_orb2" / "KITTI_3D_CORRUPTED" / "far_focus_00_1", "orbslam2")
@@ -256,7 +256,7 @@ def test_recorded_std_length_error_and_track_loss_are_parsed(shared):
                                                   ("exp_kitti3d_dpvo", "dpvo"), ("exp_4seasons_part1", "dpvo"),
                                                   ("exp_droid", "droidslam")])
 def test_recorded_learned_tracker_runs_map_onto_their_frames(shared, experiment, baseline):
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
 
     root = open_archive(progress=False) / "VSLAM-LAB-Evaluation" / experiment
     folders = sorted(p.parent for p in root.glob("*/*/system_output_00000.txt"))

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from runners import archive_source, config
-from runners.archive_source import ArchiveError, manifest_from_tarball, open_archive
+from analysis.archive import archive_source
+from analysis.archive.archive_source import ArchiveError, manifest_from_tarball, open_archive
+from runners import config
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
@@ -122,7 +123,7 @@ def test_stale_extraction_folders_are_removed_on_the_next_open(archive):
 KILLED_EXTRACTION = r'''
 import sys, time, tarfile
 from pathlib import Path
-from runners import archive_source
+from analysis.archive import archive_source
 
 manifest, tarball, cache = sys.argv[1:4]
 real_files = archive_source.archive_files

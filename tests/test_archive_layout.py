@@ -6,7 +6,7 @@ import collections
 import pandas as pd
 import pytest
 
-from analysis.archive_layout import (
+from analysis.archive.archive_layout import (
     COMPOUND_FAMILIES,
     Branch,
     Group,
@@ -24,7 +24,7 @@ PREFIX = "/pfs/work9/workspace/scratch/ma_abthomas-thomas_thesis/"
 @pytest.fixture(scope="module")
 def archive_root(shared):
     """The verified, extracted authors' archive (from ``shared``'s tarball)."""
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     return open_archive(progress=False)
 
 

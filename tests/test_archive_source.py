@@ -10,8 +10,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from runners import archive_source, config
-from runners.archive_source import ArchiveError, archive_files, open_archive, verify_tree
+from analysis.archive import archive_source
+from analysis.archive.archive_source import ArchiveError, archive_files, open_archive, verify_tree
+from runners import config
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 

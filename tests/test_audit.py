@@ -5,8 +5,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import audit
-from analysis.trajectory_io import TrajectoryFormatError
+from analysis.archive import audit
+from analysis.core.trajectory_io import TrajectoryFormatError
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
@@ -68,15 +68,15 @@ def test_matching_stamps_give_identical_time_and_index_results(tmp_path):
 
 @pytest.fixture(scope="module")
 def archive(shared):
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     return open_archive(progress=False)
 
 
 @pytest.fixture(scope="module")
 def light_table(archive):
     """The run-table columns the audit needs, from the archive's layout (no evaluation)."""
-    from analysis.archive_layout import locate_runs
-    from analysis.run_table import read_archived_summaries
+    from analysis.archive.archive_layout import locate_runs
+    from analysis.archive.run_table import read_archived_summaries
     summaries = read_archived_summaries(archive)
     rows = []
     for run_id, loc in locate_runs(archive).items():
@@ -92,7 +92,7 @@ def light_table(archive):
 
 @pytest.fixture(scope="module")
 def kitti00(archive):
-    from analysis.ground_truth import kitti00_ground_truth
+    from analysis.archive.ground_truth import kitti00_ground_truth
     return kitti00_ground_truth(archive).data
 
 
@@ -128,7 +128,7 @@ def test_reevaluation_reproduces_archived_value_by_time_and_full_coverage_by_ind
     row = light_table[light_table["run_id"] == "kitti_2d/dpvo/00_brightness_s1"].iloc[0]
     run_dir = archive / row["run_dir"]
     result = audit.reevaluate(run_dir / "00000_KeyFrameTrajectory.txt", run_dir / "rgb_exp.txt", kitti00)
-    from analysis.run_table import read_archived_summaries
+    from analysis.archive.run_table import read_archived_summaries
     archived = read_archived_summaries(archive)[("kitti_2d", "dpvo", "00_brightness_s1")]
     assert result["time_ape_rmse"] == pytest.approx(archived["ape_rmse"], rel=1e-12)
     assert result["time_n_assoc"] == archived["n_synced"]
@@ -158,7 +158,7 @@ def test_reevaluate_table_writes_one_record_per_run_and_reuses_it(archive, light
 
     def fail(*args, **kwargs):
         raise AssertionError("a cached record was recomputed")
-    from analysis import reevaluation
+    from analysis.archive import reevaluation
     monkeypatch.setattr(reevaluation, "reevaluate_arrays", fail)
     again = audit.reevaluate_table(rows, archive, {"00": kitti00}, cache_root=tmp_path, progress=False)
     pd.testing.assert_frame_equal(first, again)

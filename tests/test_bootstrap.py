@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.bootstrap import (
+from analysis.live.bootstrap import (
     delta_intervals,
     resample_cells,
     rho_intervals,
@@ -150,8 +150,8 @@ def test_seed_aggregated_table_and_errors():
 
 
 def test_point_estimates_equal_the_paper_functions_reparameterised():
-    """The bootstrap's point dAPE / wins / rho equal analysis.statistics run through live_figures' adapter."""
-    from analysis.live_figures import paired_delta_live, severity_correlations_live, win_counts_live
+    """The bootstrap's point dAPE / wins / rho equal analysis.core.statistics run through live_figures' adapter."""
+    from analysis.live.live_figures import paired_delta_live, severity_correlations_live, win_counts_live
 
     rng = np.random.default_rng(12)
     values = {("clean", "clean", None, m): list(rng.uniform(1, 2, 3)) for m in METHODS}
@@ -182,8 +182,8 @@ def test_point_estimates_equal_the_paper_functions_reparameterised():
 
 
 def test_coherence_pages_of_two_modes_have_distinct_ids():
-    from analysis.live_figures import coherence_ids, live_ids
-    from analysis.provenance import FIGURE_ID_PATTERN, TABLE_ID_PATTERN
+    from analysis.core.provenance import FIGURE_ID_PATTERN, TABLE_ID_PATTERN
+    from analysis.live.live_figures import coherence_ids, live_ids
 
     fixed, evolving = coherence_ids("synthetic_courtyard", "fixed"), coherence_ids("synthetic_courtyard", "evolving")
     assert fixed == live_ids("synthetic") and evolving["coherence"] == "fig-live-synthetic-evolving-coherence"

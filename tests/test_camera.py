@@ -4,6 +4,7 @@ from __future__ import annotations
 import shutil
 
 import pytest
+from synthetic_sequence import write_synthetic_sequence
 
 from runners.adapters.staging import input_digest
 from runners.corruptions.generate import generate_variant, variant_dir
@@ -14,7 +15,6 @@ from runners.sequence_io import (
     copy_sequence,
     load_sequence,
 )
-from runners.synthetic_sequence import write_synthetic_sequence
 from runners.tum_camera import tum_camera_of
 
 # TUM RGB-D official intrinsics (fx, fy, cx, cy) and distortion per camera (cvg.cit.tum.de file formats page);

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from evo.core.trajectory import PoseTrajectory3D
 
-from analysis import evaluate
-from analysis.convention import DEFAULT_CONVENTION, Alignment, ConventionError, RpeUnit, convention_from
-from analysis.evaluate import EvalTask, evaluate_pair, evaluate_runs
+from analysis.core import evaluate
+from analysis.core.convention import DEFAULT_CONVENTION, Alignment, ConventionError, RpeUnit, convention_from
+from analysis.core.evaluate import EvalTask, evaluate_pair, evaluate_runs
 from runners.errors import ProjectError
 
 
@@ -25,7 +25,7 @@ def test_default_is_the_archive_convention_and_the_one_place_it_is_written():
     assert DEFAULT_CONVENTION.max_diff == 0.01 and DEFAULT_CONVENTION.alignment is Alignment.SIM3
     assert DEFAULT_CONVENTION.rpe_delta == 1 and DEFAULT_CONVENTION.rpe_unit is RpeUnit.FRAMES
     assert evaluate.ARCHIVE_CONVENTION == DEFAULT_CONVENTION.as_dict()
-    from analysis import audit
+    from analysis.archive import audit
     assert audit.MAX_DIFF_S == DEFAULT_CONVENTION.max_diff
 
 
@@ -80,7 +80,7 @@ def test_evaluation_cache_keys_on_the_convention(tmp_path):
 def test_headline_counts_and_grid():
     import pandas as pd
 
-    from analysis import sensitivity
+    from analysis.archive import sensitivity
     rows = []
     for branch, sev in (("image_space", 1), ("image_space", 2), ("geometry_aware", 1), ("compound", 1)):
         for method, ape in (("dpvo", 1.0 if branch == "image_space" else 3.0), ("droid", 2.0), ("orb", 5.0)):

@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from synthetic_sequence import write_synthetic_sequence
 
-from analysis import corruption_samples as page
+from analysis.live import corruption_samples as page
 from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import Branch, conditions_for
 from runners.sequence_io import load_sequence
-from runners.synthetic_sequence import write_synthetic_sequence
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 

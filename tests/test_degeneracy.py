@@ -8,7 +8,7 @@ from evo.core.trajectory import PoseTrajectory3D
 from scipy.spatial.transform import Rotation
 from test_live_records import SEQ, _commit, _similar_copy  # noqa: F401 (the live-record fixtures' helpers)
 
-from analysis.degeneracy import (
+from analysis.core.degeneracy import (
     DEGENERACY_COLUMNS,
     DegeneracyThresholds,
     RunVerdict,
@@ -18,7 +18,7 @@ from analysis.degeneracy import (
     tracked_only,
     verdicts,
 )
-from analysis.evaluate import evaluate_pair
+from analysis.core.evaluate import evaluate_pair
 
 
 def trajectory(positions: np.ndarray, stamps: np.ndarray | None = None) -> PoseTrajectory3D:
@@ -94,7 +94,7 @@ def test_set_aside_and_summary():
 
 
 def test_live_rows_carry_the_measures_and_the_verdict(tmp_path):
-    from analysis.live_records import ground_truth_of, load_live_runs
+    from analysis.live.live_records import ground_truth_of, load_live_runs
     from runners.run_paths import RunKey
     from runners.run_record import RunStatus
     from runners.synthetic_scene import SceneConfig, write_sequence
@@ -117,7 +117,7 @@ def test_live_rows_carry_the_measures_and_the_verdict(tmp_path):
 
 
 def test_verdict_counts_per_branch_and_tracker():
-    from analysis.degeneracy import verdict_counts, verdict_findings
+    from analysis.core.degeneracy import verdict_counts, verdict_findings
 
     table = pd.DataFrame({"branch": ["clean"] * 4, "method": ["a", "a", "a", "b"],
                           "valid": pd.array([True, True, False, None], dtype="boolean"),
@@ -130,8 +130,8 @@ def test_verdict_counts_per_branch_and_tracker():
 
 def test_cached_records_carry_the_measures_and_are_keyed_by_the_degeneracy_code(tmp_path):
     """Records written before these measures existed have another key (code version): they are recomputed."""
-    from analysis import evaluate
-    from analysis.evaluate import EvalTask, evaluate_runs
+    from analysis.core import evaluate
+    from analysis.core.evaluate import EvalTask, evaluate_runs
 
     assert "degeneracy.py" in evaluate._EVAL_MODULES
     gt = drive(30)

@@ -4,15 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.degeneracy import TRACKED_ONLY, RunVerdict, set_aside_comparison, set_aside_findings
+from analysis.core.degeneracy import TRACKED_ONLY, RunVerdict, set_aside_comparison, set_aside_findings
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
 
 @pytest.fixture(scope="module")
 def table(shared):
-    from analysis.run_table import build_run_table
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
+    from analysis.archive.run_table import build_run_table
 
     return build_run_table(open_archive(progress=False), shared / "kitti_odometry_poses", workers=2, progress=False)
 

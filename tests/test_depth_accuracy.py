@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import depth_accuracy as page
-from analysis.provenance import save_figure
+from analysis.core.provenance import save_figure
+from analysis.live import depth_accuracy as page
 from runners.corruptions.geometry_aware import apply_geometry
 from runners.corruptions.geometry_params import GeometryFamily
 from runners.corruptions.registry import PAPER_IMAGE_SPACE, Family

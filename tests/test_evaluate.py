@@ -9,11 +9,11 @@ import pytest
 from evo.core import lie_algebra
 from evo.core.trajectory import PoseTrajectory3D
 
-from analysis import evaluate
-from analysis.archive_layout import locate_runs
-from analysis.evaluate import EvalTask, evaluate_pair, evaluate_runs
-from analysis.ground_truth import kitti_ground_truth, load_ground_truths
-from analysis.trajectory_io import read_tum_trajectory, trajectory_from_array
+from analysis.archive.archive_layout import locate_runs
+from analysis.archive.ground_truth import kitti_ground_truth, load_ground_truths
+from analysis.core import evaluate
+from analysis.core.evaluate import EvalTask, evaluate_pair, evaluate_runs
+from analysis.core.trajectory_io import read_tum_trajectory, trajectory_from_array
 from runners.atomic_io import sha256_file
 
 
@@ -72,7 +72,7 @@ def test_no_association_and_units():
 @pytest.fixture(scope="module")
 def archive_root(shared):
     """The verified, extracted authors' archive (from ``shared``'s tarball)."""
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     return open_archive(progress=False)
 
 

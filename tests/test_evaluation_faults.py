@@ -11,8 +11,8 @@ import pytest
 from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
 
 import runners.atomic_io as atomic_io
-from analysis.evaluate import EvalTask, Outcome, evaluate_pair, evaluate_runs
-from analysis.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
+from analysis.core.evaluate import EvalTask, Outcome, evaluate_pair, evaluate_runs
+from analysis.core.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 from runners.adapters import TrackerSpec
 from runners.adapters.runner import run_tracker
 from runners.atomic_io import WriteError, atomic_write_bytes, atomic_write_json, sha256_file

@@ -7,10 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from synthetic_sequence import write_synthetic_sequence
 
 from runners.corruptions.generate import GenerationError, generate_variant, variant_dir
 from runners.sequence_io import SequenceError, load_sequence
-from runners.synthetic_sequence import write_synthetic_sequence
 
 
 @pytest.fixture()

@@ -6,9 +6,10 @@ import os
 import subprocess
 import sys
 
+from synthetic_sequence import write_synthetic_sequence
+
 from runners.config import PROJECT_ROOT
 from runners.sequence_io import SequenceLayout, load_sequence
-from runners.synthetic_sequence import write_synthetic_sequence
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:

@@ -4,10 +4,10 @@ from __future__ import annotations
 import json
 
 import pytest
+from synthetic_sequence import write_synthetic_sequence
 
-from analysis import generated_variants as page
+from analysis.live import generated_variants as page
 from runners.corruptions.variant_plan import plan_generation, run_generation
-from runners.synthetic_sequence import write_synthetic_sequence
 
 
 @pytest.fixture()

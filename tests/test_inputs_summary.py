@@ -7,9 +7,9 @@ import nbformat
 import pandas as pd
 import pytest
 
-from analysis import inputs_summary
-from analysis.archive_layout import design_grid, locate_runs
-from runners.archive_source import archive_files, open_archive
+from analysis.archive import inputs_summary
+from analysis.archive.archive_layout import design_grid, locate_runs
+from analysis.archive.archive_source import archive_files, open_archive
 from runners.atomic_io import sha256_file
 from runners.config import PROJECT_ROOT
 

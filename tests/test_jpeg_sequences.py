@@ -6,9 +6,9 @@ from pathlib import Path
 
 import cv2
 import pytest
+from synthetic_sequence import write_synthetic_sequence
 
 from runners.sequence_io import SequenceError, SequenceLayout, load_sequence
-from runners.synthetic_sequence import write_synthetic_sequence
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
@@ -70,7 +70,7 @@ def test_a_copy_that_does_not_read_back_is_never_marked_complete(jpeg_sequences,
 
 
 def test_live_study_runs_on_a_jpeg_copy_of_the_shared_tum_head(shared, tmp_path):
-    from analysis.live_results import run_and_evaluate
+    from analysis.live.live_results import run_and_evaluate
     from runners.live_study import LivePlan
 
     sequences = tmp_path / "sequences"

@@ -4,10 +4,10 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from analysis import ledger
-from analysis.ledger import ClaimVerdict, Finding, View
-from analysis.ledger_claims import ClaimType, LedgerClaim
-from analysis.published_values import PUBLISHED
+from analysis.archive import ledger
+from analysis.archive.ledger import ClaimVerdict, Finding, View
+from analysis.archive.ledger_claims import ClaimType, LedgerClaim
+from analysis.archive.published_values import PUBLISHED
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
@@ -118,7 +118,7 @@ def test_landing_page_opens_with_findings_from_the_saved_ledger(tmp_path, monkey
 
 @pytest.fixture(scope="module")
 def archive_ledger(shared):
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     return ledger.compute(open_archive(progress=False), shared / "kitti_odometry_poses", workers=2).claims.set_index("claim_id")
 
 

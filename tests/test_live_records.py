@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from analysis.live_records import LIVE_COLUMNS, branch_and_condition, ground_truth_of, load_live_runs
-from analysis.run_table import COLUMNS
+from analysis.archive.run_table import COLUMNS
+from analysis.live.live_records import LIVE_COLUMNS, branch_and_condition, ground_truth_of, load_live_runs
 from runners.atomic_io import atomic_write_text
 from runners.run_paths import RunKey, run_dir
 from runners.run_record import TRACKER_OUTPUT_DIR, RunRecord, RunStatus, commit_run, new_staging_dir, write_trajectory

@@ -144,7 +144,7 @@ def test_figures_have_provenance(executed):
 
 
 def test_rerun_resumes_without_new_work(executed):
-    from analysis.live_results import run_and_evaluate
+    from analysis.live.live_results import run_and_evaluate
 
     before = pd.read_csv(next((executed / "live").iterdir()) / "run_table_per_frame.csv")
     again = run_and_evaluate(_plan(executed), executed / "live", progress=False)
@@ -195,7 +195,7 @@ def test_coherence_page_recomputed_from_records(coherence):
 @pytest.mark.parametrize("name, n_frames, layout, has_depth", [("kitti_07_head160", 6, "kitti", False),
                                                                ("tum_fr1_xyz_head90", 6, "tum", True)])
 def test_shared_sequence_heads_become_study_inputs(shared, tmp_path, name, n_frames, layout, has_depth):
-    from analysis.live_records import ground_truth_of
+    from analysis.live.live_records import ground_truth_of
     from runners.live_study import LivePlan, plan_variants, prepare_base_sequence, probe_stochastic, study_paths
     from runners.sequence_io import load_sequence
 

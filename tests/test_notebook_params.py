@@ -7,7 +7,7 @@ import nbformat
 import papermill as pm
 import pytest
 
-from analysis.notebook_params import NotebookParameterError, check_parameters, check_values, declared_parameters
+from analysis.core.notebook_params import NotebookParameterError, check_parameters, check_values, declared_parameters
 from runners.errors import ProjectError
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))

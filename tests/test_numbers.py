@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from analysis import numbers
-from analysis.published_values import PUBLISHED, ClaimKind, PublishedValue, published_by_id
+from analysis.archive import numbers
+from analysis.archive.published_values import PUBLISHED, ClaimKind, PublishedValue, published_by_id
 
 
 def test_published_ids_are_unique_and_every_claim_has_a_reproduction_key():
@@ -53,8 +53,8 @@ def test_result_boxes_are_generated_from_values():
 
 @pytest.fixture(scope="module")
 def run_table(shared):
-    from analysis.run_table import build_run_table
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
+    from analysis.archive.run_table import build_run_table
     return build_run_table(open_archive(progress=False), shared / "kitti_odometry_poses", progress=False)
 
 

@@ -144,7 +144,7 @@ def test_cli_exits_2_with_a_message_on_a_missing_vocabulary(shared, orbslam3_ava
 
 
 def test_live_page_section_evaluates_maps_repeats_and_names_the_vocabulary(shared, vocabulary, tmp_path):
-    from analysis.live_orbslam3 import (
+    from analysis.live.live_orbslam3 import (
         BUILT_CAVEAT,
         keyframe_vs_frame,
         orbslam3_runs,
@@ -153,7 +153,7 @@ def test_live_page_section_evaluates_maps_repeats_and_names_the_vocabulary(share
         tracker_seconds,
         vocabulary_markdown,
     )
-    from analysis.live_records import ground_truth_of, load_live_runs
+    from analysis.live.live_records import ground_truth_of, load_live_runs
 
     spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 40, "vocabulary": str(vocabulary.path)})
     for seed in (0, 1):

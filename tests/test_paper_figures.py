@@ -12,8 +12,8 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.colors import to_rgba  # noqa: E402
 
-from analysis import paper_figures as pf  # noqa: E402
-from analysis import statistics as st  # noqa: E402
+from analysis.archive import paper_figures as pf  # noqa: E402
+from analysis.core import statistics as st  # noqa: E402
 
 
 def _row(branch, method, condition, severity, ape, status="OK", sequence="00"):

@@ -5,6 +5,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from synthetic_sequence import write_synthetic_sequence
 from test_live_records import SEQ, _commit, _similar_copy
 
 from runners.adapters.base import TrackerSpec
@@ -14,7 +15,6 @@ from runners.preflight import PreflightError, preflight
 from runners.run_paths import RunKey
 from runners.run_record import RunStatus
 from runners.sequence_io import SequenceLayout, load_sequence
-from runners.synthetic_sequence import write_synthetic_sequence
 
 
 def _sequence(tmp_path, name="seq"):
@@ -86,7 +86,7 @@ def test_good_input_passes_and_runs(tmp_path):
 @pytest.mark.parametrize("bad_line", ["nan 0 0 0 0 0 0 1", "0.5 1 2 3 0 0 0"])
 def test_a_diverged_trackers_crash_stays_a_crash(tmp_path, bad_line):
     """A NaN or 7-column trajectory: the runner says CRASH; the table keeps it (a failure), not MALFORMED."""
-    from analysis.live_records import ground_truth_of, load_live_runs
+    from analysis.live.live_records import ground_truth_of, load_live_runs
     from runners.run_record import TRACKER_OUTPUT_DIR
     from runners.synthetic_scene import SceneConfig, write_sequence
 

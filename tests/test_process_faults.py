@@ -116,7 +116,7 @@ generate_variants(load_sequence(sequence), [VariantSpec("glass_blur", 5, out + "
 
 @pytest.mark.timeout(180)
 def test_kill_9_of_generation_leaves_no_worker(tmp_path):
-    from runners.synthetic_sequence import write_synthetic_sequence
+    from synthetic_sequence import write_synthetic_sequence
 
     write_synthetic_sequence(tmp_path / "seq", "kitti", n_frames=120, width=320, height=240)
     (tmp_path / "generate.py").write_text(GENERATION)

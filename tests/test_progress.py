@@ -23,12 +23,12 @@ def test_progress_bar_inside_a_kernel_is_a_live_stderr_stream(tmp_path):
 
 
 def test_long_work_uses_the_text_bars():
-    import analysis.evaluate
+    import analysis.core.evaluate
     import runners.live_study
     import runners.progress
     import runners.sweep
 
-    for module in (runners.live_study, runners.sweep, analysis.evaluate):
+    for module in (runners.live_study, runners.sweep, analysis.core.evaluate):
         assert module.tqdm is runners.progress.tqdm
 
 

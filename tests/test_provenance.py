@@ -15,7 +15,7 @@ import nbformat  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from analysis import provenance  # noqa: E402
+from analysis.core import provenance  # noqa: E402
 from runners.atomic_io import sha256_file  # noqa: E402
 
 
@@ -105,7 +105,7 @@ def _papermill_notebook(path: Path) -> None:
     nb = v4.new_notebook(cells=[
         v4.new_markdown_cell("# Provenance probe"),
         v4.new_code_cell('out_dir = "figs"\npoints = 2', metadata={"tags": ["parameters"]}),
-        v4.new_code_cell("import matplotlib.pyplot as plt\nfrom analysis.provenance import save_figure"),
+        v4.new_code_cell("import matplotlib.pyplot as plt\nfrom analysis.core.provenance import save_figure"),
         v4.new_code_cell("fig, ax = plt.subplots()\nax.plot(range(points))\n"
                          "record = save_figure(fig, 'fig-probe', notebook='probe.ipynb', "
                          "parameters={'out_dir': out_dir, 'points': points}, inputs=[], out_dir=out_dir)"),
@@ -166,7 +166,7 @@ def test_sidecar_shows_as_one_line_in_a_notebook(tmp_path):
 
 
 def test_notebook_path_is_resolved_from_the_project_root_inside_the_notebooks_folder(monkeypatch):
-    from analysis.provenance import resolve_notebook
+    from analysis.core.provenance import resolve_notebook
     from runners.config import PROJECT_ROOT
 
     monkeypatch.chdir(PROJECT_ROOT / "notebooks")

@@ -6,9 +6,9 @@ import pandas as pd
 import pytest
 from evo.core import filters
 
-from analysis import audit, reevaluation
-from analysis.convention import convention_from
-from analysis.trajectory_io import read_tum_array
+from analysis.archive import audit, reevaluation
+from analysis.core.convention import convention_from
+from analysis.core.trajectory_io import read_tum_array
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
@@ -18,19 +18,19 @@ RUNS = ["kitti_2d/dpvo/00_brightness_s1", "kitti_2d/orb/00_contrast_s2", "kitti_
 
 @pytest.fixture(scope="module")
 def archive(shared):
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     return open_archive(progress=False)
 
 
 @pytest.fixture(scope="module")
 def kitti00(archive):
-    from analysis.ground_truth import kitti00_ground_truth
+    from analysis.archive.ground_truth import kitti00_ground_truth
     return kitti00_ground_truth(archive).data
 
 
 @pytest.fixture(scope="module")
 def rows(archive):
-    from analysis.archive_layout import locate_runs
+    from analysis.archive.archive_layout import locate_runs
     locations = locate_runs(archive)
     out = []
     for run_id in RUNS:
@@ -76,7 +76,7 @@ def test_records_are_keyed_on_the_convention(archive, rows, kitti00, tmp_path):
 
 def test_the_tolerance_parameter_changes_an_archived_runs_status(archive, kitti00, tmp_path):
     """The one archived ORB-SLAM2 run no pose of which is within 0.01 s associates at 0.05 s."""
-    from analysis.evaluate import EvalTask, evaluate_runs
+    from analysis.core.evaluate import EvalTask, evaluate_runs
     from runners.atomic_io import sha256_file
     est = archive / ("VSLAM-LAB-Evaluation/exp_orb2_kitti_corrupted_seq00_corrected/KITTI_CORRUPTED/"
                      "00_gaussian_noise_s1/00000_KeyFrameTrajectory.txt")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from test_live_records import SEQ, _similar_copy
 
-from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary
+from analysis.live.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary
 from runners.run_paths import RunKey, run_dir
 from runners.run_record import RunRecord, RunStatus, commit_run, new_staging_dir, write_trajectory
 
@@ -20,7 +20,7 @@ def _commit(root, key: RunKey, poses: np.ndarray, input_dir: str) -> None:
 
 @pytest.fixture(scope="module")
 def table(tmp_path_factory):
-    from analysis.live_records import ground_truth_of, load_live_runs
+    from analysis.live.live_records import ground_truth_of, load_live_runs
     from runners.synthetic_scene import SceneConfig, write_sequence
 
     root = tmp_path_factory.mktemp("repeats")
@@ -59,7 +59,7 @@ def test_bootstrap_resamples_only_seeds_that_vary(table):
 
 
 def test_live_page_counts_repeats_once(table):
-    from analysis.live_figures import findings_markdown, live_page_data
+    from analysis.live.live_figures import findings_markdown, live_page_data
 
     data = live_page_data(table, "sparse_vo", "flow_vo", n_boot=50)
     rates = data.rates.set_index(["branch", "method"])

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import pytest
 
-from analysis.archive_layout import DesignCell, ExpLogRow, Group, Method, RunLocation, locate_runs
-from analysis.run_status import RunStatus, execution_verdict, failure_lines, validity
+from analysis.archive.archive_layout import DesignCell, ExpLogRow, Group, Method, RunLocation, locate_runs
+from analysis.archive.run_status import RunStatus, execution_verdict, failure_lines, validity
 
 CELL = DesignCell(Group.KITTI_3D, Method.ORB, "00", "fog", 1, "fog_00_1")
 RUN_DIR = "VSLAM-LAB-Evaluation/exp_t/KITTI_3D_CORRUPTED/fog_00_1"
@@ -94,7 +94,7 @@ def test_failure_lines_empty_for_clean_stdout(tmp_path):
 @pytest.fixture(scope="module")
 def archive_root(shared):
     """The verified, extracted authors' archive (from ``shared``'s tarball)."""
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     return open_archive(progress=False)
 
 

@@ -7,9 +7,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import evaluate
-from analysis.run_status import RunStatus
-from analysis.run_table import COLUMNS, archived_agreement, build_run_table, load_run_table, odd_rows, status_counts
+from analysis.archive.run_status import RunStatus
+from analysis.archive.run_table import (
+    COLUMNS,
+    archived_agreement,
+    build_run_table,
+    load_run_table,
+    odd_rows,
+    status_counts,
+)
+from analysis.core import evaluate
 from runners.atomic_io import sha256_file
 
 # ---------------------------------------------------------------- the real archive
@@ -18,7 +25,7 @@ from runners.atomic_io import sha256_file
 @pytest.fixture(scope="module")
 def archive_root(shared):
     """The verified, extracted authors' archive (from ``shared``'s tarball)."""
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     return open_archive(progress=False)
 
 

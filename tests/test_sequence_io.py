@@ -5,6 +5,7 @@ import shutil
 
 import numpy as np
 import pytest
+from synthetic_sequence import write_synthetic_sequence
 
 from runners.sequence_io import (
     SequenceError,
@@ -13,7 +14,6 @@ from runners.sequence_io import (
     read_image,
     write_sequence_layout,
 )
-from runners.synthetic_sequence import write_synthetic_sequence
 
 
 def test_kitti_head_uses_only_rows_for_existing_frames(shared):

@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from synthetic_sequence import write_synthetic_sequence
 
 from runners.corruptions.generate import generate_variant
 from runners.corruptions.severity_scale import FOG_MEDIAN_TRANSMITTANCE, scene_relative_fog
 from runners.sequence_io import SequenceLayout, load_sequence
-from runners.synthetic_sequence import write_synthetic_sequence
 
 
 @pytest.fixture

@@ -249,7 +249,7 @@ def test_command_line_inputs_reach_every_kernel_through_the_environment(tmp_path
 
 
 def test_one_notebook_can_serve_two_pages_via_source(tmp_path):
-    from analysis.provenance import page_stem
+    from analysis.core.provenance import page_stem
     from analysis.site.plan import load_plan
 
     (tmp_path / "study.ipynb").write_text("{}")

@@ -11,7 +11,7 @@ import pytest
 from evo.core import sync
 from scipy.spatial.transform import Rotation
 
-from analysis.evaluate import evaluate_pair
+from analysis.core.evaluate import evaluate_pair
 from runners.sequence_io import load_sequence
 from runners.trackers import TrackingState
 from runners.trackers.bundle_adjustment import BundleSolver, local_bundle_adjustment
@@ -27,7 +27,7 @@ KITTI = "sequences/kitti_07_head160"
 
 
 def ape_percent(records, sequence) -> tuple[float, float]:
-    """Project convention (analysis.evaluate: evo, max_diff 0.01, Sim(3), APE translation RMSE) and the
+    """Project convention (analysis.core.evaluate: evo, max_diff 0.01, Sim(3), APE translation RMSE) and the
     length of the associated ground-truth path."""
     estimate = records_to_trajectory(records)
     result = evaluate_pair(sequence.groundtruth(), estimate, max_diff=0.01)

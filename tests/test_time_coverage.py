@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.time_coverage import COVERAGE_COLUMNS, coverage_frame, coverage_summary, time_coverage
+from analysis.live.time_coverage import COVERAGE_COLUMNS, coverage_frame, coverage_summary, time_coverage
 
 FRAMES = np.arange(101) * 0.1  # a 10 s sequence at 10 Hz
 

@@ -105,7 +105,7 @@ def test_bad_config_exits_two_with_message(shared, tmp_path, capsys):
 @pytest.mark.parametrize("layout", ["vslamlab", "vslamlab_old", "kitti"])
 @pytest.mark.parametrize("tracker", list(TrackerName))
 def test_every_sequence_layout_runs_to_completion(tmp_path, layout, tracker):
-    from runners.synthetic_sequence import write_synthetic_sequence
+    from synthetic_sequence import write_synthetic_sequence
 
     seq = write_synthetic_sequence(tmp_path / "seq", layout, n_frames=6, width=160, height=120)
     out = tmp_path / "out"

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from evo.tools import file_interface
 
-from analysis.trajectory_io import (
+from analysis.core.trajectory_io import (
     EmptyTrajectoryError,
     TrajectoryFormatError,
     read_frame_list,
@@ -17,7 +17,7 @@ from analysis.trajectory_io import (
 @pytest.fixture(scope="module")
 def archive_root(shared):
     """The verified, extracted authors' archive (from ``shared``'s tarball)."""
-    from runners.archive_source import open_archive
+    from analysis.archive.archive_source import open_archive
     return open_archive(progress=False)
 
 

@@ -76,7 +76,7 @@ def alpha_notebook() -> nbformat.NotebookNode:
             "::: {.callout-note title=\"About\"}\nThis is a callout.\n:::\n\n"
             f"{{{{< embed alpha.ipynb#{DEMO_FIGURE_ID} >}}}}\n\n{{{{< pagebreak >}}}}\n\n![diagram](diagram.png)"),
         v4.new_code_cell('n_points = 3\nlabel = "x"\nfigures_dir = "figures"', metadata={"tags": ["parameters"]}),
-        v4.new_code_cell("import matplotlib.pyplot as plt\nfrom analysis.provenance import save_figure"),
+        v4.new_code_cell("import matplotlib.pyplot as plt\nfrom analysis.core.provenance import save_figure"),
         v4.new_code_cell("fig, ax = plt.subplots(figsize=(3, 2))\nax.plot(range(n_points))\n"
                          f"sidecar = save_figure(fig, \"{DEMO_FIGURE_ID}\", notebook=\"alpha.ipynb\", "
                          "parameters={\"n_points\": n_points, \"label\": label, \"figures_dir\": figures_dir}, "

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Mapping
 
-from analysis.provenance import page_stem
+from analysis.core.provenance import page_stem
 from analysis.site.plan import PageStatus
 from analysis.site.quarto_compat import strip_front_matter
 
@@ -76,7 +76,7 @@ def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars:
                      build: Mapping[str, Any], findings: str | None = None) -> tuple[str, str, str]:
     """(title, markdown body without front matter, full .qmd text) of the landing page.
 
-    ``findings``: the summary of which of the paper's conclusions hold (``analysis.ledger.findings_markdown``),
+    ``findings``: the summary of which of the paper's conclusions hold (``analysis.archive.ledger.findings_markdown``),
     shown first; the build dashboard follows it.
     """
     fields, intro = strip_front_matter(intro_qmd)

@@ -15,7 +15,7 @@ from bs4 import BeautifulSoup
 from nbconvert import HTMLExporter
 from nbconvert.filters.markdown_mistune import markdown2html_mistune
 
-from analysis.provenance import PROVENANCE_METADATA_KEY, load_sidecars, page_stem
+from analysis.core.provenance import PROVENANCE_METADATA_KEY, load_sidecars, page_stem
 from analysis.site.plan import NavLink
 from analysis.site.quarto_compat import degrade_markdown
 

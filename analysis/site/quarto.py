@@ -9,7 +9,7 @@ from pathlib import Path
 import nbformat
 import yaml
 
-from analysis.provenance import load_sidecars
+from analysis.core.provenance import load_sidecars
 from analysis.site.offline import SITE_EXECUTED, SITE_FIGURES, SitePage, copy_figures, decorate_notebook
 from analysis.site.plan import load_quarto_config
 

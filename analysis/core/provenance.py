@@ -14,7 +14,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from analysis.notebook_params import NotebookParameterError, declared_parameters, resolve_notebook
+from analysis.core.notebook_params import NotebookParameterError, declared_parameters, resolve_notebook
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
 from runners.config import EXECUTED_DIR, FIGURES_DIR, PROJECT_ROOT
 

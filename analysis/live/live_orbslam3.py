@@ -1,7 +1,7 @@
 """The live pages' ORB-SLAM3 section: maps, repeats, keyframe vs per-frame trajectories, the vocabulary used.
 
 ORB-SLAM3 fails explicitly: after a loss it starts a new map. Every run is evaluated map by map
-(``analysis.orbslam3_maps``: never aligned together) and its coverage is the share of frames in its longest
+(``analysis.live.orbslam3_maps``: never aligned together) and its coverage is the share of frames in its longest
 map. ORB-SLAM3 is multi-threaded and takes no seed, so its seeds are real repeats of one input: the spread
 across them is shown per setting. The keyframe-only trajectory (what ORB-SLAM2's examples export, and the
 paper's RPE was computed on) is evaluated beside the per-frame one. The page names the vocabulary from the
@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from analysis.live_records import LiveGroundTruth, ground_truth_of
-from analysis.orbslam3_maps import output_folder, run_map_summary
+from analysis.live.live_records import LiveGroundTruth, ground_truth_of
+from analysis.live.orbslam3_maps import output_folder, run_map_summary
 from runners.run_record import RunStatus, load_run_record
 from runners.trackers.trajectory_writer import STATE_FILE
 

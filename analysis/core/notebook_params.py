@@ -20,7 +20,14 @@ from typing import Any, Mapping
 
 import nbformat
 
-from analysis.convention import DEFAULT_CONVENTION, METRIC_COLUMNS, Alignment, ConventionError, RpeUnit, convention_from
+from analysis.core.convention import (
+    DEFAULT_CONVENTION,
+    METRIC_COLUMNS,
+    Alignment,
+    ConventionError,
+    RpeUnit,
+    convention_from,
+)
 from runners.config import PROJECT_ROOT
 from runners.errors import ProjectError
 

@@ -1,6 +1,6 @@
 """The audit's corrected re-evaluation (frame-index association) and distance-based RPE, fast and cached.
 
-Why a module of its own: ``analysis.audit.reevaluate`` computes the same record through evo's trajectory
+Why a module of its own: ``analysis.archive.audit.reevaluate`` computes the same record through evo's trajectory
 objects, which spend ~0.6 s per KITTI run converting quaternions and forming one 4x4 product per pose pair
 in Python (profile in ``benchmarks/bench_reevaluation.py``). Here the same evo definitions run on stacked
 ``(n, 4, 4)`` arrays: RPE pairs from evo's ``metrics.id_pairs_from_delta`` (distance pairs: its
@@ -8,7 +8,7 @@ in Python (profile in ``benchmarks/bench_reevaluation.py``). Here the same evo d
 (evo loops over poses in Python), the per-pair algebra batched. ``tests/test_reevaluation.py`` checks each
 piece and the records against evo's own objects (equal to 1e-9 m).
 
-Records are content-addressed like the standard evaluation's (``analysis.record_cache``): the key holds
+Records are content-addressed like the standard evaluation's (``analysis.core.record_cache``): the key holds
 the estimate, frame list and ground truth sha256, the evaluation convention, the distance-RPE delta and
 this code's hash, so a changed convention never reuses a record.
 """
@@ -28,11 +28,8 @@ from evo.core.geometry import GeometryException
 from scipy.spatial.transform import Rotation
 from tqdm.auto import tqdm
 
-from analysis import record_cache
-from analysis.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
-from analysis.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
-from analysis.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_information_ape
-from analysis.frame_index import (
+from analysis.archive.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
+from analysis.archive.frame_index import (
     KITTI_BRANCHES,
     REEVALUATED_STATUSES,
     archive_path,
@@ -40,7 +37,10 @@ from analysis.frame_index import (
     map_poses_to_frames,
     read_frame_index,
 )
-from analysis.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
+from analysis.core import record_cache
+from analysis.core.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
+from analysis.core.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_information_ape
+from analysis.core.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.config import cache_dir
 
@@ -52,9 +52,10 @@ RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pa
 def code_version() -> str:
     """Hash of the modules that compute a record (and evo's version): part of every key."""
     import evo
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # analysis/
     digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for name in ("reevaluation.py", "convention.py", "trajectory_io.py", "audit.py", "degeneracy.py", "frame_index.py"):
+    for name in ("archive/reevaluation.py", "core/convention.py", "core/trajectory_io.py", "archive/audit.py",
+                 "core/degeneracy.py", "archive/frame_index.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
 
@@ -219,7 +220,7 @@ def _third_scale(ref: np.ndarray, est: np.ndarray, ids: np.ndarray) -> float:
 
 
 def degeneracy_of_arrays(ref: np.ndarray, est: np.ndarray, ape_rmse: float) -> dict[str, float]:
-    """The degenerate-estimate measures of ``analysis.degeneracy`` for one associated pair of pose arrays."""
+    """The degenerate-estimate measures of ``analysis.core.degeneracy`` for one associated pair of pose arrays."""
     n, third = len(ref), len(ref) // 3
     first, last = _third_scale(ref, est, np.arange(third)), _third_scale(ref, est, np.arange(n - third, n))
     noinfo = no_information_ape(ref[:, :3, 3])

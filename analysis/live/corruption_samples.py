@@ -206,8 +206,8 @@ def grid_page(figure_id: str, clean: np.ndarray, rows: list[SampleRow], severiti
 
 def save_pages(pages: list[dict[str, Any]], *, notebook: str, parameters: dict[str, Any],
                dpi: int = 80) -> pd.DataFrame:
-    """Save every page figure through analysis.provenance.save_figure; a table of what was written."""
-    from analysis.provenance import save_figure
+    """Save every page figure through analysis.core.provenance.save_figure; a table of what was written."""
+    from analysis.core.provenance import save_figure
 
     rows = []
     for page in pages:

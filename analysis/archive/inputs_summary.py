@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.archive_layout import FOURSEASONS_CONDITIONS, TRAJECTORY_NAME, Group, RunLocation, locate_runs
-from analysis.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, load_ground_truths
+from analysis.archive.archive_layout import FOURSEASONS_CONDITIONS, TRAJECTORY_NAME, Group, RunLocation, locate_runs
+from analysis.archive.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, load_ground_truths
 from runners.atomic_io import sha256_file
 
 NO_ENTRY = "(no entry)"  # the consolidation manifest / experiment log has no line for this configuration

@@ -15,10 +15,8 @@ from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
 from tqdm.auto import tqdm
 
-from analysis.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
-from analysis.convention import DEFAULT_CONVENTION, EvaluationConvention
-from analysis.degeneracy import DEGENERACY_COLUMNS
-from analysis.frame_index import (  # noqa: F401 (re-exported)
+from analysis.archive.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
+from analysis.archive.frame_index import (  # noqa: F401 (re-exported)
     FRAME_MAP_TOL_S,
     KITTI_BRANCHES,
     REEVALUATED_STATUSES,
@@ -27,9 +25,11 @@ from analysis.frame_index import (  # noqa: F401 (re-exported)
     map_poses_to_frames,
     read_frame_index,
 )
-from analysis.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
+from analysis.core.convention import DEFAULT_CONVENTION, EvaluationConvention
+from analysis.core.degeneracy import DEGENERACY_COLUMNS
+from analysis.core.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 
-MAX_DIFF_S = DEFAULT_CONVENTION.max_diff  # the paper's association window (analysis.convention)
+MAX_DIFF_S = DEFAULT_CONVENTION.max_diff  # the paper's association window (analysis.core.convention)
 STAMP_MATCH_TOL_S = 1e-6   # frame stamps 'equal' the ground truth's within this
 
 
@@ -210,11 +210,11 @@ def reevaluate_table(table: pd.DataFrame, archive_root: str | os.PathLike, groun
                      convention: EvaluationConvention | dict | None = None) -> pd.DataFrame:
     """Re-evaluate every KITTI run with a trajectory (statuses OK / UNASSOCIABLE) under ``convention``.
 
-    Computed by ``analysis.reevaluation`` (evo's association, alignment and pair selection on stacked
+    Computed by ``analysis.archive.reevaluation`` (evo's association, alignment and pair selection on stacked
     poses; equal to :func:`reevaluate` to 1e-9) with one content-addressed record per run, keyed on the
     inputs' sha256, the convention, ``rpe_delta_m`` and the code version.
     """
-    from analysis import reevaluation
+    from analysis.archive import reevaluation
     return reevaluation.reevaluate_table(table, archive_root, ground_truths, rpe_delta_m=rpe_delta_m, cache=cache,
                                          cache_root=cache_root, progress=progress, workers=workers,
                                          convention=convention)
@@ -252,7 +252,7 @@ def reevaluate_table_uncached(table: pd.DataFrame, archive_root: str | os.PathLi
 def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:
     """The run table with re-evaluated KITTI runs' metrics (frame-index association) in ape_rmse / rpe_rmse.
 
-    The degenerate-estimate measures (``analysis.degeneracy``) are replaced by their frame-index values too.
+    The degenerate-estimate measures (``analysis.core.degeneracy``) are replaced by their frame-index values too.
     The as-published values stay in ``ape_rmse_time`` / ``rpe_rmse_time``; a run that now associates becomes
     valid (status OK); rows not re-evaluated (4Seasons, runs without trajectory, MISSING) are unchanged.
     """
@@ -385,7 +385,7 @@ def rpe_findings(comparison: pd.DataFrame, rpe_delta_m: float) -> list[str]:
 
 def ladder_comparison(paired_published: pd.DataFrame, paired_corrected: pd.DataFrame) -> pd.DataFrame:
     """The proxy-ladder margins (``statistics.proxy_ladder``) as published and after the correction."""
-    from analysis.statistics import proxy_ladder
+    from analysis.core.statistics import proxy_ladder
     before = proxy_ladder(paired_published).rename(columns={"margin": "margin_as_published", "n": "n_as_published"})
     after = proxy_ladder(paired_corrected).rename(columns={"margin": "margin_corrected", "n": "n_corrected"})
     out = before.merge(after, on=["real_condition", "rung", "condition"], how="left")

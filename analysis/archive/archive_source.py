@@ -2,7 +2,7 @@
 
 The archive is the public repository ``abhaythomas/master_thesis_vslamlab_robustness`` at a pinned commit.
 Which files belong to it, with their sizes and sha256, is recorded in ``data/manifests/archive_files.tsv``
-(written by ``python -m runners.archive_source --write-manifest TARBALL``). ``open_archive()`` returns the
+(written by ``python -m analysis.archive.archive_source --write-manifest TARBALL``). ``open_archive()`` returns the
 extracted top folder after every listed file has been checked against that manifest.
 """
 from __future__ import annotations
@@ -78,7 +78,7 @@ def archive_files(manifest: str | Path | None = None) -> pd.DataFrame:
     path = Path(manifest) if manifest else MANIFEST_PATH
     if not path.is_file():
         raise ArchiveError(f"archive manifest {path} is missing; regenerate it with "
-                           "`python -m runners.archive_source --write-manifest TARBALL`")
+                           "`python -m analysis.archive.archive_source --write-manifest TARBALL`")
     table = pd.read_csv(path, sep="\t", dtype={"path": str, "bytes": "int64", "sha256": str})
     missing = {"path", "bytes", "sha256"} - set(table.columns)
     if missing:

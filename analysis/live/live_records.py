@@ -1,7 +1,7 @@
 """Load the live study's run records (``runs/seq=.../run.json``) into the archive reproduction's run-table schema.
 
-Every complete run folder becomes one row with the same columns as ``analysis.run_table`` (``COLUMNS``),
-evaluated with the same evo convention (``analysis.evaluate``: nearest-time association within 0.01 s,
+Every complete run folder becomes one row with the same columns as ``analysis.archive.run_table`` (``COLUMNS``),
+evaluated with the same evo convention (``analysis.core.evaluate``: nearest-time association within 0.01 s,
 Sim(3) alignment, translation RMSE of APE and of RPE at delta 1 frame), plus the live-only columns
 ``LIVE_COLUMNS``: seed, temporal mode, the runner's own status, resources and time-supported coverage.
 
@@ -23,13 +23,13 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-from analysis.degeneracy import VERDICT_COLUMN, verdicts
-from analysis.evaluate import EvalTask, evaluate_runs
-from analysis.run_status import RunStatus as TableStatus
-from analysis.run_status import validity
-from analysis.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS, apply_evaluation
-from analysis.time_coverage import COVERAGE_COLUMNS, time_coverage
-from analysis.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
+from analysis.archive.run_status import RunStatus as TableStatus
+from analysis.archive.run_status import validity
+from analysis.archive.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS, apply_evaluation
+from analysis.core.degeneracy import VERDICT_COLUMN, verdicts
+from analysis.core.evaluate import EvalTask, evaluate_runs
+from analysis.core.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
+from analysis.live.time_coverage import COVERAGE_COLUMNS, time_coverage
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.corruptions.registry import Branch, branch_of
 from runners.run_paths import CLEAN_CORRUPTION, RUN_RECORD_FILE, iter_complete_runs

@@ -1,6 +1,6 @@
 """The claims ledger: every claim of the paper checked by code on the archive, as published and corrected.
 
-Each claim (``analysis.ledger_claims``) names a check here. A check reads one :class:`View` of the evidence
+Each claim (``analysis.archive.ledger_claims``) names a check here. A check reads one :class:`View` of the evidence
 (the run table under the time association the paper used, or the frame-index corrected one) and returns a
 :class:`Finding`: the value it computed and whether the sentence holds on that view. The verdict of a
 claim is computed from its findings (:func:`verdict`), never typed. The numbers page and the audit's
@@ -21,10 +21,10 @@ from typing import Any, Callable
 
 import pandas as pd
 
-from analysis import numbers
-from analysis import statistics as st
-from analysis.ledger_claims import OTHER_CLAIMS, PUBLISHED_QUOTES, LedgerClaim
-from analysis.published_values import published_by_id
+from analysis.archive import numbers
+from analysis.archive.ledger_claims import OTHER_CLAIMS, PUBLISHED_QUOTES, LedgerClaim
+from analysis.archive.published_values import published_by_id
+from analysis.core import statistics as st
 from runners.config import shared_dir
 
 TEX_NAME = "failure_or_drift.tex"
@@ -435,8 +435,8 @@ def evaluate_ledger(published: View, corrected: View, degenerate: View | None = 
         rows.append({
             "claim_id": claim.claim_id, "section": claim.section, "type": claim.type.value,
             "statement": claim.quote, "tex": tex_reference(claim.quote, tex) if tex else None,
-            "data": claim.data, "check": f"analysis.ledger.{getattr(check, '__name__', claim.check)}"
-            if not claim.check.startswith("published:") else f"analysis.numbers.reproduce_values[{claim.claim_id}]",
+            "data": claim.data, "check": f"analysis.archive.ledger.{getattr(check, '__name__', claim.check)}"
+            if not claim.check.startswith("published:") else f"analysis.archive.numbers.reproduce_values[{claim.claim_id}]",
             "published": claim.published, "reproduced": as_published.value, "holds_as_published": as_published.holds,
             "reproduced_corrected": after.value, "holds_corrected": after.holds,
             "survives_corrected": _survives(after), "survives_degenerate": _survives(on_degenerate),
@@ -454,7 +454,7 @@ def verdict_counts(ledger: pd.DataFrame) -> pd.Series:
 
 def numbers_view(ledger: pd.DataFrame) -> pd.DataFrame:
     """The numbers page: the numeric claims with a published value, published vs reproduced."""
-    numeric = ledger[ledger["check"].str.startswith("analysis.numbers")]
+    numeric = ledger[ledger["check"].str.startswith("analysis.archive.numbers")]
     return numeric[["claim_id", "section", "statement", "published", "reproduced", "holds_as_published",
                     "reproduced_corrected", "verdict"]].reset_index(drop=True)
 
@@ -553,10 +553,10 @@ def compute(archive_root: Path, kitti_poses: str | Path | None = None, *, conven
             metric: str = "ape_rmse", rpe_delta_m: float = 100.0,
             degenerate: DegenerateAnalysis | None = None) -> LedgerRun:
     """Evaluate the archive (cached), re-evaluate it by frame index (cached), audit its stamps, run the ledger."""
-    from analysis import audit
-    from analysis.archive_layout import locate_runs
-    from analysis.ground_truth import load_ground_truths
-    from analysis.run_table import build_run_table
+    from analysis.archive import audit
+    from analysis.archive.archive_layout import locate_runs
+    from analysis.archive.ground_truth import load_ground_truths
+    from analysis.archive.run_table import build_run_table
     from runners.config import resolve_inputs
     table = build_run_table(archive_root, kitti_poses or None, workers=workers, progress=False, convention=convention)
     truths = load_ground_truths(archive_root, kitti_poses or resolve_inputs().kitti_poses, locate_runs(archive_root))

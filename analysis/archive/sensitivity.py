@@ -12,8 +12,8 @@ from typing import Any, Iterable
 
 import pandas as pd
 
-from analysis import statistics as st
-from analysis.convention import EvaluationConvention, convention_from
+from analysis.core import statistics as st
+from analysis.core.convention import EvaluationConvention, convention_from
 
 HEADLINE_COLUMNS: dict[str, str] = {
     "orb_valid_image_space": "ORB-SLAM2 valid, image-space",
@@ -49,8 +49,8 @@ def sensitivity_table(archive_root: str | os.PathLike, kitti_poses: str | os.Pat
                       ground_truths: dict[str, Any], grid: list[EvaluationConvention], *, workers: int = 2,
                       metric: str = "ape_rmse", rpe_delta_m: float = 100.0) -> pd.DataFrame:
     """One row per convention and association (time as published / frame index): the headline counts."""
-    from analysis.audit import corrected_run_table, reevaluate_table
-    from analysis.run_table import build_run_table
+    from analysis.archive.audit import corrected_run_table, reevaluate_table
+    from analysis.archive.run_table import build_run_table
     rows = []
     for convention in grid:
         table = build_run_table(archive_root, kitti_poses, workers=workers, progress=False, convention=convention)

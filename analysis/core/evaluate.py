@@ -17,8 +17,8 @@ from evo.core.filters import FilterException
 from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
 
-from analysis import record_cache
-from analysis.convention import (
+from analysis.core import record_cache
+from analysis.core.convention import (
     DEFAULT_CONVENTION,
     Alignment,
     EvaluationConvention,
@@ -26,8 +26,8 @@ from analysis.convention import (
     convention_from,
     rpe_metric,
 )
-from analysis.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
-from analysis.trajectory_io import (
+from analysis.core.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
+from analysis.core.trajectory_io import (
     EmptyTrajectoryError,
     TrajectoryFormatError,
     overflowing_row,
@@ -39,13 +39,15 @@ from runners.config import cache_dir
 from runners.progress import tqdm
 
 RECORD_SCHEMA = "failure-or-drift/evaluation/1"
-# The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.convention).
+# The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.core.convention).
 ARCHIVE_CONVENTION: dict[str, Any] = DEFAULT_CONVENTION.as_dict()
-_EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py", "convention.py", "degeneracy.py")
+# paths under analysis/: the modules whose source decides a record
+_EVAL_MODULES = ("core/evaluate.py", "core/trajectory_io.py", "archive/ground_truth.py", "core/convention.py",
+                 "core/degeneracy.py")
 
 
 class Outcome:
-    """Outcome strings of an evaluation record (mapped to run statuses by ``analysis.run_status``)."""
+    """Outcome strings of an evaluation record (mapped to run statuses by ``analysis.archive.run_status``)."""
 
     OK = "OK"
     EMPTY = "EMPTY"
@@ -56,7 +58,7 @@ class Outcome:
 
 def code_version() -> str:
     """Hash of the evaluation modules' source and the evo version: a change invalidates cached records."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256(f"evo={evo.__version__}".encode())
     for name in _EVAL_MODULES:
         digest.update((here / name).read_bytes())

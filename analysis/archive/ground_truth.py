@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 from evo.core import transformations
 
-from analysis.archive_layout import FRAME_LIST_NAME, KITTI_CLEAN_SEQUENCES, Method, RunLocation
-from analysis.trajectory_io import TrajectoryFormatError, read_frame_list, read_tum_array
+from analysis.archive.archive_layout import FRAME_LIST_NAME, KITTI_CLEAN_SEQUENCES, Method, RunLocation
+from analysis.core.trajectory_io import TrajectoryFormatError, read_frame_list, read_tum_array
 from runners.atomic_io import atomic_write_bytes, sha256_bytes, sha256_file
 from runners.config import cache_dir
 

@@ -15,7 +15,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
-from analysis.ground_truth import KITTI_POSES_LABEL  # noqa: E402
+from analysis.archive.ground_truth import KITTI_POSES_LABEL  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 
 METHOD_LABEL = {"orb": "ORB-SLAM2", "dpvo": "DPVO", "droid": "DROID-SLAM"}

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
-from analysis.archive_layout import STDOUT_NAME, TRAJECTORY_NAME, ExpLogRow, RunLocation
+from analysis.archive.archive_layout import STDOUT_NAME, TRAJECTORY_NAME, ExpLogRow, RunLocation
 
 
 class RunStatus(str, Enum):

@@ -1,10 +1,10 @@
 """Live-study statistics and figures: the paper's functions re-parameterised for the two embedded trackers.
 
-``analysis.statistics`` computes dAPE, win counts and Spearman rho for the archive's learned pair
+``analysis.core.statistics`` computes dAPE, win counts and Spearman rho for the archive's learned pair
 (DPVO, DROID-SLAM). The live study pairs two other trackers, so ``paired_delta_live`` and
 ``severity_correlations_live`` call those same functions with tracker ``a`` in DPVO's slot and ``b``
 in DROID's slot and rename the result back: dAPE = APE_a - APE_b, > 0 favours ``b``. They run on the
-seed-aggregated table (``analysis.bootstrap.seed_aggregated_table``: conditional metrics averaged over
+seed-aggregated table (``analysis.live.bootstrap.seed_aggregated_table``: conditional metrics averaged over
 valid seeds); valid-run rates use the per-seed table (every seed is an attempt, crashes included).
 """
 from __future__ import annotations
@@ -21,17 +21,17 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from analysis import statistics as st  # noqa: E402
-from analysis.archive_layout import Branch, Method  # noqa: E402
-from analysis.bootstrap import (  # noqa: E402
+from analysis.archive.archive_layout import Branch, Method  # noqa: E402
+from analysis.core import statistics as st  # noqa: E402
+from analysis.live.bootstrap import (  # noqa: E402
     delta_intervals,
     resample_cells,
     rho_intervals,
     seed_aggregated_table,
     win_count_intervals,
 )
-from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary  # noqa: E402
-from analysis.time_coverage import coverage_summary  # noqa: E402
+from analysis.live.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary  # noqa: E402
+from analysis.live.time_coverage import coverage_summary  # noqa: E402
 
 BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
 CORRUPTED = ("image_space", "geometry_aware", "compound")
@@ -115,7 +115,7 @@ def live_page_data(table: pd.DataFrame, method_a: str, method_b: str, *, n_boot:
                    rng_seed: int = 0, ci: float = 0.95) -> LivePageData:
     """Valid rates, conditional metrics, paired dAPE + wins + rho (paper functions) and their seed CIs.
 
-    Byte-identical repeats (``analysis.repeats``) are counted once (``data.table`` holds the distinct runs,
+    Byte-identical repeats (``analysis.live.repeats``) are counted once (``data.table`` holds the distinct runs,
     ``data.repeats`` how many were set aside) and the bootstrap resamples only the seeds that vary.
     """
     marked = mark_identical_repeats(table)

@@ -204,8 +204,8 @@ def _median_conditional(table: pd.DataFrame, metric: str) -> pd.DataFrame:
 def set_aside_comparison(table: pd.DataFrame, metric: str = "ape_rmse",
                          thresholds: DegeneracyThresholds = DEFAULT_THRESHOLDS) -> SetAsideComparison:
     """Do the paper's conclusions change when degenerate runs are set aside? Recomputed, never assumed."""
-    from analysis import numbers
-    from analysis import statistics as st
+    from analysis.archive import numbers
+    from analysis.core import statistics as st
 
     aside = tracked_only(table, thresholds)
     keys = ["branch", "method"]

@@ -1,6 +1,6 @@
 """The frames a tracker was given (``rgb_exp.txt``) and which frame each estimated pose belongs to.
 
-Shared by the audit (``analysis.audit``) and the fast re-evaluation (``analysis.reevaluation``): both
+Shared by the audit (``analysis.archive.audit``) and the fast re-evaluation (``analysis.archive.reevaluation``): both
 associate poses with ground truth by frame index, and neither should import the other.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError
+from analysis.core.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError
 
 FRAME_MAP_TOL_S = 1e-3     # an estimated pose belongs to the frame whose stamp is this close
 KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")  # the groups re-evaluated by frame index

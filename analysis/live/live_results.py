@@ -2,7 +2,7 @@
 
 Evaluation is the consumer's job, so it lives here and not in ``runners/`` (which never imports
 ``analysis``): ``runners.live_study.run_live_study`` corrupts and tracks, this module turns the run records
-into the run-table schema with evo (``analysis.live_records``) and saves the table beside the study.
+into the run-table schema with evo (``analysis.live.live_records``) and saves the table beside the study.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from typing import Any
 
 import pandas as pd
 
-from analysis.live_records import ground_truth_of, load_live_runs
+from analysis.live.live_records import ground_truth_of, load_live_runs
 from runners.atomic_io import atomic_write_bytes
 from runners.live_study import (
     LIVE_ROOT,

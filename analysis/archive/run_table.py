@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.archive_layout import (
+from analysis.archive.archive_layout import (
     FRAME_LIST_NAME,
     RUN_TIME_NAME,
     STDOUT_NAME,
@@ -17,12 +17,12 @@ from analysis.archive_layout import (
     RunLocation,
     locate_runs,
 )
-from analysis.convention import EvaluationConvention, convention_from
-from analysis.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, verdicts
-from analysis.evaluate import EvalTask, Outcome, evaluate_runs
-from analysis.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, load_ground_truths
-from analysis.run_status import RunStatus, Verdict, execution_verdict, validity
-from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array
+from analysis.archive.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, load_ground_truths
+from analysis.archive.run_status import RunStatus, Verdict, execution_verdict, validity
+from analysis.core.convention import EvaluationConvention, convention_from
+from analysis.core.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, verdicts
+from analysis.core.evaluate import EvalTask, Outcome, evaluate_runs
+from analysis.core.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array
 from runners.atomic_io import atomic_write_bytes, sha256_file
 from runners.config import cache_dir, resolve_inputs, shared_dir
 
@@ -34,7 +34,7 @@ COLUMNS = [
     # extra evidence columns (after the agreed schema)
     "archived_status", "consolidation_status", "exp_log", "alternatives", "n_frames", "frame_times_max_dev_s",
     "gt_source", "evidence_notes",
-    # degenerate estimates (analysis.degeneracy): no-information APE, APE ratio, thirds' scales, verdict
+    # degenerate estimates (analysis.core.degeneracy): no-information APE, APE ratio, thirds' scales, verdict
     *DEGENERACY_COLUMNS, VERDICT_COLUMN,
 ]
 FLOAT_COLUMNS = ["ape_rmse", "rpe_rmse", "coverage", "t_first", "t_last", "time_span_s", "archived_ape",
@@ -55,7 +55,7 @@ def manifest_checksums(manifest: pd.DataFrame | str | Path | None = None) -> dic
     elif manifest is not None:
         table = pd.read_csv(manifest, sep="\t", dtype=str)
     else:
-        from runners.archive_source import ArchiveError, archive_files
+        from analysis.archive.archive_source import ArchiveError, archive_files
         try:
             table = archive_files()
         except ArchiveError:
@@ -186,9 +186,9 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
                     manifest: pd.DataFrame | str | Path | None = None, progress: bool = True,
                     cache_root: str | Path | None = None,
                     convention: EvaluationConvention | dict | None = None) -> pd.DataFrame:
-    """Build the run table from the archive (default: ``runners.archive_source.open_archive()``).
+    """Build the run table from the archive (default: ``analysis.archive.archive_source.open_archive()``).
 
-    ``convention`` (``analysis.convention``; default the archive's): association, alignment and RPE of the
+    ``convention`` (``analysis.core.convention``; default the archive's): association, alignment and RPE of the
     recomputed metrics. The cached table file is written only under the default convention.
 
     One row per design cell x method; never raises for a bad run: its status and message say what is wrong.
@@ -196,7 +196,7 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
     """
     convention = convention_from(convention)
     if archive_root is None:
-        from runners.archive_source import open_archive
+        from analysis.archive.archive_source import open_archive
         archive_root = open_archive(progress=progress)
     root = Path(archive_root)
     if kitti_poses is None:
@@ -277,7 +277,7 @@ def _archived_verdict(est_path: Path, summary: dict | None, row: dict) -> Verdic
 
 
 def apply_evaluation(row: dict, evaluation: dict) -> None:
-    """Put one evaluation record (``analysis.evaluate``) into a run-table row: its association counts, and
+    """Put one evaluation record (``analysis.core.evaluate``) into a run-table row: its association counts, and
     the status with APE/RPE (OK: the row keeps its message unless the evaluation gives one) or the reason."""
     outcome, message = evaluation["outcome"], evaluation.get("message", "")
     metrics = evaluation.get("metrics") or {}
@@ -316,7 +316,7 @@ def load_run_table(path: str | Path | None = None) -> pd.DataFrame:
     """The table last written by ``build_run_table(cache=True)``, with its dtypes restored."""
     path = Path(path) if path else run_table_path()
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no cached run table; build it with analysis.run_table.build_run_table()")
+        raise FileNotFoundError(f"{path}: no cached run table; build it with analysis.archive.run_table.build_run_table()")
     table = pd.read_csv(path, dtype={"sequence": str, "status_message": str, "evidence_notes": str},
                         keep_default_na=True)
     missing = set(COLUMNS) - set(table.columns)

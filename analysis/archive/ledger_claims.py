@@ -2,7 +2,7 @@
 
 Only the sentence (quoted exactly from ``failure_or_drift.tex``; ``tests/test_ledger.py`` checks each quote
 exists there) and the paper's own value are typed here. Numeric claims take their published value from
-``analysis.published_values`` (the one place those are typed); the checks are in ``analysis.ledger`` and
+``analysis.archive.published_values`` (the one place those are typed); the checks are in ``analysis.archive.ledger`` and
 every verdict is computed there from data.
 """
 from __future__ import annotations
@@ -28,7 +28,7 @@ class LedgerClaim:
     quote: str          # exact text of the .tex (whitespace-normalised)
     type: ClaimType
     data: str           # the evidence the claim rests on
-    check: str          # key of analysis.ledger.CHECKS
+    check: str          # key of analysis.archive.ledger.CHECKS
     published: str = ""  # the paper's value in words, for claims without a PublishedValue
     archived_only: bool = False  # rests on archived metrics without ground truth here (4Seasons 3/4/6)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import spearmanr
 
-from analysis.archive_layout import Branch, Method
+from analysis.archive.archive_layout import Branch, Method
 
 
 class Denominator(str, Enum):

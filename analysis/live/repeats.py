@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.bootstrap import CELL_KEYS
+from analysis.live.bootstrap import CELL_KEYS
 from runners.atomic_io import sha256_file
 from runners.run_paths import RUN_RECORD_FILE
 

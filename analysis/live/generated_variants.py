@@ -8,7 +8,7 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
-from analysis.corruption_samples import SampleRow, grid_page, rows_by_branch, slug
+from analysis.live.corruption_samples import SampleRow, grid_page, rows_by_branch, slug
 from runners.atomic_io import sha256_file
 from runners.corruptions.generate import MANIFEST_NAME, GenerationResult, corrupt_single_frame
 from runners.corruptions.registry import Branch

@@ -2,7 +2,7 @@
 
 After a loss, monocular ORB-SLAM3 starts a new map with its own origin and scale; aligning all maps as one
 trajectory scores the jump between them (metres on KITTI), not the tracking. Here every map is associated
-and Sim(3)-aligned to ground truth separately (``analysis.evaluate.evaluate_pair``, the project's evo
+and Sim(3)-aligned to ground truth separately (``analysis.core.evaluate.evaluate_pair``, the project's evo
 convention) for both the per-frame trajectory and the keyframe-only one (what ORB-SLAM2's examples export).
 A run's coverage is the share of its frames tracked in its longest map (``runners.trackers.orbslam3_maps``).
 """
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.evaluate import evaluate_pair
-from analysis.trajectory_io import trajectory_from_array
+from analysis.core.evaluate import evaluate_pair
+from analysis.core.trajectory_io import trajectory_from_array
 from runners.run_record import TRACKER_OUTPUT_DIR
 from runners.trackers.orbslam3 import KEYFRAME_MAPS, KEYFRAME_TRAJECTORY, ORB_STATE_COLUMNS
 from runners.trackers.orbslam3_maps import NO_MAP

@@ -1,0 +1,1 @@
+"""The paper reproduction from the authors' archive: layout, run table, audit, re-evaluation, claims ledger."""

@@ -47,7 +47,8 @@ _EVAL_MODULES = ("core/evaluate.py", "core/trajectory_io.py", "archive/ground_tr
 
 
 class Outcome:
-    """Outcome strings of an evaluation record (mapped to run statuses by ``analysis.archive.run_status``)."""
+    """Outcome strings of an evaluation record; ``analysis.archive.run_table.apply_evaluation`` maps each to the
+    run-table status of the same value (``analysis.archive.run_status.RunStatus``)."""
 
     OK = "OK"
     EMPTY = "EMPTY"

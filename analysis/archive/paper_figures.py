@@ -16,13 +16,12 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from analysis.archive.ground_truth import KITTI_POSES_LABEL  # noqa: E402
+from analysis.core.figure_style import BRANCH_LABEL, jitter  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 
 METHOD_LABEL = {"orb": "ORB-SLAM2", "dpvo": "DPVO", "droid": "DROID-SLAM"}
 METHOD_COLOR = {"orb": "tab:green", "dpvo": "tab:blue", "droid": "tab:orange"}
 METHOD_MARKER = {"orb": "s", "dpvo": "o", "droid": "D"}
-BRANCH_LABEL = {"clean": "clean", "image_space": "image-space", "geometry_aware": "geometry-aware",
-                "compound": "compound", "real": "real (4Seasons)"}
 CORRUPTED_BRANCHES = ("image_space", "geometry_aware", "compound")
 
 
@@ -30,10 +29,6 @@ def condition_label(condition: str) -> str:
     """A family identifier as a reader writes it (``low_light`` -> ``low light``, ``fog+contrast`` -> ``fog + contrast``)."""
     return str(condition).replace("_", " ").replace("+", " + ")
 REFERENCE_SEQUENCE = "00"
-
-
-def _jitter(n: int, width: float = 0.12, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).uniform(-width, width, size=n)
 
 
 def draw_valid_rate(ax: plt.Axes, rates: pd.DataFrame,
@@ -88,7 +83,7 @@ def draw_paired_ape(ax: plt.Axes, paired: pd.DataFrame, branches: tuple[str, ...
         xs, ys = [], []
         for i, branch in enumerate(branches):
             values = paired.loc[paired["branch"] == branch, column].to_numpy()
-            xs.append(i + shift + _jitter(len(values), 0.08, seed=i * 2 + j))
+            xs.append(i + shift + jitter(len(values), 0.08, seed=i * 2 + j))
             ys.append(values)
         ax.scatter(np.concatenate(xs) if xs else [], np.concatenate(ys) if ys else [], s=12, alpha=0.8,
                    color=METHOD_COLOR[method], marker=METHOD_MARKER[method], label=METHOD_LABEL[method])
@@ -117,7 +112,7 @@ def figure_selection(paired: pd.DataFrame, wins: pd.DataFrame,
     for i, branch in enumerate(branches):
         rows = paired[paired["branch"] == branch]
         colors = np.where(rows["delta"] > 0, METHOD_COLOR["droid"], METHOD_COLOR["dpvo"])
-        ax.scatter(i + _jitter(len(rows), 0.15, seed=i), rows["delta"], c=list(colors), s=16, alpha=0.85)
+        ax.scatter(i + jitter(len(rows), 0.15, seed=i), rows["delta"], c=list(colors), s=16, alpha=0.85)
     ax.axhline(0.0, color="black", linewidth=0.8)
     labels = []
     for branch in branches:

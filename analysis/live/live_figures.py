@@ -23,6 +23,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from analysis.archive.archive_layout import Branch, Method  # noqa: E402
 from analysis.core import statistics as st  # noqa: E402
+from analysis.core.figure_style import BRANCH_LABEL, jitter  # noqa: E402
 from analysis.live.bootstrap import (  # noqa: E402
     delta_intervals,
     resample_cells,
@@ -35,8 +36,6 @@ from analysis.live.time_coverage import coverage_summary  # noqa: E402
 
 BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
 CORRUPTED = ("image_space", "geometry_aware", "compound")
-BRANCH_LABEL = {"clean": "clean", "image_space": "image-space", "geometry_aware": "geometry-aware",
-                "compound": "compound"}
 TICK_LABEL = {"clean": "clean", "image_space": "image-\nspace", "geometry_aware": "geometry-\naware",
               "compound": "compound"}
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
@@ -162,10 +161,6 @@ def _style(methods: Iterable[str]) -> dict[str, tuple[str, str]]:
     return {m: (COLORS[i % len(COLORS)], MARKERS[i % len(MARKERS)]) for i, m in enumerate(methods)}
 
 
-def _jitter(n: int, width: float = 0.12, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).uniform(-width, width, size=n)
-
-
 def figure_failure(data: LivePageData) -> Figure:
     """Valid-run rate per branch, then conditional APE and RPE of the valid runs, per tracker."""
     methods = [data.method_a, data.method_b]
@@ -188,7 +183,7 @@ def figure_failure(data: LivePageData) -> Figure:
         for i, method in enumerate(methods):
             for j, branch in enumerate(branches):
                 values = valid[(valid["method"] == method) & (valid["branch"] == branch)][metric].dropna()
-                x = j + (i - 0.5) * 0.3 + _jitter(len(values), 0.08, seed=j)
+                x = j + (i - 0.5) * 0.3 + jitter(len(values), 0.08, seed=j)
                 ax.scatter(x, values, s=10, alpha=0.6, color=style[method][0], marker=style[method][1],
                            label=method if j == 0 else None)
         ax.set(xticks=range(len(branches)), xticklabels=[TICK_LABEL[b] for b in branches], yscale="log",
@@ -205,7 +200,7 @@ def figure_selection(data: LivePageData) -> Figure:
     branches = [br for br in CORRUPTED if br in set(data.delta_ci["branch"])]
     for j, branch in enumerate(branches):
         rows = data.delta_ci[data.delta_ci["branch"] == branch]
-        x = j + _jitter(len(rows), 0.25, seed=j)
+        x = j + jitter(len(rows), 0.25, seed=j)
         err = np.vstack([rows["delta"] - rows["delta_ci_low"], rows["delta_ci_high"] - rows["delta"]])
         colors = np.where(rows["delta"] > 0, COLORS[1], COLORS[0])
         ax.errorbar(x, rows["delta"], yerr=np.clip(err, 0, None), fmt="none", ecolor="0.6", elinewidth=0.8)
@@ -254,7 +249,7 @@ def figure_coverage(data: LivePageData) -> Figure:
         for i, method in enumerate(methods):
             for j, branch in enumerate(branches):
                 values = rows[(rows["method"] == method) & (rows["branch"] == branch)][column]
-                x = j + (i - 0.5) * 0.3 + _jitter(len(values), 0.08, seed=j)
+                x = j + (i - 0.5) * 0.3 + jitter(len(values), 0.08, seed=j)
                 ax.scatter(x, values, s=10, alpha=0.6, color=style[method][0], marker=style[method][1],
                            label=method if j == 0 else None)
         ax.set(xticks=range(len(branches)), xticklabels=[TICK_LABEL[b] for b in branches], ylim=(-0.05, 1.05),

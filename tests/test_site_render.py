@@ -176,10 +176,17 @@ def test_plan_errors_name_the_file(tmp_path):
 
 
 def test_project_plan_and_navbar_agree():
+    """Every plan page has exactly one navbar entry and every navbar notebook is a plan page (either way round a
+    page would be built but unreachable, or linked but never built)."""
     plan = load_plan(PROJECT_ROOT / "notebooks" / "report_plan.yml")
     _, navbar = load_navbar(PROJECT_ROOT / "_quarto.yml")
-    in_navbar = {Path(h).name for h in nav_hrefs(navbar)} - {"index.qmd"}
-    assert {page.notebook for page in plan.pages} == in_navbar
+    hrefs = [Path(h).name for h in nav_hrefs(navbar) if Path(h).name != "index.qmd"]
+    linked_twice = sorted({h for h in hrefs if hrefs.count(h) > 1})
+    assert not linked_twice, f"_quarto.yml links these pages more than once: {linked_twice}"
+    pages = {page.notebook for page in plan.pages}
+    assert not pages - set(hrefs), f"plan pages without a navbar entry in _quarto.yml: {sorted(pages - set(hrefs))}"
+    assert not set(hrefs) - pages, f"navbar pages not in report_plan.yml: {sorted(set(hrefs) - pages)}"
+    assert all(h.endswith(".ipynb") for h in hrefs), f"navbar links that are not notebooks: {hrefs}"
     assert (PROJECT_ROOT / "notebooks" / "inputs.ipynb").is_file()
 
 

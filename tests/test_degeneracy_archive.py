@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.core.degeneracy import TRACKED_ONLY, RunVerdict, set_aside_comparison, set_aside_findings
+from analysis.archive.set_aside import TRACKED_ONLY, set_aside_comparison, set_aside_findings
+from analysis.core.degeneracy import RunVerdict
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 

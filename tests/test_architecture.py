@@ -98,3 +98,41 @@ def test_the_checker_finds_a_planted_cycle_and_an_upward_import():
     assert _cycle({"a": {"b"}, "b": set()}) is None
     tree = _imports(ROOT / "tests" / "test_architecture.py", set(_modules()))
     assert tree == set()  # this file imports no project module
+
+
+# analysis/ by kind, bottom to top: a module imports only its own layer or those below it, so the tree tells
+# a reader where the paper reproduction ends (archive) and the live study begins (live).
+ANALYSIS_LAYERS = {"analysis.core": 0, "analysis.archive": 1, "analysis.live": 2,
+                   "analysis.site": 3, "analysis.report_build": 3}
+
+
+def _layer(module: str) -> int | None:
+    return next((rank for prefix, rank in ANALYSIS_LAYERS.items()
+                 if module == prefix or module.startswith(prefix + ".")), None)
+
+
+def _downward_offenders(graph: dict[str, set[str]]) -> dict[str, list[str]]:
+    offenders = {}
+    for name, deps in graph.items():
+        rank = _layer(name)
+        if rank is None:
+            continue
+        upward = sorted(d for d in deps if (other := _layer(d)) is not None and other > rank)
+        if upward:
+            offenders[name] = upward
+    return offenders
+
+
+def test_analysis_subpackages_import_only_downward():
+    offenders = _downward_offenders(_graph())
+    assert not offenders, f"analysis/ imports a layer above its own (core < archive < live < site): {offenders}"
+
+
+def test_every_analysis_module_sits_in_a_layer():
+    unplaced = sorted(m for m in _modules() if m.startswith("analysis.") and _layer(m) is None)
+    assert not unplaced, f"analysis modules outside core/, archive/, live/, site/: {unplaced}"
+
+
+def test_the_layer_check_finds_an_upward_import():
+    assert _downward_offenders({"analysis.core.x": {"analysis.archive.y"}}) == {"analysis.core.x": ["analysis.archive.y"]}
+    assert _downward_offenders({"analysis.live.x": {"analysis.archive.y", "analysis.core.z"}}) == {}

@@ -150,7 +150,7 @@ def test_seed_aggregated_table_and_errors():
 
 
 def test_point_estimates_equal_the_paper_functions_reparameterised():
-    """The bootstrap's point dAPE / wins / rho equal analysis.core.statistics run through live_figures' adapter."""
+    """The bootstrap's point dAPE / wins / rho equal analysis.archive.statistics run through live_figures' adapter."""
     from analysis.live.live_figures import paired_delta_live, severity_correlations_live, win_counts_live
 
     rng = np.random.default_rng(12)

@@ -13,7 +13,7 @@ import pytest  # noqa: E402
 from matplotlib.colors import to_rgba  # noqa: E402
 
 from analysis.archive import paper_figures as pf  # noqa: E402
-from analysis.core import statistics as st  # noqa: E402
+from analysis.archive import statistics as st  # noqa: E402
 
 
 def _row(branch, method, condition, severity, ape, status="OK", sequence="00"):

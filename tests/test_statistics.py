@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.core import statistics as st
+from analysis.archive import statistics as st
 
 
 def row(branch, method, condition, severity, ape, status="OK", sequence="00", est=True):

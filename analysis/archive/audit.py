@@ -385,7 +385,7 @@ def rpe_findings(comparison: pd.DataFrame, rpe_delta_m: float) -> list[str]:
 
 def ladder_comparison(paired_published: pd.DataFrame, paired_corrected: pd.DataFrame) -> pd.DataFrame:
     """The proxy-ladder margins (``statistics.proxy_ladder``) as published and after the correction."""
-    from analysis.core.statistics import proxy_ladder
+    from analysis.archive.statistics import proxy_ladder
     before = proxy_ladder(paired_published).rename(columns={"margin": "margin_as_published", "n": "n_as_published"})
     after = proxy_ladder(paired_corrected).rename(columns={"margin": "margin_corrected", "n": "n_corrected"})
     out = before.merge(after, on=["real_condition", "rung", "condition"], how="left")

@@ -22,9 +22,9 @@ from typing import Any, Callable
 import pandas as pd
 
 from analysis.archive import numbers
+from analysis.archive import statistics as st
 from analysis.archive.ledger_claims import OTHER_CLAIMS, PUBLISHED_QUOTES, LedgerClaim
 from analysis.archive.published_values import published_by_id
-from analysis.core import statistics as st
 from runners.config import shared_dir
 
 TEX_NAME = "failure_or_drift.tex"

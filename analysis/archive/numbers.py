@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis.archive import statistics as st
 from analysis.archive.published_values import PUBLISHED, ClaimKind, PublishedValue
-from analysis.core import statistics as st
 
 _SYNTH = {"image_space": st.Branch.IMAGE_SPACE, "geometry_aware": st.Branch.GEOMETRY_AWARE,
           "compound": st.Branch.COMPOUND}

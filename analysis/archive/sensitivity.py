@@ -12,7 +12,7 @@ from typing import Any, Iterable
 
 import pandas as pd
 
-from analysis.core import statistics as st
+from analysis.archive import statistics as st
 from analysis.core.convention import EvaluationConvention, convention_from
 
 HEADLINE_COLUMNS: dict[str, str] = {

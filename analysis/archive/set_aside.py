@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import pandas as pd
 
 from analysis.archive import numbers
-from analysis.core import statistics as st
+from analysis.archive import statistics as st
 from analysis.core.degeneracy import (
     DEFAULT_THRESHOLDS,
     DegeneracyThresholds,

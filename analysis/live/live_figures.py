@@ -1,6 +1,6 @@
 """Live-study statistics and figures: the paper's functions re-parameterised for the two embedded trackers.
 
-``analysis.core.statistics`` computes dAPE, win counts and Spearman rho for the archive's learned pair
+``analysis.archive.statistics`` computes dAPE, win counts and Spearman rho for the archive's learned pair
 (DPVO, DROID-SLAM). The live study pairs two other trackers, so ``paired_delta_live`` and
 ``severity_correlations_live`` call those same functions with tracker ``a`` in DPVO's slot and ``b``
 in DROID's slot and rename the result back: dAPE = APE_a - APE_b, > 0 favours ``b``. They run on the
@@ -21,8 +21,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from analysis.archive import statistics as st  # noqa: E402
 from analysis.archive.archive_layout import Branch, Method  # noqa: E402
-from analysis.core import statistics as st  # noqa: E402
 from analysis.core.figure_style import BRANCH_LABEL, jitter  # noqa: E402
 from analysis.live.bootstrap import (  # noqa: E402
     delta_intervals,

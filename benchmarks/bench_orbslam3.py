@@ -91,7 +91,7 @@ def embedded_row(label, factory, config, sequence, gt, work) -> dict:
     out = work / label
     write_tracker_outputs(out, records, info)
     from analysis.core.evaluate import evaluate_pair
-    from analysis.core.trajectory_io import read_tum_array, trajectory_from_array
+    from runners.trajectory_io import read_tum_array, trajectory_from_array
 
     result = evaluate_pair(trajectory_from_array(gt.data), trajectory_from_array(read_tum_array(out / "trajectory.tum")))
     inside = gt.data[(gt.data[:, 0] >= result["t_first"]) & (gt.data[:, 0] <= result["t_last"]), 1:4]

@@ -23,6 +23,7 @@ from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_bytes
 from runners.config import PROJECT_ROOT
 from runners.errors import ProjectError
 from runners.run_paths import RUN_RECORD_FILE, RunKey
+from runners.trajectory_io import TrajectoryFormatError, read_tum_rows
 
 SCHEMA = "fod.run/1"
 TRAJECTORY_FILE = "trajectory.tum"
@@ -85,38 +86,15 @@ def host_info() -> dict[str, Any]:
 
 
 def read_raw_trajectory(path: str | Path) -> np.ndarray:
-    """Read a TUM-layout file (``t tx ty tz qx qy qz qw``) into an (N, 8) float64 array; '#' lines skipped."""
-    path = Path(path)
-    rows: list[list[float]] = []
-    header_seen = False
-    with open(path, encoding="utf-8", errors="replace") as handle:
-        for line_no, line in enumerate(handle, start=1):
-            text = line.strip().replace(",", " ")
-            if not text or text.startswith("#"):
-                continue
-            fields = text.split()
-            if not rows and not header_seen and not _is_number(fields[0]):
-                header_seen = True
-                continue  # a header line such as 'ts tx ty tz qx qy qz qw' (the archive's ground truth)
-            if len(fields) != 8:
-                raise TrajectoryError(
-                    f"{path}:{line_no}: expected 8 numbers (t tx ty tz qx qy qz qw), got {len(fields)}")
-            try:
-                rows.append([float(value) for value in fields])
-            except ValueError as error:
-                raise TrajectoryError(f"{path}:{line_no}: not a number ({error})") from error
-    array = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
-    if not np.all(np.isfinite(array)):
-        raise TrajectoryError(f"{path}: trajectory holds NaN or infinite values")
-    return array
+    """Read a TUM-layout file (``t tx ty tz qx qy qz qw``) into an (N, 8) float64 array; '#' lines skipped.
 
-
-def _is_number(text: str) -> bool:
+    The parse is ``runners.trajectory_io.read_tum_rows`` (the one TUM reader); a malformed file is a
+    ``TrajectoryError`` here, the type the run's callers decide on.
+    """
     try:
-        float(text)
-        return True
-    except ValueError:
-        return False
+        return read_tum_rows(path)
+    except TrajectoryFormatError as error:
+        raise TrajectoryError(str(error)) from error
 
 
 def map_to_frame_times(raw_stamps: np.ndarray, frame_times: Sequence[float], source: TimestampSource,

@@ -20,6 +20,7 @@ from runners.camera import (  # noqa: F401 (re-exported: the sequence's camera t
     read_text_file,
 )
 from runners.errors import SequenceError  # noqa: F401 (re-exported)
+from runners.trajectory_io import TrajectoryFormatError, read_tum_rows
 from runners.tum_camera import TUM_INTRINSICS_FILE, intrinsics_yaml, tum_intrinsics
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -262,21 +263,18 @@ def read_tum_like_trajectory(path: Path):
     """TUM ``t tx ty tz qx qy qz qw`` file (space or comma separated, '#' comments, header tolerated).
 
     A ``groundtruth.csv`` (VSLAM-LAB, ``ts (ns)`` first column) has its timestamps converted to seconds.
+    The rows are parsed by ``runners.trajectory_io.read_tum_rows`` (the one TUM reader).
     """
     from evo.core.trajectory import PoseTrajectory3D
 
     path = Path(path)
-    is_csv = path.suffix.lower() == ".csv"
-    rows = _data_rows(path, separator="," if is_csv else None)
-    if not rows:
-        raise SequenceError(f"{path}: no poses")
     try:
-        table = np.array([[float(v) for v in row[:8]] for row in rows], dtype=np.float64)
-    except ValueError as error:
-        raise SequenceError(f"{path}: non-numeric pose value ({error})") from error
-    if table.shape[1] != 8:
-        raise SequenceError(f"{path}: expected 8 columns 't tx ty tz qx qy qz qw', found {table.shape[1]}")
-    header = read_text_file(path).splitlines()[0] if is_csv else ""
+        table = read_tum_rows(path)
+    except TrajectoryFormatError as error:
+        raise SequenceError(str(error)) from error
+    if not len(table):
+        raise SequenceError(f"{path}: no poses")
+    header = read_text_file(path).splitlines()[0] if path.suffix.lower() == ".csv" else ""
     stamps = table[:, 0] / 1e9 if "(ns)" in header else table[:, 0]
     quat_wxyz = np.roll(table[:, 4:8], 1, axis=1)
     return PoseTrajectory3D(positions_xyz=table[:, 1:4], orientations_quat_wxyz=quat_wxyz, timestamps=stamps)

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from analysis.archive import audit
-from analysis.core.trajectory_io import TrajectoryFormatError
+from runners.trajectory_io import TrajectoryFormatError
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 

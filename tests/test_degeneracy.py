@@ -133,7 +133,7 @@ def test_cached_records_carry_the_measures_and_are_keyed_by_the_degeneracy_code(
     from analysis.core import evaluate
     from analysis.core.evaluate import EvalTask, evaluate_runs
 
-    assert "core/degeneracy.py" in evaluate._EVAL_MODULES
+    assert "analysis/core/degeneracy.py" in evaluate._EVAL_MODULES
     gt = drive(30)
     rows = np.column_stack([np.arange(30) * 0.1, 2.0 * gt, np.tile([0, 0, 0, 1.0], (30, 1))])
     est = tmp_path / "est.tum"

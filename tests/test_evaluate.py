@@ -13,8 +13,8 @@ from analysis.archive.archive_layout import locate_runs
 from analysis.archive.ground_truth import kitti_ground_truth, load_ground_truths
 from analysis.core import evaluate
 from analysis.core.evaluate import EvalTask, evaluate_pair, evaluate_runs
-from analysis.core.trajectory_io import read_tum_trajectory, trajectory_from_array
 from runners.atomic_io import sha256_file
+from runners.trajectory_io import read_tum_trajectory, trajectory_from_array
 
 
 def synthetic_gt(n=60, dt=0.1):

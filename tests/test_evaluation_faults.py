@@ -12,13 +12,13 @@ from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
 
 import runners.atomic_io as atomic_io
 from analysis.core.evaluate import EvalTask, Outcome, evaluate_pair, evaluate_runs
-from analysis.core.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 from runners.adapters import TrackerSpec
 from runners.adapters.runner import run_tracker
 from runners.atomic_io import WriteError, atomic_write_bytes, atomic_write_json, sha256_file
 from runners.errors import ProjectError
 from runners.run_paths import RunKey, iter_complete_runs, run_dir
 from runners.sweep import NOT_RECORDED, ExecutorKind, Variant, build_grid, run_sweep
+from runners.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 
 
 def _poses(n: int = 60, noise: float = 0.016, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

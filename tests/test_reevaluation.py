@@ -8,7 +8,7 @@ from evo.core import filters
 
 from analysis.archive import audit, reevaluation
 from analysis.core.convention import convention_from
-from analysis.core.trajectory_io import read_tum_array
+from runners.trajectory_io import read_tum_array
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 

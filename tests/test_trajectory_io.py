@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 from evo.tools import file_interface
 
-from analysis.core.trajectory_io import (
+from runners.trajectory_io import (
     EmptyTrajectoryError,
     TrajectoryFormatError,
     read_frame_list,
     read_tum_array,
+    read_tum_rows,
     read_tum_trajectory,
 )
 
@@ -95,3 +96,37 @@ def test_real_archive_trajectory_parses_like_evo(archive_root):
     assert ours.num_poses == theirs.num_poses == 1101
     assert np.array_equal(ours.positions_xyz, theirs.positions_xyz)
     assert np.array_equal(ours.orientations_quat_wxyz, theirs.orientations_quat_wxyz)
+
+
+def test_the_tolerant_reader_parses_what_the_strict_one_does_and_the_files_trackers_write(tmp_path):
+    strict = read_tum_array(write(tmp_path, GOOD))
+    assert np.array_equal(read_tum_rows(write(tmp_path, GOOD, "a.txt")), strict)
+    as_csv = write(tmp_path, ["ts (ns),tx (m),ty (m),tz (m),qx,qy,qz,qw", *(g.replace(" ", ",") for g in GOOD)],
+                   "groundtruth.csv")
+    assert np.array_equal(read_tum_rows(as_csv), strict)  # commas count as spaces, the column names are skipped
+    assert read_tum_rows(write(tmp_path, ["# only a comment"], "empty.txt")).shape == (0, 8)
+
+
+@pytest.mark.parametrize("lines, line, problem", [
+    ([GOOD[0], "0.1 1 0 0 0 0 1"], 2, "expected 8 numbers"),
+    ([GOOD[0], "0.1 1 0 0 0 0 x 1"], 2, "not a number"),
+    ([GOOD[0], "0.1 nan 0 0 0 0 0 1"], None, "NaN or infinite"),
+])
+def test_the_tolerant_reader_names_file_and_line(tmp_path, lines, line, problem):
+    with pytest.raises(TrajectoryFormatError, match=problem) as caught:
+        read_tum_rows(write(tmp_path, lines))
+    assert caught.value.line == line and caught.value.path.endswith("traj.txt")
+
+
+def test_every_tum_reader_is_the_one_parse(tmp_path):
+    """A tracker's output (run records), a sequence's ground truth and ORB-SLAM3's maps read the same rows."""
+    from runners.run_record import TrajectoryError, read_raw_trajectory
+    from runners.sequence_io import read_tum_like_trajectory
+
+    path = write(tmp_path, ["# timestamp tx ty tz qx qy qz qw", *GOOD])
+    rows = read_tum_rows(path)
+    assert np.array_equal(read_raw_trajectory(path), rows)
+    truth = read_tum_like_trajectory(path)
+    assert np.array_equal(truth.positions_xyz, rows[:, 1:4]) and np.array_equal(truth.timestamps, rows[:, 0])
+    with pytest.raises(TrajectoryError, match=r"bad.txt:2: expected 8 numbers"):
+        read_raw_trajectory(write(tmp_path, [GOOD[0], "1 2 3"], "bad.txt"))

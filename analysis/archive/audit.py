@@ -27,7 +27,7 @@ from analysis.archive.frame_index import (  # noqa: F401 (re-exported)
 )
 from analysis.core.convention import DEFAULT_CONVENTION, EvaluationConvention
 from analysis.core.degeneracy import DEGENERACY_COLUMNS
-from analysis.core.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
+from runners.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 
 MAX_DIFF_S = DEFAULT_CONVENTION.max_diff  # the paper's association window (analysis.core.convention)
 STAMP_MATCH_TOL_S = 1e-6   # frame stamps 'equal' the ground truth's within this

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.core.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError
+from runners.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError
 
 FRAME_MAP_TOL_S = 1e-3     # an estimated pose belongs to the frame whose stamp is this close
 KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")  # the groups re-evaluated by frame index

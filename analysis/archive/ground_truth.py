@@ -12,9 +12,9 @@ import numpy as np
 from evo.core import transformations
 
 from analysis.archive.archive_layout import FRAME_LIST_NAME, KITTI_CLEAN_SEQUENCES, Method, RunLocation
-from analysis.core.trajectory_io import TrajectoryFormatError, read_frame_list, read_tum_array
 from runners.atomic_io import atomic_write_bytes, sha256_bytes, sha256_file
 from runners.config import cache_dir
+from runners.trajectory_io import TrajectoryFormatError, read_frame_list, read_tum_array
 
 KITTI00_GT_GLOB = "VSLAM-LAB-Evaluation/*/KITTI_3D_CORRUPTED/*/vslamlab_evaluation/00000_gt.tum"
 KITTI00_GT_HEADER = ("ts", "tx", "ty", "tz", "qx", "qy", "qz", "qw")

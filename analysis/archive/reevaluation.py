@@ -40,9 +40,9 @@ from analysis.archive.frame_index import (
 from analysis.core import record_cache
 from analysis.core.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
 from analysis.core.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_information_ape
-from analysis.core.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.config import cache_dir
+from runners.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 
 SCHEMA = "failure-or-drift/audit-reevaluation/3"  # 3: degenerate-estimate measures per association
 MIN_ASSOCIATED = 3
@@ -52,10 +52,10 @@ RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pa
 def code_version() -> str:
     """Hash of the modules that compute a record (and evo's version): part of every key."""
     import evo
-    here = Path(__file__).resolve().parents[1]  # analysis/
+    here = Path(__file__).resolve().parents[2]  # the project root
     digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for name in ("archive/reevaluation.py", "core/convention.py", "core/trajectory_io.py", "archive/audit.py",
-                 "core/degeneracy.py", "archive/frame_index.py"):
+    for name in ("analysis/archive/reevaluation.py", "analysis/core/convention.py", "runners/trajectory_io.py",
+                 "analysis/archive/audit.py", "analysis/core/degeneracy.py", "analysis/archive/frame_index.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
 

@@ -22,9 +22,9 @@ from analysis.archive.run_status import RunStatus, Verdict, execution_verdict, v
 from analysis.core.convention import EvaluationConvention, convention_from
 from analysis.core.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, verdicts
 from analysis.core.evaluate import EvalTask, Outcome, evaluate_runs
-from analysis.core.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array
 from runners.atomic_io import atomic_write_bytes, sha256_file
 from runners.config import cache_dir, resolve_inputs, shared_dir
+from runners.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array
 
 COLUMNS = [
     "run_id", "group", "branch", "method", "sequence", "condition", "severity", "status", "status_message",

@@ -27,23 +27,23 @@ from analysis.core.convention import (
     rpe_metric,
 )
 from analysis.core.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
-from analysis.core.trajectory_io import (
+from runners.atomic_io import atomic_write_json
+from runners.config import cache_dir
+from runners.progress import tqdm
+from runners.trajectory_io import (
     EmptyTrajectoryError,
     TrajectoryFormatError,
     overflowing_row,
     read_tum_array,
     trajectory_from_array,
 )
-from runners.atomic_io import atomic_write_json
-from runners.config import cache_dir
-from runners.progress import tqdm
 
 RECORD_SCHEMA = "failure-or-drift/evaluation/1"
 # The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.core.convention).
 ARCHIVE_CONVENTION: dict[str, Any] = DEFAULT_CONVENTION.as_dict()
-# paths under analysis/: the modules whose source decides a record
-_EVAL_MODULES = ("core/evaluate.py", "core/trajectory_io.py", "archive/ground_truth.py", "core/convention.py",
-                 "core/degeneracy.py")
+# paths under the project root: the modules whose source decides a record
+_EVAL_MODULES = ("analysis/core/evaluate.py", "runners/trajectory_io.py", "analysis/archive/ground_truth.py",
+                 "analysis/core/convention.py", "analysis/core/degeneracy.py")
 
 
 class Outcome:
@@ -59,7 +59,7 @@ class Outcome:
 
 def code_version() -> str:
     """Hash of the evaluation modules' source and the evo version: a change invalidates cached records."""
-    here = Path(__file__).resolve().parents[1]
+    here = Path(__file__).resolve().parents[2]  # the project root
     digest = hashlib.sha256(f"evo={evo.__version__}".encode())
     for name in _EVAL_MODULES:
         digest.update((here / name).read_bytes())

@@ -28,12 +28,12 @@ from analysis.archive.run_status import validity
 from analysis.archive.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS, apply_evaluation
 from analysis.core.degeneracy import VERDICT_COLUMN, verdicts
 from analysis.core.evaluate import EvalTask, evaluate_runs
-from analysis.core.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
 from analysis.live.time_coverage import COVERAGE_COLUMNS, time_coverage
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.corruptions.registry import Branch, branch_of
 from runners.run_paths import CLEAN_CORRUPTION, RUN_RECORD_FILE, iter_complete_runs
 from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, RunStatus, load_run_record
+from runners.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
 
 LIVE_GROUP = "live"
 CLEAN_CONDITION = "clean"

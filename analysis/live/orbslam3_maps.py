@@ -15,11 +15,11 @@ import numpy as np
 import pandas as pd
 
 from analysis.core.evaluate import evaluate_pair
-from analysis.core.trajectory_io import trajectory_from_array
 from runners.run_record import TRACKER_OUTPUT_DIR
 from runners.trackers.orbslam3 import KEYFRAME_MAPS, KEYFRAME_TRAJECTORY, ORB_STATE_COLUMNS
 from runners.trackers.orbslam3_maps import NO_MAP
 from runners.trackers.trajectory_writer import STATE_FILE, TRAJECTORY_FILE
+from runners.trajectory_io import read_tum_rows, trajectory_from_array
 
 MIN_MAP_POSES = 3
 TRAJECTORY_KINDS = ("per_frame", "keyframes")
@@ -50,7 +50,7 @@ def output_folder(folder: str | Path) -> Path:
 def _tum(path: Path) -> np.ndarray:
     if not path.is_file() or path.stat().st_size == 0:
         return np.zeros((0, 8))
-    return np.loadtxt(path, ndmin=2)
+    return read_tum_rows(path)
 
 
 def map_poses(folder: str | Path) -> dict[str, dict[int, np.ndarray]]:

@@ -54,6 +54,7 @@ from runners.trackers.trajectory_writer import (
     state_counts,
     tum_text,
 )
+from runners.trajectory_io import read_tum_rows
 
 NAME = "orbslam3"
 KEYFRAME_TRAJECTORY = "keyframe_trajectory.tum"
@@ -116,7 +117,7 @@ def _read_keyframes(path: Path, frame_times: np.ndarray) -> np.ndarray:
     """Keyframe rows (t tx ty tz qx qy qz qw) snapped to the frames' own times (ORB-SLAM3 prints 6 decimals)."""
     if not path.is_file() or path.stat().st_size == 0:
         return np.zeros((0, 8))
-    rows = np.loadtxt(path, ndmin=2)
+    rows = read_tum_rows(path)
     nearest = np.abs(rows[:, :1] - frame_times[None, :]).argmin(axis=1)
     rows[:, 0] = frame_times[nearest]
     return rows

@@ -1,24 +1,35 @@
-"""Validated reading of TUM trajectories and frame lists: every problem is an error naming the file and line."""
+"""The one reader of TUM trajectories (``t tx ty tz qx qy qz qw``) and frame lists; every problem names file and line.
+
+Two entry points over one parse: ``read_tum_array`` is the strict reader for evaluation (what evo's
+``file_interface.read_tum_trajectory_file`` parses, plus checks that make a bad estimate an error, not a
+number); ``read_tum_rows`` is the tolerant one for files as trackers and datasets write them (commas or
+spaces, one column-name line, empty allowed): tracker outputs, ORB-SLAM3's keyframes, sequence ground truth.
+Both sides use it, so it lives in ``runners/`` (which never imports ``analysis/``).
+"""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from evo.core.trajectory import PoseTrajectory3D
 
 from runners.errors import ProjectError
+
+if TYPE_CHECKING:  # evo is imported where a trajectory object is built: trackers read rows without it
+    from evo.core.trajectory import PoseTrajectory3D
 
 TUM_COLUMNS = ("t", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
 MIN_POSES = 3
 
 
 class TrajectoryFormatError(ProjectError, ValueError):
-    """A trajectory or frame list is malformed; ``path`` and ``problem`` say where and what."""
+    """A trajectory or frame list is malformed; ``path``, ``problem`` (and ``line`` when known) say where and what."""
 
-    def __init__(self, path: str | Path, problem: str):
+    def __init__(self, path: str | Path, problem: str, *, line: int | None = None):
         self.path = str(path)
         self.problem = problem
-        super().__init__(f"{path}: {problem}")
+        self.line = line
+        super().__init__(f"{path}:{line}: {problem}" if line is not None else f"{path}: {problem}")
 
 
 class EmptyTrajectoryError(TrajectoryFormatError):
@@ -116,8 +127,39 @@ def overflowing_row(positions: np.ndarray) -> int | None:
     return int(np.argmax(bad)) if bad.any() else None
 
 
+def read_tum_rows(path: str | Path) -> np.ndarray:
+    """``(n, 8)`` float64 rows of a TUM-layout file as written by trackers and datasets; no poses: ``(0, 8)``.
+
+    ``#`` comments and blank lines are skipped, commas count as spaces (a VSLAM-LAB ``groundtruth.csv``), and
+    one line of column names before the first pose (``ts tx ty ...``) is skipped. Raises
+    ``TrajectoryFormatError`` (with ``line``) for a line that is not 8 numbers, and for NaN or inf values.
+    Nothing else is judged here: whether the rows can be evaluated is ``read_tum_array``'s question.
+    """
+    path = Path(path)
+    lines = _data_lines(path)
+    first = lines[0][1].replace(",", " ").split() if lines else []
+    if first and not _is_number(first[0]):
+        lines = lines[1:]  # a header line such as 'ts tx ty tz qx qy qz qw' (the archive's ground truth)
+    rows: list[list[float]] = []
+    for no, line in lines:
+        fields = line.replace(",", " ").split()
+        if len(fields) != len(TUM_COLUMNS):
+            raise TrajectoryFormatError(path, f"expected 8 numbers (t tx ty tz qx qy qz qw), got {len(fields)}",
+                                        line=no)
+        try:
+            rows.append([float(value) for value in fields])
+        except ValueError as error:
+            raise TrajectoryFormatError(path, f"not a number ({error})", line=no) from error
+    array = np.asarray(rows, dtype=np.float64).reshape(-1, len(TUM_COLUMNS))
+    if not np.isfinite(array).all():
+        raise TrajectoryFormatError(path, "trajectory holds NaN or infinite values")
+    return array
+
+
 def trajectory_from_array(data: np.ndarray, name: str | None = None) -> PoseTrajectory3D:
     """An ``(n, 8)`` TUM array as an evo trajectory (quaternion reordered to w-first, as evo's reader does)."""
+    from evo.core.trajectory import PoseTrajectory3D
+
     traj = PoseTrajectory3D(data[:, 1:4], np.roll(data[:, 4:8], 1, axis=1), data[:, 0])
     if name:
         traj.name = name

@@ -134,5 +134,6 @@ def test_every_analysis_module_sits_in_a_layer():
 
 
 def test_the_layer_check_finds_an_upward_import():
-    assert _downward_offenders({"analysis.core.x": {"analysis.archive.y"}}) == {"analysis.core.x": ["analysis.archive.y"]}
-    assert _downward_offenders({"analysis.live.x": {"analysis.archive.y", "analysis.core.z"}}) == {}
+    planted = {"analysis.core.evaluate": {"analysis.archive.run_table"}}
+    assert _downward_offenders(planted) == {"analysis.core.evaluate": ["analysis.archive.run_table"]}
+    assert _downward_offenders({"analysis.live.live_records": {"analysis.archive.run_table", "analysis.core.evaluate"}}) == {}

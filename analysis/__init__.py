@@ -1,1 +1,1 @@
-"""Consumers: loading runs, evaluation with evo, statistics, figures and provenance."""
+"""Consumers, by kind: ``core`` (evo evaluation, provenance), ``archive`` (the paper reproduction), ``live`` (the live study), ``site``."""

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path, PurePosixPath
 
+from runners.vocabulary import SEVERITIES, Branch, compound_archive_name, family_names
+
 
 class Group(str, Enum):
     """Experiment group, as named by the archive's ``Results_Consolidated/<group>`` folders."""
@@ -16,16 +18,6 @@ class Group(str, Enum):
     KITTI_3D = "kitti_3d"
     KITTI_MIXED = "kitti_mixed"
     FOURSEASONS = "fourseasons"
-
-
-class Branch(str, Enum):
-    """Branch of the study a group belongs to."""
-
-    CLEAN = "clean"
-    IMAGE_SPACE = "image_space"
-    GEOMETRY_AWARE = "geometry_aware"
-    COMPOUND = "compound"
-    REAL = "real"
 
 
 class Method(str, Enum):
@@ -46,13 +38,10 @@ GROUP_BRANCH: dict[Group, Branch] = {
 
 KITTI_CLEAN_SEQUENCES: tuple[str, ...] = tuple(f"{i:02d}" for i in range(11))
 CORRUPTED_SEQUENCE = "00"
-SEVERITIES: tuple[int, ...] = (1, 2, 3, 4, 5)
-IMAGE_SPACE_FAMILIES: tuple[str, ...] = (
-    "brightness", "contrast", "defocus_blur", "elastic_transform", "frost", "gaussian_noise",
-    "impulse_noise", "jpeg_compression", "motion_blur", "pixelate", "shot_noise", "snow", "zoom_blur")
-GEOMETRY_AWARE_FAMILIES: tuple[str, ...] = (
-    "far_focus", "near_focus", "flash", "fog", "iso_noise", "low_light", "rain")
-COMPOUND_FAMILIES: tuple[str, ...] = ("brightness+contrast", "fog+contrast", "rain+contrast")
+# The paper's families per branch (the grid the archive holds), from the one family table.
+IMAGE_SPACE_FAMILIES: tuple[str, ...] = family_names(Branch.IMAGE_SPACE, in_paper=True)
+GEOMETRY_AWARE_FAMILIES: tuple[str, ...] = family_names(Branch.GEOMETRY_AWARE, in_paper=True)
+COMPOUND_FAMILIES: tuple[str, ...] = family_names(Branch.COMPOUND, in_paper=True)
 # 4Seasons sequence folder -> condition config string (neighborhood 2 is the reference recording).
 FOURSEASONS_CONDITIONS: dict[str, str] = {
     "neighborhood_2_train": "reference",
@@ -76,11 +65,6 @@ STDOUT_NAME = "system_output_00000.txt"
 FRAME_LIST_NAME = "rgb_exp.txt"
 RUN_TIME_NAME = "log_run_sequence_time.csv"
 EXP_LOG_NAME = "vslamlab_exp_log.csv"
-
-
-def compound_folder_name(family: str) -> str:
-    """``brightness+contrast`` -> ``mix_brightness_contrast`` (the archive's folder stem)."""
-    return "mix_" + family.replace("+", "_")
 
 
 @dataclass(frozen=True)
@@ -120,7 +104,7 @@ def design_grid(methods: tuple[Method, ...] = tuple(Method)) -> list[DesignCell]
         for family in COMPOUND_FAMILIES:
             for k in SEVERITIES:
                 cells.append(DesignCell(Group.KITTI_MIXED, method, CORRUPTED_SEQUENCE, family, k,
-                                        f"{compound_folder_name(family)}_{CORRUPTED_SEQUENCE}_{k}"))
+                                        f"{compound_archive_name(family)}_{CORRUPTED_SEQUENCE}_{k}"))
         for seq, condition in FOURSEASONS_CONDITIONS.items():
             cells.append(DesignCell(Group.FOURSEASONS, method, seq, condition, None, seq))
     return cells

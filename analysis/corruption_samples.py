@@ -12,8 +12,8 @@ import pandas as pd
 from runners.corruptions.depth import default_provider
 from runners.corruptions.generate import corrupt_single_frame
 from runners.corruptions.image_space import apply_image_space
-from runners.corruptions.registry import Branch, Condition, archive_run_name, conditions_for, paper_conditions
 from runners.sequence_io import Sequence, load_sequence, read_image
+from runners.vocabulary import Branch, Condition, archive_run_name, conditions_for, paper_conditions
 
 PAPER_SAMPLE_FOLDERS = {Branch.IMAGE_SPACE: "KITTI_CORRUPTED_2D", Branch.GEOMETRY_AWARE: "KITTI_CORRUPTED_3D",
                         Branch.COMPOUND: "KITTI_MIXED"}

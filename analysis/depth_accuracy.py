@@ -21,9 +21,9 @@ from runners.corruptions.registry import (
     EVOLVING_TEMPORAL_BEHAVIOUR,
     FIXED_TEMPORAL_BEHAVIOUR,
     PAPER_IMAGE_SPACE,
-    Branch,
     Family,
 )
+from runners.vocabulary import Branch
 
 TUM_SEQUENCE = "tum_fr1_xyz_head90"
 KITTI_SEQUENCE = "kitti_07_head160"

@@ -11,9 +11,9 @@ import pandas as pd
 from analysis.corruption_samples import SampleRow, grid_page, rows_by_branch, slug
 from runners.atomic_io import sha256_file
 from runners.corruptions.generate import MANIFEST_NAME, GenerationResult, corrupt_single_frame
-from runners.corruptions.registry import Branch
 from runners.corruptions.variant_plan import GenerationPlan
 from runners.sequence_io import output_frame_path, read_image
+from runners.vocabulary import Branch
 
 
 def plan_table(plan: GenerationPlan) -> pd.DataFrame:

@@ -22,7 +22,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from analysis import statistics as st  # noqa: E402
-from analysis.archive_layout import Branch, Method  # noqa: E402
+from analysis.archive_layout import Method  # noqa: E402
 from analysis.bootstrap import (  # noqa: E402
     delta_intervals,
     resample_cells,
@@ -32,6 +32,7 @@ from analysis.bootstrap import (  # noqa: E402
 )
 from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary  # noqa: E402
 from analysis.time_coverage import coverage_summary  # noqa: E402
+from runners.vocabulary import Branch  # noqa: E402
 
 BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
 CORRUPTED = ("image_space", "geometry_aware", "compound")
@@ -329,7 +330,7 @@ def figure_coherence(comparison: pd.DataFrame, method_a: str, method_b: str) -> 
 def coherence_ids(sequence: str, coherent_mode: str) -> dict[str, str]:
     """Ids of a coherence page: the sequence's ids, with the mode in them for modes other than ``fixed`` (so pages
     for several modes never overwrite each other's figures)."""
-    from runners.corruptions.registry import TemporalMode
+    from runners.vocabulary import TemporalMode
 
     mode = TemporalMode(coherent_mode)
     tag = figure_tag(sequence)

@@ -31,13 +31,11 @@ from analysis.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS, apply_evalua
 from analysis.time_coverage import COVERAGE_COLUMNS, time_coverage
 from analysis.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
-from runners.corruptions.registry import Branch, branch_of
-from runners.run_paths import CLEAN_CORRUPTION, RUN_RECORD_FILE, iter_complete_runs
+from runners.run_paths import RUN_RECORD_FILE, iter_complete_runs
 from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, RunStatus, load_run_record
+from runners.vocabulary import ASSOCIATION_MAX_DIFF_S, CLEAN_CONDITION, CLEAN_CORRUPTION, Branch, default_branch
 
 LIVE_GROUP = "live"
-CLEAN_CONDITION = "clean"
-GEOMETRY_AWARE_DEFAULT = frozenset({"fog"})  # 'fog' is geometry-aware in the paper's grid (ImageNet-C fog is not used)
 LIVE_COLUMNS: tuple[str, ...] = ("seed", "temporal", "run_status", "wall_time_s", "peak_rss_bytes",
                                  "n_frames") + COVERAGE_COLUMNS
 RUNNER_TO_TABLE: dict[RunStatus, TableStatus] = {
@@ -60,7 +58,8 @@ class LiveGroundTruth:
     fingerprint: str
 
 
-def ground_truth_of(sequence_name: str, sequence_dir: str | Path, *, max_diff: float = 0.01) -> LiveGroundTruth:
+def ground_truth_of(sequence_name: str, sequence_dir: str | Path, *,
+                    max_diff: float = ASSOCIATION_MAX_DIFF_S) -> LiveGroundTruth:
     """Load the sequence (``runners.sequence_io``) and crop its ground truth to the frames' time span."""
     from runners.sequence_io import load_sequence
 
@@ -80,19 +79,18 @@ def ground_truth_of(sequence_name: str, sequence_dir: str | Path, *, max_diff: f
                            str(sequence.groundtruth_path), fingerprint)
 
 
-def branch_and_condition(corruption: str, parameters: Mapping) -> tuple[str, str]:
-    """(branch, condition) of a run key's corruption string; the record's own ``branch`` wins if present."""
+def branch_and_condition(corruption: str, parameters: Mapping, branch: str = "") -> tuple[str, str]:
+    """(branch, condition) of a run: the run key's ``branch``; for a key without one (folders written before run
+    keys had a branch) the record's own recorded ``branch``, else ``runners.vocabulary.default_branch``."""
     if corruption == CLEAN_CORRUPTION:
         return Branch.CLEAN.value, CLEAN_CONDITION
-    recorded = parameters.get("branch")
+    recorded = branch or parameters.get("branch")
     nested = parameters.get("corruption")
     if not recorded and isinstance(nested, Mapping):
         recorded = nested.get("branch")
     if recorded:
         return Branch(recorded).value, corruption
-    if corruption in GEOMETRY_AWARE_DEFAULT:
-        return Branch.GEOMETRY_AWARE.value, corruption
-    return branch_of(corruption).value, corruption
+    return default_branch(corruption).value, corruption
 
 
 def _pose_times(path: Path) -> np.ndarray:
@@ -111,7 +109,7 @@ def _trajectory_file(folder: Path) -> Path | None:
 
 
 def _base_row(key, folder: Path, record, runs_root: Path, temporal: str) -> dict:
-    branch, condition = branch_and_condition(key.corruption, record.parameters or {})
+    branch, condition = branch_and_condition(key.corruption, record.parameters or {}, key.branch)
     files = [{"path": f"{folder.relative_to(runs_root).as_posix()}/{name}", "sha256": digest, "role": "run_output"}
              for name, digest in sorted((record.files or {}).items())]
     files.append({"path": f"{folder.relative_to(runs_root).as_posix()}/{RUN_RECORD_FILE}",

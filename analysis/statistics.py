@@ -7,7 +7,8 @@ import numpy as np
 import pandas as pd
 from scipy.stats import spearmanr
 
-from analysis.archive_layout import Branch, Method
+from analysis.archive_layout import Method
+from runners.vocabulary import SYNTHETIC_BRANCHES, Branch
 
 
 class Denominator(str, Enum):
@@ -20,7 +21,6 @@ class Denominator(str, Enum):
 # A run with a verdict on the tracker (valid True/False); MISSING, MALFORMED, INPUT_MISSING and
 # CHECKSUM_MISMATCH carry none (valid is NA) and are never attempts.
 CRASH_STATUSES: frozenset[str] = frozenset({"CRASH", "KILLED"})
-SYNTHETIC_BRANCHES: tuple[Branch, ...] = (Branch.IMAGE_SPACE, Branch.GEOMETRY_AWARE, Branch.COMPOUND)
 PAIRED_BRANCHES: tuple[Branch, ...] = SYNTHETIC_BRANCHES + (Branch.REAL,)
 LEARNED: tuple[Method, Method] = (Method.DPVO, Method.DROID)
 

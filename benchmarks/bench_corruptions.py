@@ -28,8 +28,8 @@ import cv2  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 from runners.corruptions.generate import FrameEncoding, VariantSpec, generate_variants  # noqa: E402
 from runners.corruptions.imagecorruptions_compat import library_versions, load_imagecorruptions  # noqa: E402
-from runners.corruptions.registry import Branch, paper_conditions  # noqa: E402
 from runners.sequence_io import load_sequence  # noqa: E402
+from runners.vocabulary import Branch, paper_conditions  # noqa: E402
 
 
 def written_mb(folder: Path) -> float:

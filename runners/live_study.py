@@ -29,16 +29,10 @@ import pandas as pd
 from runners.atomic_io import atomic_write_json
 from runners.config import DATA_DIR, resolve_inputs
 from runners.corruptions.depth import default_provider
-from runners.corruptions.registry import (
-    PAPER_COMPOUND,
-    PAPER_GEOMETRY_AWARE,
-    PAPER_IMAGE_SPACE,
-    Branch,
-    Condition,
-    TemporalMode,
-)
+from runners.corruptions.registry import PAPER_COMPOUND, PAPER_GEOMETRY_AWARE, PAPER_IMAGE_SPACE
 from runners.progress import tqdm
 from runners.synthetic_scene import DEFAULT_SEQUENCE_NAME, SceneConfig, write_sequence
+from runners.vocabulary import CLEAN_CORRUPTION, CLEAN_SEVERITY, Branch, Condition, TemporalMode
 
 LIVE_ROOT = DATA_DIR / "live"
 DEFAULT_TRACKERS: tuple[str, ...] = ("sparse_vo", "flow_vo")
@@ -120,7 +114,7 @@ class LivePlan:
         bad = [s for s in self.severities if s not in (1, 2, 3, 4, 5)]
         if bad:
             raise ValueError(f"LivePlan: severities must be in 1..5, got {bad}")
-        from runners.corruptions.registry import branch_of
+        from runners.vocabulary import branch_of
 
         for branch, family in self.families:
             branch_of(family, branch)  # unknown family or wrong branch: ValueError naming both
@@ -444,14 +438,13 @@ def tracker_specs(plan: LivePlan) -> list:
 
 def build_live_grid(plan: LivePlan, variants: list[PlannedVariant]) -> list:
     """Sweep entries: each variant x tracker x the seeds tracked on it (run keys are unique)."""
-    from runners.run_paths import CLEAN_CORRUPTION
     from runners.sweep import Variant, build_grid
 
     grid = []
     for variant in variants:
         clean = variant.condition.branch is Branch.CLEAN
         sweep_variant = Variant(variant.folder, plan.sequence, CLEAN_CORRUPTION if clean else variant.condition.family,
-                                0 if clean else variant.condition.severity)
+                                CLEAN_SEVERITY if clean else variant.condition.severity, variant.condition.branch.value)
         specs = [spec for spec in tracker_specs(plan) if clean or spec.name not in plan.tracker_families
                  or variant.condition.family in plan.tracker_families[spec.name]]
         grid += build_grid([sweep_variant], specs, variant.seeds)

@@ -1,4 +1,10 @@
-"""Self-describing run folders: ``runs/seq=<s>/corruption=<c>/severity=<k>/tracker=<t>/seed=<n>/``."""
+"""Self-describing run folders: ``runs/seq=<s>/branch=<b>/corruption=<c>/severity=<k>/tracker=<t>/seed=<n>/``.
+
+The branch names which family a corruption string means (``fog`` is both ImageNet-C's image-space fog and the
+paper's geometry-aware fog), so no reader has to guess it. Keys made without a branch, and folders written
+before keys had one (``runs/seq=<s>/corruption=<c>/...``), keep the old five-folder layout and still load; a
+reader takes their branch from the run record, else ``runners.vocabulary.default_branch``.
+"""
 from __future__ import annotations
 
 import re
@@ -7,11 +13,12 @@ from pathlib import Path
 from typing import Iterator
 
 from runners.config import DATA_DIR
+from runners.vocabulary import CLEAN_CORRUPTION, Branch
 
 DEFAULT_RUNS_ROOT = DATA_DIR / "runs"
-CLEAN_CORRUPTION = "none"
 RUN_RECORD_FILE = "run.json"
-_KEY_ORDER = ("seq", "corruption", "severity", "tracker", "seed")
+_KEY_ORDER = ("seq", "branch", "corruption", "severity", "tracker", "seed")
+_LEGACY_KEY_ORDER = tuple(name for name in _KEY_ORDER if name != "branch")  # keys without a branch
 _SAFE_VALUE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]*$")
 
 
@@ -25,16 +32,25 @@ def _check_component(name: str, value: str) -> str:
 
 @dataclass(frozen=True, order=True)
 class RunKey:
-    """Identity of one run: which sequence, which corruption variant, which tracker, which seed."""
+    """Identity of one run: which sequence, which corruption variant (branch and family), which tracker, which seed.
+
+    ``branch`` is a ``runners.vocabulary.Branch`` value, or "" for a key without one (the old layout).
+    """
 
     seq: str
     corruption: str = CLEAN_CORRUPTION
     severity: int = 0
     tracker: str = ""
     seed: int = 0
+    branch: str = ""
 
     def __post_init__(self) -> None:
         _check_component("seq", self.seq)
+        if self.branch:
+            object.__setattr__(self, "branch", Branch(self.branch).value)  # an unknown branch: ValueError
+            if (self.branch == Branch.CLEAN.value) != (self.corruption == CLEAN_CORRUPTION):
+                raise ValueError(f"run key branch {self.branch!r} does not fit corruption {self.corruption!r}: the "
+                                 f"clean branch, and only it, has corruption {CLEAN_CORRUPTION!r}")
         _check_component("corruption", self.corruption)
         _check_component("tracker", self.tracker)
         if not isinstance(self.severity, int) or self.severity < 0:
@@ -50,8 +66,8 @@ class RunKey:
         return self.relative_path().as_posix()
 
     def relative_path(self) -> Path:
-        """``seq=<s>/corruption=<c>/severity=<k>/tracker=<t>/seed=<n>``."""
-        return Path(*(f"{name}={getattr(self, name)}" for name in _KEY_ORDER))
+        """``seq=<s>/branch=<b>/corruption=<c>/severity=<k>/tracker=<t>/seed=<n>`` (no ``branch=`` without one)."""
+        return Path(*(f"{name}={getattr(self, name)}" for name in (_KEY_ORDER if self.branch else _LEGACY_KEY_ORDER)))
 
     def as_dict(self) -> dict[str, str | int]:
         return asdict(self)
@@ -60,17 +76,19 @@ class RunKey:
     def from_relative_path(cls, relative: str | Path) -> "RunKey":
         """Parse a ``key=value`` path (relative to a runs root) back into a key."""
         parts = Path(relative).parts
-        if len(parts) != len(_KEY_ORDER):
-            raise ValueError(f"{relative}: expected {len(_KEY_ORDER)} key=value folders {_KEY_ORDER}")
+        order = _LEGACY_KEY_ORDER if len(parts) == len(_LEGACY_KEY_ORDER) else _KEY_ORDER
+        if len(parts) != len(order):
+            raise ValueError(f"{relative}: expected {len(_KEY_ORDER)} key=value folders {_KEY_ORDER} (or "
+                             f"{len(_LEGACY_KEY_ORDER)}, without branch)")
         values: dict[str, str] = {}
-        for expected, part in zip(_KEY_ORDER, parts):
+        for expected, part in zip(order, parts):
             name, sep, value = part.partition("=")
             if not sep or name != expected:
                 raise ValueError(f"{relative}: folder {part!r} should be '{expected}=<value>'")
             values[name] = value
         try:
             return cls(seq=values["seq"], corruption=values["corruption"], severity=int(values["severity"]),
-                       tracker=values["tracker"], seed=int(values["seed"]))
+                       tracker=values["tracker"], seed=int(values["seed"]), branch=values.get("branch", ""))
         except ValueError as error:
             raise ValueError(f"{relative}: {error}") from error
 
@@ -86,11 +104,15 @@ def is_complete(run_folder: str | Path) -> bool:
 
 
 def iter_complete_runs(runs_root: str | Path) -> Iterator[tuple[RunKey, Path]]:
-    """Every complete run under ``runs_root`` as (key, folder), in sorted path order; skips temp folders."""
+    """Every complete run under ``runs_root`` as (key, folder), in sorted path order; skips temp folders.
+
+    Both layouts are read: folders with a ``branch=`` component and the older ones without it.
+    """
     root = Path(runs_root)
     if not root.is_dir():
         return
-    pattern = "/".join(f"{name}=*" for name in _KEY_ORDER) + "/" + RUN_RECORD_FILE
-    for record in sorted(root.glob(pattern)):
+    patterns = ["/".join(f"{name}=*" for name in order) + "/" + RUN_RECORD_FILE
+                for order in (_KEY_ORDER, _LEGACY_KEY_ORDER)]
+    for record in sorted(path for pattern in patterns for path in root.glob(pattern)):
         folder = record.parent
         yield RunKey.from_relative_path(folder.relative_to(root)), folder

@@ -27,13 +27,22 @@ import pandas as pd
 from runners.adapters.base import SetupError, TrackerSpec
 from runners.adapters.runner import RunLimits, run_tracker
 from runners.adapters.staging import input_digest, load_checked_sequence
-from runners.corruptions.registry import SEVERITIES, family_labels, is_family_label
 from runners.errors import ProjectError
 from runners.process_runner import MemoryLimitMode
 from runners.progress import tqdm
-from runners.run_paths import CLEAN_CORRUPTION, DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
+from runners.run_paths import DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
 from runners.run_record import RunStatus, load_run_record, remove_stale_temp_dirs
 from runners.validation import ParameterError, choice, count, known_keys, positive_number, seed_list, text
+from runners.vocabulary import (
+    CLEAN_CORRUPTION,
+    SEVERITIES,
+    Branch,
+    SeverityError,
+    branch_of,
+    check_severity,
+    family_labels,
+    is_family_label,
+)
 from runners.worker_pool import worker_pool
 
 
@@ -53,9 +62,11 @@ class Variant:
     seq: str
     corruption: str = CLEAN_CORRUPTION
     severity: int = 0
+    branch: str = ""  # a runners.vocabulary.Branch value; "" keeps the run key (and folder) without a branch
 
     def __post_init__(self) -> None:
-        """Checked at the door: an unknown corruption label or a severity outside 1..5 never becomes a run."""
+        """Checked at the door: an unknown corruption label, a family not of ``branch`` or a severity outside
+        1..5 never becomes a run."""
         object.__setattr__(self, "sequence_dir", Path(self.sequence_dir))
         text("variant seq", self.seq)
         text("variant corruption", self.corruption)
@@ -64,13 +75,22 @@ class Variant:
         else:
             if not is_family_label(self.corruption):
                 raise ParameterError("variant corruption", f"{CLEAN_CORRUPTION!r} or a corruption family of "
-                                     f"runners.corruptions.registry ({', '.join(sorted(family_labels()))}, "
+                                     f"runners.vocabulary ({', '.join(sorted(family_labels()))}, "
                                      "or first+second)", self.corruption)
-            if isinstance(self.severity, bool) or self.severity not in SEVERITIES:
+            try:
+                check_severity(self.severity)
+            except SeverityError:
                 raise ParameterError("variant severity", f"an integer in {SEVERITIES[0]}..{SEVERITIES[-1]}",
-                                     self.severity)
+                                     self.severity) from None
+            if self.branch:
+                branch_of(self.corruption, choice("variant branch", self.branch, [b.value for b in Branch]))
         object.__setattr__(self, "severity", int(self.severity))
-        RunKey(seq=self.seq, corruption=self.corruption, severity=self.severity, tracker="check")
+        self.key_for("check", 0)
+
+    def key_for(self, tracker: str, seed: int) -> RunKey:
+        """The run key of this variant tracked by ``tracker`` with ``seed``."""
+        return RunKey(seq=self.seq, corruption=self.corruption, severity=int(self.severity), tracker=tracker,
+                      seed=int(seed), branch=self.branch)
 
 
 @dataclass(frozen=True)
@@ -83,8 +103,7 @@ class GridEntry:
 
     @property
     def key(self) -> RunKey:
-        return RunKey(seq=self.variant.seq, corruption=self.variant.corruption, severity=int(self.variant.severity),
-                      tracker=self.tracker.name, seed=int(self.seed))
+        return self.variant.key_for(self.tracker.name, self.seed)
 
 
 def build_grid(variants: Iterable[Variant], trackers: Iterable[TrackerSpec], seeds: Iterable[int]) -> list[GridEntry]:
@@ -93,14 +112,14 @@ def build_grid(variants: Iterable[Variant], trackers: Iterable[TrackerSpec], see
     names = [t.name for t in trackers]
     if len(set(names)) != len(names):
         raise ValueError(f"tracker names must be unique in a sweep, got {names}")
-    claimed: dict[tuple[str, str, int], Path] = {}
+    claimed: dict[tuple[str, str, str, int], Path] = {}
     for variant in variants:
-        label = (variant.seq, variant.corruption, int(variant.severity))
+        label = (variant.seq, variant.branch, variant.corruption, int(variant.severity))
         if label in claimed and claimed[label] != variant.sequence_dir:
             raise ValueError(f"variant {label} given twice with different folders: {claimed[label]} and "
                              f"{variant.sequence_dir}")
         claimed[label] = variant.sequence_dir
-    unique = {(v.seq, v.corruption, int(v.severity)): v for v in variants}
+    unique = {(v.seq, v.branch, v.corruption, int(v.severity)): v for v in variants}
     grid = [GridEntry(v, t, s) for v in unique.values() for t in trackers for s in seeds]
     return sorted(grid, key=lambda entry: entry.key)
 
@@ -111,7 +130,7 @@ class SweepSpecError(ProjectError, ValueError):
 
 _SPEC_KEYS = ("variants", "trackers", "seeds", "timeout_s", "memory_limit_mb", "memory_mode", "executor",
               "workers", "dask_address")
-_VARIANT_KEYS = ("path", "seq", "corruption", "severity")
+_VARIANT_KEYS = ("path", "seq", "corruption", "severity", "branch")
 _TRACKER_KEYS = ("name", "kind", "options")
 
 
@@ -127,7 +146,7 @@ def _listed(data: dict[str, Any], name: str, origin: str) -> list:
 def _variant_from_dict(data: Any, origin: str) -> Variant:
     known_keys("variant", data, _VARIANT_KEYS, origin)
     return Variant(Path(text("variant path", data["path"], origin=origin)), data["seq"],
-                   data.get("corruption", CLEAN_CORRUPTION), data.get("severity", 0))
+                   data.get("corruption", CLEAN_CORRUPTION), data.get("severity", 0), data.get("branch", ""))
 
 
 def _tracker_from_dict(data: Any, origin: str) -> TrackerSpec:

@@ -6,9 +6,9 @@ import pytest
 
 from analysis import corruption_samples as page
 from runners.corruptions.depth import default_provider
-from runners.corruptions.registry import Branch, conditions_for
 from runners.sequence_io import load_sequence
 from runners.synthetic_sequence import write_synthetic_sequence
+from runners.vocabulary import Branch, conditions_for
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 

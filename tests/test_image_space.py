@@ -6,19 +6,9 @@ import pytest
 
 from runners.corruptions.fast_paths import FAST_PATHS
 from runners.corruptions.image_space import apply_image_space, image_space_seed
-from runners.corruptions.registry import (
-    PAPER_IMAGE_SPACE,
-    STOCHASTIC,
-    Branch,
-    Condition,
-    Family,
-    TemporalMode,
-    archive_run_name,
-    branch_of,
-    frame_seed,
-    paper_conditions,
-)
+from runners.corruptions.registry import PAPER_IMAGE_SPACE, STOCHASTIC, Family, frame_seed
 from runners.sequence_io import read_image
+from runners.vocabulary import Branch, Condition, TemporalMode, archive_run_name, branch_of, paper_conditions
 
 DETERMINISTIC_SAMPLES = ("brightness", "contrast", "defocus_blur", "jpeg_compression", "pixelate", "zoom_blur")
 

@@ -18,9 +18,9 @@ from runners.corruptions.registry import (
     FIXED_TEMPORAL_BEHAVIOUR,
     STOCHASTIC,
     Family,
-    TemporalMode,
     frame_seed,
 )
+from runners.vocabulary import TemporalMode
 
 PERIOD = evolving.EVOLVING_PERIOD
 MID_PHASE = PERIOD // 2  # theta = pi / 4: both keys weigh equally, the furthest from either key's field

@@ -9,24 +9,19 @@ import numpy as np
 
 from runners.corruptions.geometry_aware import apply_geometry
 from runners.corruptions.geometry_params import GeometryFamily
+from runners.vocabulary import Branch, families
 
 SEED_STRIDE = 1_000_003  # the second stage's seed = seed + SEED_STRIDE (mod 2**32): independent draws per stage
 
 
-class CompoundFamily(str, Enum):
-    """The paper's compound families; values are the config strings ('first+second')."""
-
-    BRIGHTNESS_CONTRAST = "brightness+contrast"
-    FOG_CONTRAST = "fog+contrast"
-    RAIN_CONTRAST = "rain+contrast"
-
+# The paper's compound families, built from the family table (runners.vocabulary.FAMILIES); values are the
+# config strings ('first+second').
+CompoundFamily = Enum("CompoundFamily", [(f.name.replace("+", "_").upper(), f.name)
+                                         for f in families(Branch.COMPOUND)], type=str, module=__name__)
+CompoundFamily.__doc__ = "The paper's compound families; values are the config strings ('first+second')."
 
 # The authors' archive names the same conditions mix_<first>_<second> (run folders mix_<a>_<b>_00_<k>).
-ARCHIVE_NAMES: dict[CompoundFamily, str] = {
-    CompoundFamily.BRIGHTNESS_CONTRAST: "mix_brightness_contrast",
-    CompoundFamily.FOG_CONTRAST: "mix_fog_contrast",
-    CompoundFamily.RAIN_CONTRAST: "mix_rain_contrast",
-}
+ARCHIVE_NAMES: dict[CompoundFamily, str] = {CompoundFamily(f.name): f.archive_name for f in families(Branch.COMPOUND)}
 
 
 def from_archive_name(name: str) -> CompoundFamily:

@@ -16,7 +16,7 @@ from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_byte
 from runners.corruptions.fast_paths import fast_paths_version, warm_up
 from runners.corruptions.image_space import Backend, OutputChannels, compact_channels, corrupt_compact, expand_channels
 from runners.corruptions.imagecorruptions_compat import library_versions
-from runners.corruptions.registry import Branch, SeedPolicy, TemporalMode, branch_of, frame_seed
+from runners.corruptions.registry import SeedPolicy, frame_seed
 from runners.errors import ProjectError
 from runners.sequence_io import (
     Sequence,
@@ -27,6 +27,7 @@ from runners.sequence_io import (
     output_frame_path,
     write_sequence_metadata,
 )
+from runners.vocabulary import Branch, TemporalMode, branch_of, check_severity
 from runners.worker_pool import worker_pool
 
 MANIFEST_NAME = "manifest.json"
@@ -458,8 +459,8 @@ def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_p
     started = time.perf_counter()
     family = getattr(spec.family, "value", spec.family)
     resolved_branch = branch_of(family, spec.branch)
-    if resolved_branch is not Branch.CLEAN and spec.severity not in (1, 2, 3, 4, 5):
-        raise ValueError(f"severity must be 1..5, got {spec.severity!r}")
+    if resolved_branch is not Branch.CLEAN:
+        check_severity(spec.severity, family)
     depth_provider = _with_dataset_depth(depth_provider, seq, resolved_branch)
     out = Path(spec.out_dir).expanduser().resolve()
     from runners.corruptions.severity_scale import family_parameters, physical_parameters

@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from runners.corruptions.registry import TemporalMode
 from runners.errors import ProjectError
+from runners.vocabulary import TemporalMode
 
 EPILOG = """examples:
   python -m runners.corruptions.generate ../shared/sequences/tum_fr1_xyz_head90 data/corrupted \\

@@ -7,24 +7,23 @@ from enum import Enum
 import numpy as np
 import pandas as pd
 
-SEVERITIES = (1, 2, 3, 4, 5)
+from runners.vocabulary import SEVERITIES, Branch, UnknownFamilyError, check_severity, family, family_names
 
 
-class GeometryFamily(str, Enum):
-    """Geometry-aware corruption families; values are the config strings (as in the archive's run names)."""
-
-    FAR_FOCUS = "far_focus"
-    NEAR_FOCUS = "near_focus"
-    FLASH = "flash"
-    FOG = "fog"
-    ISO_NOISE = "iso_noise"
-    LOW_LIGHT = "low_light"
-    RAIN = "rain"
+class _GeometryFamilyBase(str, Enum):
+    """Members are built from the family table (``runners.vocabulary.FAMILIES``), below."""
 
     @property
     def needs_depth(self) -> bool:
-        """Whether the effect is a function of metric depth (ISO noise and low light are not)."""
-        return self not in (GeometryFamily.ISO_NOISE, GeometryFamily.LOW_LIGHT)
+        """Whether the effect is a function of metric depth (ISO noise and low light are not): the table's row."""
+        return family(Branch.GEOMETRY_AWARE, self.value).needs_depth
+
+
+# Geometry-aware corruption families; values are the config strings (as in the archive's run names). The order
+# is the table's, and it matters: a family's position seeds its RNG stream (geometry_aware._rng).
+GeometryFamily = _GeometryFamilyBase(
+    "GeometryFamily", [(name.upper(), name) for name in family_names(Branch.GEOMETRY_AWARE)], module=__name__)
+GeometryFamily.__doc__ = "Geometry-aware corruption families; values are the config strings (as in the archive's run names)."
 
 
 # What ``temporal_state`` does per family (one line each); the default (no state) redraws every frame from the seed.
@@ -174,15 +173,13 @@ def family_of(family: str | GeometryFamily) -> GeometryFamily:
         return GeometryFamily(family)
     except ValueError:
         valid = ", ".join(f.value for f in GeometryFamily)
-        raise ValueError(f"unknown geometry-aware corruption family {family!r}; valid: {valid}") from None
+        raise UnknownFamilyError(f"unknown geometry-aware corruption family {family!r}; valid: {valid}") from None
 
 
 def parameters_for(family: str | GeometryFamily, severity: int):
     """The parameter record of one family at one severity (1..5)."""
     fam = family_of(family)
-    if severity not in SEVERITIES:
-        raise ValueError(f"severity must be one of {SEVERITIES}, got {severity!r} for {fam.value}")
-    return PARAMETERS[fam][severity]
+    return PARAMETERS[fam][check_severity(severity, fam.value)]
 
 
 def severity_parameters(family: str | GeometryFamily) -> pd.DataFrame:

@@ -9,7 +9,8 @@ import numpy as np
 
 from runners.corruptions.fast_paths import fast_corrupt, is_gray_stacked
 from runners.corruptions.imagecorruptions_compat import as_three_channel, library_corrupt
-from runners.corruptions.registry import Family, TemporalMode, frame_seed
+from runners.corruptions.registry import Family, frame_seed
+from runners.vocabulary import TemporalMode, check_severity
 
 
 class Backend(str, Enum):
@@ -32,8 +33,7 @@ def corrupt_compact(image: np.ndarray, family: Family | str, severity: int, seed
     """One corrupted frame, uint8: HxW when all three output channels are equal (a gray frame's output under
     the paper's policy for most families), else HxWx3 RGB. :func:`apply_image_space` expands it."""
     family = Family(getattr(family, "value", family))
-    if severity not in (1, 2, 3, 4, 5):
-        raise ValueError(f"severity must be an integer in 1..5, got {severity!r}")
+    check_severity(severity)
     if Backend(backend) is Backend.FAST:
         if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (1, 3))):
             as_three_channel(image)  # raises the library layer's error for the wrong dtype or shape

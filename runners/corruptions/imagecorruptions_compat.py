@@ -27,11 +27,10 @@ from typing import Any
 
 import numpy as np
 
-LIBRARY_FAMILIES: tuple[str, ...] = (
-    "gaussian_noise", "shot_noise", "impulse_noise", "defocus_blur", "glass_blur", "motion_blur", "zoom_blur",
-    "snow", "frost", "fog", "brightness", "contrast", "elastic_transform", "pixelate", "jpeg_compression",
-    "speckle_noise", "gaussian_blur", "spatter", "saturate",
-)
+from runners.vocabulary import Branch, check_severity, family_names
+
+# The library's families (its ``corruption_dict`` keys): the image-space rows of the family table.
+LIBRARY_FAMILIES: tuple[str, ...] = family_names(Branch.IMAGE_SPACE)
 SEED_MODULUS = 2**32  # np.random.seed accepts [0, 2**32)
 
 
@@ -146,8 +145,7 @@ def library_corrupt(image: np.ndarray, family: str, severity: int, seed: int | N
     """Exactly ``imagecorruptions.corrupt`` (3-channel in, ``np.uint8`` truncation out), seeded first."""
     from PIL import Image
 
-    if severity not in (1, 2, 3, 4, 5):
-        raise ValueError(f"severity must be an integer in 1..5, got {severity!r}")
+    check_severity(severity)
     rgb = as_three_channel(image)
     if rgb.shape[0] < 32 or rgb.shape[1] < 32:
         raise ValueError(f"image must be at least 32x32 pixels, got {rgb.shape[1]}x{rgb.shape[0]}")

@@ -48,6 +48,7 @@ from runners.corruptions import fast_paths, fast_stochastic
 from runners.corruptions.image_space import compact_channels, corrupt_compact, image_space_seed
 from runners.corruptions.imagecorruptions_compat import as_three_channel, load_imagecorruptions
 from runners.corruptions.registry import EVOLVING_TEMPORAL_BEHAVIOUR, Family, frame_seed
+from runners.vocabulary import check_severity
 
 __all__ = ["EVOLVING_PERIOD", "EVOLVING_TEMPORAL_BEHAVIOUR", "EVOLVING_VERSION", "EvolvingDraws",
            "corrupt_evolving", "evolving_draws", "key_seeds"]
@@ -358,8 +359,7 @@ def corrupt_evolving(image: np.ndarray, family: Family | str, severity: int, *, 
     except ValueError:
         raise ValueError(f"{family!r} is not an image-space family; temporal mode 'evolving' exists for the "
                          f"image-space families only ({', '.join(f.value for f in Family)})") from None
-    if severity not in (1, 2, 3, 4, 5):
-        raise ValueError(f"severity must be an integer in 1..5, got {severity!r}")
+    check_severity(severity)
     key_and_phase(frame_index, period)  # validates both
     path = EVOLVING_PATHS.get(family)
     if path is None:  # deterministic: no draws, the per-frame output

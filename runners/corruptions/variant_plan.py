@@ -8,9 +8,9 @@ from typing import Any, Iterable
 from runners.config import DATA_DIR, sequence_folder
 from runners.corruptions.depth import default_provider
 from runners.corruptions.generate import GenerationResult, VariantSpec, generate_variants, variant_dir
-from runners.corruptions.registry import Branch, Condition, TemporalMode, conditions_for
 from runners.sequence_io import Sequence, load_sequence
 from runners.validation import count
+from runners.vocabulary import Branch, Condition, TemporalMode, conditions_for
 
 DEFAULT_VARIANTS_ROOT = DATA_DIR / "corrupted"
 

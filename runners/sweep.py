@@ -130,7 +130,7 @@ class SweepSpecError(ProjectError, ValueError):
 
 _SPEC_KEYS = ("variants", "trackers", "seeds", "timeout_s", "memory_limit_mb", "memory_mode", "executor",
               "workers", "dask_address")
-_VARIANT_KEYS = ("path", "seq", "corruption", "severity", "branch")
+_VARIANT_KEYS = ("path", "seq", "corruption", "severity")  # spec variants: keys without a branch (old layout)
 _TRACKER_KEYS = ("name", "kind", "options")
 
 
@@ -146,7 +146,7 @@ def _listed(data: dict[str, Any], name: str, origin: str) -> list:
 def _variant_from_dict(data: Any, origin: str) -> Variant:
     known_keys("variant", data, _VARIANT_KEYS, origin)
     return Variant(Path(text("variant path", data["path"], origin=origin)), data["seq"],
-                   data.get("corruption", CLEAN_CORRUPTION), data.get("severity", 0), data.get("branch", ""))
+                   data.get("corruption", CLEAN_CORRUPTION), data.get("severity", 0))
 
 
 def _tracker_from_dict(data: Any, origin: str) -> TrackerSpec:

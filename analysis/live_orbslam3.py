@@ -18,8 +18,9 @@ from matplotlib.figure import Figure
 
 from analysis.live_records import LiveGroundTruth, ground_truth_of
 from analysis.orbslam3_maps import output_folder, run_map_summary
-from runners.run_record import RunStatus, load_run_record
+from runners.run_record import load_run_record
 from runners.trackers.trajectory_writer import STATE_FILE
+from runners.vocabulary import RunnerStatus
 
 ORBSLAM3 = "orbslam3"
 BUILT_CAVEAT = ("The vocabulary was built by this project (DBoW2 format, k-majority clustering of ORB descriptors "
@@ -40,7 +41,7 @@ def orbslam3_runs(table: pd.DataFrame, gt: LiveGroundTruth, tracker: str = ORBSL
     rows = []
     for _, row in table[table["method"] == tracker].iterrows():
         folder = Path(str(row["run_dir"]))
-        if row["run_status"] != RunStatus.OK.value or not (output_folder(folder) / STATE_FILE).is_file():
+        if row["run_status"] != RunnerStatus.OK.value or not (output_folder(folder) / STATE_FILE).is_file():
             continue
         record = load_run_record(folder)
         vocabulary = (record.parameters or {}).get("vocabulary", {})

@@ -25,25 +25,31 @@ import pandas as pd
 
 from analysis.degeneracy import VERDICT_COLUMN, verdicts
 from analysis.evaluate import EvalTask, evaluate_runs
-from analysis.run_status import RunStatus as TableStatus
-from analysis.run_status import validity
+from analysis.run_status import RunStatus, validity
 from analysis.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS, apply_evaluation
 from analysis.time_coverage import COVERAGE_COLUMNS, time_coverage
 from analysis.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.run_paths import RUN_RECORD_FILE, iter_complete_runs
-from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, RunStatus, load_run_record
-from runners.vocabulary import ASSOCIATION_MAX_DIFF_S, CLEAN_CONDITION, CLEAN_CORRUPTION, Branch, default_branch
+from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, load_run_record
+from runners.vocabulary import (
+    ASSOCIATION_MAX_DIFF_S,
+    CLEAN_CONDITION,
+    CLEAN_CORRUPTION,
+    Branch,
+    RunnerStatus,
+    default_branch,
+)
 
 LIVE_GROUP = "live"
 LIVE_COLUMNS: tuple[str, ...] = ("seed", "temporal", "run_status", "wall_time_s", "peak_rss_bytes",
                                  "n_frames") + COVERAGE_COLUMNS
-RUNNER_TO_TABLE: dict[RunStatus, TableStatus] = {
-    RunStatus.EMPTY: TableStatus.EMPTY,
-    RunStatus.CRASH: TableStatus.CRASH,
-    RunStatus.TIMEOUT: TableStatus.KILLED,
-    RunStatus.KILLED_MEMORY: TableStatus.KILLED,
-    RunStatus.SETUP_ERROR: TableStatus.MISSING,
+RUNNER_TO_TABLE: dict[RunnerStatus, RunStatus] = {
+    RunnerStatus.EMPTY: RunStatus.EMPTY,
+    RunnerStatus.CRASH: RunStatus.CRASH,
+    RunnerStatus.TIMEOUT: RunStatus.KILLED,
+    RunnerStatus.KILLED_MEMORY: RunStatus.KILLED,
+    RunnerStatus.SETUP_ERROR: RunStatus.MISSING,
 }
 
 
@@ -156,23 +162,23 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
         if est is not None:
             row["est_path"] = str(est)
         committed = est is not None and est == folder / TRAJECTORY_FILE
-        if malformed is not None and record.status is RunStatus.OK:  # a diverged tracker's CRASH stays CRASH
-            row.update(status=TableStatus.MALFORMED.value, status_message=malformed)
-        elif record.status is RunStatus.OK and committed and len(pose_times) >= MIN_POSES:
+        if malformed is not None and record.status is RunnerStatus.OK:  # a diverged tracker's CRASH stays CRASH
+            row.update(status=RunStatus.MALFORMED.value, status_message=malformed)
+        elif record.status is RunnerStatus.OK and committed and len(pose_times) >= MIN_POSES:
             row.update(status=None, gt_path=gt.path)
             tasks.append(EvalTask(key.run_id, str(est), sha256_file(est), key.seq, gt.fingerprint))
-        elif record.status is RunStatus.OK and not committed:
-            row.update(status=TableStatus.INPUT_MISSING.value,
+        elif record.status is RunnerStatus.OK and not committed:
+            row.update(status=RunStatus.INPUT_MISSING.value,
                        status_message=f"{folder / TRAJECTORY_FILE}: the runner said OK but wrote no trajectory")
-        elif record.status is RunStatus.OK and len(pose_times) == 0:
-            row.update(status=TableStatus.EMPTY.value,
+        elif record.status is RunnerStatus.OK and len(pose_times) == 0:
+            row.update(status=RunStatus.EMPTY.value,
                        status_message=f"{est}: the runner said OK but the trajectory holds no pose")
-        elif record.status is RunStatus.OK:
-            row.update(status=TableStatus.UNASSOCIABLE.value,
+        elif record.status is RunnerStatus.OK:
+            row.update(status=RunStatus.UNASSOCIABLE.value,
                        status_message=f"{est}: {len(pose_times)} pose(s), at least {MIN_POSES} needed to evaluate")
         else:
             row["status"] = RUNNER_TO_TABLE[record.status].value
-        tracked = row["status"] not in (TableStatus.MISSING.value, TableStatus.MALFORMED.value)
+        tracked = row["status"] not in (RunStatus.MISSING.value, RunStatus.MALFORMED.value)
         coverage = time_coverage(pose_times if tracked else [], gt.frame_times).as_dict() if tracked else {}
         row.update({name: coverage.get(name, np.nan) for name in COVERAGE_COLUMNS})
         rows[key.run_id] = row
@@ -190,7 +196,7 @@ def _to_frame(rows: list[dict]) -> pd.DataFrame:
     if table.empty:
         return table.astype({"valid": "boolean"})
     table["status_message"] = table["status_message"].fillna("")
-    table["valid"] = pd.array([validity(TableStatus(s)) for s in table["status"]], dtype="boolean")
+    table["valid"] = pd.array([validity(RunStatus(s)) for s in table["status"]], dtype="boolean")
     for name in [*FLOAT_COLUMNS, *COVERAGE_COLUMNS, "wall_time_s"]:
         if name in table:
             table[name] = pd.to_numeric(table[name], errors="coerce").astype("float64")

@@ -23,6 +23,7 @@ from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_bytes
 from runners.config import PROJECT_ROOT
 from runners.errors import ProjectError
 from runners.run_paths import RUN_RECORD_FILE, RunKey
+from runners.vocabulary import RunnerStatus
 
 SCHEMA = "fod.run/1"
 TRAJECTORY_FILE = "trajectory.tum"
@@ -31,22 +32,6 @@ STDERR_FILE = "stderr.txt"
 TRACKER_OUTPUT_DIR = "tracker_output"
 _TEMP_MARK = ".tmp-"
 _OLD_MARK = ".old-"
-
-
-class RunStatus(str, Enum):
-    """Outcome of one run; the values are the strings stored in ``run.json``."""
-
-    OK = "OK"                        # exit 0 (or normal end) and a non-empty trajectory
-    EMPTY = "EMPTY"                  # the tracker ended normally but returned no pose
-    CRASH = "CRASH"                  # non-zero exit, signal, or unusable output
-    TIMEOUT = "TIMEOUT"              # killed by the runner at the wall-clock limit
-    KILLED_MEMORY = "KILLED_MEMORY"  # killed at the memory limit, or out of (GPU) memory
-    SETUP_ERROR = "SETUP_ERROR"      # never started: bad input or tracker not installed (not a tracker failure)
-
-    @property
-    def tracker_ran(self) -> bool:
-        """False only when the tracker was never started (the configuration stays 'missing')."""
-        return self is not RunStatus.SETUP_ERROR
 
 
 class TimestampSource(str, Enum):
@@ -164,7 +149,7 @@ class RunRecord:
     key: RunKey
     tracker: dict[str, Any]
     parameters: dict[str, Any]
-    status: RunStatus
+    status: RunnerStatus
     message: str
     inputs: dict[str, Any] = field(default_factory=dict)
     command: list[str] = field(default_factory=list)
@@ -198,7 +183,7 @@ class RunRecord:
         try:
             fields = {name: data[name] for name in cls.__dataclass_fields__ if name in data}
             fields["key"] = RunKey(**data["key"])
-            fields["status"] = RunStatus(data["status"])
+            fields["status"] = RunnerStatus(data["status"])
             return cls(**fields)
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{origin}: not a valid run record ({error})") from error

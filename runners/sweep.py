@@ -31,12 +31,13 @@ from runners.errors import ProjectError
 from runners.process_runner import MemoryLimitMode
 from runners.progress import tqdm
 from runners.run_paths import DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
-from runners.run_record import RunStatus, load_run_record, remove_stale_temp_dirs
+from runners.run_record import load_run_record, remove_stale_temp_dirs
 from runners.validation import ParameterError, choice, count, known_keys, positive_number, seed_list, text
 from runners.vocabulary import (
     CLEAN_CORRUPTION,
     SEVERITIES,
     Branch,
+    RunnerStatus,
     SeverityError,
     branch_of,
     check_severity,
@@ -279,7 +280,7 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
             continue
         record = load_run_record(folder)
         current = (digests or {}).get(entry.variant.sequence_dir)
-        if retry_setup_errors and record.status is RunStatus.SETUP_ERROR:
+        if retry_setup_errors and record.status is RunnerStatus.SETUP_ERROR:
             pending.append(entry)
         elif not RunLimits.recorded_valid(record.limits):  # made under limits now rejected (e.g. a negative timeout)
             pending.append(entry)
@@ -355,7 +356,7 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
         bar.set_postfix(done=0, failed=0, remaining=len(tasks), skipped=len(rows))
         for row in results:
             rows.append(row)
-            failed += row["status"] != RunStatus.OK.value
+            failed += row["status"] != RunnerStatus.OK.value
             done = bar.n + 1
             bar.set_postfix(done=done, failed=failed, remaining=len(tasks) - done, skipped=len(rows) - done,
                             refresh=False)

@@ -24,9 +24,10 @@ from runners.adapters.orbslam2 import settings_yaml_text
 from runners.adapters.staging import load_checked_sequence
 from runners.adapters.vslamlab import VslamlabBaseline, import_recorded_run
 from runners.run_paths import RunKey, run_dir
-from runners.run_record import RunStatus, read_raw_trajectory
+from runners.run_record import read_raw_trajectory
 from runners.sequence_io import load_sequence, parse_opencv_yaml
 from runners.synthetic_sequence import write_synthetic_sequence
+from runners.vocabulary import RunnerStatus
 
 
 @pytest.fixture()
@@ -87,9 +88,9 @@ def test_orbslam2_command_line_and_staging(tmp_path, kitti_seq):
 
 
 @pytest.mark.parametrize("mode, status, message", [
-    ("ok", RunStatus.OK, "3 poses"),
-    ("segv_on_exit", RunStatus.OK, "then ended with exit code 139 on shutdown"),
-    ("crash", RunStatus.CRASH, "std::length_error: cannot create std::vector larger than max_size()"),
+    ("ok", RunnerStatus.OK, "3 poses"),
+    ("segv_on_exit", RunnerStatus.OK, "then ended with exit code 139 on shutdown"),
+    ("crash", RunnerStatus.CRASH, "std::length_error: cannot create std::vector larger than max_size()"),
 ])
 def test_orbslam2_run_outcomes(tmp_path, kitti_seq, monkeypatch, mode, status, message):
     monkeypatch.setenv("FAKE_ORB_MODE", mode)
@@ -97,7 +98,7 @@ def test_orbslam2_run_outcomes(tmp_path, kitti_seq, monkeypatch, mode, status, m
     record = run_tracker(kitti_seq, spec, _key("orbslam2"), tmp_path / "runs", limits=RunLimits(timeout_s=30))
     assert record.status is status and message in record.message
     folder = run_dir(tmp_path / "runs", _key("orbslam2"))
-    if status is RunStatus.OK:
+    if status is RunnerStatus.OK:
         times = read_raw_trajectory(folder / "trajectory.tum")[:, 0]
         sequence_times = load_sequence(kitti_seq).timestamps
         assert times.tolist() == sequence_times[::2].tolist()  # keyframes, the sequence's own times
@@ -112,16 +113,16 @@ def test_missing_vocabulary_and_missing_frames_are_setup_errors(tmp_path):
     (Path(options["vocabulary"])).unlink()
     seq = write_kitti_sequence(tmp_path / "seq", n_frames=5)
     record = run_tracker(seq, TrackerSpec("orbslam2", "orbslam2", options), _key("orbslam2"), tmp_path / "runs")
-    assert record.status is RunStatus.SETUP_ERROR and "vocabulary" in record.message and not record.status.tracker_ran
+    assert record.status is RunnerStatus.SETUP_ERROR and "vocabulary" in record.message and not record.status.tracker_ran
     broken = write_kitti_sequence(tmp_path / "broken", n_frames=5, missing=2)
     spec = TrackerSpec("fake", "embedded", {"script": str(write_script(tmp_path / "fake.py", EMBEDDED_FAKE))})
     record = run_tracker(broken, spec, _key("fake"), tmp_path / "runs")
-    assert record.status is RunStatus.SETUP_ERROR and "bad input sequence" in record.message
+    assert record.status is RunnerStatus.SETUP_ERROR and "bad input sequence" in record.message
     assert "000002.png is missing" in record.message
     bad_calib = write_kitti_sequence(tmp_path / "calib", n_frames=5)
     (bad_calib / "calib.txt").write_text("P0: 1 2 3\n")
     record = run_tracker(bad_calib, spec, RunKey("other", tracker="fake"), tmp_path / "runs")
-    assert record.status is RunStatus.SETUP_ERROR and "calib.txt" in record.message
+    assert record.status is RunnerStatus.SETUP_ERROR and "calib.txt" in record.message
 
 
 def test_dpvo_command_line_and_index_timestamps(tmp_path, kitti_seq):
@@ -141,7 +142,7 @@ def test_dpvo_command_line_and_index_timestamps(tmp_path, kitti_seq):
                                 "--config", str(root / "config" / "default.yaml"), "--name", "run", "--save_trajectory"]
     assert (work / "calib.txt").read_text().split() == ["25.6", "25.6", "16.0", "12.0"]
     record = run_tracker(kitti_seq, spec, _key("dpvo", 7), tmp_path / "runs", limits=RunLimits(timeout_s=120))
-    assert record.status is RunStatus.OK, record.message
+    assert record.status is RunnerStatus.OK, record.message
     poses = read_raw_trajectory(run_dir(tmp_path / "runs", _key("dpvo", 7)) / "trajectory.tum")
     assert poses[:, 0].tolist() == load_sequence(kitti_seq).timestamps[::2].tolist()  # index t -> frame 2t
     assert poses[0, 1] == np.random.RandomState(7).rand()  # the run's seed reached demo.py's numpy RNG
@@ -163,7 +164,7 @@ def test_droid_wrapper_stamps_every_frame_with_its_own_time(tmp_path, kitti_seq)
                                 str(work / "trajectory_raw.tum"), "--droid-root", str(root), "--stride", "1",
                                 "--seed", "3", "--buffer", "512", "--disable_vis", "--filter_thresh", "2.4"]
     record = run_tracker(kitti_seq, spec, _key("droid_slam"), tmp_path / "runs", limits=RunLimits(timeout_s=120))
-    assert record.status is RunStatus.OK, record.message
+    assert record.status is RunnerStatus.OK, record.message
     poses = read_raw_trajectory(run_dir(tmp_path / "runs", _key("droid_slam")) / "trajectory.tum")
     assert poses[:, 0].tolist() == load_sequence(kitti_seq).timestamps.tolist()
 
@@ -198,7 +199,7 @@ def test_vslamlab_passthrough_command_and_import(tmp_path, baseline, model_optio
     assert prepared.command == head + tail
     assert (exp / "rgb_exp.txt").read_text().splitlines()[0].split()[1].startswith("rgb/")
     record = run_tracker(seq, spec, RunKey("tiny", tracker=baseline), tmp_path / "runs", limits=RunLimits(timeout_s=30))
-    assert record.status is RunStatus.OK, record.message
+    assert record.status is RunnerStatus.OK, record.message
     assert record.trajectory["n_poses"] == 5
 
 
@@ -219,7 +220,7 @@ def test_recorded_orbslam2_runs_classified_like_the_archive(shared):
     root = open_archive(progress=False)
     logs = _exp_logs(root)
     orb = logs[logs["method_name"] == "orbslam2"]
-    checked = {RunStatus.OK: 0, RunStatus.EMPTY: 0, RunStatus.CRASH: 0}
+    checked = {RunnerStatus.OK: 0, RunnerStatus.EMPTY: 0, RunnerStatus.CRASH: 0}
     for row in orb.itertuples():
         folders = list((root / "VSLAM-LAB-Evaluation" / row.experiment).glob(f"*/{row.sequence_name}"))
         assert len(folders) <= 1, (row.experiment, row.sequence_name)
@@ -228,16 +229,16 @@ def test_recorded_orbslam2_runs_classified_like_the_archive(shared):
         result = import_recorded_run(folders[0], VslamlabBaseline.ORBSLAM2)
         checked[result["status"]] += 1
         if row.SUCCESS == "True":  # VSLAM-LAB only checks that the file exists: a 0-byte one is EMPTY here
-            assert result["status"] in (RunStatus.OK, RunStatus.EMPTY), (folders[0], result["message"])
+            assert result["status"] in (RunnerStatus.OK, RunnerStatus.EMPTY), (folders[0], result["message"])
         else:
-            assert result["status"] is RunStatus.CRASH, (folders[0], result["message"])
-        if result["status"] is RunStatus.EMPTY:
+            assert result["status"] is RunnerStatus.CRASH, (folders[0], result["message"])
+        if result["status"] is RunnerStatus.EMPTY:
             assert (folders[0] / "00000_KeyFrameTrajectory.txt").stat().st_size == 0
-        if result["status"] is RunStatus.OK:
+        if result["status"] is RunnerStatus.OK:
             sequence_times = np.loadtxt(folders[0] / "rgb_exp.txt", usecols=0, dtype=np.float64)
             assert np.isin(result["poses"][:, 0], sequence_times).all()  # keyframe times snapped exactly
     # the pinned archive: 78 with keyframes, 38 logged as successes with a 0-byte trajectory, 12 C++ crashes
-    assert checked == {RunStatus.OK: 78, RunStatus.EMPTY: 38, RunStatus.CRASH: 12}
+    assert checked == {RunnerStatus.OK: 78, RunnerStatus.EMPTY: 38, RunnerStatus.CRASH: 12}
 
 
 def test_recorded_std_length_error_and_track_loss_are_parsed(shared):
@@ -245,10 +246,10 @@ def test_recorded_std_length_error_and_track_loss_are_parsed(shared):
 
     root = open_archive(progress=False) / "VSLAM-LAB-Evaluation"
     crash = import_recorded_run(root / "exp_kitti3d_orb2" / "KITTI_3D_CORRUPTED" / "far_focus_00_1", "orbslam2")
-    assert crash["status"] is RunStatus.CRASH and "std::length_error" in crash["message"]
+    assert crash["status"] is RunnerStatus.CRASH and "std::length_error" in crash["message"]
     assert crash["diagnostics"]["images_in_sequence"] == 4541 and crash["poses"] is None
     lost = import_recorded_run(root / "exp_kitti3d_orb2" / "KITTI_3D_CORRUPTED" / "flash_00_2", "orbslam2")
-    assert lost["status"] is RunStatus.OK and lost["diagnostics"]["track_lost_after_init"] >= 1
+    assert lost["status"] is RunnerStatus.OK and lost["diagnostics"]["track_lost_after_init"] >= 1
     assert lost["diagnostics"]["system_resets"] >= 1 and lost["diagnostics"]["trajectory_saved"]
 
 
@@ -263,7 +264,7 @@ def test_recorded_learned_tracker_runs_map_onto_their_frames(shared, experiment,
     assert folders
     for folder in folders:
         result = import_recorded_run(folder, baseline)
-        assert result["status"] is RunStatus.OK, (folder, result["message"])
+        assert result["status"] is RunnerStatus.OK, (folder, result["message"])
         frames = np.loadtxt(folder / "rgb_exp.txt", usecols=0, dtype=np.float64)
         assert len(result["poses"]) == len(frames)  # per-frame trajectories, one pose per frame given
         assert np.array_equal(result["poses"][:, 0], frames)

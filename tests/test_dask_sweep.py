@@ -7,8 +7,9 @@ from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
 
 from runners.adapters import RunLimits, TrackerSpec
 from runners.run_paths import iter_complete_runs
-from runners.run_record import RunStatus, load_run_record
+from runners.run_record import load_run_record
 from runners.sweep import ExecutorKind, Variant, build_grid, run_sweep
+from runners.vocabulary import RunnerStatus
 
 
 def test_dask_local_cluster_runs_grid_and_skips_finished(tmp_path):
@@ -27,7 +28,7 @@ def test_dask_local_cluster_runs_grid_and_skips_finished(tmp_path):
         again = run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.DASK, dask_client=client, progress=False)
         assert set(again["action"]) == {"skipped"}
     records = [load_run_record(folder) for _, folder in iter_complete_runs(tmp_path / "runs")]
-    assert sorted(r.status for r in records) == [RunStatus.CRASH] * 2 + [RunStatus.OK] * 2
+    assert sorted(r.status for r in records) == [RunnerStatus.CRASH] * 2 + [RunnerStatus.OK] * 2
 
 
 def test_dask_executor_without_client_or_address_is_a_clear_error(tmp_path):

@@ -96,17 +96,17 @@ def test_set_aside_and_summary():
 def test_live_rows_carry_the_measures_and_the_verdict(tmp_path):
     from analysis.live_records import ground_truth_of, load_live_runs
     from runners.run_paths import RunKey
-    from runners.run_record import RunStatus
     from runners.synthetic_scene import SceneConfig, write_sequence
+    from runners.vocabulary import RunnerStatus
 
     config = SceneConfig(width=64, height=48, n_frames=30, n_boxes=4, supersample=1, seed=1)
     truth = ground_truth_of(SEQ, write_sequence(tmp_path / SEQ, config, progress=False))
     good = _similar_copy(truth.data, 0.5)
     blob = good.copy()
     blob[:, 1:4] = np.random.default_rng(1).normal(0, 1e-3, blob[:, 1:4].shape)
-    _commit(tmp_path / "runs", RunKey(SEQ, "none", 0, "flow_vo", 0), RunStatus.OK, good)
-    _commit(tmp_path / "runs", RunKey(SEQ, "none", 0, "sparse_vo", 0), RunStatus.OK, blob)
-    _commit(tmp_path / "runs", RunKey(SEQ, "fog", 3, "sparse_vo", 0), RunStatus.CRASH)
+    _commit(tmp_path / "runs", RunKey(SEQ, "none", 0, "flow_vo", 0), RunnerStatus.OK, good)
+    _commit(tmp_path / "runs", RunKey(SEQ, "none", 0, "sparse_vo", 0), RunnerStatus.OK, blob)
+    _commit(tmp_path / "runs", RunKey(SEQ, "fog", 3, "sparse_vo", 0), RunnerStatus.CRASH)
     table = load_live_runs(tmp_path / "runs", {SEQ: truth}, cache=False, progress=False).set_index("method")
     clean = table[table["condition"] == "clean"]
     assert clean.loc["flow_vo", "verdict"] == "tracked" and clean.loc["flow_vo", "ape_ratio"] < 1e-6

@@ -10,8 +10,9 @@ from analysis.live_records import LIVE_COLUMNS, branch_and_condition, ground_tru
 from analysis.run_table import COLUMNS
 from runners.atomic_io import atomic_write_text
 from runners.run_paths import RunKey, run_dir
-from runners.run_record import TRACKER_OUTPUT_DIR, RunRecord, RunStatus, commit_run, new_staging_dir, write_trajectory
+from runners.run_record import TRACKER_OUTPUT_DIR, RunRecord, commit_run, new_staging_dir, write_trajectory
 from runners.synthetic_scene import SceneConfig, write_sequence
+from runners.vocabulary import RunnerStatus
 
 CONFIG = SceneConfig(width=64, height=48, n_frames=20, n_boxes=4, supersample=1, seed=1)
 SEQ = "courtyard"
@@ -31,7 +32,7 @@ def _similar_copy(gt: np.ndarray, scale: float, noise: float = 0.0, seed: int = 
     return np.column_stack([gt[:, 0], positions, quats])
 
 
-def _commit(root, key: RunKey, status: RunStatus, poses: np.ndarray | None = None, raw_empty: bool = False,
+def _commit(root, key: RunKey, status: RunnerStatus, poses: np.ndarray | None = None, raw_empty: bool = False,
             parameters: dict | None = None) -> None:
     staging = new_staging_dir(run_dir(root, key))
     record = RunRecord(key=key, tracker={"name": key.tracker}, parameters={"seed": key.seed, **(parameters or {})},
@@ -49,15 +50,15 @@ def table(sequence, tmp_path_factory):
     runs = tmp_path_factory.mktemp("runs")
     truth = ground_truth_of(SEQ, sequence)
     gt = truth.data
-    _commit(runs, RunKey(SEQ, "none", 0, "sparse_vo", 0), RunStatus.OK, _similar_copy(gt, 0.1))
-    _commit(runs, RunKey(SEQ, "none", 0, "flow_vo", 0), RunStatus.OK, _similar_copy(gt, 3.0, noise=0.05))
-    _commit(runs, RunKey(SEQ, "gaussian_noise", 5, "sparse_vo", 0), RunStatus.EMPTY, raw_empty=True)
-    _commit(runs, RunKey(SEQ, "gaussian_noise", 5, "flow_vo", 0), RunStatus.OK, _similar_copy(gt[:10], 2.0))
-    _commit(runs, RunKey(SEQ, "fog", 3, "sparse_vo", 1), RunStatus.CRASH)
-    _commit(runs, RunKey(SEQ, "fog", 3, "flow_vo", 1), RunStatus.TIMEOUT, _similar_copy(gt[:5], 1.0))
-    _commit(runs, RunKey(SEQ, "rain+contrast", 2, "sparse_vo", 0), RunStatus.SETUP_ERROR)
-    _commit(runs, RunKey(SEQ, "rain+contrast", 2, "flow_vo", 0), RunStatus.OK, _similar_copy(gt[[0, 19]], 1.0))
-    _commit(runs, RunKey(SEQ, "snow", 1, "flow_vo", 2), RunStatus.KILLED_MEMORY)
+    _commit(runs, RunKey(SEQ, "none", 0, "sparse_vo", 0), RunnerStatus.OK, _similar_copy(gt, 0.1))
+    _commit(runs, RunKey(SEQ, "none", 0, "flow_vo", 0), RunnerStatus.OK, _similar_copy(gt, 3.0, noise=0.05))
+    _commit(runs, RunKey(SEQ, "gaussian_noise", 5, "sparse_vo", 0), RunnerStatus.EMPTY, raw_empty=True)
+    _commit(runs, RunKey(SEQ, "gaussian_noise", 5, "flow_vo", 0), RunnerStatus.OK, _similar_copy(gt[:10], 2.0))
+    _commit(runs, RunKey(SEQ, "fog", 3, "sparse_vo", 1), RunnerStatus.CRASH)
+    _commit(runs, RunKey(SEQ, "fog", 3, "flow_vo", 1), RunnerStatus.TIMEOUT, _similar_copy(gt[:5], 1.0))
+    _commit(runs, RunKey(SEQ, "rain+contrast", 2, "sparse_vo", 0), RunnerStatus.SETUP_ERROR)
+    _commit(runs, RunKey(SEQ, "rain+contrast", 2, "flow_vo", 0), RunnerStatus.OK, _similar_copy(gt[[0, 19]], 1.0))
+    _commit(runs, RunKey(SEQ, "snow", 1, "flow_vo", 2), RunnerStatus.KILLED_MEMORY)
     return load_live_runs(runs, {SEQ: truth}, workers=1, cache=False, progress=False).set_index("run_id")
 
 
@@ -116,7 +117,7 @@ def test_branch_resolution_and_errors(sequence, tmp_path):
     assert branch_and_condition("fog", {"branch": "image_space"}) == ("image_space", "fog")
     with pytest.raises(ValueError, match="unknown corruption family"):
         branch_and_condition("not_a_family", {})
-    _commit(tmp_path, RunKey("other_seq", "none", 0, "sparse_vo", 0), RunStatus.CRASH)
+    _commit(tmp_path, RunKey("other_seq", "none", 0, "sparse_vo", 0), RunnerStatus.CRASH)
     with pytest.raises(KeyError, match="other_seq"):
         load_live_runs(tmp_path, {SEQ: ground_truth_of(SEQ, sequence)}, cache=False, progress=False)
     assert load_live_runs(tmp_path / "absent", {}, progress=False).empty
@@ -125,7 +126,7 @@ def test_branch_resolution_and_errors(sequence, tmp_path):
 def test_malformed_trajectory_has_no_verdict(sequence, tmp_path):
     truth = ground_truth_of(SEQ, sequence)
     key = RunKey(SEQ, "snow", 2, "flow_vo", 0)
-    _commit(tmp_path, key, RunStatus.OK, _similar_copy(truth.data, 1.0))
+    _commit(tmp_path, key, RunnerStatus.OK, _similar_copy(truth.data, 1.0))
     path = run_dir(tmp_path, key) / "trajectory.tum"
     path.write_text(path.read_text().splitlines()[0] + "\n" + path.read_text())  # a duplicated timestamp
     row = load_live_runs(tmp_path, {SEQ: truth}, cache=False, progress=False).iloc[0]
@@ -136,6 +137,6 @@ def test_only_planned_runs_are_loaded(sequence, tmp_path):
     truth = ground_truth_of(SEQ, sequence)
     keep, other = RunKey(SEQ, "none", 0, "flow_vo", 0), RunKey(SEQ, "none", 0, "flow_vo", 5)
     for key in (keep, other):
-        _commit(tmp_path, key, RunStatus.OK, _similar_copy(truth.data, 1.0))
+        _commit(tmp_path, key, RunnerStatus.OK, _similar_copy(truth.data, 1.0))
     table = load_live_runs(tmp_path, {SEQ: truth}, cache=False, progress=False, run_ids={keep.run_id, "never/run"})
     assert table["run_id"].tolist() == [keep.run_id]

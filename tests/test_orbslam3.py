@@ -18,10 +18,11 @@ from runners.adapters.base import AdapterKind, TrackerSpec
 from runners.adapters.orbslam3 import probe_import
 from runners.adapters.runner import run_tracker
 from runners.run_paths import RunKey, run_dir
-from runners.run_record import TRACKER_OUTPUT_DIR, RunStatus
+from runners.run_record import TRACKER_OUTPUT_DIR
 from runners.sequence_io import load_sequence
 from runners.trackers.orbslam3 import KEYFRAME_TRAJECTORY, ORB_STATE_COLUMNS, main
 from runners.trackers.orbslam3_maps import OrbState
+from runners.vocabulary import RunnerStatus
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
@@ -78,7 +79,7 @@ def test_cli_tracks_tum_head_with_orbslam3_states_and_keyframes(shared, vocabula
 def test_runner_records_kitti_head_run_with_vocabulary_and_maps(shared, vocabulary, tmp_path):
     spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 40, "vocabulary": str(vocabulary.path)})
     record = run_tracker(_sequence(shared, KITTI), spec, RunKey(KITTI, tracker="orbslam3"), tmp_path / "runs")
-    assert record.status is RunStatus.OK, record.message
+    assert record.status is RunnerStatus.OK, record.message
     assert record.parameters["vocabulary"]["sha256"] == vocabulary.sha256
     assert record.parameters["vocabulary"]["kind"] == "built"
     summary = record.diagnostics["orbslam3"]
@@ -91,7 +92,7 @@ def test_runner_records_kitti_head_run_with_vocabulary_and_maps(shared, vocabula
 def test_never_initialised_run_is_empty(shared, vocabulary, tmp_path):
     spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 3, "vocabulary": str(vocabulary.path)})
     record = run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3"), tmp_path / "runs")
-    assert record.status is RunStatus.EMPTY, record.message
+    assert record.status is RunnerStatus.EMPTY, record.message
     assert record.diagnostics["orbslam3"]["outcome"] == "never_initialised"
 
 
@@ -106,7 +107,7 @@ def test_setup_problems_are_setup_errors_naming_what_to_set(shared, orbslam3_ava
                "unreadable_settings": {"settings": str(bad_settings)}}[problem]
     spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 5, **options})
     record = run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3"), tmp_path / "runs")
-    assert record.status is RunStatus.SETUP_ERROR
+    assert record.status is RunnerStatus.SETUP_ERROR
     assert ("vocabulary" in record.message) if "vocabulary" in problem else ("settings" in record.message)
 
 
@@ -116,7 +117,7 @@ def test_interpreter_without_pyorbslam3_is_a_setup_error_naming_the_install(shar
         pytest.skip(f"needs an interpreter without pyorbslam3 at {python}")
     spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"python": python, "max_frames": 5})
     record = run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3"), tmp_path / "runs")
-    assert record.status is RunStatus.SETUP_ERROR
+    assert record.status is RunnerStatus.SETUP_ERROR
     assert "pip install pyorbslam3" in record.message and "libgl1" in record.message
 
 
@@ -133,7 +134,7 @@ def test_segfault_becomes_a_crash_record_not_a_hang(shared, vocabulary, tmp_path
     script.write_text(SEGFAULTING)
     spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"script": str(script), "vocabulary": str(vocabulary.path)})
     record = run_tracker(_sequence(shared, TUM), spec, RunKey(TUM, tracker="orbslam3"), tmp_path / "runs")
-    assert record.status is RunStatus.CRASH and record.signal is not None, record.message
+    assert record.status is RunnerStatus.CRASH and record.signal is not None, record.message
 
 
 def test_cli_exits_2_with_a_message_on_a_missing_vocabulary(shared, orbslam3_available, tmp_path):

@@ -12,9 +12,9 @@ from runners.adapters.runner import RunLimits, run_tracker
 from runners.atomic_io import atomic_write_text
 from runners.preflight import PreflightError, preflight
 from runners.run_paths import RunKey
-from runners.run_record import RunStatus
 from runners.sequence_io import SequenceLayout, load_sequence
 from runners.synthetic_sequence import write_synthetic_sequence
+from runners.vocabulary import RunnerStatus
 
 
 def _sequence(tmp_path, name="seq"):
@@ -64,7 +64,7 @@ def test_bad_input_is_a_setup_error_not_a_tracker_failure(tmp_path, problem):
         preflight(load_sequence(root))
     record = run_tracker(root, TrackerSpec("flow_vo", "embedded", {"threads": 1}), RunKey("seq", "none", 0, "flow_vo", 0),
                          tmp_path / "runs", limits=RunLimits(timeout_s=120))
-    assert record.status is RunStatus.SETUP_ERROR, (record.status, record.message)
+    assert record.status is RunnerStatus.SETUP_ERROR, (record.status, record.message)
     assert culprit.name in record.message and not record.status.tracker_ran
 
 
@@ -73,7 +73,7 @@ def test_good_input_passes_and_runs(tmp_path):
     assert preflight(load_sequence(root)) is not None
     record = run_tracker(root, TrackerSpec("flow_vo", "embedded", {"threads": 1}), RunKey("seq", "none", 0, "flow_vo", 0),
                          tmp_path / "runs", limits=RunLimits(timeout_s=120))
-    assert record.status is RunStatus.OK, record.message
+    assert record.status is RunnerStatus.OK, record.message
     import json
 
     from runners.run_paths import run_dir
@@ -93,7 +93,7 @@ def test_a_diverged_trackers_crash_stays_a_crash(tmp_path, bad_line):
     config = SceneConfig(width=64, height=48, n_frames=10, n_boxes=4, supersample=1, seed=1)
     truth = ground_truth_of(SEQ, write_sequence(tmp_path / SEQ, config, progress=False))
     key = RunKey(SEQ, "fog", 3, "flow_vo", 0)
-    _commit(tmp_path / "runs", key, RunStatus.CRASH)
+    _commit(tmp_path / "runs", key, RunnerStatus.CRASH)
     from runners.run_paths import run_dir
 
     atomic_write_text(run_dir(tmp_path / "runs", key) / TRACKER_OUTPUT_DIR / "trajectory.tum",
@@ -102,7 +102,7 @@ def test_a_diverged_trackers_crash_stays_a_crash(tmp_path, bad_line):
     assert row["status"] == "CRASH" and not bool(row["valid"]) and row["verdict"] == "failed"
     # an OK run with such a file is still MALFORMED (no verdict): the runner's word decides
     ok_key = RunKey(SEQ, "fog", 3, "sparse_vo", 0)
-    _commit(tmp_path / "runs2", ok_key, RunStatus.OK, _similar_copy(truth.data, 1.0))
+    _commit(tmp_path / "runs2", ok_key, RunnerStatus.OK, _similar_copy(truth.data, 1.0))
     path = run_dir(tmp_path / "runs2", ok_key) / "trajectory.tum"
     path.write_text(path.read_text() + f"{bad_line}\n")
     row = load_live_runs(tmp_path / "runs2", {SEQ: truth}, cache=False, progress=False).iloc[0]

@@ -19,8 +19,9 @@ from runners.adapters import RunLimits, TrackerSpec
 from runners.adapters.runner import run_tracker
 from runners.process_runner import run_process
 from runners.run_paths import RunKey, run_dir
-from runners.run_record import RunStatus, load_run_record
+from runners.run_record import load_run_record
 from runners.validation import ParameterError
+from runners.vocabulary import RunnerStatus
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
@@ -198,7 +199,7 @@ def test_a_double_forked_setsid_escapee_is_killed_and_the_record_says_so(tracker
     record, escaped = tracker("escape")
     try:
         assert _wait_gone([escaped], 3.0) == []
-        assert record.status is RunStatus.OK
+        assert record.status is RunnerStatus.OK
         assert record.stray_processes == {"left_running": [escaped], "survived": []}
         assert "1 process(es) the tracker left running were killed" in record.message
         stored = load_run_record(run_dir(tmp_path / "escape", RunKey("tiny", tracker="fake")))
@@ -211,7 +212,7 @@ def test_a_segfault_with_a_child_left_behind_is_a_crash_record_and_the_child_die
     record, child = tracker("segv_with_child")
     try:
         assert _wait_gone([child], 3.0) == []
-        assert record.status is RunStatus.CRASH and record.signal == signal.SIGSEGV
+        assert record.status is RunnerStatus.CRASH and record.signal == signal.SIGSEGV
         assert record.stray_processes["survived"] == []
     finally:
         _kill_all([child])

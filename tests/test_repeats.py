@@ -7,12 +7,13 @@ from test_live_records import SEQ, _similar_copy
 
 from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary
 from runners.run_paths import RunKey, run_dir
-from runners.run_record import RunRecord, RunStatus, commit_run, new_staging_dir, write_trajectory
+from runners.run_record import RunRecord, commit_run, new_staging_dir, write_trajectory
+from runners.vocabulary import RunnerStatus
 
 
 def _commit(root, key: RunKey, poses: np.ndarray, input_dir: str) -> None:
     staging = new_staging_dir(run_dir(root, key))
-    record = RunRecord(key=key, tracker={"name": key.tracker}, parameters={"seed": key.seed}, status=RunStatus.OK,
+    record = RunRecord(key=key, tracker={"name": key.tracker}, parameters={"seed": key.seed}, status=RunnerStatus.OK,
                        message="", inputs={"n_frames": len(poses), "sequence_dir": input_dir})
     record.trajectory = write_trajectory(staging, poses)
     assert commit_run(staging, run_dir(root, key), record)

@@ -13,7 +13,6 @@ from runners.run_paths import RunKey, is_complete, iter_complete_runs, run_dir
 from runners.run_record import (
     RUN_RECORD_FILE,
     RunRecord,
-    RunStatus,
     TimestampSource,
     TrajectoryError,
     commit_run,
@@ -24,9 +23,10 @@ from runners.run_record import (
     remove_stale_temp_dirs,
     write_trajectory,
 )
+from runners.vocabulary import RunnerStatus
 
 
-def _record(key: RunKey, status: RunStatus = RunStatus.OK) -> RunRecord:
+def _record(key: RunKey, status: RunnerStatus = RunnerStatus.OK) -> RunRecord:
     return RunRecord(key=key, tracker={"name": key.tracker, "adapter": "embedded", "version": "x"},
                      parameters={"seed": key.seed}, status=status, message="m")
 
@@ -83,7 +83,7 @@ def test_commit_writes_run_json_last_and_round_trips(tmp_path):
     assert commit_run(staging, final, record)
     assert not staging.exists() and is_complete(final)
     loaded = load_run_record(final)
-    assert loaded.key == key and loaded.status is RunStatus.OK
+    assert loaded.key == key and loaded.status is RunnerStatus.OK
     assert set(loaded.files) == {"stdout.txt", "trajectory.tum"}
     assert read_raw_trajectory(final / "trajectory.tum")[0, 0] == 0.1038752  # full float64 precision kept
     assert [k for k, _ in iter_complete_runs(tmp_path)] == [key]
@@ -92,12 +92,12 @@ def test_commit_writes_run_json_last_and_round_trips(tmp_path):
 def test_existing_record_kept_unless_replace(tmp_path):
     key = RunKey("s", tracker="t")
     final = run_dir(tmp_path, key)
-    assert commit_run(new_staging_dir(final), final, _record(key, RunStatus.OK))
+    assert commit_run(new_staging_dir(final), final, _record(key, RunnerStatus.OK))
     second = new_staging_dir(final)
-    assert not commit_run(second, final, _record(key, RunStatus.CRASH))  # a racing duplicate is discarded
-    assert not second.exists() and load_run_record(final).status is RunStatus.OK
-    assert commit_run(new_staging_dir(final), final, _record(key, RunStatus.CRASH), replace=True)
-    assert load_run_record(final).status is RunStatus.CRASH
+    assert not commit_run(second, final, _record(key, RunnerStatus.CRASH))  # a racing duplicate is discarded
+    assert not second.exists() and load_run_record(final).status is RunnerStatus.OK
+    assert commit_run(new_staging_dir(final), final, _record(key, RunnerStatus.CRASH), replace=True)
+    assert load_run_record(final).status is RunnerStatus.CRASH
     assert sorted(p.name for p in final.parent.iterdir()) == ["seed=0"]
 
 

@@ -13,7 +13,8 @@ import pytest
 from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
 
 from runners.run_paths import RUN_RECORD_FILE, iter_complete_runs
-from runners.run_record import RunStatus, load_run_record, read_raw_trajectory
+from runners.run_record import load_run_record, read_raw_trajectory
+from runners.vocabulary import RunnerStatus
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
 
@@ -77,7 +78,7 @@ def test_sigkill_mid_sweep_then_resume_runs_each_exactly_once(tmp_path):
         assert final[run_id] == data
     for key, folder in iter_complete_runs(runs_root):
         record = load_run_record(folder)
-        assert record.status is RunStatus.OK and record.key == key
+        assert record.status is RunnerStatus.OK and record.key == key
         assert read_raw_trajectory(folder / "trajectory.tum").shape == (5, 8)
         assert sorted(p.name for p in folder.iterdir()) == ["run.json", "stderr.txt", "stdout.txt", "tracker_output",
                                                             "trajectory.tum"]

@@ -14,8 +14,9 @@ import numpy as np
 
 from runners.errors import ProjectError
 from runners.process_runner import ProcessResult
-from runners.run_record import RunStatus, TimestampSource, map_to_frame_times, read_raw_trajectory
+from runners.run_record import TimestampSource, map_to_frame_times, read_raw_trajectory
 from runners.sequence_io import Sequence
+from runners.vocabulary import RunnerStatus
 
 
 class AdapterKind(str, Enum):
@@ -169,7 +170,7 @@ class TrackerAdapter(ABC):
 
 
 def classify(result: ProcessResult | None, diagnostics: dict[str, Any], poses: np.ndarray | None,
-             trajectory_error: str | None, ended_normally: bool) -> tuple[RunStatus, str]:
+             trajectory_error: str | None, ended_normally: bool) -> tuple[RunnerStatus, str]:
     """Status and message of a finished process from its exit, its log and its trajectory.
 
     ``result`` is None when only recorded outputs exist (an imported archive run, exit code unknown).
@@ -177,26 +178,26 @@ def classify(result: ProcessResult | None, diagnostics: dict[str, Any], poses: n
     n_poses = 0 if poses is None else int(poses.shape[0])
     detail = diagnostics.get("cpp_exception") or diagnostics.get("last_exception")
     if result is not None and result.timed_out:
-        return RunStatus.TIMEOUT, f"killed after the wall-clock limit ({result.wall_time_s:.1f} s)"
+        return RunnerStatus.TIMEOUT, f"killed after the wall-clock limit ({result.wall_time_s:.1f} s)"
     if result is not None and result.memory_exceeded:
-        return RunStatus.KILLED_MEMORY, f"killed at the memory limit (peak {result.peak_rss_bytes / 2**20:.0f} MiB)"
+        return RunnerStatus.KILLED_MEMORY, f"killed at the memory limit (peak {result.peak_rss_bytes / 2**20:.0f} MiB)"
     exit_code = None if result is None else result.exit_code
     failed = result is not None and (result.exit_code != 0 or result.signal is not None)
     if failed and diagnostics.get("out_of_memory"):
-        return RunStatus.KILLED_MEMORY, f"out of memory: {detail or 'allocation failure in the log'}"
+        return RunnerStatus.KILLED_MEMORY, f"out of memory: {detail or 'allocation failure in the log'}"
     if trajectory_error is not None:
-        return RunStatus.CRASH, f"unusable trajectory: {trajectory_error}"
+        return RunnerStatus.CRASH, f"unusable trajectory: {trajectory_error}"
     if failed:
         how = f"signal {result.signal}" if result.signal is not None else f"exit code {exit_code}"
         if n_poses > 0 and ended_normally:
-            return RunStatus.OK, f"{n_poses} poses; the tracker finished, then ended with {how} on shutdown"
+            return RunnerStatus.OK, f"{n_poses} poses; the tracker finished, then ended with {how} on shutdown"
         kept = f"; it left a trajectory of {n_poses} poses" if n_poses else ""
-        return RunStatus.CRASH, f"tracker ended with {how}" + (f" ({detail})" if detail else "") + kept
+        return RunnerStatus.CRASH, f"tracker ended with {how}" + (f" ({detail})" if detail else "") + kept
     if result is None and n_poses == 0 and (diagnostics.get("cpp_exception") or diagnostics.get("segfault")):
-        return RunStatus.CRASH, f"no trajectory; the log shows a crash ({detail or 'segmentation fault'})"
+        return RunnerStatus.CRASH, f"no trajectory; the log shows a crash ({detail or 'segmentation fault'})"
     if result is None and n_poses == 0 and diagnostics.get("out_of_memory"):
-        return RunStatus.KILLED_MEMORY, "no trajectory; the log shows an out-of-memory error"
+        return RunnerStatus.KILLED_MEMORY, "no trajectory; the log shows an out-of-memory error"
     if n_poses == 0:
-        return RunStatus.EMPTY, "the tracker ended normally but returned no pose" + (
+        return RunnerStatus.EMPTY, "the tracker ended normally but returned no pose" + (
             "" if poses is not None else " (no trajectory file)")
-    return RunStatus.OK, f"{n_poses} poses"
+    return RunnerStatus.OK, f"{n_poses} poses"

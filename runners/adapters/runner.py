@@ -18,7 +18,6 @@ from runners.run_record import (
     STDOUT_FILE,
     TRACKER_OUTPUT_DIR,
     RunRecord,
-    RunStatus,
     TrajectoryError,
     commit_run,
     load_run_record,
@@ -27,6 +26,7 @@ from runners.run_record import (
     write_trajectory,
 )
 from runners.validation import ParameterError, positive_number
+from runners.vocabulary import RunnerStatus
 
 _LOG_READ_LIMIT = 64 * 2**20
 
@@ -122,7 +122,7 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
     record = RunRecord(key=key, tracker={"name": spec.name, "adapter": spec.kind.value, "version": None,
                                          "options": {k: str(v) if isinstance(v, Path) else v
                                                      for k, v in spec.options.items()}},
-                       parameters={"seed": key.seed, **(extra_parameters or {})}, status=RunStatus.SETUP_ERROR,
+                       parameters={"seed": key.seed, **(extra_parameters or {})}, status=RunnerStatus.SETUP_ERROR,
                        message="", limits=limits.as_dict(), started_at=utc_now())
     staging = new_staging_dir(final)
     work = staging / "_work"
@@ -151,7 +151,7 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
         record.wall_time_s, record.peak_rss_bytes = result.wall_time_s, result.peak_rss_bytes
         record.stray_processes = result.stray_processes.as_dict()
         if result.launch_error is not None:
-            record.status, record.message = RunStatus.SETUP_ERROR, result.launch_error
+            record.status, record.message = RunnerStatus.SETUP_ERROR, result.launch_error
         else:
             diagnostics = adapter.parse_log(_read_log(staging / STDOUT_FILE) + "\n" + _read_log(staging / STDERR_FILE))
             poses, trajectory_error = None, None

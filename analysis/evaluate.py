@@ -1,7 +1,6 @@
 """evo evaluation of runs against ground truth (association, Sim(3) alignment, APE/RPE) with a per-run record cache."""
 from __future__ import annotations
 
-import hashlib
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -35,6 +34,7 @@ from analysis.trajectory_io import (
     trajectory_from_array,
 )
 from runners.atomic_io import atomic_write_json
+from runners.code_version import source_code_version
 from runners.config import cache_dir
 from runners.progress import tqdm
 
@@ -56,11 +56,7 @@ class Outcome:
 
 def code_version() -> str:
     """Hash of the evaluation modules' source and the evo version: a change invalidates cached records."""
-    here = Path(__file__).resolve().parent
-    digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for name in _EVAL_MODULES:
-        digest.update((here / name).read_bytes())
-    return digest.hexdigest()
+    return source_code_version(Path(__file__).resolve().parent, _EVAL_MODULES, f"evo={evo.__version__}")
 
 
 def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: float = DEFAULT_CONVENTION.max_diff,

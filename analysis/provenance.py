@@ -7,7 +7,6 @@ import json
 import os
 import re
 import shlex
-import subprocess
 import sys
 from datetime import datetime, timezone
 from functools import lru_cache
@@ -16,6 +15,7 @@ from typing import Any, Iterable, Mapping
 
 from analysis.notebook_params import NotebookParameterError, declared_parameters, resolve_notebook
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
+from runners.code_version import git_code_version
 from runners.config import EXECUTED_DIR, FIGURES_DIR, PROJECT_ROOT
 
 SIDECAR_SCHEMA = "failure-or-drift/provenance/1"
@@ -80,21 +80,13 @@ def current_cell() -> int | None:
     return int(count) - 1 if isinstance(count, int) and count > 1 else None
 
 
-def _git(*args: str) -> str | None:
-    try:
-        done = subprocess.run(["git", *args], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return done.stdout.strip() if done.returncode == 0 else None
-
-
 @lru_cache(maxsize=1)
 def code_version() -> dict[str, Any]:
-    """Git commit and dirty flag of the project tree; the package version when git is unavailable."""
-    commit = _git("rev-parse", "HEAD")
-    if commit:
-        status = _git("status", "--porcelain", "--untracked-files=no")
-        return {"source": "git", "commit": commit, "dirty": bool(status) if status is not None else None}
+    """Git commit and dirty flag of the project tree (``runners.code_version``); the package version when git is
+    unavailable."""
+    git = git_code_version()
+    if git["commit"]:
+        return {"source": "git", **git}
     try:
         from importlib.metadata import version
         package_version = version(PACKAGE_NAME)

@@ -14,7 +14,6 @@ this code's hash, so a changed convention never reuses a record.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -42,6 +41,7 @@ from analysis.frame_index import (
 )
 from analysis.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.atomic_io import sha256_bytes, sha256_file
+from runners.code_version import source_code_version
 from runners.config import cache_dir
 
 SCHEMA = "failure-or-drift/audit-reevaluation/3"  # 3: degenerate-estimate measures per association
@@ -52,11 +52,9 @@ RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pa
 def code_version() -> str:
     """Hash of the modules that compute a record (and evo's version): part of every key."""
     import evo
-    here = Path(__file__).resolve().parent
-    digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for name in ("reevaluation.py", "convention.py", "trajectory_io.py", "audit.py", "degeneracy.py", "frame_index.py"):
-        digest.update((here / name).read_bytes())
-    return digest.hexdigest()
+
+    return source_code_version(Path(__file__).resolve().parent, ("reevaluation.py", "convention.py", "trajectory_io.py",
+                               "audit.py", "degeneracy.py", "frame_index.py"), f"evo={evo.__version__}")
 
 
 def se3_from_tum(data: np.ndarray) -> np.ndarray:

@@ -6,13 +6,11 @@ import os
 import platform
 import shutil
 import socket
-import subprocess
 import sys
 import uuid
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from enum import Enum
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -20,7 +18,7 @@ import numpy as np
 import psutil
 
 from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_bytes, sha256_file
-from runners.config import PROJECT_ROOT
+from runners.code_version import git_code_version
 from runners.errors import ProjectError
 from runners.run_paths import RUN_RECORD_FILE, RunKey
 from runners.vocabulary import RunnerStatus
@@ -47,21 +45,6 @@ class TrajectoryError(ProjectError, ValueError):
 
 def utc_now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
-
-
-@lru_cache(maxsize=1)
-def project_code_version() -> dict[str, Any]:
-    """Git commit (and dirty flag) of this project's checkout that produced the record, if it is one."""
-    def git(*args: str) -> str | None:
-        try:
-            done = subprocess.run(["git", *args], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=10)
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return done.stdout.strip() if done.returncode == 0 else None
-
-    commit = git("rev-parse", "HEAD")
-    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
-    return {"commit": commit, "dirty": bool(status) if status is not None else None}
 
 
 def host_info() -> dict[str, Any]:
@@ -166,7 +149,7 @@ class RunRecord:
     stray_processes: dict[str, list[int]] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
     host: dict[str, Any] = field(default_factory=host_info)
-    code: dict[str, Any] = field(default_factory=project_code_version)
+    code: dict[str, Any] = field(default_factory=git_code_version)
 
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)

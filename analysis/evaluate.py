@@ -26,6 +26,7 @@ from analysis.convention import (
     rpe_metric,
 )
 from analysis.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
+from analysis.run_status import RunStatus
 from analysis.trajectory_io import (
     EmptyTrajectoryError,
     TrajectoryFormatError,
@@ -42,16 +43,6 @@ RECORD_SCHEMA = "failure-or-drift/evaluation/1"
 # The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.convention).
 ARCHIVE_CONVENTION: dict[str, Any] = DEFAULT_CONVENTION.as_dict()
 _EVAL_MODULES = ("evaluate.py", "trajectory_io.py", "ground_truth.py", "convention.py", "degeneracy.py")
-
-
-class Outcome:
-    """Outcome strings of an evaluation record (mapped to run statuses by ``analysis.run_status``)."""
-
-    OK = "OK"
-    EMPTY = "EMPTY"
-    MALFORMED = "MALFORMED"
-    INPUT_MISSING = "INPUT_MISSING"
-    UNASSOCIABLE = "UNASSOCIABLE"
 
 
 def code_version() -> str:
@@ -146,20 +137,21 @@ def _init_worker(gt_arrays: dict[str, np.ndarray]) -> None:
 
 
 def _evaluate_task(task: EvalTask, convention: dict) -> dict:
-    """Load, validate and evaluate one run (runs in a worker); every problem becomes the record's outcome."""
+    """Load, validate and evaluate one run (runs in a worker); every problem becomes the record's outcome, a
+    run-table status value (``analysis.run_status.RunStatus``: OK, EMPTY, MALFORMED, INPUT_MISSING, UNASSOCIABLE)."""
     try:
         est = trajectory_from_array(read_tum_array(task.est_path), name=task.run_id)
     except EmptyTrajectoryError as exc:
-        return {"outcome": Outcome.EMPTY, "message": str(exc)}
+        return {"outcome": RunStatus.EMPTY.value, "message": str(exc)}
     except TrajectoryFormatError as exc:
-        return {"outcome": Outcome.MALFORMED, "message": str(exc)}
+        return {"outcome": RunStatus.MALFORMED.value, "message": str(exc)}
     except FileNotFoundError as exc:
-        return {"outcome": Outcome.INPUT_MISSING, "message": str(exc)}
+        return {"outcome": RunStatus.INPUT_MISSING.value, "message": str(exc)}
     result = evaluate_pair(_WORKER_GT[task.gt_key], est, **convention)
     if not result["associable"]:
-        return {"outcome": Outcome.UNASSOCIABLE, "message": f"{task.est_path}: {result['error']}",
+        return {"outcome": RunStatus.UNASSOCIABLE.value, "message": f"{task.est_path}: {result['error']}",
                 "metrics": result}
-    return {"outcome": Outcome.OK, "message": "", "metrics": result}
+    return {"outcome": RunStatus.OK.value, "message": "", "metrics": result}
 
 
 def _make_record(task: EvalTask, key: str, version: str, convention: dict, body: dict) -> dict:

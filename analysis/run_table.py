@@ -19,7 +19,7 @@ from analysis.archive_layout import (
 )
 from analysis.convention import EvaluationConvention, convention_from
 from analysis.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, verdicts
-from analysis.evaluate import EvalTask, Outcome, evaluate_runs
+from analysis.evaluate import EvalTask, evaluate_runs
 from analysis.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, load_ground_truths
 from analysis.run_status import RunStatus, Verdict, execution_verdict, validity
 from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array
@@ -284,7 +284,7 @@ def apply_evaluation(row: dict, evaluation: dict) -> None:
     for key in ("n_est", "n_gt", "n_assoc", "coverage", "t_first", "t_last", "time_span_s", *DEGENERACY_COLUMNS):
         if key in metrics:
             row[key] = metrics[key]
-    if outcome == Outcome.OK:
+    if outcome == RunStatus.OK.value:
         row.update(status=RunStatus.OK.value, status_message=message or row.get("status_message", ""),
                    ape_rmse=metrics["ape_rmse"], rpe_rmse=metrics["rpe_rmse"], metric_source="recomputed")
     else:

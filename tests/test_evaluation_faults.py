@@ -11,7 +11,8 @@ import pytest
 from fake_trackers import EMBEDDED_FAKE, write_kitti_sequence, write_script
 
 import runners.atomic_io as atomic_io
-from analysis.evaluate import EvalTask, Outcome, evaluate_pair, evaluate_runs
+from analysis.evaluate import EvalTask, evaluate_pair, evaluate_runs
+from analysis.run_status import RunStatus
 from analysis.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 from runners.adapters import TrackerSpec
 from runners.adapters.runner import run_tracker
@@ -45,7 +46,7 @@ def test_overflowing_positions_are_malformed_input_never_scored(tmp_path, value)
         read_tum_array(path)
     task = EvalTask("run", path, sha256_file(path), "gt", "fp")
     record = evaluate_runs([task], {"gt": gt}, workers=1, cache=False, progress=False)["run"]
-    assert record["outcome"] == Outcome.MALFORMED and "too large" in record["message"]
+    assert record["outcome"] == RunStatus.MALFORMED and "too large" in record["message"]
 
 
 def test_a_degenerate_or_overflowing_alignment_is_not_scored():

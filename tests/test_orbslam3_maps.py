@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from runners.sequence_io import Intrinsics
-from runners.trackers.orbslam3_maps import NO_MAP, GapKind, OrbState, Outcome, assign_maps, summarize
+from runners.trackers.orbslam3_maps import NO_MAP, GapKind, OrbState, TrackingOutcome, assign_maps, summarize
 from runners.trackers.orbslam3_settings import (
     SettingsError,
     check_settings_file,
@@ -17,20 +17,20 @@ N, OK, RL, LOST = OrbState.NOT_INITIALIZED, OrbState.OK, OrbState.RECENTLY_LOST,
 
 def test_never_initialised_is_empty_outcome():
     summary = summarize([N] * 10)
-    assert summary.outcome is Outcome.NEVER_INITIALISED and summary.n_tracked == 0 and summary.n_maps == 0
+    assert summary.outcome is TrackingOutcome.NEVER_INITIALISED and summary.n_tracked == 0 and summary.n_maps == 0
     assert summary.coverage == 0.0 and summary.lost_at_frame is None
 
 
 def test_initialised_then_lost_for_good_names_the_frame():
     states = [N, N, OK, OK, OK, RL, RL, LOST, N, N]
     summary = summarize(states)
-    assert summary.outcome is Outcome.LOST and summary.lost_at_frame == 5 and summary.n_maps == 1
+    assert summary.outcome is TrackingOutcome.LOST and summary.lost_at_frame == 5 and summary.n_maps == 1
     assert assign_maps(states) == [NO_MAP, NO_MAP, 0, 0, 0, 0, 0, NO_MAP, NO_MAP, NO_MAP]
 
 
 def test_recently_lost_then_relocalised_is_a_gap_in_the_same_map():
     summary = summarize([N, OK, OK, RL, RL, OK, OK])
-    assert summary.outcome is Outcome.TRACKED_TO_END and summary.n_maps == 1
+    assert summary.outcome is TrackingOutcome.TRACKED_TO_END and summary.n_maps == 1
     assert [(g.first_frame, g.last_frame, g.kind) for g in summary.gaps] == [(3, 4, GapKind.RECENTLY_LOST)]
 
 
@@ -40,7 +40,7 @@ def test_loss_then_new_map_counts_maps_and_longest_map_coverage():
     assert assign_maps(states)[8:] == [1] * 5
     assert summary.n_maps == 2 and summary.frames_per_map == {0: 3, 1: 5}
     assert summary.longest_map == 1 and summary.coverage == pytest.approx(5 / 13)
-    assert summary.gaps[0].kind is GapKind.NEW_MAP and summary.outcome is Outcome.TRACKED_TO_END
+    assert summary.gaps[0].kind is GapKind.NEW_MAP and summary.outcome is TrackingOutcome.TRACKED_TO_END
 
 
 def test_orb_parameters_scale_with_resolution():

@@ -8,7 +8,7 @@ import zlib
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_byte
 from runners.corruptions.fast_paths import fast_paths_version, warm_up
 from runners.corruptions.image_space import Backend, OutputChannels, compact_channels, corrupt_compact, expand_channels
 from runners.corruptions.imagecorruptions_compat import library_versions
+from runners.corruptions.implementations import resolve
 from runners.corruptions.registry import SeedPolicy, frame_seed
 from runners.errors import ProjectError
 from runners.sequence_io import (
@@ -159,6 +160,58 @@ def corrupt_frame(job: _Job, index: int, temporal_state: dict | None = None) -> 
     return image if job.output is OutputChannels.GRAY else expand_channels(image)
 
 
+def _input_frame(job: _Job, inputs: _FrameInputs) -> np.ndarray:
+    """The input frame as the image-space branches read it: a gray frame stands for three identical channels
+    (the paper's channel policy)."""
+    return inputs.image("gray" if job.sequence.is_gray else "rgb")
+
+
+def _clean_frame(job: _Job, index: int, seed: Any, inputs: _FrameInputs, temporal_state: dict | None) -> np.ndarray:
+    return _input_frame(job, inputs)
+
+
+def _image_space_frame(job: _Job, index: int, seed: Any, inputs: _FrameInputs,
+                       temporal_state: dict | None) -> np.ndarray:
+    if _evolving_image_space(job):  # no seed of its own: the frame blends two key draws
+        from runners.corruptions.temporal_evolving import corrupt_evolving
+
+        return corrupt_evolving(_input_frame(job, inputs), job.family, job.severity, sequence_id=job.sequence_id,
+                                frame_index=index, repeat=job.repeat)
+    return corrupt_compact(_input_frame(job, inputs), job.family, job.severity, seed, backend=job.backend)
+
+
+def _geometry_aware_frame(job: _Job, index: int, seed: Any, inputs: _FrameInputs,
+                          temporal_state: dict | None) -> np.ndarray:
+    from runners.corruptions.geometry_aware import apply_geometry
+
+    rgb = inputs.image("rgb")
+    depth = inputs.depth(job) if _needs_depth(job) else None
+    return apply_geometry(job.family, rgb, job.severity, depth, seed, frame_index=index,
+                          temporal_state=temporal_state, intrinsics=job.sequence.intrinsics,
+                          parameters=job.family_parameters)
+
+
+def _compound_frame(job: _Job, index: int, seed: Any, inputs: _FrameInputs, temporal_state: dict | None) -> np.ndarray:
+    from runners.corruptions.compound import apply_compound
+
+    rgb = inputs.image("rgb")
+    depth = inputs.depth(job) if _needs_depth(job) else None
+    return apply_compound(job.family, rgb, job.severity, depth, seed, frame_index=index,
+                          temporal_state=temporal_state, intrinsics=job.sequence.intrinsics,
+                          backend=job.backend.value,
+                          **({"parameters": job.family_parameters} if job.family_parameters else {}))
+
+
+# Branch -> the function that makes one frame of it (families are then chosen by each branch's own table:
+# fast_paths / the library, geometry_aware.RENDERERS, compound stages; see runners.corruptions.implementations).
+BRANCH_FRAMES: dict[Branch, Callable[[_Job, int, Any, _FrameInputs, dict | None], np.ndarray]] = {
+    Branch.CLEAN: _clean_frame,
+    Branch.IMAGE_SPACE: _image_space_frame,
+    Branch.GEOMETRY_AWARE: _geometry_aware_frame,
+    Branch.COMPOUND: _compound_frame,
+}
+
+
 def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = None,
                            inputs: _FrameInputs | None = None) -> np.ndarray:
     """As :func:`corrupt_frame`, but HxW where the three channels are equal (and for gray output).
@@ -166,34 +219,7 @@ def _corrupt_frame_compact(job: _Job, index: int, temporal_state: dict | None = 
     The input frame is taken from ``inputs`` (read there once for all variants of a frame) when given.
     """
     inputs = inputs if inputs is not None else _FrameInputs(job.sequence, index)
-    seed = _frame_seed(job, index)
-    if job.branch is Branch.CLEAN:
-        image = inputs.image("gray" if job.sequence.is_gray else "rgb")
-    elif _evolving_image_space(job):
-        from runners.corruptions.temporal_evolving import corrupt_evolving
-
-        image = corrupt_evolving(inputs.image("gray" if job.sequence.is_gray else "rgb"), job.family, job.severity,
-                                 sequence_id=job.sequence_id, frame_index=index, repeat=job.repeat)
-    elif job.branch is Branch.IMAGE_SPACE:
-        # A gray frame stands for three identical channels (the paper's channel policy).
-        frame = inputs.image("gray" if job.sequence.is_gray else "rgb")
-        image = corrupt_compact(frame, job.family, job.severity, seed, backend=job.backend)
-    else:
-        rgb = inputs.image("rgb")
-        depth = inputs.depth(job) if _needs_depth(job) else None
-        if job.branch is Branch.GEOMETRY_AWARE:
-            from runners.corruptions.geometry_aware import apply_geometry
-
-            image = apply_geometry(job.family, rgb, job.severity, depth, seed, frame_index=index,
-                                   temporal_state=temporal_state, intrinsics=job.sequence.intrinsics,
-                                   parameters=job.family_parameters)
-        else:
-            from runners.corruptions.compound import apply_compound
-
-            image = apply_compound(job.family, rgb, job.severity, depth, seed, frame_index=index,
-                                   temporal_state=temporal_state, intrinsics=job.sequence.intrinsics,
-                                   backend=job.backend.value,
-                                   **({"parameters": job.family_parameters} if job.family_parameters else {}))
+    image = BRANCH_FRAMES[job.branch](job, index, _frame_seed(job, index), inputs, temporal_state)
     if job.output is OutputChannels.GRAY and image.ndim == 3:
         import cv2
 
@@ -459,6 +485,7 @@ def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_p
     started = time.perf_counter()
     family = getattr(spec.family, "value", spec.family)
     resolved_branch = branch_of(family, spec.branch)
+    resolve(resolved_branch, family)  # a family without an implementation: refused here, named
     if resolved_branch is not Branch.CLEAN:
         check_severity(spec.severity, family)
     depth_provider = _with_dataset_depth(depth_provider, seq, resolved_branch)

@@ -1,7 +1,8 @@
 """Geometry-aware corruptions (3D Common Corruptions style): fog, focus, flash, rain driven by metric depth; sensor noise."""
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -18,6 +19,7 @@ from runners.corruptions.geometry_params import (
     family_of,
     parameters_for,
 )
+from runners.vocabulary import UnknownFamilyError
 
 TEMPORAL_RHO = 0.9            # AR(1) frame-to-frame correlation of the noise field in temporal mode
 FOCUS_EMA = 0.8               # weight of the previous focus distance / flash power in temporal mode
@@ -432,6 +434,43 @@ def _rain(img: np.ndarray, depth: np.ndarray, p: RainParameters, camera, state: 
 
 # --- entry point -----------------------------------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class _Frame:
+    """One frame's inputs to a renderer (float RGB in [0, 1], filled depth or None, the family's parameters)."""
+
+    img: np.ndarray
+    depth: np.ndarray | None
+    params: Any
+    camera: tuple[float, float, float, float]
+    state: dict | None
+    rng: np.random.Generator
+    frame_interval_s: float
+    camera_pose: Any
+    frame_index: int
+
+
+# Family -> the function that renders it: a new geometry-aware family is a row here, its parameters per severity
+# (geometry_params.PARAMETERS) and its row of the family table (runners.vocabulary.FAMILIES).
+RENDERERS: dict[GeometryFamily, Callable[[_Frame], np.ndarray]] = {
+    GeometryFamily.FAR_FOCUS: lambda f: _focus(f.img, f.depth, f.params, f.camera[0], f.state),
+    GeometryFamily.NEAR_FOCUS: lambda f: _focus(f.img, f.depth, f.params, f.camera[0], f.state),
+    GeometryFamily.FLASH: lambda f: _flash(f.img, f.depth, f.params, f.camera, f.state),
+    GeometryFamily.FOG: lambda f: _fog(f.img, f.depth, f.params, f.state, f.rng),
+    GeometryFamily.ISO_NOISE: lambda f: _iso_noise(f.img, f.params, f.state, f.rng),
+    GeometryFamily.LOW_LIGHT: lambda f: _low_light(f.img, f.params, f.state, f.rng),
+    GeometryFamily.RAIN: lambda f: _rain(f.img, f.depth, f.params, f.camera, f.state, f.rng, f.frame_interval_s,
+                                         f.camera_pose, f.frame_index),
+}
+
+
+def renderer(family: str | GeometryFamily) -> Callable[[_Frame], np.ndarray]:
+    """The renderer of a geometry-aware family; ``UnknownFamilyError`` naming it when there is none."""
+    fam = family_of(family)
+    if fam not in RENDERERS:
+        raise UnknownFamilyError(f"geometry-aware family {fam.value!r} has no renderer in geometry_aware.RENDERERS")
+    return RENDERERS[fam]
+
+
 def _rng(seed: int, frame_index: int, family: GeometryFamily, state: dict | None) -> np.random.Generator:
     code = list(GeometryFamily).index(family)
     if state is None:
@@ -465,16 +504,5 @@ def apply_geometry(family: str, image: np.ndarray, severity: int, depth_m: np.nd
     img = image.astype(np.float32) / 255.0
     camera = camera_of(intrinsics, shape)
     depth = prepare_depth(depth_m, shape, fam, frame_index) if fam.needs_depth else None
-    if fam is GeometryFamily.FOG:
-        out = _fog(img, depth, params, state, rng)
-    elif fam in (GeometryFamily.NEAR_FOCUS, GeometryFamily.FAR_FOCUS):
-        out = _focus(img, depth, params, camera[0], state)
-    elif fam is GeometryFamily.FLASH:
-        out = _flash(img, depth, params, camera, state)
-    elif fam is GeometryFamily.ISO_NOISE:
-        out = _iso_noise(img, params, state, rng)
-    elif fam is GeometryFamily.LOW_LIGHT:
-        out = _low_light(img, params, state, rng)
-    else:
-        out = _rain(img, depth, params, camera, state, rng, frame_interval_s, camera_pose, frame_index)
-    return _to_uint8(out)
+    render = renderer(fam)
+    return _to_uint8(render(_Frame(img, depth, params, camera, state, rng, frame_interval_s, camera_pose, frame_index)))

@@ -6,7 +6,7 @@ expose ORB-SLAM3's map ids, so they are derived from the states: a map begins at
 follows a frame outside any map (never initialised, LOST, re-initialising); RECENTLY_LOST keeps the map
 (ORB-SLAM3 relocalises only against the current map), so RECENTLY_LOST -> OK is a gap within one map.
 
-Outcome (the run-status taxonomy): never tracked -> ``never_initialised`` (the run is EMPTY); tracked and
+TrackingOutcome (the run-status taxonomy): never tracked -> ``never_initialised`` (the run is EMPTY); tracked and
 not tracking at the last frame -> ``lost`` with the frame it was lost at (a failure); else
 ``tracked_to_end``. Untracked stretches between the first and last tracked frame are gaps.
 """
@@ -42,7 +42,9 @@ ORB_TO_PROJECT_STATE: dict[OrbState, TrackingState] = {
 TRACKED = frozenset({OrbState.OK, OrbState.OK_KLT})
 
 
-class Outcome(str, Enum):
+class TrackingOutcome(str, Enum):
+    """How an ORB-SLAM3 run ended (its tracking, not the runner's status nor the run table's verdict)."""
+
     NEVER_INITIALISED = "never_initialised"
     LOST = "lost"
     TRACKED_TO_END = "tracked_to_end"
@@ -73,7 +75,7 @@ class RunSummary:
     longest_map: int | None
     longest_map_frames: int
     coverage: float                     # share of all frames tracked in the longest map
-    outcome: Outcome
+    outcome: TrackingOutcome
     first_tracked_frame: int | None
     lost_at_frame: int | None
     gaps: list[Gap] = field(default_factory=list)
@@ -135,12 +137,12 @@ def summarize(states: Sequence[OrbState]) -> RunSummary:
         per_map[map_ids[index]] = per_map.get(map_ids[index], 0) + 1
     n = len(states)
     if not tracked:
-        return RunSummary(n, 0, 0, {}, None, 0, 0.0, Outcome.NEVER_INITIALISED, None, None)
+        return RunSummary(n, 0, 0, {}, None, 0, 0.0, TrackingOutcome.NEVER_INITIALISED, None, None)
     longest = max(per_map, key=lambda m: (per_map[m], -m))
     lost_at = tracked[-1] + 1 if tracked[-1] < n - 1 else None
     return RunSummary(n, len(tracked), len(per_map), per_map, longest, per_map[longest],
                       per_map[longest] / n if n else 0.0,
-                      Outcome.LOST if lost_at is not None else Outcome.TRACKED_TO_END, tracked[0], lost_at,
+                      TrackingOutcome.LOST if lost_at is not None else TrackingOutcome.TRACKED_TO_END, tracked[0], lost_at,
                       _gaps(states, map_ids, tracked[0], tracked[-1]))
 
 

@@ -16,7 +16,7 @@ from evo.core.trajectory import PoseTrajectory3D
 from tqdm.auto import tqdm
 
 from analysis.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
-from analysis.convention import DEFAULT_CONVENTION, EvaluationConvention
+from analysis.convention import DEFAULT_CONVENTION, EvaluationConvention, rpe_metric
 from analysis.degeneracy import DEGENERACY_COLUMNS
 from analysis.frame_index import (  # noqa: F401 (re-exported)
     FRAME_MAP_TOL_S,
@@ -116,7 +116,7 @@ def _metrics(ref: PoseTrajectory3D, est: PoseTrajectory3D, rpe_delta_m: float) -
         return out
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((ref, est))
-    rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames, all_pairs=False)
+    rpe = rpe_metric(DEFAULT_CONVENTION)  # consecutive pairs, delta 1 frame
     rpe.process_data((ref, est))
     out.update(ape_rmse=float(ape.get_statistic(metrics.StatisticsType.rmse)),
                rpe_rmse=float(rpe.get_statistic(metrics.StatisticsType.rmse)), associable=True)

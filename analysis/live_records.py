@@ -23,6 +23,7 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
+from analysis.convention import DEFAULT_CONVENTION
 from analysis.degeneracy import VERDICT_COLUMN, verdicts
 from analysis.evaluate import EvalTask, evaluate_runs
 from analysis.run_status import RunStatus, validity
@@ -33,7 +34,6 @@ from runners.atomic_io import sha256_bytes, sha256_file
 from runners.run_paths import RUN_RECORD_FILE, iter_complete_runs
 from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, load_run_record
 from runners.vocabulary import (
-    ASSOCIATION_MAX_DIFF_S,
     CLEAN_CONDITION,
     CLEAN_CORRUPTION,
     Branch,
@@ -65,7 +65,7 @@ class LiveGroundTruth:
 
 
 def ground_truth_of(sequence_name: str, sequence_dir: str | Path, *,
-                    max_diff: float = ASSOCIATION_MAX_DIFF_S) -> LiveGroundTruth:
+                    max_diff: float = DEFAULT_CONVENTION.max_diff) -> LiveGroundTruth:
     """Load the sequence (``runners.sequence_io``) and crop its ground truth to the frames' time span."""
     from runners.sequence_io import load_sequence
 

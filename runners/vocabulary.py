@@ -1,5 +1,6 @@
 """The study's vocabulary, defined once at the ground floor: branches, the family table, severities, the clean
-condition, temporal modes, conditions, run statuses and the evaluation convention's defaults.
+condition, temporal modes, conditions and the runner's run statuses. (The evaluation convention, which only
+``analysis/`` uses, is defined once in ``analysis.convention``.)
 
 Both sides of the seam import these names from here: ``runners/`` (which produces runs) and ``analysis/``
 (which reads them). This module imports nothing from the project but ``runners.errors``, so any module may
@@ -280,12 +281,3 @@ class RunnerStatus(str, Enum):
     def tracker_ran(self) -> bool:
         """False only when the tracker was never started (the configuration stays 'missing')."""
         return self is not RunnerStatus.SETUP_ERROR
-
-
-# --- the evaluation convention's defaults ------------------------------------------------------------------------
-
-# The paper's evo convention (``analysis.convention.EvaluationConvention`` validates and documents it):
-# nearest-time association within ASSOCIATION_MAX_DIFF_S, Sim(3) alignment, RPE over pose pairs RPE_DELTA
-# frames apart. Here so that runners (which may not import analysis) use the same tolerance.
-ASSOCIATION_MAX_DIFF_S = 0.01
-RPE_DELTA = 1.0

@@ -14,9 +14,11 @@ import numpy as np
 import pandas as pd
 
 from analysis.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError
+from runners.vocabulary import SYNTHETIC_BRANCHES, Branch
 
 FRAME_MAP_TOL_S = 1e-3     # an estimated pose belongs to the frame whose stamp is this close
-KITTI_BRANCHES = ("clean", "image_space", "geometry_aware", "compound")  # the groups re-evaluated by frame index
+# the groups re-evaluated by frame index: clean KITTI and the synthetic branches (4Seasons is real, not KITTI)
+KITTI_BRANCHES = tuple(b.value for b in (Branch.CLEAN, *SYNTHETIC_BRANCHES))
 REEVALUATED_STATUSES = ("OK", "UNASSOCIABLE")  # run statuses whose trajectory is re-evaluated
 
 

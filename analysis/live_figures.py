@@ -32,10 +32,10 @@ from analysis.bootstrap import (  # noqa: E402
 )
 from analysis.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary  # noqa: E402
 from analysis.time_coverage import coverage_summary  # noqa: E402
-from runners.vocabulary import Branch  # noqa: E402
+from runners.vocabulary import SYNTHETIC_BRANCHES, Branch  # noqa: E402
 
-BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
-CORRUPTED = ("image_space", "geometry_aware", "compound")
+CORRUPTED = tuple(b.value for b in SYNTHETIC_BRANCHES)
+BRANCHES = (Branch.CLEAN.value, *CORRUPTED)
 BRANCH_LABEL = {"clean": "clean", "image_space": "image-space", "geometry_aware": "geometry-aware",
                 "compound": "compound"}
 TICK_LABEL = {"clean": "clean", "image_space": "image-\nspace", "geometry_aware": "geometry-\naware",

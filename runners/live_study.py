@@ -32,7 +32,7 @@ from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import PAPER_COMPOUND, PAPER_GEOMETRY_AWARE, PAPER_IMAGE_SPACE
 from runners.progress import tqdm
 from runners.synthetic_scene import DEFAULT_SEQUENCE_NAME, SceneConfig, write_sequence
-from runners.vocabulary import CLEAN_CORRUPTION, CLEAN_SEVERITY, Branch, Condition, TemporalMode
+from runners.vocabulary import CLEAN_CONDITION, CLEAN_CORRUPTION, CLEAN_SEVERITY, Branch, Condition, TemporalMode
 
 LIVE_ROOT = DATA_DIR / "live"
 DEFAULT_TRACKERS: tuple[str, ...] = ("sparse_vo", "flow_vo")
@@ -148,7 +148,7 @@ class LivePlan:
 
     def conditions(self) -> list[Condition]:
         """Clean (if planned) then every family x severity, in plan order."""
-        out = [Condition(Branch.CLEAN, "clean", 0)] if self.include_clean else []
+        out = [Condition(Branch.CLEAN, CLEAN_CONDITION, CLEAN_SEVERITY)] if self.include_clean else []
         out += [Condition(Branch(b), f, s) for b, f in self.families for s in self.severities]
         return out
 

@@ -156,11 +156,15 @@ def family_names(branch: Branch | str | None = None, *, in_paper: bool | None = 
     return tuple(f.name for f in families(branch, in_paper=in_paper))
 
 
+_ROWS: dict[tuple[Branch, str], FamilySpec] = {(f.branch, f.name): f for f in FAMILIES}
+assert len(_ROWS) == len(FAMILIES), "a family is listed twice in one branch"
+
+
 def family(branch: Branch | str, name: str) -> FamilySpec:
     """The row of ``name`` in ``branch``; :class:`UnknownFamilyError` naming both when there is none."""
-    for row in families(branch):
-        if row.name == name:
-            return row
+    row = _ROWS.get((Branch(branch), name))
+    if row is not None:
+        return row
     raise UnknownFamilyError(f"family {name!r} is not in branch {Branch(branch).value!r}; known: "
                              f"{', '.join(family_names(branch))}")
 

@@ -12,6 +12,7 @@ from analysis import archive_layout
 from runners.corruptions import compound, geometry_aware, geometry_params, implementations, registry
 from runners.corruptions.generate import BRANCH_FRAMES, generate_variant
 from runners.corruptions.imagecorruptions_compat import LIBRARY_FAMILIES
+from runners.corruptions.implementations import NEEDS_DEPTH
 from runners.errors import ProjectError
 from runners.sequence_io import load_sequence
 from runners.synthetic_sequence import write_synthetic_sequence
@@ -48,7 +49,7 @@ def test_every_family_of_the_table_resolves_to_its_implementation(row):
 
 def test_every_generated_branch_has_a_frame_function_and_a_resolver():
     generated = {row.branch for row in FAMILIES} | {Branch.CLEAN}
-    assert generated <= set(BRANCH_FRAMES) and generated <= set(implementations.RESOLVERS)
+    assert generated <= set(BRANCH_FRAMES) and generated <= set(implementations.RESOLVERS) <= set(NEEDS_DEPTH)
     with pytest.raises(VocabularyError, match="not generated"):
         implementations.resolve(Branch.REAL, "rainy")
 

@@ -16,7 +16,7 @@ from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_byte
 from runners.corruptions.fast_paths import fast_paths_version, warm_up
 from runners.corruptions.image_space import Backend, OutputChannels, compact_channels, corrupt_compact, expand_channels
 from runners.corruptions.imagecorruptions_compat import library_versions
-from runners.corruptions.implementations import resolve
+from runners.corruptions.implementations import needs_depth, resolve
 from runners.corruptions.registry import SeedPolicy, frame_seed
 from runners.errors import ProjectError
 from runners.sequence_io import (
@@ -117,16 +117,7 @@ def _with_dataset_depth(provider: Any, sequence: Sequence, branch: Branch) -> An
 
 
 def _needs_depth(job: _Job) -> bool:
-    if job.branch is Branch.GEOMETRY_AWARE:
-        from runners.corruptions.geometry_params import GeometryFamily
-
-        return bool(GeometryFamily(job.family).needs_depth)
-    if job.branch is Branch.COMPOUND:
-        from runners.corruptions.compound import parse_compound
-
-        needs = parse_compound(job.family).needs_depth
-        return bool(needs() if callable(needs) else needs)
-    return False
+    return needs_depth(job.branch, job.family)
 
 
 class _FrameInputs:
@@ -202,8 +193,8 @@ def _compound_frame(job: _Job, index: int, seed: Any, inputs: _FrameInputs, temp
                           **({"parameters": job.family_parameters} if job.family_parameters else {}))
 
 
-# Branch -> the function that makes one frame of it (families are then chosen by each branch's own table:
-# fast_paths / the library, geometry_aware.RENDERERS, compound stages; see runners.corruptions.implementations).
+# Branch -> the function that makes one frame of it (the family is then chosen by the branch's own table:
+# fast_paths / the library, geometry_aware.RENDERERS, compound stages; runners.corruptions.implementations).
 BRANCH_FRAMES: dict[Branch, Callable[[_Job, int, Any, _FrameInputs, dict | None], np.ndarray]] = {
     Branch.CLEAN: _clean_frame,
     Branch.IMAGE_SPACE: _image_space_frame,

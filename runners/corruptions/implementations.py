@@ -1,4 +1,4 @@
-"""Which code makes a family's frames, chosen by table: the branch's resolver, then the branch's own family table.
+"""Which code makes a family's frames, chosen by table: the branch's function, then the branch's own family table.
 
 ``generate.BRANCH_FRAMES`` picks the per-frame function of a branch; inside it, image-space families are the
 library's functions (``imagecorruptions_compat.library_function``, sped up by ``fast_paths`` where one exists),
@@ -11,6 +11,26 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from runners.vocabulary import Branch, UnknownFamilyError, VocabularyError, family
+
+
+def _compound_needs_depth(name: str) -> bool:
+    from runners.corruptions.compound import parse_compound
+
+    return bool(parse_compound(name).needs_depth)  # any "first+second", not only the table's compounds
+
+
+# Branch -> whether a family of it reads depth (the family table's row for a geometry-aware family).
+NEEDS_DEPTH: dict[Branch, Callable[[str], bool]] = {
+    Branch.CLEAN: lambda name: False,
+    Branch.IMAGE_SPACE: lambda name: False,
+    Branch.GEOMETRY_AWARE: lambda name: family(Branch.GEOMETRY_AWARE, name).needs_depth,
+    Branch.COMPOUND: _compound_needs_depth,
+}
+
+
+def needs_depth(branch: Branch, name: str) -> bool:
+    """Whether generating ``name`` of ``branch`` reads metric depth."""
+    return NEEDS_DEPTH[Branch(branch)](name)
 
 
 def _image_space(name: str) -> Callable[..., Any]:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path, PurePosixPath
 
-from runners.vocabulary import SEVERITIES, Branch, compound_archive_name, family_names
+from runners.vocabulary import SEVERITIES, Branch, archive_run_name, family_names, paper_conditions
 
 
 class Group(str, Enum):
@@ -93,18 +93,10 @@ def design_grid(methods: tuple[Method, ...] = tuple(Method)) -> list[DesignCell]
     for method in methods:
         for seq in KITTI_CLEAN_SEQUENCES:
             cells.append(DesignCell(Group.KITTI_CLEAN, method, seq, "clean", None, seq))
-        for family in IMAGE_SPACE_FAMILIES:
-            for k in SEVERITIES:
-                cells.append(DesignCell(Group.KITTI_2D, method, CORRUPTED_SEQUENCE, family, k,
-                                        f"{CORRUPTED_SEQUENCE}_{family}_s{k}"))
-        for family in GEOMETRY_AWARE_FAMILIES:
-            for k in SEVERITIES:
-                cells.append(DesignCell(Group.KITTI_3D, method, CORRUPTED_SEQUENCE, family, k,
-                                        f"{family}_{CORRUPTED_SEQUENCE}_{k}"))
-        for family in COMPOUND_FAMILIES:
-            for k in SEVERITIES:
-                cells.append(DesignCell(Group.KITTI_MIXED, method, CORRUPTED_SEQUENCE, family, k,
-                                        f"{compound_archive_name(family)}_{CORRUPTED_SEQUENCE}_{k}"))
+        for group in (Group.KITTI_2D, Group.KITTI_3D, Group.KITTI_MIXED):
+            for condition in (c for c in paper_conditions(SEVERITIES) if c.branch is GROUP_BRANCH[group]):
+                cells.append(DesignCell(group, method, CORRUPTED_SEQUENCE, condition.family, condition.severity,
+                                        archive_run_name(condition, CORRUPTED_SEQUENCE)))
         for seq, condition in FOURSEASONS_CONDITIONS.items():
             cells.append(DesignCell(Group.FOURSEASONS, method, seq, condition, None, seq))
     return cells

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
-from typing import Iterable
+from typing import Callable, Iterable
 
 from runners.errors import ProjectError
 
@@ -257,15 +257,19 @@ def conditions_for(names: Iterable[str] | None, severities: Iterable[int]) -> li
     return conditions
 
 
+# Branch -> the authors' run-folder name of a condition on a sequence (the archive's three naming schemes).
+_ARCHIVE_RUN_NAMES: dict[Branch, Callable[[Condition, str], str]] = {
+    Branch.IMAGE_SPACE: lambda c, sequence: f"{sequence}_{c.family}_s{c.severity}",
+    Branch.GEOMETRY_AWARE: lambda c, sequence: f"{c.family}_{sequence}_{c.severity}",
+    Branch.COMPOUND: lambda c, sequence: f"{compound_archive_name(c.family)}_{sequence}_{c.severity}",
+}
+
+
 def archive_run_name(condition: Condition, sequence: str = "00") -> str:
-    """The authors' run-folder name for a condition (``00_fog_s3``, ``fog_00_3``, ``mix_fog_contrast_00_3``)."""
-    if condition.branch is Branch.IMAGE_SPACE:
-        return f"{sequence}_{condition.family}_s{condition.severity}"
-    if condition.branch is Branch.GEOMETRY_AWARE:
-        return f"{condition.family}_{sequence}_{condition.severity}"
-    if condition.branch is Branch.COMPOUND:
-        return f"{compound_archive_name(condition.family)}_{sequence}_{condition.severity}"
-    return sequence
+    """The authors' run-folder name for a condition (``00_fog_s3``, ``fog_00_3``, ``mix_fog_contrast_00_3``);
+    the sequence itself for clean and real-world runs."""
+    name = _ARCHIVE_RUN_NAMES.get(condition.branch)
+    return name(condition, sequence) if name is not None else sequence
 
 
 # --- run statuses shared by both sides ---------------------------------------------------------------------------

@@ -104,7 +104,7 @@ def paper_sample_table(samples_dir: Path, *, backend: str = "library") -> tuple[
     samples_dir = Path(samples_dir)
     clean = read_image(samples_dir / PAPER_CLEAN_FRAME, "gray")
     records, tiles = [], []
-    for condition in paper_conditions((1, 2, 3, 4, 5)):
+    for condition in paper_conditions():  # every severity (vocabulary.SEVERITIES)
         folder = samples_dir / PAPER_SAMPLE_FOLDERS[condition.branch] / archive_run_name(condition)
         files = sorted(folder.glob("*.png")) if folder.is_dir() else []
         if not files:

@@ -81,3 +81,22 @@ def test_both_fogs_load_as_their_own_branch_and_legacy_folders_beside_them(tmp_p
 def test_the_key_branch_wins_over_the_default():
     assert branch_and_condition("fog", {}, "image_space") == ("image_space", "fog")
     assert branch_and_condition("fog", {}) == ("geometry_aware", "fog")
+
+
+def test_sweep_variants_with_a_branch_get_their_own_keys(tmp_path):
+    from runners.adapters.base import TrackerSpec
+    from runners.sweep import Variant, build_grid
+    from runners.validation import ParameterError
+    from runners.vocabulary import UnknownFamilyError
+
+    image_fog = Variant(tmp_path / "a", "s", "fog", 2, "image_space")
+    geometry_fog = Variant(tmp_path / "b", "s", "fog", 2, "geometry_aware")
+    grid = build_grid([image_fog, geometry_fog], [TrackerSpec("t", "embedded", {"tracker": "sparse_vo"})], [0])
+    assert [entry.key.run_id for entry in grid] == [
+        "seq=s/branch=geometry_aware/corruption=fog/severity=2/tracker=t/seed=0",
+        "seq=s/branch=image_space/corruption=fog/severity=2/tracker=t/seed=0"]
+    assert Variant(tmp_path / "c", "s", "fog", 2).key_for("t", 0).branch == ""  # spec variants: the old layout
+    with pytest.raises(UnknownFamilyError, match="'rain' is not in branch 'image_space'"):
+        Variant(tmp_path / "d", "s", "rain", 2, "image_space")
+    with pytest.raises(ParameterError, match="variant branch"):
+        Variant(tmp_path / "d", "s", "rain", 2, "weather")

@@ -32,7 +32,16 @@ from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import PAPER_COMPOUND, PAPER_GEOMETRY_AWARE, PAPER_IMAGE_SPACE
 from runners.progress import tqdm
 from runners.synthetic_scene import DEFAULT_SEQUENCE_NAME, SceneConfig, write_sequence
-from runners.vocabulary import CLEAN_CONDITION, CLEAN_CORRUPTION, CLEAN_SEVERITY, Branch, Condition, TemporalMode
+from runners.vocabulary import (
+    CLEAN_CONDITION,
+    CLEAN_CORRUPTION,
+    CLEAN_SEVERITY,
+    SEVERITIES,
+    Branch,
+    Condition,
+    TemporalMode,
+    is_severity,
+)
 
 LIVE_ROOT = DATA_DIR / "live"
 DEFAULT_TRACKERS: tuple[str, ...] = ("sparse_vo", "flow_vo")
@@ -83,7 +92,7 @@ class LivePlan:
     n_frames: int | None = None                 # head of a shared sequence (None: all its frames)
     scene: Mapping[str, Any] = field(default_factory=dict)  # SceneConfig overrides for the synthetic sequence
     families: tuple[tuple[str, str], ...] = field(default_factory=paper_families)
-    severities: tuple[int, ...] = (1, 2, 3, 4, 5)
+    severities: tuple[int, ...] = SEVERITIES
     trackers: tuple[str, ...] = DEFAULT_TRACKERS
     tracker_config: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # per-tracker parameters
     # a tracker named here runs only on clean + these families (a reduced grid for a slower tracker)
@@ -111,7 +120,7 @@ class LivePlan:
         TemporalMode(self.temporal)
         if not self.seeds or not self.trackers:
             raise ValueError("LivePlan: needs at least one seed and one tracker")
-        bad = [s for s in self.severities if s not in (1, 2, 3, 4, 5)]
+        bad = [s for s in self.severities if not is_severity(s)]
         if bad:
             raise ValueError(f"LivePlan: severities must be in 1..5, got {bad}")
         from runners.vocabulary import branch_of

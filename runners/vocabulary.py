@@ -56,12 +56,17 @@ SEVERITIES: tuple[int, ...] = (1, 2, 3, 4, 5)
 CLEAN_SEVERITY = 0  # the severity of a clean run key (run tables hold none for clean rows)
 
 
-def check_severity(severity: object, what: str = "") -> int:
-    """``severity`` as an int when it is one of :data:`SEVERITIES`, else :class:`SeverityError` (the one check).
+def is_severity(value: object) -> bool:
+    """Whether ``value`` is one of :data:`SEVERITIES` (the one test; booleans are not, although ``True == 1``)."""
+    return not isinstance(value, bool) and value in SEVERITIES
 
-    ``what`` names the family or field in the message. Booleans are refused although ``True == 1``.
+
+def check_severity(severity: object, what: str = "") -> int:
+    """``severity`` as an int when :func:`is_severity`, else :class:`SeverityError` naming it (the one check).
+
+    ``what`` names the family or field in the message.
     """
-    if isinstance(severity, bool) or severity not in SEVERITIES:
+    if not is_severity(severity):
         where = f" for {what}" if what else ""
         raise SeverityError(f"severity must be an integer in {SEVERITIES[0]}..{SEVERITIES[-1]}, got {severity!r}"
                             f"{where}")

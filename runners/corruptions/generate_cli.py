@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from runners.errors import ProjectError
-from runners.vocabulary import TemporalMode
+from runners.vocabulary import SEVERITIES, TemporalMode
 
 EPILOG = """examples:
   python -m runners.corruptions.generate ../shared/sequences/tum_fr1_xyz_head90 data/corrupted \\
@@ -28,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("out", help="output root; variants go to OUT/frames=<n>/seq=<name>/branch=.../...")
     parser.add_argument("--families", nargs="*", default=[],
                         help="family names or branch/family (default: the paper's 23 families)")
-    parser.add_argument("--severities", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="1..5 (default all)")
+    parser.add_argument("--severities", type=int, nargs="+", default=list(SEVERITIES), help="1..5 (default all)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0],
                         help="corruption repeats: each seed draws new random fields (default 0)")
     parser.add_argument("--n-frames", type=int, default=0, help="corrupt only the first N frames (0: all)")

@@ -6,13 +6,11 @@ import os
 import platform
 import shutil
 import socket
-import subprocess
 import sys
 import uuid
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from enum import Enum
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -20,10 +18,11 @@ import numpy as np
 import psutil
 
 from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_bytes, sha256_file
-from runners.config import PROJECT_ROOT
+from runners.code_version import git_code_version
 from runners.errors import ProjectError
 from runners.run_paths import RUN_RECORD_FILE, RunKey
 from runners.trajectory_io import TrajectoryFormatError, read_tum_rows
+from runners.vocabulary import RunnerStatus
 
 SCHEMA = "fod.run/1"
 TRAJECTORY_FILE = "trajectory.tum"
@@ -32,22 +31,6 @@ STDERR_FILE = "stderr.txt"
 TRACKER_OUTPUT_DIR = "tracker_output"
 _TEMP_MARK = ".tmp-"
 _OLD_MARK = ".old-"
-
-
-class RunStatus(str, Enum):
-    """Outcome of one run; the values are the strings stored in ``run.json``."""
-
-    OK = "OK"                        # exit 0 (or normal end) and a non-empty trajectory
-    EMPTY = "EMPTY"                  # the tracker ended normally but returned no pose
-    CRASH = "CRASH"                  # non-zero exit, signal, or unusable output
-    TIMEOUT = "TIMEOUT"              # killed by the runner at the wall-clock limit
-    KILLED_MEMORY = "KILLED_MEMORY"  # killed at the memory limit, or out of (GPU) memory
-    SETUP_ERROR = "SETUP_ERROR"      # never started: bad input or tracker not installed (not a tracker failure)
-
-    @property
-    def tracker_ran(self) -> bool:
-        """False only when the tracker was never started (the configuration stays 'missing')."""
-        return self is not RunStatus.SETUP_ERROR
 
 
 class TimestampSource(str, Enum):
@@ -63,21 +46,6 @@ class TrajectoryError(ProjectError, ValueError):
 
 def utc_now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
-
-
-@lru_cache(maxsize=1)
-def project_code_version() -> dict[str, Any]:
-    """Git commit (and dirty flag) of this project's checkout that produced the record, if it is one."""
-    def git(*args: str) -> str | None:
-        try:
-            done = subprocess.run(["git", *args], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=10)
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return done.stdout.strip() if done.returncode == 0 else None
-
-    commit = git("rev-parse", "HEAD")
-    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
-    return {"commit": commit, "dirty": bool(status) if status is not None else None}
 
 
 def host_info() -> dict[str, Any]:
@@ -142,7 +110,7 @@ class RunRecord:
     key: RunKey
     tracker: dict[str, Any]
     parameters: dict[str, Any]
-    status: RunStatus
+    status: RunnerStatus
     message: str
     inputs: dict[str, Any] = field(default_factory=dict)
     command: list[str] = field(default_factory=list)
@@ -159,7 +127,7 @@ class RunRecord:
     stray_processes: dict[str, list[int]] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
     host: dict[str, Any] = field(default_factory=host_info)
-    code: dict[str, Any] = field(default_factory=project_code_version)
+    code: dict[str, Any] = field(default_factory=git_code_version)
 
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
@@ -176,7 +144,7 @@ class RunRecord:
         try:
             fields = {name: data[name] for name in cls.__dataclass_fields__ if name in data}
             fields["key"] = RunKey(**data["key"])
-            fields["status"] = RunStatus(data["status"])
+            fields["status"] = RunnerStatus(data["status"])
             return cls(**fields)
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{origin}: not a valid run record ({error})") from error

@@ -291,7 +291,7 @@ def test_full_grid_overrides_only_the_pages_that_have_one(tmp_path):
 
 def test_project_plan_parameters_of_both_grids_pass_each_notebooks_check():
     """A typo in a full: override would otherwise surface only in the hour-long --grid full build."""
-    from analysis.notebook_params import check_values
+    from analysis.core.notebook_params import check_values
     from analysis.site.plan import Grid
 
     plan = load_plan(PROJECT_ROOT / "notebooks" / "report_plan.yml")

@@ -25,7 +25,7 @@ from analysis.archive.frame_index import (  # noqa: F401 (re-exported)
     map_poses_to_frames,
     read_frame_index,
 )
-from analysis.core.convention import DEFAULT_CONVENTION, EvaluationConvention
+from analysis.core.convention import DEFAULT_CONVENTION, EvaluationConvention, rpe_metric
 from analysis.core.degeneracy import DEGENERACY_COLUMNS
 from runners.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 
@@ -116,7 +116,7 @@ def _metrics(ref: PoseTrajectory3D, est: PoseTrajectory3D, rpe_delta_m: float) -
         return out
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((ref, est))
-    rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames, all_pairs=False)
+    rpe = rpe_metric(DEFAULT_CONVENTION)  # consecutive pairs, delta 1 frame
     rpe.process_data((ref, est))
     out.update(ape_rmse=float(ape.get_statistic(metrics.StatisticsType.rmse)),
                rpe_rmse=float(rpe.get_statistic(metrics.StatisticsType.rmse)), associable=True)

@@ -14,7 +14,6 @@ this code's hash, so a changed convention never reuses a record.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -41,6 +40,7 @@ from analysis.core import record_cache
 from analysis.core.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
 from analysis.core.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_information_ape
 from runners.atomic_io import sha256_bytes, sha256_file
+from runners.code_version import source_code_version
 from runners.config import cache_dir
 from runners.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 
@@ -52,12 +52,10 @@ RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pa
 def code_version() -> str:
     """Hash of the modules that compute a record (and evo's version): part of every key."""
     import evo
-    here = Path(__file__).resolve().parents[2]  # the project root
-    digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for name in ("analysis/archive/reevaluation.py", "analysis/core/convention.py", "runners/trajectory_io.py",
-                 "analysis/archive/audit.py", "analysis/core/degeneracy.py", "analysis/archive/frame_index.py"):
-        digest.update((here / name).read_bytes())
-    return digest.hexdigest()
+    return source_code_version(Path(__file__).resolve().parents[2], (
+        "analysis/archive/reevaluation.py", "analysis/core/convention.py", "runners/trajectory_io.py",
+        "analysis/archive/audit.py", "analysis/core/degeneracy.py", "analysis/archive/frame_index.py"),
+        f"evo={evo.__version__}")
 
 
 def se3_from_tum(data: np.ndarray) -> np.ndarray:

@@ -3,39 +3,10 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from enum import Enum
 from pathlib import Path
 
 from analysis.archive.archive_layout import STDOUT_NAME, TRAJECTORY_NAME, ExpLogRow, RunLocation
-
-
-class RunStatus(str, Enum):
-    """What became of one configuration's run; the values are the strings the run table holds."""
-
-    OK = "OK"  # evaluable trajectory (metrics recomputed, or archived where no ground truth is here)
-    EMPTY = "EMPTY"  # the run finished but returned no poses
-    CRASH = "CRASH"  # the process failed (message: the log line that says why)
-    KILLED = "KILLED"  # killed for memory/swap or time
-    UNASSOCIABLE = "UNASSOCIABLE"  # poses, but none associate with the ground truth
-    MISSING = "MISSING"  # never executed
-    MALFORMED = "MALFORMED"  # trajectory file unreadable (header, NaN/inf, columns, timestamps, < 3 poses)
-    INPUT_MISSING = "INPUT_MISSING"  # a file the evidence says should exist is absent
-    CHECKSUM_MISMATCH = "CHECKSUM_MISMATCH"  # a source file's sha256 differs from the archive manifest
-
-
-# Failures attributable to the tracker: they count against validity V_r.
-TRACKER_FAILURES = frozenset({RunStatus.EMPTY, RunStatus.CRASH, RunStatus.KILLED, RunStatus.UNASSOCIABLE})
-# No verdict about the tracker is possible: validity stays missing.
-NO_VERDICT = frozenset({RunStatus.MISSING, RunStatus.MALFORMED, RunStatus.INPUT_MISSING,
-                        RunStatus.CHECKSUM_MISMATCH})
-
-
-def validity(status: RunStatus) -> bool | None:
-    """V_r: True for an evaluable trajectory, False for a tracker failure, None where no verdict is possible."""
-    if status is RunStatus.OK:
-        return True
-    return False if status in TRACKER_FAILURES else None
-
+from analysis.core.table_status import NO_VERDICT, TRACKER_FAILURES, RunStatus, validity  # noqa: F401 (the table's statuses)
 
 _KILL = re.compile(r"process killed|\bkilled\b|out of memory|\boom\b|swap memory|timed? ?out|time limit", re.I)
 _CRASH = re.compile(r"terminate called|what\(\)|segmentation fault|core dumped|traceback|\berror\b|exception|"

@@ -21,7 +21,7 @@ from analysis.archive.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, lo
 from analysis.archive.run_status import RunStatus, Verdict, execution_verdict, validity
 from analysis.core.convention import EvaluationConvention, convention_from
 from analysis.core.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, verdicts
-from analysis.core.evaluate import EvalTask, Outcome, evaluate_runs
+from analysis.core.evaluate import EvalTask, evaluate_runs
 from runners.atomic_io import atomic_write_bytes, sha256_file
 from runners.config import cache_dir, resolve_inputs, shared_dir
 from runners.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array
@@ -284,7 +284,7 @@ def apply_evaluation(row: dict, evaluation: dict) -> None:
     for key in ("n_est", "n_gt", "n_assoc", "coverage", "t_first", "t_last", "time_span_s", *DEGENERACY_COLUMNS):
         if key in metrics:
             row[key] = metrics[key]
-    if outcome == Outcome.OK:
+    if outcome == RunStatus.OK.value:
         row.update(status=RunStatus.OK.value, status_message=message or row.get("status_message", ""),
                    ape_rmse=metrics["ape_rmse"], rpe_rmse=metrics["rpe_rmse"], metric_source="recomputed")
     else:

@@ -1,7 +1,6 @@
 """evo evaluation of runs against ground truth (association, Sim(3) alignment, APE/RPE) with a per-run record cache."""
 from __future__ import annotations
 
-import hashlib
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -27,7 +26,9 @@ from analysis.core.convention import (
     rpe_metric,
 )
 from analysis.core.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
+from analysis.core.table_status import RunStatus
 from runners.atomic_io import atomic_write_json
+from runners.code_version import source_code_version
 from runners.config import cache_dir
 from runners.progress import tqdm
 from runners.trajectory_io import (
@@ -46,24 +47,9 @@ _EVAL_MODULES = ("analysis/core/evaluate.py", "runners/trajectory_io.py", "analy
                  "analysis/core/convention.py", "analysis/core/degeneracy.py")
 
 
-class Outcome:
-    """Outcome strings of an evaluation record; ``analysis.archive.run_table.apply_evaluation`` maps each to the
-    run-table status of the same value (``analysis.archive.run_status.RunStatus``)."""
-
-    OK = "OK"
-    EMPTY = "EMPTY"
-    MALFORMED = "MALFORMED"
-    INPUT_MISSING = "INPUT_MISSING"
-    UNASSOCIABLE = "UNASSOCIABLE"
-
-
 def code_version() -> str:
     """Hash of the evaluation modules' source and the evo version: a change invalidates cached records."""
-    here = Path(__file__).resolve().parents[2]  # the project root
-    digest = hashlib.sha256(f"evo={evo.__version__}".encode())
-    for name in _EVAL_MODULES:
-        digest.update((here / name).read_bytes())
-    return digest.hexdigest()
+    return source_code_version(Path(__file__).resolve().parents[2], _EVAL_MODULES, f"evo={evo.__version__}")
 
 
 def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: float = DEFAULT_CONVENTION.max_diff,
@@ -153,20 +139,21 @@ def _init_worker(gt_arrays: dict[str, np.ndarray]) -> None:
 
 
 def _evaluate_task(task: EvalTask, convention: dict) -> dict:
-    """Load, validate and evaluate one run (runs in a worker); every problem becomes the record's outcome."""
+    """Load, validate and evaluate one run (runs in a worker); every problem becomes the record's outcome, a
+    run-table status value (``analysis.core.table_status.RunStatus``: OK, EMPTY, MALFORMED, INPUT_MISSING, UNASSOCIABLE)."""
     try:
         est = trajectory_from_array(read_tum_array(task.est_path), name=task.run_id)
     except EmptyTrajectoryError as exc:
-        return {"outcome": Outcome.EMPTY, "message": str(exc)}
+        return {"outcome": RunStatus.EMPTY.value, "message": str(exc)}
     except TrajectoryFormatError as exc:
-        return {"outcome": Outcome.MALFORMED, "message": str(exc)}
+        return {"outcome": RunStatus.MALFORMED.value, "message": str(exc)}
     except FileNotFoundError as exc:
-        return {"outcome": Outcome.INPUT_MISSING, "message": str(exc)}
+        return {"outcome": RunStatus.INPUT_MISSING.value, "message": str(exc)}
     result = evaluate_pair(_WORKER_GT[task.gt_key], est, **convention)
     if not result["associable"]:
-        return {"outcome": Outcome.UNASSOCIABLE, "message": f"{task.est_path}: {result['error']}",
+        return {"outcome": RunStatus.UNASSOCIABLE.value, "message": f"{task.est_path}: {result['error']}",
                 "metrics": result}
-    return {"outcome": Outcome.OK, "message": "", "metrics": result}
+    return {"outcome": RunStatus.OK.value, "message": "", "metrics": result}
 
 
 def _make_record(task: EvalTask, key: str, version: str, convention: dict, body: dict) -> dict:

@@ -12,8 +12,8 @@ import pandas as pd
 from runners.corruptions.depth import default_provider
 from runners.corruptions.generate import corrupt_single_frame
 from runners.corruptions.image_space import apply_image_space
-from runners.corruptions.registry import Branch, Condition, archive_run_name, conditions_for, paper_conditions
 from runners.sequence_io import Sequence, load_sequence, read_image
+from runners.vocabulary import Branch, Condition, archive_run_name, conditions_for, paper_conditions
 
 PAPER_SAMPLE_FOLDERS = {Branch.IMAGE_SPACE: "KITTI_CORRUPTED_2D", Branch.GEOMETRY_AWARE: "KITTI_CORRUPTED_3D",
                         Branch.COMPOUND: "KITTI_MIXED"}
@@ -104,7 +104,7 @@ def paper_sample_table(samples_dir: Path, *, backend: str = "library") -> tuple[
     samples_dir = Path(samples_dir)
     clean = read_image(samples_dir / PAPER_CLEAN_FRAME, "gray")
     records, tiles = [], []
-    for condition in paper_conditions((1, 2, 3, 4, 5)):
+    for condition in paper_conditions():  # every severity (vocabulary.SEVERITIES)
         folder = samples_dir / PAPER_SAMPLE_FOLDERS[condition.branch] / archive_run_name(condition)
         files = sorted(folder.glob("*.png")) if folder.is_dir() else []
         if not files:

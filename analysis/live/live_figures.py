@@ -22,7 +22,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from analysis.archive import statistics as st  # noqa: E402
-from analysis.archive.archive_layout import Branch, Method  # noqa: E402
+from analysis.archive.archive_layout import Method  # noqa: E402
 from analysis.core.figure_style import BRANCH_LABEL, jitter  # noqa: E402
 from analysis.live.bootstrap import (  # noqa: E402
     delta_intervals,
@@ -33,9 +33,10 @@ from analysis.live.bootstrap import (  # noqa: E402
 )
 from analysis.live.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary  # noqa: E402
 from analysis.live.time_coverage import coverage_summary  # noqa: E402
+from runners.vocabulary import SYNTHETIC_BRANCHES, Branch  # noqa: E402
 
-BRANCHES = ("clean", "image_space", "geometry_aware", "compound")
-CORRUPTED = ("image_space", "geometry_aware", "compound")
+CORRUPTED = tuple(b.value for b in SYNTHETIC_BRANCHES)
+BRANCHES = (Branch.CLEAN.value, *CORRUPTED)
 TICK_LABEL = {"clean": "clean", "image_space": "image-\nspace", "geometry_aware": "geometry-\naware",
               "compound": "compound"}
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
@@ -324,7 +325,7 @@ def figure_coherence(comparison: pd.DataFrame, method_a: str, method_b: str) -> 
 def coherence_ids(sequence: str, coherent_mode: str) -> dict[str, str]:
     """Ids of a coherence page: the sequence's ids, with the mode in them for modes other than ``fixed`` (so pages
     for several modes never overwrite each other's figures)."""
-    from runners.corruptions.registry import TemporalMode
+    from runners.vocabulary import TemporalMode
 
     mode = TemporalMode(coherent_mode)
     tag = figure_tag(sequence)

@@ -23,29 +23,33 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-from analysis.archive.run_status import RunStatus as TableStatus
-from analysis.archive.run_status import validity
+from analysis.archive.run_status import RunStatus, validity
 from analysis.archive.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS, apply_evaluation
+from analysis.core.convention import DEFAULT_CONVENTION
 from analysis.core.degeneracy import VERDICT_COLUMN, verdicts
 from analysis.core.evaluate import EvalTask, evaluate_runs
 from analysis.live.time_coverage import COVERAGE_COLUMNS, time_coverage
 from runners.atomic_io import sha256_bytes, sha256_file
-from runners.corruptions.registry import Branch, branch_of
-from runners.run_paths import CLEAN_CORRUPTION, RUN_RECORD_FILE, iter_complete_runs
-from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, RunStatus, load_run_record
+from runners.run_paths import RUN_RECORD_FILE, iter_complete_runs
+from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, load_run_record
 from runners.trajectory_io import MIN_POSES, EmptyTrajectoryError, TrajectoryFormatError, read_tum_array
+from runners.vocabulary import (
+    CLEAN_CONDITION,
+    CLEAN_CORRUPTION,
+    Branch,
+    RunnerStatus,
+    default_branch,
+)
 
 LIVE_GROUP = "live"
-CLEAN_CONDITION = "clean"
-GEOMETRY_AWARE_DEFAULT = frozenset({"fog"})  # 'fog' is geometry-aware in the paper's grid (ImageNet-C fog is not used)
 LIVE_COLUMNS: tuple[str, ...] = ("seed", "temporal", "run_status", "wall_time_s", "peak_rss_bytes",
                                  "n_frames") + COVERAGE_COLUMNS
-RUNNER_TO_TABLE: dict[RunStatus, TableStatus] = {
-    RunStatus.EMPTY: TableStatus.EMPTY,
-    RunStatus.CRASH: TableStatus.CRASH,
-    RunStatus.TIMEOUT: TableStatus.KILLED,
-    RunStatus.KILLED_MEMORY: TableStatus.KILLED,
-    RunStatus.SETUP_ERROR: TableStatus.MISSING,
+RUNNER_TO_TABLE: dict[RunnerStatus, RunStatus] = {
+    RunnerStatus.EMPTY: RunStatus.EMPTY,
+    RunnerStatus.CRASH: RunStatus.CRASH,
+    RunnerStatus.TIMEOUT: RunStatus.KILLED,
+    RunnerStatus.KILLED_MEMORY: RunStatus.KILLED,
+    RunnerStatus.SETUP_ERROR: RunStatus.MISSING,
 }
 
 
@@ -60,7 +64,8 @@ class LiveGroundTruth:
     fingerprint: str
 
 
-def ground_truth_of(sequence_name: str, sequence_dir: str | Path, *, max_diff: float = 0.01) -> LiveGroundTruth:
+def ground_truth_of(sequence_name: str, sequence_dir: str | Path, *,
+                    max_diff: float = DEFAULT_CONVENTION.max_diff) -> LiveGroundTruth:
     """Load the sequence (``runners.sequence_io``) and crop its ground truth to the frames' time span."""
     from runners.sequence_io import load_sequence
 
@@ -80,19 +85,18 @@ def ground_truth_of(sequence_name: str, sequence_dir: str | Path, *, max_diff: f
                            str(sequence.groundtruth_path), fingerprint)
 
 
-def branch_and_condition(corruption: str, parameters: Mapping) -> tuple[str, str]:
-    """(branch, condition) of a run key's corruption string; the record's own ``branch`` wins if present."""
+def branch_and_condition(corruption: str, parameters: Mapping, branch: str = "") -> tuple[str, str]:
+    """(branch, condition) of a run: the run key's ``branch``; for a key without one (folders written before run
+    keys had a branch) the record's own recorded ``branch``, else ``runners.vocabulary.default_branch``."""
     if corruption == CLEAN_CORRUPTION:
         return Branch.CLEAN.value, CLEAN_CONDITION
-    recorded = parameters.get("branch")
+    recorded = branch or parameters.get("branch")
     nested = parameters.get("corruption")
     if not recorded and isinstance(nested, Mapping):
         recorded = nested.get("branch")
     if recorded:
         return Branch(recorded).value, corruption
-    if corruption in GEOMETRY_AWARE_DEFAULT:
-        return Branch.GEOMETRY_AWARE.value, corruption
-    return branch_of(corruption).value, corruption
+    return default_branch(corruption).value, corruption
 
 
 def _pose_times(path: Path) -> np.ndarray:
@@ -111,7 +115,7 @@ def _trajectory_file(folder: Path) -> Path | None:
 
 
 def _base_row(key, folder: Path, record, runs_root: Path, temporal: str) -> dict:
-    branch, condition = branch_and_condition(key.corruption, record.parameters or {})
+    branch, condition = branch_and_condition(key.corruption, record.parameters or {}, key.branch)
     files = [{"path": f"{folder.relative_to(runs_root).as_posix()}/{name}", "sha256": digest, "role": "run_output"}
              for name, digest in sorted((record.files or {}).items())]
     files.append({"path": f"{folder.relative_to(runs_root).as_posix()}/{RUN_RECORD_FILE}",
@@ -158,23 +162,23 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
         if est is not None:
             row["est_path"] = str(est)
         committed = est is not None and est == folder / TRAJECTORY_FILE
-        if malformed is not None and record.status is RunStatus.OK:  # a diverged tracker's CRASH stays CRASH
-            row.update(status=TableStatus.MALFORMED.value, status_message=malformed)
-        elif record.status is RunStatus.OK and committed and len(pose_times) >= MIN_POSES:
+        if malformed is not None and record.status is RunnerStatus.OK:  # a diverged tracker's CRASH stays CRASH
+            row.update(status=RunStatus.MALFORMED.value, status_message=malformed)
+        elif record.status is RunnerStatus.OK and committed and len(pose_times) >= MIN_POSES:
             row.update(status=None, gt_path=gt.path)
             tasks.append(EvalTask(key.run_id, str(est), sha256_file(est), key.seq, gt.fingerprint))
-        elif record.status is RunStatus.OK and not committed:
-            row.update(status=TableStatus.INPUT_MISSING.value,
+        elif record.status is RunnerStatus.OK and not committed:
+            row.update(status=RunStatus.INPUT_MISSING.value,
                        status_message=f"{folder / TRAJECTORY_FILE}: the runner said OK but wrote no trajectory")
-        elif record.status is RunStatus.OK and len(pose_times) == 0:
-            row.update(status=TableStatus.EMPTY.value,
+        elif record.status is RunnerStatus.OK and len(pose_times) == 0:
+            row.update(status=RunStatus.EMPTY.value,
                        status_message=f"{est}: the runner said OK but the trajectory holds no pose")
-        elif record.status is RunStatus.OK:
-            row.update(status=TableStatus.UNASSOCIABLE.value,
+        elif record.status is RunnerStatus.OK:
+            row.update(status=RunStatus.UNASSOCIABLE.value,
                        status_message=f"{est}: {len(pose_times)} pose(s), at least {MIN_POSES} needed to evaluate")
         else:
             row["status"] = RUNNER_TO_TABLE[record.status].value
-        tracked = row["status"] not in (TableStatus.MISSING.value, TableStatus.MALFORMED.value)
+        tracked = row["status"] not in (RunStatus.MISSING.value, RunStatus.MALFORMED.value)
         coverage = time_coverage(pose_times if tracked else [], gt.frame_times).as_dict() if tracked else {}
         row.update({name: coverage.get(name, np.nan) for name in COVERAGE_COLUMNS})
         rows[key.run_id] = row
@@ -192,7 +196,7 @@ def _to_frame(rows: list[dict]) -> pd.DataFrame:
     if table.empty:
         return table.astype({"valid": "boolean"})
     table["status_message"] = table["status_message"].fillna("")
-    table["valid"] = pd.array([validity(TableStatus(s)) for s in table["status"]], dtype="boolean")
+    table["valid"] = pd.array([validity(RunStatus(s)) for s in table["status"]], dtype="boolean")
     for name in [*FLOAT_COLUMNS, *COVERAGE_COLUMNS, "wall_time_s"]:
         if name in table:
             table[name] = pd.to_numeric(table[name], errors="coerce").astype("float64")

@@ -118,8 +118,9 @@ def impulse_noise(image: np.ndarray, severity: int, rng: Draws) -> np.ndarray:
 
 # ------------------------------------------------------------------------------- per-frame: sampled laws
 # family -> (256 levels, 256 outcomes) exact output law of the library given the input level. Only shot noise
-# is sampled this way: the table look-up (~15 ms a 3-channel KITTI frame) beats its Poisson construction, not the
-# float32 normals of gaussian noise (~15 ms) nor impulse noise's two comparisons (~8 ms).
+# is sampled this way: the table look-up (~6 ms a 3-channel KITTI frame, one cv2.remap) beats its Poisson
+# construction; measured side by side, it does not beat the float32 normals of gaussian noise (~16 ms: its wide
+# laws send 5 % of the draws to binary searches) nor impulse noise's two comparisons (~9 ms).
 LEVEL_LAWS: dict[str, Callable[[int], np.ndarray]] = {"shot_noise": shot_noise_probabilities}
 
 

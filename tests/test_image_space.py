@@ -187,3 +187,26 @@ def test_level_sampler_reproduces_per_level_laws():
         worst = np.abs(counts - probabilities[level]).max()
         print(f"level {level}: max |empirical - law| {worst:.5f}, impossible drawn {counts[::3].sum()}")
         assert counts[::3].sum() == 0 and worst < 0.003
+
+
+@pytest.mark.parametrize("guide_bits", [12, 14])
+def test_level_sampler_guide_lookup_is_the_plain_inverse_cdf(guide_bits):
+    # The guide look-up (cv2.remap at packed int16 pairs) must give, value for value, the outcome of the plain
+    # inverse CDF: the number of the level's 2**-32-rounded CDF steps at or below the draw.
+    from runners.corruptions import fast_stochastic
+    from runners.corruptions.level_sampler import LevelSampler
+
+    probabilities = np.random.default_rng(1).random((256, 256)) ** 6
+    probabilities /= probabilities.sum(axis=1, keepdims=True)
+    sampler = LevelSampler.from_probabilities(probabilities, guide_bits=guide_bits)
+    steps = (sampler.keys.reshape(256, 256) - (np.arange(256, dtype=np.uint64)[:, None] << np.uint64(32)))
+    image_rng = np.random.default_rng(2)
+    for image in (image_rng.integers(0, 256, (37, 53), dtype=np.uint8),
+                  image_rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)):
+        out = sampler.sample(image, fast_stochastic.rng_for(9))
+        assert out.shape == (37, 53, 3) and out.dtype == np.uint8
+        rng = fast_stochastic.rng_for(9)
+        draws = rng.bit_generator.random_raw((out.size + 1) // 2).view(np.uint32)[:out.size].astype(np.uint64)
+        levels = np.broadcast_to(image[..., None] if image.ndim == 2 else image, out.shape).ravel()
+        expected = [np.searchsorted(steps[v], u, side="right") for v, u in zip(levels, draws)]
+        assert np.array_equal(out.ravel(), np.asarray(expected))

@@ -1,6 +1,7 @@
 """Tables and figures for the generation page: what was written, read back from disk and checked frame by frame."""
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any, Iterable
@@ -8,12 +9,17 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
+from analysis import record_cache
 from analysis.corruption_samples import SampleRow, grid_page, rows_by_branch, slug
 from runners.atomic_io import sha256_file
+from runners.config import cache_dir
 from runners.corruptions.generate import MANIFEST_NAME, GenerationResult, corrupt_single_frame
 from runners.corruptions.registry import Branch
 from runners.corruptions.variant_plan import GenerationPlan
 from runners.sequence_io import output_frame_path, read_image
+
+READBACK_SCHEMA = "readback-v1"
+VERDICT_COLUMNS = ("recomputed_alone_identical", "note")
 
 
 def plan_table(plan: GenerationPlan) -> pd.DataFrame:
@@ -64,31 +70,71 @@ def _written_frame(plan: GenerationPlan, spec_index: int, frame_index: int) -> n
     return read_image(output_frame_path(plan.sequence, Path(spec.out_dir), frame_index), "rgb")
 
 
-def readback_check(plan: GenerationPlan, frame_indices: Iterable[int]) -> pd.DataFrame:
+def readback_cache_dir() -> Path:
+    """Where the recomputation verdicts of :func:`readback_check` live (``<cache>/readback``)."""
+    return cache_dir() / "readback"
+
+
+def corruption_code_version() -> str:
+    """Hash of the code that makes a frame (``runners/corruptions``, sequence I/O) and the libraries' versions:
+    part of every readback key, so a change to a corruption recomputes its verdicts."""
+    import runners.corruptions as corruptions
+    from runners import sequence_io
+    from runners.corruptions.imagecorruptions_compat import library_versions
+
+    digest = hashlib.sha256(json.dumps(library_versions(), sort_keys=True, default=str).encode())
+    for source in sorted(Path(corruptions.__file__).parent.glob("*.py")) + [Path(sequence_io.__file__)]:
+        digest.update(source.name.encode() + source.read_bytes())
+    return digest.hexdigest()
+
+
+def readback_check(plan: GenerationPlan, frame_indices: Iterable[int], *, cache: bool = True,
+                   cache_root: str | Path | None = None) -> pd.DataFrame:
     """For each variant and frame: does the file on disk match its manifest hash, and does recomputing that frame
     alone (:func:`corrupt_single_frame`, same seed) give the same pixels? Stateful temporal modes of the
-    geometry-aware and compound families depend on earlier frames, so they are reported as not recomputable."""
+    geometry-aware and compound families depend on earlier frames, so they are reported as not recomputable.
+
+    The recomputation is a pure function of the variant's parameters, its input frames, the frame on disk and
+    the corruption code, so its verdict is cached under their content key (``record_cache``): an unchanged
+    re-run reads it (the hash check is always redone), a changed frame, input or corruption recomputes it.
+    """
+    folder = Path(cache_root) if cache_root is not None else readback_cache_dir()
+    version = corruption_code_version() if cache else ""
     rows = []
     for number, (condition, spec) in enumerate(zip(plan.conditions, plan.specs)):
         out = Path(spec.out_dir)
-        hashes = json.loads((out / MANIFEST_NAME).read_text(encoding="utf-8")).get("output_sha256") or []
+        manifest = json.loads((out / MANIFEST_NAME).read_text(encoding="utf-8"))
+        hashes = manifest.get("output_sha256") or []
         for index in frame_indices:
             path = output_frame_path(plan.sequence, out, index)
+            on_disk = sha256_file(path)
             row: dict[str, Any] = {"branch": condition.branch.value, "family": condition.family,
                                    "severity": condition.severity, "frame": index,
-                                   "hash_matches_manifest": index < len(hashes) and sha256_file(path) == hashes[index]}
-            try:
-                alone = corrupt_single_frame(plan.sequence, condition.family, condition.severity, index,
-                                             branch=condition.branch, temporal=plan.temporal, repeat=plan.repeat,
-                                             depth_provider=plan.depth_provider
-                                             if condition.branch is not Branch.IMAGE_SPACE else None)
-                row["recomputed_alone_identical"] = bool(np.array_equal(alone, _written_frame(plan, number, index)))
-                row["note"] = ""
-            except ValueError as error:
-                row["recomputed_alone_identical"] = None
-                row["note"] = str(error)
-            rows.append(row)
+                                   "hash_matches_manifest": index < len(hashes) and on_disk == hashes[index]}
+            key = record_cache.content_key({"parameters": manifest.get("parameters"), "frame": index,
+                                            "input": (manifest.get("input") or {}).get("digest"),
+                                            "on_disk": on_disk, "code": version})
+            name = slug(f"{condition.branch.value}-{condition.family}-s{condition.severity}-frame{index}")
+            record_path = record_cache.record_file(folder, name, key)
+            cached = record_cache.read_record(record_path, key, READBACK_SCHEMA) if cache else None
+            verdict = cached["verdict"] if cached is not None else _recompute(plan, number, condition, index)
+            if cache and cached is None:
+                record_cache.write_record(record_path, {"schema": READBACK_SCHEMA, "key": key, "verdict": verdict})
+            rows.append({**row, **{column: verdict[column] for column in VERDICT_COLUMNS}})
     return pd.DataFrame(rows)
+
+
+def _recompute(plan: GenerationPlan, number: int, condition: Any, index: int) -> dict[str, Any]:
+    """Whether frame ``index`` of variant ``number``, recomputed alone, equals the file (None: not recomputable)."""
+    try:
+        alone = corrupt_single_frame(plan.sequence, condition.family, condition.severity, index,
+                                     branch=condition.branch, temporal=plan.temporal, repeat=plan.repeat,
+                                     depth_provider=plan.depth_provider
+                                     if condition.branch is not Branch.IMAGE_SPACE else None)
+    except ValueError as error:
+        return {"recomputed_alone_identical": None, "note": str(error)}
+    return {"recomputed_alone_identical": bool(np.array_equal(alone, _written_frame(plan, number, index))),
+            "note": ""}
 
 
 def readback_failures(check: pd.DataFrame) -> pd.DataFrame:

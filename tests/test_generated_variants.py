@@ -69,3 +69,23 @@ def test_readback_pages_one_figure_per_branch(tum_like, tmp_path):
 def test_unknown_sequence_names_the_folder(tmp_path):
     with pytest.raises(FileNotFoundError, match="no_such_sequence"):
         plan_generation("no_such_sequence", None, [1], sequences=tmp_path)
+
+
+def test_readback_verdicts_are_cached_and_a_changed_frame_is_recomputed(tum_like, tmp_path, monkeypatch):
+    plan = plan_generation(tum_like, ["snow", "brightness"], [3], output_root=tmp_path / "v")
+    run_generation(plan, progress=False)
+    first = page.readback_check(plan, [0, 2], cache_root=tmp_path / "cache")
+    assert first["recomputed_alone_identical"].all() and len(list((tmp_path / "cache").glob("*.json"))) == 4
+    calls = []
+    real = page.corrupt_single_frame
+    monkeypatch.setattr(page, "corrupt_single_frame", lambda *a, **k: calls.append(a) or real(*a, **k))
+    again = page.readback_check(plan, [0, 2], cache_root=tmp_path / "cache")
+    assert calls == [] and again.equals(first)  # every verdict read back, the hashes checked again
+    out = plan.specs[0].out_dir
+    frames = json.loads((out / "manifest.json").read_text())["output_frames"]
+    (out / frames[2]).write_bytes((out / frames[0]).read_bytes())
+    changed = page.readback_check(plan, [0, 2], cache_root=tmp_path / "cache").set_index(["family", "frame"])
+    assert len(calls) == 1  # only the changed frame is recomputed
+    assert not changed.loc[("snow", 2), "hash_matches_manifest"]
+    assert not changed.loc[("snow", 2), "recomputed_alone_identical"]
+    assert changed.drop(index=("snow", 2))["recomputed_alone_identical"].all()

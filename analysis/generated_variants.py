@@ -1,7 +1,6 @@
 """Tables and figures for the generation page: what was written, read back from disk and checked frame by frame."""
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any, Iterable
@@ -13,6 +12,7 @@ from analysis import record_cache
 from analysis.corruption_samples import SampleRow, grid_page, rows_by_branch, slug
 from runners.atomic_io import sha256_file
 from runners.config import cache_dir
+from runners.corruptions.code_version import corruption_code_version
 from runners.corruptions.generate import MANIFEST_NAME, GenerationResult, corrupt_single_frame
 from runners.corruptions.registry import Branch
 from runners.corruptions.variant_plan import GenerationPlan
@@ -73,19 +73,6 @@ def _written_frame(plan: GenerationPlan, spec_index: int, frame_index: int) -> n
 def readback_cache_dir() -> Path:
     """Where the recomputation verdicts of :func:`readback_check` live (``<cache>/readback``)."""
     return cache_dir() / "readback"
-
-
-def corruption_code_version() -> str:
-    """Hash of the code that makes a frame (``runners/corruptions``, sequence I/O) and the libraries' versions:
-    part of every readback key, so a change to a corruption recomputes its verdicts."""
-    import runners.corruptions as corruptions
-    from runners import sequence_io
-    from runners.corruptions.imagecorruptions_compat import library_versions
-
-    digest = hashlib.sha256(json.dumps(library_versions(), sort_keys=True, default=str).encode())
-    for source in sorted(Path(corruptions.__file__).parent.glob("*.py")) + [Path(sequence_io.__file__)]:
-        digest.update(source.name.encode() + source.read_bytes())
-    return digest.hexdigest()
 
 
 def readback_check(plan: GenerationPlan, frame_indices: Iterable[int], *, cache: bool = True,

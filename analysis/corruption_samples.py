@@ -4,16 +4,20 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 import pandas as pd
 
+from analysis import record_cache
+from runners.atomic_io import atomic_write_bytes, sha256_bytes, sha256_file
+from runners.config import cache_dir
+from runners.corruptions.code_version import corruption_code_version
 from runners.corruptions.depth import default_provider
 from runners.corruptions.generate import corrupt_single_frame
 from runners.corruptions.image_space import apply_image_space
 from runners.corruptions.registry import Branch, Condition, archive_run_name, conditions_for, paper_conditions
-from runners.sequence_io import Sequence, load_sequence, read_image
+from runners.sequence_io import Sequence, SequenceError, encode_png, load_sequence, read_image
 
 PAPER_SAMPLE_FOLDERS = {Branch.IMAGE_SPACE: "KITTI_CORRUPTED_2D", Branch.GEOMETRY_AWARE: "KITTI_CORRUPTED_3D",
                         Branch.COMPOUND: "KITTI_MIXED"}
@@ -55,16 +59,62 @@ def thumbnail(image: np.ndarray, max_width: int = 320) -> np.ndarray:
     return cv2.resize(image, (max_width, height), interpolation=cv2.INTER_AREA)
 
 
+def sample_cache_dir() -> Path:
+    """Where the pages' corrupted sample frames are cached (``<cache>/samples``), one PNG per content key."""
+    return cache_dir() / "samples"
+
+
+def cached_frame(parts: dict[str, Any], compute: Callable[[], np.ndarray],
+                 cache_root: str | Path | None = None) -> np.ndarray:
+    """``compute()``, or the frame cached under the content key of ``parts`` and the corruption code.
+
+    ``parts`` must name everything the frame depends on (input hashes, family, severity, seed, backend); the
+    PNG is lossless, written atomically, and an unreadable one is recomputed. A failing ``compute`` is not
+    cached (its reason is shown again on the next run)."""
+    key = record_cache.content_key({**parts, "code": corruption_code_version()})
+    path = Path(cache_root if cache_root is not None else sample_cache_dir()) / f"{key[:40]}.png"
+    if path.is_file():
+        try:
+            return read_image(path, "unchanged")
+        except SequenceError:  # truncated or undecodable: recompute
+            pass
+    image = compute()
+    atomic_write_bytes(path, encode_png(image, path))
+    return image
+
+
+def sequence_digest(sequence: Sequence) -> str:
+    """sha256 over a sequence's frames, depth maps and metadata files: what a corrupted frame can depend on."""
+    files = list(sequence.frame_paths) + [p for p in (sequence.depth_paths or []) if p is not None]
+    files += list(sequence.metadata_files)
+    return sha256_bytes("".join(f"{Path(f).name}:{sha256_file(f)}" for f in files).encode())
+
+
+def _depth_identity(provider: Any) -> dict[str, Any] | None:
+    if provider is None:
+        return None
+    parameters = provider.parameters() if hasattr(provider, "parameters") else {}
+    return {"provider": getattr(provider, "name", type(provider).__name__), "parameters": parameters}
+
+
 def sample_rows(sequence: Sequence, conditions: list[Condition], frame_index: int, *, depth_provider: Any = None,
-                backend: str = "fast") -> list[SampleRow]:
-    """Corrupt one frame under every condition (the same seeds as generation); failures kept as reasons."""
+                backend: str = "fast", cache: bool = True) -> list[SampleRow]:
+    """Corrupt one frame under every condition (the same seeds as generation); failures kept as reasons.
+    ``cache``: frames are read from / written to the content-addressed sample cache (:func:`cached_frame`)."""
     rows: dict[tuple[Branch, str], SampleRow] = {}
+    digest = sequence_digest(sequence) if cache else ""
     for condition in conditions:
         row = rows.setdefault((condition.branch, condition.family), SampleRow(condition.branch, condition.family))
+        provider = depth_provider if condition.branch is not Branch.IMAGE_SPACE else None
+
+        def compute(condition: Condition = condition, provider: Any = provider) -> np.ndarray:
+            return corrupt_single_frame(sequence, condition.family, condition.severity, frame_index,
+                                        branch=condition.branch, backend=backend, depth_provider=provider)
+        parts = {"kind": "sequence_sample", "sequence": sequence.name, "inputs": digest, "frame": frame_index,
+                 "branch": condition.branch.value, "family": condition.family, "severity": condition.severity,
+                 "backend": backend, "depth": _depth_identity(provider)}
         try:
-            row.images[condition.severity] = corrupt_single_frame(
-                sequence, condition.family, condition.severity, frame_index, branch=condition.branch,
-                backend=backend, depth_provider=depth_provider if condition.branch is not Branch.IMAGE_SPACE else None)
+            row.images[condition.severity] = cached_frame(parts, compute) if cache else compute()
         except Exception as error:  # noqa: BLE001 - shown on the page as the reason this tile is missing
             row.missing[condition.severity] = f"{type(error).__name__}: {error}"
     return list(rows.values())
@@ -95,7 +145,21 @@ def plot_sample_grid(clean: np.ndarray, rows: list[SampleRow], severities: Itera
     return _finish_image_grid(fig, axes, title)
 
 
-def paper_sample_table(samples_dir: Path, *, backend: str = "library") -> tuple[pd.DataFrame, list[dict[str, Any]]]:
+def _paper_frame(clean: np.ndarray, condition: Condition, backend: str) -> np.ndarray:
+    """Ours for one paper sample: the condition on the lone clean KITTI 00 frame, seed 0 (no depth, no poses)."""
+    if condition.branch is Branch.IMAGE_SPACE:
+        return apply_image_space(clean, condition.family, condition.severity, seed=0, backend=backend)
+    if condition.branch is Branch.GEOMETRY_AWARE:
+        from runners.corruptions.geometry_aware import apply_geometry
+
+        return apply_geometry(condition.family, np.stack([clean] * 3, -1), condition.severity, None, 0)
+    from runners.corruptions.compound import apply_compound
+
+    return apply_compound(condition.family, np.stack([clean] * 3, -1), condition.severity, None, 0, backend=backend)
+
+
+def paper_sample_table(samples_dir: Path, *, backend: str = "library",
+                       cache: bool = True) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
     """Every paper sample of KITTI 00 frame 0 beside ours (same clean frame); stats per sample.
 
     Ours is computed when the family needs no depth (a single KITTI 00 frame has no depth and no poses here);
@@ -103,6 +167,7 @@ def paper_sample_table(samples_dir: Path, *, backend: str = "library") -> tuple[
     """
     samples_dir = Path(samples_dir)
     clean = read_image(samples_dir / PAPER_CLEAN_FRAME, "gray")
+    clean_sha = sha256_file(samples_dir / PAPER_CLEAN_FRAME)
     records, tiles = [], []
     for condition in paper_conditions((1, 2, 3, 4, 5)):
         folder = samples_dir / PAPER_SAMPLE_FOLDERS[condition.branch] / archive_run_name(condition)
@@ -111,18 +176,11 @@ def paper_sample_table(samples_dir: Path, *, backend: str = "library") -> tuple[
             continue
         published = read_image(files[0], "rgb")
         ours, reason = None, ""
+        parts = {"kind": "paper_sample", "clean": clean_sha, "branch": condition.branch.value,
+                 "family": condition.family, "severity": condition.severity, "seed": 0, "backend": backend}
         try:
-            if condition.branch is Branch.IMAGE_SPACE:
-                ours = apply_image_space(clean, condition.family, condition.severity, seed=0, backend=backend)
-            elif condition.branch is Branch.GEOMETRY_AWARE:
-                from runners.corruptions.geometry_aware import apply_geometry
-
-                ours = apply_geometry(condition.family, np.stack([clean] * 3, -1), condition.severity, None, 0)
-            else:
-                from runners.corruptions.compound import apply_compound
-
-                ours = apply_compound(condition.family, np.stack([clean] * 3, -1), condition.severity, None, 0,
-                                      backend=backend)
+            ours = cached_frame(parts, lambda c=condition: _paper_frame(clean, c, backend)) if cache else \
+                _paper_frame(clean, condition, backend)
         except LookupError as error:  # MissingDepthError: a lone KITTI 00 frame has no depth and no poses
             reason = f"needs depth, and KITTI 00 frame 0 alone has neither depth nor poses ({error})"
         except Exception as error:  # noqa: BLE001 - reported in the table

@@ -60,3 +60,21 @@ def test_temporal_table_covers_all_families():
     assert np.all(table.temporal_fixed.str.len() > 10) and np.all(table.temporal_evolving.str.len() > 10)
     deterministic = table[~table.stochastic]
     assert (deterministic.temporal_evolving == deterministic.temporal_fixed).all()  # both: same as per-frame
+
+
+def test_sample_frames_are_cached_by_content(tmp_path, monkeypatch):
+    monkeypatch.setenv("FOD_CACHE", str(tmp_path / "cache"))
+    seq = load_sequence(write_synthetic_sequence(tmp_path / "tum", "tum", n_frames=3, with_depth=True, rgb=True))
+    conditions = conditions_for(["gaussian_noise", "geometry_aware/fog"], [2])
+    first = page.sample_rows(seq, conditions, 1, depth_provider=default_provider(seq))
+    assert len(list((tmp_path / "cache" / "samples").glob("*.png"))) == 2
+    calls = []
+    monkeypatch.setattr(page, "corrupt_single_frame", lambda *a, **k: calls.append(a) or np.zeros((1, 1, 3), np.uint8))
+    again = page.sample_rows(seq, conditions, 1, depth_provider=default_provider(seq))
+    assert calls == []  # read back, bit for bit
+    assert all(np.array_equal(a.images[2], b.images[2]) for a, b in zip(first, again))
+    page.sample_rows(seq, conditions_for(["gaussian_noise"], [3]), 1)  # another severity: another key
+    other = seq.frame_paths[0]
+    other.write_bytes(seq.frame_paths[2].read_bytes())  # an input frame changes: every key changes
+    page.sample_rows(load_sequence(seq.root), conditions, 1, depth_provider=default_provider(seq))
+    assert len(calls) == 3

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import record_cache
-from analysis.corruption_samples import SampleRow, grid_page, rows_by_branch, slug
+from analysis.corruption_samples import SampleRow, grid_page, rows_by_branch, sequence_digest, slug
 from runners.atomic_io import sha256_file
 from runners.config import cache_dir
 from runners.corruptions.code_version import corruption_code_version
@@ -81,12 +81,14 @@ def readback_check(plan: GenerationPlan, frame_indices: Iterable[int], *, cache:
     alone (:func:`corrupt_single_frame`, same seed) give the same pixels? Stateful temporal modes of the
     geometry-aware and compound families depend on earlier frames, so they are reported as not recomputable.
 
-    The recomputation is a pure function of the variant's parameters, its input frames, the frame on disk and
-    the corruption code, so its verdict is cached under their content key (``record_cache``): an unchanged
-    re-run reads it (the hash check is always redone), a changed frame, input or corruption recomputes it.
+    The recomputation is a pure function of the variant's parameters, its inputs (frames, depth maps,
+    calibration), the frame on disk and the corruption code, so its verdict is cached under their content key
+    (``record_cache``): an unchanged re-run reads it (the hash check is always redone), a changed frame, input
+    or corruption recomputes it.
     """
     folder = Path(cache_root) if cache_root is not None else readback_cache_dir()
     version = corruption_code_version() if cache else ""
+    inputs = sequence_digest(plan.sequence) if cache else ""  # frames, depth maps and calibration as read now
     rows = []
     for number, (condition, spec) in enumerate(zip(plan.conditions, plan.specs)):
         out = Path(spec.out_dir)
@@ -99,7 +101,7 @@ def readback_check(plan: GenerationPlan, frame_indices: Iterable[int], *, cache:
                                    "severity": condition.severity, "frame": index,
                                    "hash_matches_manifest": index < len(hashes) and on_disk == hashes[index]}
             key = record_cache.content_key({"parameters": manifest.get("parameters"), "frame": index,
-                                            "input": (manifest.get("input") or {}).get("digest"),
+                                            "input": (manifest.get("input") or {}).get("digest"), "inputs": inputs,
                                             "on_disk": on_disk, "code": version})
             name = slug(f"{condition.branch.value}-{condition.family}-s{condition.severity}-frame{index}")
             record_path = record_cache.record_file(folder, name, key)

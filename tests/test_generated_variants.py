@@ -89,3 +89,13 @@ def test_readback_verdicts_are_cached_and_a_changed_frame_is_recomputed(tum_like
     assert not changed.loc[("snow", 2), "hash_matches_manifest"]
     assert not changed.loc[("snow", 2), "recomputed_alone_identical"]
     assert changed.drop(index=("snow", 2))["recomputed_alone_identical"].all()
+
+
+def test_readback_recomputes_when_a_depth_map_changes(tum_like, tmp_path):
+    plan = plan_generation(tum_like, ["geometry_aware/fog"], [3], output_root=tmp_path / "v")
+    run_generation(plan, progress=False)
+    assert page.readback_check(plan, [1], cache_root=tmp_path / "cache")["recomputed_alone_identical"].all()
+    depth = plan.sequence.depth_paths
+    depth[1].write_bytes(depth[3].read_bytes())  # the frame on disk was made from the old depth map
+    again = page.readback_check(plan, [1], cache_root=tmp_path / "cache")
+    assert again["hash_matches_manifest"].all() and not again["recomputed_alone_identical"].any()

@@ -25,9 +25,12 @@ pages:
   - notebook: paper_numbers.ipynb
     requires: [archive]
     parameters: {}
+  # The convention-sensitivity grid re-evaluates the whole archive once per extra convention (about 3 min each
+  # cold on 2 cores): the default build varies the association tolerance only, --grid full the alignment too.
   - notebook: paper_audit.ipynb
     requires: [archive]
-    parameters: {}
+    parameters: {sensitivity_max_diffs: [0.01, 0.05], sensitivity_alignments: [sim3]}
+    full: {sensitivity_alignments: [sim3, se3]}
   # Every claim of the paper, checked as published and after the audit's correction (issue 12).
   - notebook: paper_ledger.ipynb
     requires: [archive]

@@ -100,6 +100,9 @@ class LivePlan:
     timeout_s: float | None = 300.0
     memory_limit_mb: int | None = 4096
     workers: int = 2
+    # how runs start: "warm" (forks of workers that imported the trackers once) or "fresh" (an interpreter
+    # per run, the pipeline before issue 15); same run records either way (runners.sweep.Launcher)
+    launcher: str = "warm"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "families", tuple((str(b), str(f)) for b, f in self.families))
@@ -115,6 +118,9 @@ class LivePlan:
         object.__setattr__(self, "trackers", tuple(self.trackers))
         self._reduce_tracker_families()
         TemporalMode(self.temporal)
+        from runners.sweep import Launcher
+
+        object.__setattr__(self, "launcher", Launcher(self.launcher).value)
         if not self.seeds or not self.trackers:
             raise ValueError("LivePlan: needs at least one seed and one tracker")
         bad = [s for s in self.severities if s not in (1, 2, 3, 4, 5)]
@@ -488,7 +494,8 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     limits = RunLimits(timeout_s=plan.timeout_s,
                        memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
     grid = build_live_grid(plan, variants)
-    sweep = run_sweep(grid, paths.runs, workers=plan.workers, limits=limits, progress=progress)
+    sweep = run_sweep(grid, paths.runs, workers=plan.workers, limits=limits, progress=progress,
+                      launcher=plan.launcher)
     timings["track_s"] = time.perf_counter() - step
     timings["total_s"] = time.perf_counter() - started
     return {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ctypes
+import importlib
 import math
 import os
 import resource
@@ -9,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import traceback
 import uuid
 from dataclasses import dataclass, field
 from enum import Enum
@@ -76,6 +78,90 @@ def _make_preexec(memory_limit_bytes: int | None, mode: MemoryLimitMode):
             limit = int(memory_limit_bytes)
             resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     return preexec
+
+
+@dataclass(frozen=True)
+class InProcessEntry:
+    """A tracker command line ``python -m <module> <argv...>`` as the module's ``main(argv) -> int``.
+
+    Why: a fresh interpreter per run spends about a second importing cv2, numpy and scipy before the first
+    frame (more than a whole flow_vo run of 60 frames). A warm pool worker imports them once and forks one
+    child per run: the child is still its own process in its own session under the same limits, so a
+    segfault, a timeout or a memory kill ends that run only (recorded as today), and the worker goes on.
+    """
+
+    module: str
+    argv: tuple[str, ...]
+
+    @classmethod
+    def of_command(cls, command: Sequence[str]) -> "InProcessEntry | None":
+        """The entry of ``[this python, -m, module, args...]``; None for any other command (another
+        interpreter, a script, a native program: those always start fresh)."""
+        parts = [str(part) for part in command]
+        if len(parts) < 3 or parts[1] != "-m" or not _same_interpreter(parts[0]):
+            return None
+        return cls(parts[2], tuple(parts[3:]))
+
+
+def _same_interpreter(python: str) -> bool:
+    try:
+        return python == sys.executable or os.path.samefile(python, sys.executable)
+    except OSError:
+        return False
+
+
+def _child_main(entry: InProcessEntry, out_fd: int, err_fd: int, cwd, env: Mapping[str, str], preexec) -> None:
+    """In the forked child: become what ``subprocess.Popen(command, start_new_session=True)`` would have
+    started (own session, stdio on the run's files, its cwd and environment, default signal handling),
+    run the module's ``main`` and exit with its code; never returns into the parent's code."""
+    code = 1
+    try:
+        os.setsid()
+        preexec()
+        for number in (signal.SIGTERM, signal.SIGHUP, signal.SIGCHLD):
+            signal.signal(number, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        devnull = os.open(os.devnull, os.O_RDONLY)
+        for source, target in ((devnull, 0), (out_fd, 1), (err_fd, 2)):
+            os.dup2(source, target)
+        os.closerange(3, os.sysconf("SC_OPEN_MAX"))  # the worker's pool pipes are not the run's (Popen closes them too)
+        sys.stdin = open(0, closefd=False)  # noqa: SIM115 - the child's own stdio, closed by os._exit
+        sys.stdout = open(1, "w", encoding="utf-8", errors="backslashreplace", closefd=False)  # noqa: SIM115
+        sys.stderr = open(2, "w", encoding="utf-8", errors="backslashreplace", buffering=1, closefd=False)  # noqa: SIM115
+        if cwd is not None:
+            os.chdir(cwd)
+        os.environ.clear()
+        os.environ.update(env)
+        _ACTIVE.clear()
+        sys.argv = [entry.module, *entry.argv]
+        code = importlib.import_module(entry.module).main(list(entry.argv))
+    except SystemExit as stop:  # argparse's exit 2, or a main that raises SystemExit
+        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+        if not isinstance(stop.code, (int, type(None))):
+            print(stop.code, file=sys.stderr)
+    except BaseException:  # what the interpreter would print for an uncaught exception, then exit code 1
+        traceback.print_exc()
+        code = 1
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(int(code or 0) & 0xFF)
+
+
+def _fork_entry(entry: InProcessEntry, out_fd: int, err_fd: int, cwd, env: Mapping[str, str], preexec) -> int:
+    """Fork a child running ``entry`` (see ``_child_main``); the parent gets its pid."""
+    for stream in (sys.stdout, sys.stderr):  # nothing buffered here may be written twice by the child
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    pid = os.fork()
+    if pid == 0:
+        _child_main(entry, out_fd, err_fd, cwd, env, preexec)
+    return pid
 
 
 def _tree(root: psutil.Process) -> list[psutil.Process]:
@@ -196,8 +282,12 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
                 cwd: str | Path | None = None, env: Mapping[str, str] | None = None,
                 timeout_s: float | None = None, memory_limit_bytes: int | None = None,
                 memory_mode: MemoryLimitMode = MemoryLimitMode.RSS_POLL, poll_interval_s: float = 0.05,
-                kill_grace_s: float = 2.0) -> ProcessResult:
+                kill_grace_s: float = 2.0, entry: "InProcessEntry | None" = None) -> ProcessResult:
     """Run ``command`` (no shell) in its own session with stdout/stderr going to files.
+
+    With ``entry`` (the same command as a Python module's ``main(argv)``), the process is a fork of this one
+    instead of a fresh interpreter: no interpreter start, no imports (see ``InProcessEntry``); everything
+    below (session, limits, kills, exit code or signal, ``ru_maxrss``) is the same.
 
     The process tree is killed at ``timeout_s`` seconds of wall time (``timed_out``) or when the summed RSS of
     the tree exceeds ``memory_limit_bytes`` (``memory_exceeded``). Peak memory is the larger of the polled tree
@@ -217,15 +307,17 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
     token = uuid.uuid4().hex
     child_env = {**(os.environ if env is None else env), RUN_TOKEN_VAR: token}
     started_at, start = utc_now(), time.monotonic()
+    preexec = _make_preexec(memory_limit_bytes, memory_mode)
     with open(stdout_path, "wb") as out, open(stderr_path, "wb") as err:
         try:
-            popen = subprocess.Popen(command, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd,
-                                     env=child_env, start_new_session=True,
-                                     preexec_fn=_make_preexec(memory_limit_bytes, memory_mode))
+            if entry is not None:
+                pid = _fork_entry(entry, out.fileno(), err.fileno(), cwd, child_env, preexec)
+            else:
+                pid = subprocess.Popen(command, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd,
+                                       env=child_env, start_new_session=True, preexec_fn=preexec).pid
         except (OSError, subprocess.SubprocessError) as error:
             return ProcessResult(command, None, None, False, False, 0.0, 0, started_at, utc_now(), stdout_path,
                                  stderr_path, launch_error=f"cannot start {command[0]!r}: {error}")
-        pid = popen.pid
         _ACTIVE[pid] = token
         peak, timed_out, memory_exceeded, status, rusage = 0, False, False, None, None
         known: list[psutil.Process] = []
@@ -250,11 +342,11 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
         finally:  # also on an exception or KeyboardInterrupt: nothing of the tracker may run on
             strays = _end_group(pid, token, known, 0.2 if not (timed_out or memory_exceeded) else kill_grace_s)
             _, status, rusage = os.wait4(pid, 0)
-            popen.returncode = os.waitstatus_to_exitcode(status)
+            returncode = os.waitstatus_to_exitcode(status)
             _ACTIVE.pop(pid, None)
     wall = time.monotonic() - start
     peak = max(peak, int(rusage.ru_maxrss) * 1024 if rusage is not None else 0)
-    exit_code = popen.returncode if popen.returncode >= 0 else None
-    signal_number = -popen.returncode if popen.returncode < 0 else None
+    exit_code = returncode if returncode >= 0 else None
+    signal_number = -returncode if returncode < 0 else None
     return ProcessResult(command, exit_code, signal_number, timed_out, memory_exceeded, wall, peak, started_at,
                          utc_now(), stdout_path, stderr_path, stray_processes=strays)

@@ -20,9 +20,7 @@ from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Sequence
 
 from runners.adapters.base import SetupError, TrackerSpec
 from runners.adapters.runner import RunLimits, run_tracker
@@ -35,6 +33,16 @@ from runners.run_paths import CLEAN_CORRUPTION, DEFAULT_RUNS_ROOT, RunKey, is_co
 from runners.run_record import RunStatus, load_run_record, remove_stale_temp_dirs
 from runners.validation import ParameterError, choice, count, known_keys, positive_number, seed_list, text
 from runners.worker_pool import worker_pool
+
+if TYPE_CHECKING:  # pandas only where a table is built: a pool worker (whose fork is each warm run) stays lean
+    import pandas as pd
+
+
+class Launcher(str, Enum):
+    """How a local pool worker starts each tracker run (both give the same run record)."""
+
+    WARM = "warm"    # a fork of the worker, which imported the trackers once (runners.process_runner.InProcessEntry)
+    FRESH = "fresh"  # a new interpreter per run (the only way before issue 15; the benchmark's baseline)
 
 
 class ExecutorKind(str, Enum):
@@ -195,6 +203,7 @@ class _Task:
     limits: RunLimits
     digest: dict[str, Any] | None
     replace: bool
+    warm: bool = False
 
 
 def _summary(key: RunKey, record, action: str) -> dict[str, Any]:
@@ -216,7 +225,7 @@ def execute_task(task: _Task) -> dict[str, Any]:
     """Run one grid entry (in a worker process or thread) and return its summary row."""
     try:
         record = run_tracker(task.sequence_dir, task.tracker, task.key, task.runs_root, limits=task.limits,
-                             digest=task.digest, replace=task.replace)
+                             digest=task.digest, replace=task.replace, warm=task.warm)
     except Exception as error:  # e.g. disk full: this run stays absent, the sweep goes on
         return _not_recorded(task.key, error)
     return _summary(task.key, record, "ran")
@@ -271,9 +280,30 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
     return pending, done
 
 
+def warm_modules(trackers: Iterable[TrackerSpec]) -> tuple[str, ...]:
+    """What a warm worker imports once for these trackers (each adapter says; unknown kinds: nothing)."""
+    from runners.adapters.registry import make_adapter
+
+    return tuple(sorted({module for spec in trackers for module in make_adapter(spec).warm_modules()}))
+
+
+def preload(modules: Sequence[str]) -> None:
+    """Pool initializer: import the trackers' modules once. A module that does not import is left to its
+    runs, each of which then records the error (a SETUP_ERROR or CRASH), as a fresh interpreter would."""
+    import importlib
+
+    for module in modules:
+        try:
+            importlib.import_module(module)
+        except Exception:  # noqa: BLE001 - reported by the runs themselves
+            continue
+
+
 def _iter_local(tasks: list[_Task], workers: int | None) -> Iterator[dict[str, Any]]:
     # forkserver workers that die with this process, whatever ends it (runners.worker_pool)
-    with worker_pool(workers or max(1, (os.cpu_count() or 2) // 2)) as pool:
+    modules = warm_modules({task.tracker for task in tasks if task.warm})
+    with worker_pool(workers or max(1, (os.cpu_count() or 2) // 2), initializer=preload,
+                     initargs=(modules,)) as pool:
         futures = {pool.submit(execute_task, task): task for task in tasks}
         for future in as_completed(futures):
             try:
@@ -311,19 +341,25 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
               executor: ExecutorKind | str = ExecutorKind.LOCAL, workers: int | None = None,
               limits: RunLimits = RunLimits(), dask_client=None, dask_address: str | None = None,
               retry_setup_errors: bool = True, hash_frame_content: bool = False, progress: bool = True,
-              on_result: Callable[[dict[str, Any]], None] | None = None) -> pd.DataFrame:
+              on_result: Callable[[dict[str, Any]], None] | None = None,
+              launcher: Launcher | str = Launcher.WARM) -> pd.DataFrame:
     """Run every grid entry without a complete record; return one summary row per grid entry.
 
     ``retry_setup_errors`` re-runs entries whose record says the tracker never started (fixed installs).
     The progress bar counts runs done and failed (any status but OK) and those remaining, with an ETA.
+    ``launcher``: how the local pool starts runs (``Launcher``); the serial and Dask executors, whose runs
+    share a process with other threads, always start a fresh interpreter.
     """
+    import pandas as pd
+
     executor = ExecutorKind(executor)
+    warm = Launcher(launcher) is Launcher.WARM and executor is ExecutorKind.LOCAL
     runs_root = Path(runs_root)
     remove_stale_temp_dirs(runs_root)
     digests = _digests(grid, hash_frame_content)
     pending, rows = plan(grid, runs_root, retry_setup_errors, digests)
     tasks = [_Task(str(e.variant.sequence_dir), e.tracker, e.key, str(runs_root), limits,
-                   digests[e.variant.sequence_dir], replace=is_complete(run_dir(runs_root, e.key)))
+                   digests[e.variant.sequence_dir], replace=is_complete(run_dir(runs_root, e.key)), warm=warm)
              for e in pending]
     if executor is ExecutorKind.SERIAL:
         results: Iterable[dict[str, Any]] = (execute_task(task) for task in tasks)
@@ -382,6 +418,8 @@ def spec_from_parameters(sequence_names: Sequence[str], sequences_dir: str, vari
 
 def grid_table(grid: Sequence[GridEntry]) -> pd.DataFrame:
     """One row per grid entry: its run key fields, input folder and tracker adapter."""
+    import pandas as pd
+
     return pd.DataFrame([{**entry.key.as_dict(), "adapter": entry.tracker.kind.value,
                           "input": str(entry.variant.sequence_dir)} for entry in grid],
                         columns=["seq", "corruption", "severity", "tracker", "seed", "adapter", "input"])
@@ -389,6 +427,8 @@ def grid_table(grid: Sequence[GridEntry]) -> pd.DataFrame:
 
 def status_counts(table: pd.DataFrame) -> pd.DataFrame:
     """Runs per (tracker, corruption, severity) and status, from a sweep's summary table."""
+    import pandas as pd
+
     if table.empty:
         return pd.DataFrame()
     counts = table.pivot_table(index=["tracker", "corruption", "severity"], columns="status", values="run_id",

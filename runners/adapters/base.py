@@ -139,6 +139,13 @@ class TrackerAdapter(ABC):
 
     # The option naming a path inside the tracker's git checkout (its commit is the version), if any.
     checkout_option: str | None = None
+    # Whether a ``python -m module`` command of this adapter may run as a fork of a warm worker
+    # (``runners.process_runner.InProcessEntry``); external programs always start fresh.
+    warm_start: bool = False
+
+    def warm_modules(self) -> tuple[str, ...]:
+        """Modules a warm worker imports once before its first run (none: nothing to warm)."""
+        return ()
 
     def version(self) -> str | None:
         """The tracker's version or commit (option ``version`` wins over a detected git commit)."""

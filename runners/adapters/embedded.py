@@ -26,6 +26,13 @@ class EmbeddedAdapter(TrackerAdapter):
     """Runs ``runners.trackers.sparse_vo`` / ``flow_vo`` (or a contract-following script) as a subprocess."""
 
     kind = AdapterKind.EMBEDDED
+    warm_start = True
+
+    def warm_modules(self) -> tuple[str, ...]:
+        """The tracker module itself (cv2, numpy, scipy and the tracker's code), unless a script is run."""
+        if self.options.get("script"):
+            return ()
+        return (self.options.get("module") or f"runners.trackers.{self.spec.name}",)
 
     def _entry(self) -> list[str]:
         script = self.options.get("script")

@@ -73,6 +73,11 @@ class Orbslam3Adapter(EmbeddedAdapter):
         if not self.options.get("script"):          # a contract-following script (tests) replaces the module
             self.options.setdefault("module", MODULE)
 
+    def warm_modules(self) -> tuple[str, ...]:
+        """The command line's shared part only (cv2, numpy): the worker never maps ORB-SLAM3's own libraries,
+        each run's child imports them (a library that does not load fails that run, not the worker)."""
+        return ("runners.trackers.tracker_cli",)
+
     def check_installation(self) -> None:
         super().check_installation()
         python = self.options.get("python") or sys.executable

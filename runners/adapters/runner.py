@@ -11,7 +11,7 @@ from runners.adapters.registry import make_adapter
 from runners.adapters.staging import input_digest, load_checked_sequence
 from runners.atomic_io import with_path
 from runners.preflight import preflight
-from runners.process_runner import MemoryLimitMode, run_process
+from runners.process_runner import InProcessEntry, MemoryLimitMode, run_process
 from runners.run_paths import RunKey, is_complete, run_dir
 from runners.run_record import (
     STDERR_FILE,
@@ -106,12 +106,13 @@ def _stray_note(result) -> str:
 
 def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_root: str | Path, *,
                 limits: RunLimits = RunLimits(), digest: dict[str, Any] | None = None, replace: bool = False,
-                extra_parameters: dict[str, Any] | None = None) -> RunRecord:
+                extra_parameters: dict[str, Any] | None = None, warm: bool = False) -> RunRecord:
     """Run ``spec`` on ``sequence_dir`` and commit the record at ``runs_root/<key path>``.
 
     An existing complete record is returned untouched unless ``replace``. Every outcome (including bad input
     and an absent tracker, status ``SETUP_ERROR``) leaves one complete record; an interruption leaves none
-    (only a hidden staging folder that ``remove_stale_temp_dirs`` deletes).
+    (only a hidden staging folder that ``remove_stale_temp_dirs`` deletes). ``warm``: run a ``python -m``
+    tracker as a fork of this process (``InProcessEntry``) when its adapter allows it; the record is the same.
     """
     if key.tracker != spec.name:
         raise ValueError(f"run key tracker {key.tracker!r} differs from the tracker spec {spec.name!r}")
@@ -142,10 +143,11 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
             return record if commit_run(staging, final, record, replace=replace) else load_run_record(final)
         record.command = list(prepared.command)
         record.parameters.update(prepared.parameters)
+        entry = InProcessEntry.of_command(prepared.command) if warm and adapter.warm_start else None
         result = run_process(prepared.command, stdout_path=staging / STDOUT_FILE, stderr_path=staging / STDERR_FILE,
                              cwd=prepared.cwd, env=prepared.env, timeout_s=limits.timeout_s,
                              memory_limit_bytes=limits.memory_limit_bytes,
-                             memory_mode=MemoryLimitMode(limits.memory_mode))
+                             memory_mode=MemoryLimitMode(limits.memory_mode), entry=entry)
         record.started_at, record.finished_at = result.started_at, result.finished_at
         record.exit_code, record.signal = result.exit_code, result.signal
         record.wall_time_s, record.peak_rss_bytes = result.wall_time_s, result.peak_rss_bytes

@@ -103,6 +103,9 @@ class LivePlan:
     # how runs start: "warm" (forks of workers that imported the trackers once) or "fresh" (an interpreter
     # per run, the pipeline before issue 15); same run records either way (runners.sweep.Launcher)
     launcher: str = "warm"
+    # "streamed": one warm pool corrupts and tracks at once (runners.live_pipeline); "phased": depth, then
+    # every variant, then every run, each in a pool of its own (before issue 15)
+    pipeline: str = "streamed"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "families", tuple((str(b), str(f)) for b, f in self.families))
@@ -121,6 +124,8 @@ class LivePlan:
         from runners.sweep import Launcher
 
         object.__setattr__(self, "launcher", Launcher(self.launcher).value)
+        if self.pipeline not in PIPELINES:
+            raise ValueError(f"LivePlan: pipeline must be one of {sorted(PIPELINES)}, got {self.pipeline!r}")
         if not self.seeds or not self.trackers:
             raise ValueError("LivePlan: needs at least one seed and one tracker")
         bad = [s for s in self.severities if s not in (1, 2, 3, 4, 5)]
@@ -477,7 +482,6 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     import time
 
     from runners.adapters.runner import RunLimits
-    from runners.sweep import run_sweep
 
     paths = study_paths(plan, live_root)
     timings: dict[str, float] = {}
@@ -488,18 +492,44 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     step = time.perf_counter()
     stochastic = cached_probe(plan, base, paths)
     variants = plan_variants(plan, base, paths, stochastic)
-    generated = generate_variants(plan, base, paths, variants, progress)
-    timings["corrupt_s"] = time.perf_counter() - step
-    step = time.perf_counter()
     limits = RunLimits(timeout_s=plan.timeout_s,
                        memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
+    generated, sweep = PIPELINES[plan.pipeline](plan, base, paths, variants, limits, progress, timings)
     grid = build_live_grid(plan, variants)
-    sweep = run_sweep(grid, paths.runs, workers=plan.workers, limits=limits, progress=progress,
-                      launcher=plan.launcher)
-    timings["track_s"] = time.perf_counter() - step
+    timings["corrupt_track_s"] = time.perf_counter() - step
     timings["total_s"] = time.perf_counter() - started
     return {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,
             "run_ids": {entry.key.run_id for entry in grid}, "timings": timings}
+
+
+def _phased(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant], limits, progress: bool,
+            timings: dict[str, float]):
+    """Every variant first (after a depth pass), then every run: the pipeline before issue 15."""
+    import time
+
+    from runners.sweep import run_sweep
+
+    step = time.perf_counter()
+    generated = generate_variants(plan, base, paths, variants, progress)
+    timings["corrupt_s"] = time.perf_counter() - step
+    step = time.perf_counter()
+    sweep = run_sweep(build_live_grid(plan, variants), paths.runs, workers=plan.workers, limits=limits,
+                      progress=progress, launcher=plan.launcher)
+    timings["track_s"] = time.perf_counter() - step
+    return generated, sweep
+
+
+def _streamed(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant], limits,
+              progress: bool, timings: dict[str, float]):
+    """Corrupt and track at once in one warm pool (``runners.live_pipeline``)."""
+    from runners.live_pipeline import run_streamed
+
+    return run_streamed(plan, base, paths, variants, limits, progress)
+
+
+# How the study corrupts and tracks (LivePlan.pipeline): name -> (plan, base, paths, variants, limits, progress,
+# timings) -> (variants table, sweep summary table).
+PIPELINES = {"streamed": _streamed, "phased": _phased}
 
 
 def with_temporal(plan: LivePlan, temporal: str, families: tuple[tuple[str, str], ...] | None = None) -> LivePlan:

@@ -231,7 +231,7 @@ def execute_task(task: _Task) -> dict[str, Any]:
     return _summary(task.key, record, "ran")
 
 
-def _digests(entries: Sequence[GridEntry], hash_frame_content: bool) -> dict[Path, dict[str, Any] | None]:
+def input_digests(entries: Sequence[GridEntry], hash_frame_content: bool = False) -> dict[Path, dict[str, Any] | None]:
     """Input hashes once per input folder (None where the folder is bad: the run records the error)."""
     digests: dict[Path, dict[str, Any] | None] = {}
     for folder in sorted({entry.variant.sequence_dir for entry in entries}):
@@ -356,11 +356,9 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
     warm = Launcher(launcher) is Launcher.WARM and executor is ExecutorKind.LOCAL
     runs_root = Path(runs_root)
     remove_stale_temp_dirs(runs_root)
-    digests = _digests(grid, hash_frame_content)
+    digests = input_digests(grid, hash_frame_content)
     pending, rows = plan(grid, runs_root, retry_setup_errors, digests)
-    tasks = [_Task(str(e.variant.sequence_dir), e.tracker, e.key, str(runs_root), limits,
-                   digests[e.variant.sequence_dir], replace=is_complete(run_dir(runs_root, e.key)), warm=warm)
-             for e in pending]
+    tasks = make_tasks(pending, runs_root, limits, digests, warm)
     if executor is ExecutorKind.SERIAL:
         results: Iterable[dict[str, Any]] = (execute_task(task) for task in tasks)
     elif executor is ExecutorKind.LOCAL:
@@ -380,9 +378,26 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
             if on_result is not None:
                 on_result(row)
     remove_stale_temp_dirs(runs_root)  # staging left by runs killed in an earlier session, whose owners are gone now
-    columns = ["run_id", "seq", "corruption", "severity", "tracker", "seed", "status", "message", "n_poses",
-               "wall_time_s", "peak_rss_bytes", "action"]
-    return pd.DataFrame(rows, columns=columns).sort_values("run_id", ignore_index=True)
+    return summary_table(rows)
+
+
+SUMMARY_COLUMNS = ("run_id", "seq", "corruption", "severity", "tracker", "seed", "status", "message", "n_poses",
+                   "wall_time_s", "peak_rss_bytes", "action")
+
+
+def summary_table(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
+    """The sweep's summary rows as a table sorted by run id (what ``run_sweep`` returns)."""
+    import pandas as pd
+
+    return pd.DataFrame(list(rows), columns=list(SUMMARY_COLUMNS)).sort_values("run_id", ignore_index=True)
+
+
+def make_tasks(pending: Sequence[GridEntry], runs_root: str | Path, limits: RunLimits,
+               digests: dict[Path, dict[str, Any] | None], warm: bool) -> list[_Task]:
+    """The pool tasks of the entries ``plan`` left to run (a complete stale record is replaced atomically)."""
+    return [_Task(str(e.variant.sequence_dir), e.tracker, e.key, str(runs_root), limits,
+                  digests[e.variant.sequence_dir], replace=is_complete(run_dir(Path(runs_root), e.key)), warm=warm)
+            for e in pending]
 
 
 def run_sweep_spec(spec: SweepSpec, runs_root: str | Path = DEFAULT_RUNS_ROOT, **kwargs: Any) -> pd.DataFrame:

@@ -53,9 +53,6 @@ class LiveSequence(str, Enum):
     TUM_FR1_XYZ_HEAD = "tum_fr1_xyz_head90"
 
 
-# What generate_variant says when a folder holds a variant made with other parameters (older code).
-STALE_VARIANT_MESSAGE = "holds a different variant"
-
 # Families of the temporal-coherence comparison: noise, blur and weather (branch, family).
 COHERENCE_FAMILIES: dict[str, tuple[tuple[str, str], ...]] = {
     "noise": (("image_space", "gaussian_noise"), ("image_space", "shot_noise"), ("image_space", "impulse_noise"),
@@ -300,7 +297,7 @@ def _variant_folder(plan: LivePlan, paths: StudyPaths, condition: Condition, rep
 def _generate(base: str, family: str, branch: str, severity: int, out_dir: str, temporal: str, repeat: int,
               sequence_id: str, depth_root: str) -> tuple[str, str]:
     """One variant (runs in a worker process); returns (folder, generation status)."""
-    from runners.corruptions.generate import GenerationError, generate_variant
+    from runners.corruptions.generate import StaleVariantError, generate_variant
     from runners.sequence_io import load_sequence
 
     sequence = load_sequence(base)
@@ -312,9 +309,7 @@ def _generate(base: str, family: str, branch: str, severity: int, out_dir: str, 
 
     try:
         result = generate()
-    except GenerationError as error:
-        if STALE_VARIANT_MESSAGE not in str(error):
-            raise
+    except StaleVariantError:
         # Made by an earlier version of the corruption code: regenerate it. The sweep then sees the new
         # variant's identity in its input digest and re-runs the trackers on it (runners.sweep.inputs_changed).
         shutil.rmtree(out_dir)

@@ -53,6 +53,11 @@ class GenerationError(ProjectError, RuntimeError):
     """An output folder cannot be (re)used: it holds a different variant, or generation failed."""
 
 
+class StaleVariantError(GenerationError):
+    """The folder holds this variant made with other parameters (e.g. by older corruption code): a caller
+    that owns the folder (the live study) deletes and regenerates it; others get the error."""
+
+
 @dataclass(frozen=True)
 class GenerationResult:
     """What :func:`generate_variant` did."""
@@ -472,7 +477,7 @@ def _prepare(seq: Sequence, spec: VariantSpec, inputs: dict[str, Any], *, seed_p
     manifest_path = out / MANIFEST_NAME
     existing = _read_manifest(manifest_path)
     if existing is not None and existing.get("parameters") != parameters:
-        raise GenerationError(f"{manifest_path}: holds a different variant ({existing.get('parameters')}); "
+        raise StaleVariantError(f"{manifest_path}: holds a different variant ({existing.get('parameters')}); "
                               f"refusing to mix it with {parameters}")
     if existing is not None and existing.get("input", {}).get("digest") != inputs["digest"]:
         raise GenerationError(f"{manifest_path}: made from different input frames than {seq.root}")

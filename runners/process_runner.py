@@ -6,6 +6,7 @@ import importlib
 import math
 import os
 import resource
+import select
 import signal
 import subprocess
 import sys
@@ -162,6 +163,22 @@ def _fork_entry(entry: InProcessEntry, out_fd: int, err_fd: int, cwd, env: Mappi
     if pid == 0:
         _child_main(entry, out_fd, err_fd, cwd, env, preexec)
     return pid
+
+
+def _exit_waiter(pid: int) -> int | None:
+    """A pidfd of the child (readable once it has exited), or None where the kernel has none: the wait loop
+    then wakes when a run ends instead of up to one poll interval later (many short runs add that up)."""
+    try:
+        return os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        return None
+
+
+def _pause(exit_fd: int | None, seconds: float) -> None:
+    if exit_fd is None:
+        time.sleep(seconds)
+    else:
+        select.select([exit_fd], [], [], seconds)
 
 
 def _tree(root: psutil.Process) -> list[psutil.Process]:
@@ -321,6 +338,7 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
         _ACTIVE[pid] = token
         peak, timed_out, memory_exceeded, status, rusage = 0, False, False, None, None
         known: list[psutil.Process] = []
+        exit_fd = _exit_waiter(pid)
         try:
             try:
                 root = psutil.Process(pid)
@@ -338,8 +356,10 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
                 if timed_out or memory_exceeded:
                     _kill_tree(pid, known, kill_grace_s)
                     break
-                time.sleep(poll_interval_s)
+                _pause(exit_fd, poll_interval_s)
         finally:  # also on an exception or KeyboardInterrupt: nothing of the tracker may run on
+            if exit_fd is not None:
+                os.close(exit_fd)
             strays = _end_group(pid, token, known, 0.2 if not (timed_out or memory_exceeded) else kill_grace_s)
             _, status, rusage = os.wait4(pid, 0)
             returncode = os.waitstatus_to_exitcode(status)

@@ -12,7 +12,8 @@ the rendered base sequence (rendered once before timing: it is the pipeline's in
 Throughput is tracked frames (runs x frames given to each run, from the run records) per second of wall time
 of ``analysis.live_results.run_and_evaluate``. The sides alternate (legacy, warm, new, legacy, ...), so on a
 shared machine every side runs under the same load; the best of ``--repeats`` is kept. The script also
-checks that all sides produced the same run statuses and trajectory bytes and prints the ratio.
+checks that all sides produced the same run statuses and trajectory bytes and prints the ratio, plus the CPU
+seconds each side used (this process and all its descendants), which a shared machine's load hardly moves.
 """
 from __future__ import annotations
 
@@ -57,6 +58,25 @@ def _outcome(study_root: Path) -> dict[str, tuple]:
     return out
 
 
+def _cpu_seconds() -> float:
+    """CPU seconds used so far by this process and every finished descendant: its own children (the evaluation
+    pool) and, through the forkserver's cumulative children times, the pool workers with the runs they reaped.
+    Unlike wall time it hardly depends on what else the (shared) machine is doing."""
+    import resource
+    from multiprocessing import forkserver
+
+    total = sum(getattr(resource.getrusage(who), field) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+                for field in ("ru_utime", "ru_stime"))
+    pid = getattr(forkserver._forkserver, "_forkserver_pid", None)
+    if pid:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += sum(int(v) for v in fields[11:15]) / os.sysconf("SC_CLK_TCK")  # utime stime cutime cstime
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
+
+
 def _one(args, side: str, base: Path, root: Path) -> dict:
     import shutil
 
@@ -66,12 +86,13 @@ def _one(args, side: str, base: Path, root: Path) -> dict:
     plan = _plan(args, side)
     paths = study_paths(plan, root)
     shutil.copytree(base, paths.sequence_root / plan.sequence)
-    started = time.perf_counter()
+    cpu, started = _cpu_seconds(), time.perf_counter()
     result = run_and_evaluate(plan, root, progress=False)
     wall = time.perf_counter() - started
+    cpu = _cpu_seconds() - cpu
     outcome = _outcome(paths.root)
     frames = sum(n for _, _, n in outcome.values())
-    return {"side": side, "wall_s": wall, "runs": len(outcome), "frames": frames, "fps": frames / wall,
+    return {"side": side, "wall_s": wall, "cpu_s": cpu, "runs": len(outcome), "frames": frames, "fps": frames / wall,
             "timings": {k: round(v, 1) for k, v in result["timings"].items()}, "outcome": outcome,
             "table_rows": len(result["table"])}
 
@@ -108,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
             for side in args.sides:
                 result = _one(args, side, base, scratch / f"{side}-{round_}")
                 print(f"  round {round_} {side:>6}: {result['runs']} runs, {result['frames']} frames in "
-                      f"{result['wall_s']:.1f} s = {result['fps']:.1f} frames/s  {result['timings']}", flush=True)
+                      f"{result['wall_s']:.1f} s = {result['fps']:.1f} frames/s, {result['cpu_s']:.0f} CPU s "
+                      f"({1000 * result['cpu_s'] / result['frames']:.0f} CPU ms/frame)  {result['timings']}", flush=True)
                 if side not in best or result["fps"] > best[side]["fps"]:
                     best[side] = result
     outcomes = {side: result["outcome"] for side, result in best.items()}
@@ -116,11 +138,13 @@ def main(argv: list[str] | None = None) -> int:
     identical = all(outcome == reference for outcome in outcomes.values())
     print(f"same run ids, statuses and trajectory bytes on every side: {identical}")
     for side, result in best.items():
-        print(f"{side:>6}: {result['fps']:.1f} tracked frames/s ({result['wall_s']:.1f} s)")
+        print(f"{side:>6}: {result['fps']:.1f} tracked frames/s ({result['wall_s']:.1f} s wall, "
+              f"{result['cpu_s']:.0f} CPU s)")
     if "legacy" in best:
         for side in best:
             if side != "legacy":
-                print(f"ratio {side} / legacy: {best[side]['fps'] / best['legacy']['fps']:.2f}x")
+                print(f"ratio {side} / legacy: {best[side]['fps'] / best['legacy']['fps']:.2f}x throughput "
+                      f"(wall), {best['legacy']['cpu_s'] / best[side]['cpu_s']:.2f}x less CPU")
     return 0 if identical else 1
 
 

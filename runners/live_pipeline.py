@@ -2,9 +2,11 @@
 
 The phased pipeline (``runners.live_study`` with ``pipeline="phased"``) makes three pools one after the
 other (depth, variants, runs) and tracks nothing before the last variant is written, so a core idles at
-every barrier and every pool pays its workers' imports again. Here one pool of ``plan.workers`` warm
-workers (``runners.sweep.preload``) takes every kind of task; the queue is kept short (``workers + 1``
-tasks) so that ready tracking runs always go first:
+every barrier and every pool pays its workers' imports again. Here two pools live for the whole study: warm
+tracking workers (``runners.sweep.preload``: only the trackers' modules, so that each run, a fork of one,
+has the memory footprint of a fresh tracker process and its record the same peak RSS) and corruption
+workers (depth and variants: their libraries and frames never enter a tracker's fork). At most
+``workers + 1`` tasks are in flight in all, and ready tracking runs always go first:
 
 * the clean runs are ready at once; the depth frames (when a geometry-aware or compound family needs
   them and the sequence has no depth) are next;
@@ -109,7 +111,8 @@ def run_streamed(plan, base: Path, paths, variants: list, limits, progress: bool
         streams.depth_left = len(streams.depth)
     total = len(streams.variants) + len(build_live_grid(plan, variants))
     in_flight: dict[Future, tuple[str, Any]] = {}
-    with worker_pool(plan.workers, initializer=preload, initargs=(warm_modules(tracker_specs(plan)),)) as pool, \
+    with worker_pool(plan.workers, initializer=preload, initargs=(warm_modules(tracker_specs(plan)),)) as runs, \
+            worker_pool(plan.workers) as makers, \
             tqdm(total=total, desc="corrupt + track", unit="task", disable=not progress) as bar:
         for variant in variants:
             if variant.condition.branch is Branch.CLEAN:
@@ -120,7 +123,7 @@ def run_streamed(plan, base: Path, paths, variants: list, limits, progress: bool
                 if task is None:
                     break
                 kind, payload, function, args = task
-                in_flight[pool.submit(function, *args)] = (kind, payload)
+                in_flight[(runs if kind == "run" else makers).submit(function, *args)] = (kind, payload)
             if not in_flight:
                 break
             finished, _ = wait(in_flight, return_when=FIRST_COMPLETED)

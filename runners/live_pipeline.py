@@ -1,4 +1,4 @@
-"""The live study's streamed pipeline: one warm pool corrupts and tracks at once (issue 15).
+"""The live study's streamed pipeline: corrupt and track at once, runs in warm workers (issue 15).
 
 The phased pipeline (``runners.live_study`` with ``pipeline="phased"``) makes three pools one after the
 other (depth, variants, runs) and tracks nothing before the last variant is written, so a core idles at
@@ -93,8 +93,8 @@ def _variant_row(variant, status: str) -> dict[str, Any]:
 
 
 def run_streamed(plan, base: Path, paths, variants: list, limits, progress: bool = True):
-    """Corrupt and track the plan in one warm pool; returns (variants table, sweep summary table) with the
-    phased pipeline's columns."""
+    """Corrupt and track the plan at once (a warm tracking pool and a corruption pool); returns (variants
+    table, sweep summary table) with the phased pipeline's columns."""
     import pandas as pd
 
     from runners.live_study import build_live_grid, tracker_specs

@@ -23,12 +23,24 @@ from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from runners.corruptions.registry import Branch
 from runners.progress import tqdm
 
 _NEEDS_DEPTH = (Branch.GEOMETRY_AWARE, Branch.COMPOUND)
+
+
+@dataclass(frozen=True)
+class StudyTasks:
+    """The study's own functions that this pipeline schedules, given by ``runners.live_study`` (which imports
+    this module, never the other way round): the grid of some variants, the tracker specs, and the
+    picklable worker functions that write one variant and one frame's depth."""
+
+    grid: Callable[[list], list]
+    trackers: tuple
+    generate: Callable[..., tuple[str, str]]
+    depth_of_frame: Callable[[str, str, int], int]
 
 
 @dataclass
@@ -50,14 +62,13 @@ def _needs_depth(plan, base: Path) -> bool:
             and any(Branch(b) in _NEEDS_DEPTH for b, _ in plan.families))
 
 
-def _plan_runs(plan, variant, runs_root: Path, limits, streams: _Streams) -> int:
+def _plan_runs(plan, variant, runs_root: Path, limits, streams: _Streams, tasks: StudyTasks) -> int:
     """Queue the runs of one written variant (finished records are summarised as skipped, as in run_sweep);
     returns how many were skipped."""
-    from runners.live_study import build_live_grid
     from runners.sweep import input_digests, make_tasks
     from runners.sweep import plan as plan_entries
 
-    entries = build_live_grid(plan, [variant])
+    entries = tasks.grid([variant])
     digests = input_digests(entries)
     pending, done = plan_entries(entries, runs_root, True, digests)
     streams.summaries.extend(done)
@@ -65,9 +76,8 @@ def _plan_runs(plan, variant, runs_root: Path, limits, streams: _Streams) -> int
     return len(done)
 
 
-def _next_task(plan, base: Path, paths, streams: _Streams):
+def _next_task(plan, base: Path, paths, streams: _Streams, tasks: StudyTasks):
     """(kind, payload, callable, args) of the next task to submit, or None when nothing may start now."""
-    from runners.live_study import _depth_of_frame, _generate
     from runners.sweep import execute_task
 
     if streams.runs:
@@ -75,13 +85,13 @@ def _next_task(plan, base: Path, paths, streams: _Streams):
         return "run", task, execute_task, (task,)
     if streams.depth:
         index = streams.depth.popleft()
-        return "depth", index, _depth_of_frame, (str(base), str(paths.depth), index)
+        return "depth", index, tasks.depth_of_frame, (str(base), str(paths.depth), index)
     for position, variant in enumerate(streams.variants):
         if variant.condition.branch in _NEEDS_DEPTH and streams.depth_left:
             continue
         del streams.variants[position]
         c = variant.condition
-        return "variant", variant, _generate, (str(base), c.family, c.branch.value, c.severity, str(variant.folder),
+        return "variant", variant, tasks.generate, (str(base), c.family, c.branch.value, c.severity, str(variant.folder),
                                                plan.temporal, variant.repeat, plan.sequence, str(paths.depth))
     return None
 
@@ -92,12 +102,11 @@ def _variant_row(variant, status: str) -> dict[str, Any]:
             "status": status}
 
 
-def run_streamed(plan, base: Path, paths, variants: list, limits, progress: bool = True):
+def run_streamed(plan, base: Path, paths, variants: list, limits, tasks: StudyTasks, progress: bool = True):
     """Corrupt and track the plan at once (a warm tracking pool and a corruption pool); returns (variants
     table, sweep summary table) with the phased pipeline's columns."""
     import pandas as pd
 
-    from runners.live_study import build_live_grid, tracker_specs
     from runners.run_record import remove_stale_temp_dirs
     from runners.sequence_io import load_sequence
     from runners.sweep import _not_recorded, preload, summary_table, warm_modules
@@ -109,17 +118,17 @@ def run_streamed(plan, base: Path, paths, variants: list, limits, progress: bool
     if streams.variants and _needs_depth(plan, base):
         streams.depth.extend(range(len(load_sequence(base))))
         streams.depth_left = len(streams.depth)
-    total = len(streams.variants) + len(build_live_grid(plan, variants))
+    total = len(streams.variants) + len(tasks.grid(variants))
     in_flight: dict[Future, tuple[str, Any]] = {}
-    with worker_pool(plan.workers, initializer=preload, initargs=(warm_modules(tracker_specs(plan)),)) as runs, \
+    with worker_pool(plan.workers, initializer=preload, initargs=(warm_modules(tasks.trackers),)) as runs, \
             worker_pool(plan.workers) as makers, \
             tqdm(total=total, desc="corrupt + track", unit="task", disable=not progress) as bar:
         for variant in variants:
             if variant.condition.branch is Branch.CLEAN:
-                bar.update(_plan_runs(plan, variant, runs_root, limits, streams))
+                bar.update(_plan_runs(plan, variant, runs_root, limits, streams, tasks))
         while True:
             while len(in_flight) <= plan.workers:
-                task = _next_task(plan, base, paths, streams)
+                task = _next_task(plan, base, paths, streams, tasks)
                 if task is None:
                     break
                 kind, payload, function, args = task
@@ -136,7 +145,7 @@ def run_streamed(plan, base: Path, paths, variants: list, limits, progress: bool
                 if kind == "variant":
                     _, status = future.result()
                     streams.generated.append(_variant_row(payload, status))
-                    bar.update(_plan_runs(plan, payload, runs_root, limits, streams))
+                    bar.update(_plan_runs(plan, payload, runs_root, limits, streams, tasks))
                 else:
                     try:
                         streams.summaries.append(future.result())

@@ -517,9 +517,11 @@ def _phased(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[Planne
 def _streamed(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant], limits,
               progress: bool, timings: dict[str, float]):
     """Corrupt and track at once in one warm pool (``runners.live_pipeline``)."""
-    from runners.live_pipeline import run_streamed
+    from runners.live_pipeline import StudyTasks, run_streamed
 
-    return run_streamed(plan, base, paths, variants, limits, progress)
+    tasks = StudyTasks(grid=lambda some: build_live_grid(plan, some), trackers=tuple(tracker_specs(plan)),
+                       generate=_generate, depth_of_frame=_depth_of_frame)
+    return run_streamed(plan, base, paths, variants, limits, tasks, progress)
 
 
 # How the study corrupts and tracks (LivePlan.pipeline): name -> (plan, base, paths, variants, limits, progress,

@@ -350,8 +350,6 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
     ``launcher``: how the local pool starts runs (``Launcher``); the serial and Dask executors, whose runs
     share a process with other threads, always start a fresh interpreter.
     """
-    import pandas as pd
-
     executor = ExecutorKind(executor)
     warm = Launcher(launcher) is Launcher.WARM and executor is ExecutorKind.LOCAL
     runs_root = Path(runs_root)

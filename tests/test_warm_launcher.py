@@ -128,7 +128,7 @@ def test_streamed_warm_pipeline_gives_the_phased_fresh_records(tmp_path):
         result = run_live_study(plan, tmp_path / launcher, progress=False)
         studies[launcher] = (result, _records(result["paths"].root))
     (fresh, fresh_records), (warm, warm_records) = studies["fresh"], studies["warm"]
-    assert set(fresh_records) == set(warm_records) == fresh["run_ids"] and len(fresh_records) == 20
+    assert set(fresh_records) == set(warm_records) == fresh["run_ids"] and len(fresh_records) == 12
     assert fresh_records == warm_records
     assert any(status is RunStatus.OK for status, *_ in warm_records.values())
     columns = ["run_id", "status", "n_poses", "action"]

@@ -58,6 +58,17 @@ def _outcome(study_root: Path) -> dict[str, tuple]:
     return out
 
 
+def _tracking_loop_s(study_root: Path) -> float:
+    """Seconds the trackers spent in their own frame loop, summed over runs (``tracker_info.json``): the work
+    both sides share, which no launcher or pipeline removes."""
+    import json
+
+    total = 0.0
+    for info in (study_root / "runs" / "per_frame").rglob("tracker_output/tracker_info.json"):
+        total += float(json.loads(info.read_text(encoding="utf-8")).get("wall_time_s") or 0.0)
+    return total
+
+
 def _cpu_seconds() -> float:
     """CPU seconds used so far by this process and every finished descendant: its own children (the evaluation
     pool) and, through the forkserver's cumulative children times, the pool workers with the runs they reaped.
@@ -92,7 +103,8 @@ def _one(args, side: str, base: Path, root: Path) -> dict:
     cpu = _cpu_seconds() - cpu
     outcome = _outcome(paths.root)
     frames = sum(n for _, _, n in outcome.values())
-    return {"side": side, "wall_s": wall, "cpu_s": cpu, "runs": len(outcome), "frames": frames, "fps": frames / wall,
+    loop_s = _tracking_loop_s(paths.root)
+    return {"side": side, "wall_s": wall, "cpu_s": cpu, "loop_s": loop_s, "runs": len(outcome), "frames": frames, "fps": frames / wall,
             "timings": {k: round(v, 1) for k, v in result["timings"].items()}, "outcome": outcome,
             "table_rows": len(result["table"])}
 
@@ -130,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
                 result = _one(args, side, base, scratch / f"{side}-{round_}")
                 print(f"  round {round_} {side:>6}: {result['runs']} runs, {result['frames']} frames in "
                       f"{result['wall_s']:.1f} s = {result['fps']:.1f} frames/s, {result['cpu_s']:.0f} CPU s "
-                      f"({1000 * result['cpu_s'] / result['frames']:.0f} CPU ms/frame)  {result['timings']}", flush=True)
+                      f"({1000 * result['cpu_s'] / result['frames']:.0f} CPU ms/frame; trackers' own frame loops "
+                      f"{result['loop_s']:.0f} s)  {result['timings']}", flush=True)
                 if side not in best or result["fps"] > best[side]["fps"]:
                     best[side] = result
     outcomes = {side: result["outcome"] for side, result in best.items()}

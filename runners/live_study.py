@@ -56,9 +56,6 @@ class LiveSequence(str, Enum):
     TUM_FR1_XYZ_HEAD = "tum_fr1_xyz_head90"
 
 
-# What generate_variant says when a folder holds a variant made with other parameters (older code).
-STALE_VARIANT_MESSAGE = "holds a different variant"
-
 # Families of the temporal-coherence comparison: noise, blur and weather (branch, family).
 COHERENCE_FAMILIES: dict[str, tuple[tuple[str, str], ...]] = {
     "noise": (("image_space", "gaussian_noise"), ("image_space", "shot_noise"), ("image_space", "impulse_noise"),
@@ -103,6 +100,12 @@ class LivePlan:
     timeout_s: float | None = 300.0
     memory_limit_mb: int | None = 4096
     workers: int = 2
+    # how runs start: "warm" (forks of workers that imported the trackers once) or "fresh" (an interpreter
+    # per run, the pipeline before issue 15); same run records either way (runners.sweep.Launcher)
+    launcher: str = "warm"
+    # "streamed": one warm pool corrupts and tracks at once (runners.live_pipeline); "phased": depth, then
+    # every variant, then every run, each in a pool of its own (before issue 15)
+    pipeline: str = "streamed"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "families", tuple((str(b), str(f)) for b, f in self.families))
@@ -118,6 +121,11 @@ class LivePlan:
         object.__setattr__(self, "trackers", tuple(self.trackers))
         self._reduce_tracker_families()
         TemporalMode(self.temporal)
+        from runners.sweep import Launcher
+
+        object.__setattr__(self, "launcher", Launcher(self.launcher).value)
+        if self.pipeline not in PIPELINES:
+            raise ValueError(f"LivePlan: pipeline must be one of {sorted(PIPELINES)}, got {self.pipeline!r}")
         if not self.seeds or not self.trackers:
             raise ValueError("LivePlan: needs at least one seed and one tracker")
         bad = [s for s in self.severities if not is_severity(s)]
@@ -292,7 +300,7 @@ def _variant_folder(plan: LivePlan, paths: StudyPaths, condition: Condition, rep
 def _generate(base: str, family: str, branch: str, severity: int, out_dir: str, temporal: str, repeat: int,
               sequence_id: str, depth_root: str) -> tuple[str, str]:
     """One variant (runs in a worker process); returns (folder, generation status)."""
-    from runners.corruptions.generate import GenerationError, generate_variant
+    from runners.corruptions.generate import StaleVariantError, generate_variant
     from runners.sequence_io import load_sequence
 
     sequence = load_sequence(base)
@@ -304,9 +312,7 @@ def _generate(base: str, family: str, branch: str, severity: int, out_dir: str, 
 
     try:
         result = generate()
-    except GenerationError as error:
-        if STALE_VARIANT_MESSAGE not in str(error):
-            raise
+    except StaleVariantError:
         # Made by an earlier version of the corruption code: regenerate it. The sweep then sees the new
         # variant's identity in its input digest and re-runs the trackers on it (runners.sweep.inputs_changed).
         shutil.rmtree(out_dir)
@@ -473,7 +479,6 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     import time
 
     from runners.adapters.runner import RunLimits
-    from runners.sweep import run_sweep
 
     paths = study_paths(plan, live_root)
     timings: dict[str, float] = {}
@@ -484,17 +489,46 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     step = time.perf_counter()
     stochastic = cached_probe(plan, base, paths)
     variants = plan_variants(plan, base, paths, stochastic)
-    generated = generate_variants(plan, base, paths, variants, progress)
-    timings["corrupt_s"] = time.perf_counter() - step
-    step = time.perf_counter()
     limits = RunLimits(timeout_s=plan.timeout_s,
                        memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
+    generated, sweep = PIPELINES[plan.pipeline](plan, base, paths, variants, limits, progress, timings)
     grid = build_live_grid(plan, variants)
-    sweep = run_sweep(grid, paths.runs, workers=plan.workers, limits=limits, progress=progress)
-    timings["track_s"] = time.perf_counter() - step
+    timings["corrupt_track_s"] = time.perf_counter() - step
     timings["total_s"] = time.perf_counter() - started
     return {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,
             "run_ids": {entry.key.run_id for entry in grid}, "timings": timings}
+
+
+def _phased(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant], limits, progress: bool,
+            timings: dict[str, float]):
+    """Every variant first (after a depth pass), then every run: the pipeline before issue 15."""
+    import time
+
+    from runners.sweep import run_sweep
+
+    step = time.perf_counter()
+    generated = generate_variants(plan, base, paths, variants, progress)
+    timings["corrupt_s"] = time.perf_counter() - step
+    step = time.perf_counter()
+    sweep = run_sweep(build_live_grid(plan, variants), paths.runs, workers=plan.workers, limits=limits,
+                      progress=progress, launcher=plan.launcher)
+    timings["track_s"] = time.perf_counter() - step
+    return generated, sweep
+
+
+def _streamed(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant], limits,
+              progress: bool, timings: dict[str, float]):
+    """Corrupt and track at once in one warm pool (``runners.live_pipeline``)."""
+    from runners.live_pipeline import StudyTasks, run_streamed
+
+    tasks = StudyTasks(grid=lambda some: build_live_grid(plan, some), trackers=tuple(tracker_specs(plan)),
+                       generate=_generate, depth_of_frame=_depth_of_frame)
+    return run_streamed(plan, base, paths, variants, limits, tasks, progress)
+
+
+# How the study corrupts and tracks (LivePlan.pipeline): name -> (plan, base, paths, variants, limits, progress,
+# timings) -> (variants table, sweep summary table).
+PIPELINES = {"streamed": _streamed, "phased": _phased}
 
 
 def with_temporal(plan: LivePlan, temporal: str, families: tuple[tuple[str, str], ...] | None = None) -> LivePlan:

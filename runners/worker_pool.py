@@ -92,6 +92,13 @@ def _stop(pool: ProcessPoolExecutor) -> None:
             process.join(1.0)
 
 
+def inheriting_context():
+    """The fork context: workers start in milliseconds and inherit what the parent already holds (warm look-up
+    tables, loaded ground truth), at the price of forking whatever threads the parent runs. Generation and the
+    evaluations use it; sweeps and studies, which launch trackers from long-lived workers, keep forkserver."""
+    return multiprocessing.get_context("fork")
+
+
 @contextmanager
 def worker_pool(workers: int, *, mp_context=None, initializer: Callable[..., Any] | None = None,
                 initargs: tuple = ()) -> Iterator[ProcessPoolExecutor]:

@@ -137,3 +137,19 @@ def test_the_layer_check_finds_an_upward_import():
     planted = {"analysis.core.evaluate": {"analysis.archive.run_table"}}
     assert _downward_offenders(planted) == {"analysis.core.evaluate": ["analysis.archive.run_table"]}
     assert _downward_offenders({"analysis.live.live_records": {"analysis.archive.run_table", "analysis.core.evaluate"}}) == {}
+
+
+def _pool_constructions(path: Path) -> list[int]:
+    """Lines of ``path`` that build a process pool themselves (``ProcessPoolExecutor(...)``, ``Pool(...)``)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    return [node.lineno for node in ast.walk(tree) if isinstance(node, ast.Call)
+            and getattr(node.func, "attr", getattr(node.func, "id", "")) in ("ProcessPoolExecutor", "Pool")]
+
+
+def test_every_process_pool_is_the_one_helper():
+    """Pools elsewhere would not die with their creator (runners.worker_pool's guarantees)."""
+    helper = ROOT / "runners" / "worker_pool.py"
+    offenders = {str(p.relative_to(ROOT)): lines for p in _modules().values() if p != helper
+                 and (lines := _pool_constructions(p))}
+    assert not offenders, f"build process pools with runners.worker_pool.worker_pool: {offenders}"
+    assert _pool_constructions(helper), "the checker no longer finds the helper's own pool"

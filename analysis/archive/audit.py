@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -28,6 +28,7 @@ from analysis.archive.frame_index import (  # noqa: F401 (re-exported)
 from analysis.core.convention import DEFAULT_CONVENTION, EvaluationConvention, rpe_metric
 from analysis.core.degeneracy import DEGENERACY_COLUMNS
 from runners.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
+from runners.worker_pool import inheriting_context, worker_pool
 
 MAX_DIFF_S = DEFAULT_CONVENTION.max_diff  # the paper's association window (analysis.core.convention)
 STAMP_MATCH_TOL_S = 1e-6   # frame stamps 'equal' the ground truth's within this
@@ -242,7 +243,7 @@ def reevaluate_table_uncached(table: pd.DataFrame, archive_root: str | os.PathLi
         for run_id, est_path, frames_path, gt in items:
             results[run_id] = _reevaluate_safely(est_path, frames_path, gt, rpe_delta_m)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with worker_pool(workers, mp_context=inheriting_context()) as pool:
             futures = {pool.submit(_reevaluate_safely, e, f, g, rpe_delta_m): r for r, e, f, g in items}
             for future in as_completed(futures):
                 results[futures[future]] = future.result()

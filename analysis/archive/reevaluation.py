@@ -15,7 +15,7 @@ this code's hash, so a changed convention never reuses a record.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, Callable
 
@@ -43,6 +43,7 @@ from runners.atomic_io import sha256_bytes, sha256_file
 from runners.code_version import source_code_version
 from runners.config import cache_dir
 from runners.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
+from runners.worker_pool import inheriting_context, worker_pool
 
 SCHEMA = "failure-or-drift/audit-reevaluation/3"  # 3: degenerate-estimate measures per association
 MIN_ASSOCIATED = 3
@@ -385,7 +386,7 @@ def _compute(todo: list, gts: dict[str, np.ndarray], convention: EvaluationConve
                 finish(item, _evaluate_one(item[1], item[2], item[3]))
         else:
             todo = sorted(todo, key=lambda item: -os.path.getsize(item[2]))  # heaviest first
-            with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=initargs) as pool:
+            with worker_pool(workers, mp_context=inheriting_context(), initializer=_init_worker, initargs=initargs) as pool:
                 futures = {pool.submit(_evaluate_one, item[1], item[2], item[3]): item for item in todo}
                 for future in as_completed(futures):
                     finish(futures[future], future.result())

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,7 @@ from runners.trajectory_io import (
     read_tum_array,
     trajectory_from_array,
 )
+from runners.worker_pool import inheriting_context, worker_pool
 
 RECORD_SCHEMA = "failure-or-drift/evaluation/1"
 # The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.core.convention).
@@ -216,7 +217,8 @@ def evaluate_runs(tasks: list[EvalTask], gt_arrays: dict[str, np.ndarray], *, wo
         else:
             # Heaviest first so the pool does not end waiting on one long run.
             todo.sort(key=lambda item: -os.path.getsize(item[0].est_path) if os.path.exists(item[0].est_path) else 0)
-            with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(gt_arrays,)) as pool:
+            with worker_pool(workers, mp_context=inheriting_context(), initializer=_init_worker,
+                             initargs=(gt_arrays,)) as pool:
                 futures = [pool.submit(_evaluate_and_store, task, key, path, version, convention, cache)
                            for task, key, path in todo]
                 for future in as_completed(futures):

@@ -1,7 +1,6 @@
 """Generate a corrupted copy of a sequence: streamed, parallel over frames, resumable, with a manifest."""
 from __future__ import annotations
 
-import multiprocessing
 import os
 import time
 import zlib
@@ -29,7 +28,7 @@ from runners.sequence_io import (
     write_sequence_metadata,
 )
 from runners.vocabulary import Branch, TemporalMode, branch_of, check_severity
-from runners.worker_pool import worker_pool
+from runners.worker_pool import inheriting_context, worker_pool
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1
@@ -556,8 +555,8 @@ def _run_frame_major(plans: list[_Plan], workers: int, bar: Any) -> None:
         if job.branch is Branch.IMAGE_SPACE and job.backend is Backend.FAST:
             # Fill tables/caches once here; the forked workers inherit them instead of each rebuilding.
             warm_up(job.family, job.severity, (job.sequence.intrinsics.height, job.sequence.intrinsics.width))
-    # the default (fork) context, so workers inherit the warm caches; they die with this process (worker_pool)
-    with worker_pool(workers, mp_context=multiprocessing.get_context(), initializer=_init_worker,
+    # fork, so workers inherit the warm caches; they die with this process (worker_pool)
+    with worker_pool(workers, mp_context=inheriting_context(), initializer=_init_worker,
                      initargs=(jobs,)) as pool:
         for written in pool.map(_worker, tasks, chunksize=max(1, len(tasks) // (16 * workers))):
             record(written)

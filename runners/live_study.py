@@ -128,6 +128,10 @@ class LivePlan:
             raise ValueError(f"LivePlan: pipeline must be one of {sorted(PIPELINES)}, got {self.pipeline!r}")
         if not self.seeds or not self.trackers:
             raise ValueError("LivePlan: needs at least one seed and one tracker")
+        from runners.adapters.registry import kind_of_named_tracker
+
+        for tracker in self.trackers:
+            kind_of_named_tracker(tracker)  # an unknown name: UnknownTrackerError naming the known ones
         bad = [s for s in self.severities if not is_severity(s)]
         if bad:
             raise ValueError(f"LivePlan: severities must be in 1..5, got {bad}")

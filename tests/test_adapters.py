@@ -282,3 +282,23 @@ def test_every_adapter_kind_resolves_and_an_unknown_kind_is_refused():
         assert adapter_class(kind.value) is adapter_class(kind)
     with pytest.raises(ValueError):
         adapter_class("orbslam9")
+
+
+def test_every_named_tracker_resolves_and_an_unknown_name_is_refused_before_anything_runs():
+    """A typo in ``trackers`` used to become the embedded adapter, then a SETUP_ERROR record per run."""
+    import importlib.util
+
+    from runners.adapters.base import AdapterKind
+    from runners.adapters.registry import NAMED_TRACKER_KINDS, UnknownTrackerError, adapter_class, kind_of_named_tracker
+    from runners.live_study import LivePlan
+    from runners.trackers import TrackerName
+
+    for name, kind in NAMED_TRACKER_KINDS.items():
+        assert kind_of_named_tracker(name) is kind and adapter_class(kind)
+    for name in TrackerName:  # every embedded tracker is a module the embedded adapter can launch
+        assert NAMED_TRACKER_KINDS[name.value] is AdapterKind.EMBEDDED
+        assert importlib.util.find_spec(f"runners.trackers.{name.value}") is not None
+    with pytest.raises(UnknownTrackerError, match="sparse_v0"):
+        kind_of_named_tracker("sparse_v0")
+    with pytest.raises(UnknownTrackerError, match="known"):
+        LivePlan(trackers=("sparse_vo", "sparse_v0"))

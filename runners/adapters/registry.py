@@ -4,14 +4,28 @@ from __future__ import annotations
 import importlib
 
 from runners.adapters.base import AdapterKind, TrackerAdapter, TrackerSpec
+from runners.errors import ProjectError
+from runners.trackers import TrackerName
 
-# Trackers that the live study and notebooks name by ``tracker=`` alone; every other name is an embedded one.
-NAMED_TRACKER_KINDS: dict[str, AdapterKind] = {"orbslam3": AdapterKind.ORBSLAM3}
+
+class UnknownTrackerError(ProjectError, ValueError):
+    """A tracker named by name alone that no table row knows (a typo must not become a SETUP_ERROR per run)."""
+
+
+# Trackers that the live study and notebooks name by ``tracker=`` alone, and their adapters. A new tracker is
+# one row here (plus its adapter row below and its implementation); a sweep spec names the kind itself.
+NAMED_TRACKER_KINDS: dict[str, AdapterKind] = {
+    **{name.value: AdapterKind.EMBEDDED for name in TrackerName},
+    "orbslam3": AdapterKind.ORBSLAM3,
+}
 
 
 def kind_of_named_tracker(name: str) -> AdapterKind:
-    """The adapter of a tracker given only by name (``orbslam3`` -> its adapter, else embedded)."""
-    return NAMED_TRACKER_KINDS.get(name, AdapterKind.EMBEDDED)
+    """The adapter of a tracker given only by name; an unknown name is refused, naming the known ones."""
+    try:
+        return NAMED_TRACKER_KINDS[name]
+    except KeyError:
+        raise UnknownTrackerError(f"unknown tracker {name!r}; known: {sorted(NAMED_TRACKER_KINDS)}") from None
 
 
 # Each kind's adapter, imported lazily (each module documents its tracker's installation): kind -> (module, class).

@@ -56,6 +56,10 @@ KERNEL_ENV = {"MPLBACKEND": "module://matplotlib_inline.backend_inline"}
 # Kernels talk to the build over Unix sockets (IPC), not TCP on localhost: nothing is reachable from the network,
 # and ipykernel has no reason to print its "Kernel is running over TCP without encryption" warning per page.
 KERNEL_TRANSPORT = "ipc"
+# jupyter_client interrupts (SIGINT) every kernel it shuts down, and ipykernel logs that as an ERROR
+# ("KeyboardInterrupt caught in kernel") after a page that ended fine; a cell's real error reaches the page and the
+# build's line through the notebook, not through the kernel's log.
+KERNEL_ARGUMENTS = ("--IPKernelApp.log_level=CRITICAL",)
 INJECTABLE = (Requirement.ARCHIVE, Requirement.KITTI_POSES, Requirement.SEQUENCES)
 
 
@@ -172,7 +176,8 @@ def execute_page(page: PageSpec, notebook: Path, parameters: dict[str, Any], opt
         papermill.execute_notebook(str(notebook), str(partial), parameters=parameters, kernel_name="python3",
                                    cwd=str(notebook.parent), progress_bar=False, log_output=False,
                                    stderr_file=sys.stderr,  # the pages' progress bars, live (runners.progress)
-                                   execution_timeout=options.execution_timeout_s, config=kernel_manager_config())
+                                   execution_timeout=options.execution_timeout_s, config=kernel_manager_config(),
+                                   extra_arguments=list(KERNEL_ARGUMENTS))
         record.update(status=PageStatus.OK.value, reason="")
     except Exception as error:  # noqa: BLE001 - report every failure, keep building the other pages
         record.update(status=PageStatus.FAILED.value, reason=_error_summary(error))

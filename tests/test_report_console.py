@@ -60,6 +60,26 @@ def test_no_kernel_transport_warning_reaches_the_terminal(console, capfd):
     assert "] alpha" in out and "ok" in next(line for line in out.splitlines() if "] alpha" in line)
     assert "without encryption" not in out + err
     assert "Kernel is running over TCP" not in out + err
+    # the interrupt jupyter_client sends every kernel at shutdown is not an error of the page
+    assert "KeyboardInterrupt caught in kernel" not in out + err
+
+
+def test_kernels_start_with_the_quiet_log_level(tmp_path):
+    """The shutdown interrupt's log line is silenced by an argument that must reach the kernel's command line."""
+    import json
+
+    import papermill
+
+    notebook = tmp_path / "argv.ipynb"
+    notebook.write_text(json.dumps({"cells": [{"cell_type": "code", "execution_count": None, "id": "a1", "metadata": {},
+                                               "outputs": [], "source": ["import sys; print(sys.argv)"]}],
+                                    "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3",
+                                                                "language": "python"}},
+                                    "nbformat": 4, "nbformat_minor": 5}))
+    papermill.execute_notebook(str(notebook), str(tmp_path / "out.ipynb"), kernel_name="python3", progress_bar=False,
+                               extra_arguments=list(report_build.KERNEL_ARGUMENTS))
+    printed = json.loads((tmp_path / "out.ipynb").read_text())["cells"][0]["outputs"][0]["text"]
+    assert all(argument in "".join(printed) for argument in report_build.KERNEL_ARGUMENTS)
 
 
 def test_kernel_manager_uses_ipc_transport():

@@ -4,9 +4,10 @@
 # requires:   inputs that must be available, else the page is skipped with the reason:
 #             archive (the authors' archive), shared (../shared), kitti_poses, sequences.
 # full:       parameter overrides of the heavier grid (`python -m analysis.report_build --grid full`, or
-#             `bash scripts/report.sh --grid full`): the default build runs the live pages on reduced grids
-#             (2 seeds; a 12-family subset on the real heads) that still draw every figure, sized so a newcomer's
-#             first build finishes in minutes; full restores each notebook's own defaults (3 seeds, all 23 families).
+#             `bash scripts/report.sh --grid full`): the default build runs the live pages (and the generation
+#             pages, the audit's sensitivity grid) on reduced grids that still draw every figure, sized so a
+#             newcomer's first build finishes in about 20 minutes; full restores each notebook's own defaults
+#             (3 seeds, all 23 families, the 60-frame scene, 20-frame generation pages, the whole sensitivity grid).
 # Build-level values (archive, kitti_poses, sequences) are injected into a notebook only when its
 # parameters cell declares a parameter of that name and the build was given / found a location.
 pages:
@@ -41,44 +42,52 @@ pages:
   - notebook: corruption_parameters.ipynb
     requires: [sequences, shared]
     parameters: {}
-  # Corrupted copies of the first 20 frames of each shared sequence (the paper's 23 families, severities 1/3/5).
+  # Corrupted copies of the first 10 (--grid full: 20) frames of each shared sequence (the paper's 23 families, severities 1/3/5).
   - notebook: corrupt_sequence.ipynb
     requires: [sequences]
-    parameters: {}
+    parameters: {n_frames: 10}
+    full: {n_frames: 20}
   - notebook: corrupt_sequence_tum.ipynb
     source: corrupt_sequence.ipynb
     requires: [sequences]
-    parameters: {sequence: tum_fr1_xyz_head90}
+    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 10}
+    full: {n_frames: 20}
   - notebook: sweep.ipynb
     requires: [sequences]
     parameters: {}
+  # The live pages. The default build runs reduced grids that still draw every figure, sized so that a newcomer's
+  # first build stays within about 20 minutes on 2 cores; --grid full runs the heavier ones (the notebooks' own
+  # defaults: all 23 families, 3 seeds, the 60-frame scene, ORB-SLAM3 on 8 families). Default procedural pages:
+  # the 40-frame scene, 2 seeds, 15 families (the coherence pages' 14, so their per-frame runs are the study's,
+  # plus brightness+contrast for the third rho pair); ORB-SLAM3 (tracker orbslam3) on clean, gaussian_noise and
+  # the fog / fog+contrast pair (tracker_families).
   - notebook: live_study.ipynb
     requires: []
-    parameters: {seeds: [0, 1]}
-    full: {seeds: [0, 1, 2]}
+    parameters: {seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]},
+                 families: [[image_space, gaussian_noise], [image_space, shot_noise], [image_space, impulse_noise], [image_space, motion_blur], [image_space, snow], [image_space, frost], [geometry_aware, iso_noise], [geometry_aware, low_light], [geometry_aware, near_focus], [geometry_aware, far_focus], [geometry_aware, rain], [geometry_aware, fog], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
+    full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}, families: paper}
   - notebook: live_coherence.ipynb
     requires: []
-    parameters: {seeds: [0, 1]}
-    full: {seeds: [0, 1, 2]}
+    parameters: {seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
+    full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
   - notebook: live_coherence_evolving.ipynb
     source: live_coherence.ipynb
     requires: []
-    parameters: {coherent_mode: evolving, seeds: [0, 1]}
-    full: {seeds: [0, 1, 2]}
-  # The same live-study notebook on the shared real sequences, reduced for the report build
-  # (40-frame heads, severities 1/3/5, 2 seeds, 12 of the 23 families: every branch, the three rho pairs);
-  # --grid full: all 23 families and 3 seeds. The whole study: n_frames 0 and severities [1, 2, 3, 4, 5].
-  # ORB-SLAM3 (tracker orbslam3) runs on every live page on its reduced grid (notebook parameter tracker_families);
-  # the real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
+    parameters: {coherent_mode: evolving, seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
+    full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
+  # The same live-study notebook on the shared real sequences: by default 30-frame heads, severities 1/3/5, 2 seeds,
+  # the 8 families of the three rho pairs plus gaussian_noise and motion_blur; --grid full: 40-frame heads, all 23
+  # families, 3 seeds. The whole study: n_frames 0 and severities [1, 2, 3, 4, 5].
+  # The real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
   - notebook: live_study_kitti07.ipynb
     source: live_study.ipynb
     requires: [sequences]
-    parameters: {sequence: kitti_07_head160, n_frames: 40, tracker_config: {}, seeds: [0, 1],
-                 families: [[image_space, gaussian_noise], [image_space, motion_blur], [image_space, jpeg_compression], [image_space, brightness], [image_space, contrast], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [geometry_aware, near_focus], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
-    full: {families: paper, seeds: [0, 1, 2]}
+    parameters: {sequence: kitti_07_head160, n_frames: 30, tracker_config: {}, seeds: [0, 1],
+                 tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]}, families: [[image_space, gaussian_noise], [image_space, motion_blur], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
+    full: {n_frames: 40, families: paper, seeds: [0, 1, 2], tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}}
   - notebook: live_study_tum.ipynb
     source: live_study.ipynb
     requires: [sequences]
-    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 40, tracker_config: {}, seeds: [0, 1],
-                 families: [[image_space, gaussian_noise], [image_space, motion_blur], [image_space, jpeg_compression], [image_space, brightness], [image_space, contrast], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [geometry_aware, near_focus], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
-    full: {families: paper, seeds: [0, 1, 2]}
+    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 30, tracker_config: {}, seeds: [0, 1],
+                 tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]}, families: [[image_space, gaussian_noise], [image_space, motion_blur], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
+    full: {n_frames: 40, families: paper, seeds: [0, 1, 2], tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}}

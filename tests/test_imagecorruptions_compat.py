@@ -40,6 +40,13 @@ def test_import_needs_no_site_packages_edit():
     assert "imagecorruptions" in library_versions()
 
 
+def test_the_shim_survives_a_sys_path_change_once_loaded(monkeypatch, tmp_path):
+    """pytest's syspath_prepend (and setuptools-era code) call fixup_namespace_packages on a loaded pkg_resources."""
+    load_imagecorruptions()
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert sys.path[0] == str(tmp_path)
+
+
 @pytest.mark.parametrize("severity", [1, 5])
 @pytest.mark.parametrize("family", LIBRARY_FAMILIES)
 def test_every_family_on_kitti_sized_frame(kitti_frame, family, severity):

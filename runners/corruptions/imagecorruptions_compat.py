@@ -57,6 +57,9 @@ def _install_pkg_resources_shim() -> bool:
     except ImportError:
         shim = types.ModuleType("pkg_resources")
         shim.resource_filename = _resource_filename  # type: ignore[attr-defined]
+        # Callers that see a loaded pkg_resources call this after changing sys.path (pytest's syspath_prepend):
+        # without pkg_resources-style namespace packages there is nothing to fix up.
+        shim.fixup_namespace_packages = lambda path_item, parent=None: None  # type: ignore[attr-defined]
         shim.__fod_shim__ = True  # type: ignore[attr-defined]
         sys.modules["pkg_resources"] = shim
         return True

@@ -81,7 +81,11 @@ def _summation(groups: np.ndarray, n_groups: int) -> csr_matrix:
 
 
 def _tmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Batched a^T b for stacks of small matrices."""
+    """Batched a^T b for stacks of small matrices. A matrix-matrix product takes the transpose made contiguous
+    (the same products, without matmul's slow strided path); a matrix-vector one keeps the strided view, whose
+    arithmetic differs in the last bit from the contiguous path's."""
+    if b.shape[-1] > 1:
+        return np.matmul(np.ascontiguousarray(a.transpose(0, 2, 1)), b)
     return np.matmul(a.transpose(0, 2, 1), b)
 
 
@@ -113,6 +117,10 @@ def _solve_schur_lm(p: _Problem, max_iterations: int) -> tuple[np.ndarray, np.nd
     sum_by_pair = _summation(p.obs_kf[pair_i] * n_free + p.obs_kf[pair_j], n_free * n_free)
     point_back = _summation(p.obs_point[free_obs], n_points)
     eye3, eye6 = np.eye(3), np.eye(6)
+    point_free = p.obs_point[free_obs]
+    position = np.full(len(p.obs_kf), -1)
+    position[free_obs] = np.arange(len(free_obs))
+    pi, pj = position[pair_i], position[pair_j]
     residual, cam = _whitened_residuals(p, poses, points)
     cost = initial = _robust_cost(residual)
     lam = 1e-3
@@ -138,18 +146,17 @@ def _solve_schur_lm(p: _Problem, max_iterations: int) -> tuple[np.ndarray, np.nd
         V = (sum_by_point @ _tmul(J_point * w[:, None, None], J_point).reshape(-1, 9)).reshape(n_points, 3, 3)
         g_l = sum_by_point @ _tmul(J_point, wr[:, :, None])[:, :, 0]
         W = _tmul(J_pose * w[free_obs, None, None], J_point[free_obs])              # (n_free_obs,6,3)
-        position = np.full(len(p.obs_kf), -1)
-        position[free_obs] = np.arange(len(free_obs))
-        pi, pj = position[pair_i], position[pair_j]
+        W_t = np.ascontiguousarray(W.transpose(0, 2, 1))                            # (n_free_obs,3,6)
+        W_t_pairs = W_t[pj]                                                         # fixed while lam varies
         improved = converged = False
         for _ in range(6):
             V_inv = np.linalg.inv(V + (lam * np.diagonal(V, axis1=1, axis2=2) + 1e-9)[:, :, None] * eye3)
             H_damped = H_pp + (lam * np.diagonal(H_pp, axis1=1, axis2=2) + 1e-9)[:, :, None] * eye6
-            Y = np.matmul(W, V_inv[p.obs_point[free_obs]])                          # (n_free_obs,6,3)
-            S = -(sum_by_pair @ np.matmul(Y[pi], W[pj].transpose(0, 2, 1)).reshape(-1, 36))
+            Y = np.matmul(W, V_inv[point_free])                                     # (n_free_obs,6,3)
+            S = -(sum_by_pair @ np.matmul(Y[pi], W_t_pairs).reshape(-1, 36))
             S = S.reshape(n_free, n_free, 6, 6)
             S[np.arange(n_free), np.arange(n_free)] += H_damped
-            rhs = g_p - sum_by_kf @ np.matmul(Y, g_l[p.obs_point[free_obs], :, None])[:, :, 0]
+            rhs = g_p - sum_by_kf @ np.matmul(Y, g_l[point_free, :, None])[:, :, 0]
             S_flat = S.transpose(0, 2, 1, 3).reshape(6 * n_free, 6 * n_free)
             try:
                 delta_pose = np.linalg.solve(S_flat, -rhs.ravel()).reshape(n_free, 6)

@@ -1,7 +1,7 @@
 """ORB extraction with grid bucketing and Hamming-distance matching helpers (vectorised numpy + cv2)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 from runners.trackers.geometry import PinholeCamera
 
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+_BF_HAMMING = cv2.BFMatcher(cv2.NORM_HAMMING)  # stateless for knnMatch(query, train): one for every call
 
 
 @dataclass
@@ -19,9 +20,18 @@ class FrameFeatures:
     pixels: np.ndarray       # (N,2) float64, undistorted pixel coordinates
     descriptors: np.ndarray  # (N,32) uint8
     octaves: np.ndarray      # (N,) int
+    _tree: cKDTree | None = field(default=None, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.pixels)
+
+    @property
+    def tree(self) -> cKDTree:
+        """KD-tree over ``pixels``, built once per frame: tracking queries it at two radii and again
+        after relocalisation, and a tree over the same points answers every query identically."""
+        if self._tree is None:
+            self._tree = cKDTree(self.pixels)
+        return self._tree
 
     def subset(self, index: np.ndarray) -> "FrameFeatures":
         return FrameFeatures(self.pixels[index], self.descriptors[index], self.octaves[index])
@@ -79,8 +89,14 @@ class GridOrbExtractor:
 
 
 def hamming_rows(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
-    """Hamming distance between paired rows of two (N,32) uint8 descriptor arrays."""
-    return _POPCOUNT[np.bitwise_xor(desc_a, desc_b)].sum(axis=1, dtype=np.int32)
+    """Hamming distance between paired rows of two (N,32) uint8 descriptor arrays.
+
+    The XOR is counted four 64-bit words per row (integer arithmetic: the same distances as a per-byte
+    popcount table, in a quarter of the lookups)."""
+    xor = np.bitwise_xor(np.ascontiguousarray(desc_a), np.ascontiguousarray(desc_b))
+    if xor.ndim != 2 or xor.shape[1] != 32 or len(xor) == 0:
+        return _POPCOUNT[xor].sum(axis=1, dtype=np.int32)
+    return np.bitwise_count(xor.view(np.uint64)).sum(axis=1, dtype=np.int32)
 
 
 def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray,
@@ -119,8 +135,7 @@ def match_by_projection(projected: np.ndarray, map_descriptors: np.ndarray, fram
     if len(projected) == 0 or len(frame) == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty
-    tree = cKDTree(frame.pixels)
-    _, neighbours = tree.query(projected, k=min(max_candidates, len(frame)), distance_upper_bound=radius)
+    _, neighbours = frame.tree.query(projected, k=min(max_candidates, len(frame)), distance_upper_bound=radius)
     neighbours = neighbours.reshape(len(projected), -1)
     valid = neighbours < len(frame)
     if not valid.any():
@@ -139,17 +154,15 @@ def match_brute_force(desc_a: np.ndarray, desc_b: np.ndarray, max_distance: int 
     if len(desc_a) < 2 or len(desc_b) < 2:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty
-    matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
-    knn = matcher.knnMatch(desc_a, desc_b, k=2)
-    query, train, distance = [], [], []
-    for pair in knn:
-        if len(pair) < 2:
-            continue
-        best, second = pair
-        if best.distance <= max_distance and best.distance < ratio * second.distance:
-            query.append(best.queryIdx)
-            train.append(best.trainIdx)
-            distance.append(best.distance)
-    q, t, _ = best_unique_pairs(np.asarray(query, dtype=np.int64), np.asarray(train, dtype=np.int64),
-                                np.asarray(distance, dtype=np.int64), max_distance, 1.0)
+    knn = _BF_HAMMING.knnMatch(desc_a, desc_b, k=2)
+    pairs = [pair for pair in knn if len(pair) == 2]
+    if not pairs:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
+    best = np.array([(b.queryIdx, b.trainIdx, b.distance, s.distance) for b, s in pairs], dtype=np.float64)
+    # cv2.DMatch distances are float32, exact in float64: the same comparisons as Python floats per pair
+    keep = (best[:, 2] <= max_distance) & (best[:, 2] < ratio * best[:, 3])
+    best = best[keep]
+    q, t, _ = best_unique_pairs(best[:, 0].astype(np.int64), best[:, 1].astype(np.int64),
+                                best[:, 2].astype(np.int64), max_distance, 1.0)
     return q, t

@@ -1,0 +1,93 @@
+"""The embedded trackers' outputs are pinned: speed-ups of their code must leave every written byte unchanged.
+
+Each case runs a tracker's command line (``python -m runners.trackers.<name>``, in process, one cv2 thread) on a
+small generated sequence (the procedural courtyard of ``runners.synthetic_scene``, and a copy of it whose middle
+frames are noise, which drives sparse_vo through LOST and RELOC and flow_vo through MOTION_MODEL) and compares the
+sha256 of ``trajectory.tum`` and ``tracking_state.csv`` with the digests below.
+
+How the digests were obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
+the issue-15 speed-ups: KD-tree per frame, 64-bit popcount, vectorised ratio filter, BA loop invariants), i.e.
+``git archive b162e50 runners | tar -x -C /tmp/orig`` and
+``PYTHONPATH=/tmp/orig python -c "import sys; sys.path.insert(0, 'tests'); import test_tracker_outputs_unchanged as t;
+print(t.output_digests('/tmp/pin'))"``. A change that moves any output (a pose in its 9th decimal, a state, an inlier
+count) fails here; a deliberate change of behaviour updates the digests (and ``TRACKERS_VERSION``) on purpose.
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import cv2
+import pytest
+
+from runners.synthetic_scene import SceneConfig, write_sequence
+from runners.trackers.failure_inputs import write_sequence_with_failure_tail
+from runners.trackers.flow_vo import main as flow_vo_main
+from runners.trackers.sparse_vo import main as sparse_vo_main
+from runners.trackers.trajectory_writer import STATE_FILE, TRAJECTORY_FILE
+
+SCENE = SceneConfig(width=160, height=120, n_frames=40, seed=0)
+MAINS = {"sparse_vo": sparse_vo_main, "flow_vo": flow_vo_main}
+CASES = (("scene", "sparse_vo", 0), ("scene", "sparse_vo", 5), ("scene", "flow_vo", 0), ("scene", "flow_vo", 5),
+         ("noise_gap", "sparse_vo", 0), ("noise_gap", "flow_vo", 0))
+
+# (sequence, tracker, seed) -> (sha256 of trajectory.tum, sha256 of tracking_state.csv), from commit b162e50
+EXPECTED = {
+    ('noise_gap', 'flow_vo', 0): (
+        "002d90d9f641ab7c724b3d9b7a8ef5e7c2858a47615cb05ac4a9eabc6e5cd33b",
+        "3eb372da12388378e41b7bec4c4a8632334f8d72bec5068dfe1eaba74203514c"),
+    ('noise_gap', 'sparse_vo', 0): (
+        "02afde21cc4b5ec0465ff14e7ca38f705d3db70e63e4ca71377498f7d45439e1",
+        "fe905a65c304ec30338df8a8294710ceb61138433d72733b94029fa01197de36"),
+    ('scene', 'flow_vo', 0): (
+        "548062b228672f7f23e10e7d039da63e346ce899e090a3411237803751f145db",
+        "3fec287b8909a5ae11475dc9dd7ee8485ed46da27f9f4f11549400cc7acf1d1d"),
+    ('scene', 'flow_vo', 5): (
+        "224dcc4737f796f35380c67ba774c4f3f90cf77ed06590aa73118e95a0efa746",
+        "dd12efa59ecd1bc15472a9d94ea55e20aa011fe4b7c5f6fa2edc00f71a69f917"),
+    ('scene', 'sparse_vo', 0): (
+        "c88c029286703eb2df3f35267e70f2d61347b3877df6fa7c43e92881a60c8bdc",
+        "6d92b65d39675683fa50d4efd9bf75d7d058d5c62d7348ad2b0c96a0ba82597f"),
+    ('scene', 'sparse_vo', 5): (
+        "09b49fab1985ac14514491d9aebd48105809054f15edc16f0b330be37d7f7057",
+        "ecaa6adc5813efb35a780150e732bdcac748326137cfe0870b6133da757969e5"),
+}
+
+
+def make_sequences(root: str | Path) -> dict[str, Path]:
+    """The generated inputs: the courtyard scene, and the same with frames 16-19 replaced by noise."""
+    root = Path(root)
+    scene = write_sequence(root / "scene", SCENE, progress=False)
+    gap = root / "noise_gap"
+    if not (gap / "rgb.csv").is_file():
+        write_sequence_with_failure_tail(scene, gap, n_real=16, n_failure=4, n_resume=20)
+    return {"scene": scene, "noise_gap": gap}
+
+
+def run_case(sequences: dict[str, Path], out_root: Path, sequence: str, tracker: str, seed: int) -> tuple[str, str]:
+    """Run one tracker CLI and return the sha256 of its trajectory and state files."""
+    out = Path(out_root) / f"{sequence}-{tracker}-{seed}"
+    threads = cv2.getNumThreads()
+    try:
+        code = MAINS[tracker](["--sequence", str(sequences[sequence]), "--out", str(out), "--seed", str(seed),
+                               "--threads", "1"])
+    finally:
+        cv2.setNumThreads(threads)
+    assert code == 0, f"{tracker} exited {code} on {sequence}"
+    return tuple(hashlib.sha256((out / name).read_bytes()).hexdigest() for name in (TRAJECTORY_FILE, STATE_FILE))
+
+
+def output_digests(root: str | Path) -> dict:
+    """Digests of every case (how ``EXPECTED`` was produced)."""
+    sequences = make_sequences(Path(root) / "inputs")
+    return {case: run_case(sequences, Path(root) / "out", *case) for case in CASES}
+
+
+@pytest.fixture(scope="module")
+def sequences(tmp_path_factory):
+    return make_sequences(tmp_path_factory.mktemp("pinned_inputs"))
+
+
+@pytest.mark.parametrize("case", CASES, ids=["-".join(map(str, c)) for c in CASES])
+def test_tracker_outputs_are_byte_identical_to_the_pinned_digests(sequences, tmp_path, case):
+    assert run_case(sequences, tmp_path, *case) == EXPECTED[case]

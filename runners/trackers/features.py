@@ -99,6 +99,17 @@ def hamming_rows(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
     return np.bitwise_count(xor.view(np.uint64)).sum(axis=1, dtype=np.int32)
 
 
+def _stable_order(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
+    """``np.lexsort((secondary, primary))`` for non-negative integer keys, as one stable argsort of a combined
+    key: the same permutation (ties keep their input order in both), without lexsort's two passes."""
+    if len(primary) == 0:
+        return np.zeros(0, dtype=np.int64)
+    base = int(secondary.max()) + 1
+    if int(primary.max()) >= np.iinfo(np.int64).max // base - 1 or int(secondary.min()) < 0 or int(primary.min()) < 0:
+        return np.lexsort((secondary, primary))
+    return np.argsort(primary.astype(np.int64) * base + secondary, kind="stable")
+
+
 def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray,
                       max_distance: int, ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """From candidate (query, train, distance) triples keep, per query, the best passing the ratio
@@ -106,7 +117,7 @@ def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray
     if len(query) == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty, empty
-    order = np.lexsort((distance, query))
+    order = _stable_order(query, distance)
     q, t, d = query[order], train[order], distance[order]
     first = np.r_[True, q[1:] != q[:-1]]
     idx_first = np.flatnonzero(first)
@@ -119,7 +130,7 @@ def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray
     best_q, best_t, best_d = best_q[keep], best_t[keep], best_d[keep]
     if len(best_q) == 0:
         return best_q, best_t, best_d
-    order = np.lexsort((best_d, best_t))
+    order = _stable_order(best_t, best_d)
     best_q, best_t, best_d = best_q[order], best_t[order], best_d[order]
     unique = np.r_[True, best_t[1:] != best_t[:-1]]
     return best_q[unique], best_t[unique], best_d[unique]

@@ -41,6 +41,32 @@ def _scale_motion(relative: np.ndarray, factor: float) -> np.ndarray:
     return make_pose(rotation, relative[:3, 3] * factor)
 
 
+def _disc(radius: int) -> np.ndarray:
+    """The filled ``cv2.circle`` of ``radius`` around the centre of a (2r+1)^2 patch, as a 0/1 kernel."""
+    disc = np.zeros((2 * radius + 1, 2 * radius + 1), np.uint8)
+    cv2.circle(disc, (radius, radius), radius, 1, -1)
+    return disc
+
+
+def _exclusion_mask(shape: tuple[int, int], points: np.ndarray, radius: int) -> np.ndarray:
+    """255 except a filled disc of ``radius`` around each point (truncated to its pixel): where no new corner may
+    be detected. One dilation of the points by the disc instead of a ``cv2.circle`` per point: a filled circle
+    at integer centre is the same disc shifted (the kernel is symmetric), so the mask is the same pixel for pixel;
+    points outside the image (never the case for tracks that passed the inside check) take the per-point path."""
+    mask = np.full(shape, 255, dtype=np.uint8)
+    if len(points) == 0:
+        return mask
+    cols, rows = points[:, 0].astype(np.int64), points[:, 1].astype(np.int64)
+    if radius < 0 or cols.min() < 0 or rows.min() < 0 or cols.max() >= shape[1] or rows.max() >= shape[0]:
+        for x, y in points:
+            cv2.circle(mask, (int(x), int(y)), radius, 0, -1)
+        return mask
+    seeds = np.zeros(shape, dtype=np.uint8)
+    seeds[rows, cols] = 1
+    mask[cv2.dilate(seeds, _disc(radius)) > 0] = 0
+    return mask
+
+
 class FlowVO:
     """Frame-by-frame flow VO; returns a pose for every frame.
 
@@ -128,9 +154,7 @@ class FlowVO:
         self._ref_depth = depth if depth is not None else np.full(len(self._tracks), np.nan)
         if len(self._tracks) >= c.redetect_below:
             return
-        mask = np.full(gray.shape, 255, dtype=np.uint8)
-        for x, y in self._tracks.reshape(-1, 2):
-            cv2.circle(mask, (int(x), int(y)), c.corner_min_distance, 0, -1)
+        mask = _exclusion_mask(gray.shape, self._tracks.reshape(-1, 2), c.corner_min_distance)
         corners = cv2.goodFeaturesToTrack(gray, c.max_corners - len(self._tracks), c.corner_quality,
                                           c.corner_min_distance, mask=mask)
         if corners is None:

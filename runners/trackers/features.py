@@ -37,6 +37,12 @@ class FrameFeatures:
         return FrameFeatures(self.pixels[index], self.descriptors[index], self.octaves[index])
 
 
+def _keypoint_pixels(keypoints) -> np.ndarray:
+    """(N,2) float64 positions of cv2.KeyPoints: one C call (their float32 coordinates, widened exactly, as
+    ``np.array([kp.pt for kp in keypoints])`` gave them)."""
+    return cv2.KeyPoint_convert(keypoints).reshape(-1, 2).astype(np.float64)
+
+
 class GridOrbExtractor:
     """ORB keypoints spread over the image: detect many, keep the strongest per grid cell, describe."""
 
@@ -58,7 +64,7 @@ class GridOrbExtractor:
     def _bucket(self, keypoints: list, width: int, height: int) -> list:
         if len(keypoints) <= self.n_features:
             return keypoints
-        xy = np.array([kp.pt for kp in keypoints])
+        xy = _keypoint_pixels(keypoints)
         response = np.array([kp.response for kp in keypoints])
         n_cols = max(1, int(np.ceil(width / self.cell_size)))
         n_rows = max(1, int(np.ceil(height / self.cell_size)))
@@ -83,7 +89,7 @@ class GridOrbExtractor:
         keypoints, descriptors = orb.compute(gray, keypoints)
         if descriptors is None or len(keypoints) == 0:
             return FrameFeatures(np.zeros((0, 2)), np.zeros((0, 32), np.uint8), np.zeros(0, int))
-        raw = np.array([kp.pt for kp in keypoints], dtype=np.float64)
+        raw = _keypoint_pixels(keypoints)
         octaves = np.array([kp.octave for kp in keypoints], dtype=int)
         return FrameFeatures(camera.undistort_points(raw), descriptors, octaves)
 

@@ -135,12 +135,18 @@ class FlowVO:
         params = dict(winSize=(c.lk_window, c.lk_window), maxLevel=c.lk_levels,
                       criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
         forward, status, _ = cv2.calcOpticalFlowPyrLK(self._previous_gray, gray, self._tracks, None, **params)
-        backward, status_back, _ = cv2.calcOpticalFlowPyrLK(gray, self._previous_gray, forward, None, **params)
-        error = np.linalg.norm(backward.reshape(-1, 2) - self._tracks.reshape(-1, 2), axis=1)
         inside = (forward[..., 0] >= 0) & (forward[..., 0] < self.camera.width) \
             & (forward[..., 1] >= 0) & (forward[..., 1] < self.camera.height)
-        alive = (status.ravel() > 0) & (status_back.ravel() > 0) & (error < c.forward_backward_max_px) \
-            & inside.ravel()
+        candidate = (status.ravel() > 0) & inside.ravel()
+        # the backward check only for tracks that can survive: Lucas-Kanade tracks every point on its own (the
+        # pyramids do not depend on the points), so the subset gets the same backward positions and statuses
+        backward, status_back = self._tracks.copy(), np.zeros_like(status)
+        if candidate.any():
+            back, back_status, _ = cv2.calcOpticalFlowPyrLK(gray, self._previous_gray, forward[candidate], None,
+                                                            **params)
+            backward[candidate], status_back[candidate] = back, back_status
+        error = np.linalg.norm(backward.reshape(-1, 2) - self._tracks.reshape(-1, 2), axis=1)
+        alive = candidate & (status_back.ravel() > 0) & (error < c.forward_backward_max_px)
         self._tracks = forward[alive].reshape(-1, 1, 2)
         self._ref_pixels = self._ref_pixels[alive]
         self._ref_depth = self._ref_depth[alive]

@@ -122,12 +122,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _courtyard(folder: Path):
-    """The live study's default scene (runners.synthetic_scene, 192x144, 60 frames), rendered into ``folder``."""
+CORRUPTED = (("gaussian_noise", 1), ("gaussian_noise", 5), ("motion_blur", 3), ("contrast", 1))
+
+
+def _courtyard(folder: Path) -> list:
+    """The live study's default scene (runners.synthetic_scene, 192x144, 60 frames) rendered into ``folder``, and
+    a few of its image-space variants (``CORRUPTED``: what the live grid's runs mostly track)."""
+    from runners.corruptions.generate import VariantSpec, generate_variants
     from runners.synthetic_scene import SceneConfig, write_sequence
 
-    return load_sequence(write_sequence(folder, SceneConfig(width=192, height=144, n_frames=60, seed=0),
-                                        progress=False))
+    clean = write_sequence(folder / "clean", SceneConfig(width=192, height=144, n_frames=60, seed=0), progress=False)
+    specs = [VariantSpec(family, severity, folder / f"{family}_{severity}", "image_space")
+             for family, severity in CORRUPTED]
+    generate_variants(clean, specs, progress=False)
+    return [load_sequence(clean)] + [load_sequence(spec.out_dir) for spec in specs]
 
 
 def _timed_outputs(factory, config, sequence) -> tuple[float, str]:
@@ -148,7 +156,8 @@ def code_comparison(root: Path, max_frames: int | None, repeats: int) -> int:
 
     identical = True
     with tempfile.TemporaryDirectory(prefix="bench-trackers-") as scratch:
-        sequences = [_courtyard(Path(scratch) / "courtyard")] + [load_sequence(root / n) for n in SEQUENCES]
+        sequences = _courtyard(Path(scratch) / "courtyard") + [load_sequence(root / n) for n in SEQUENCES]
+        totals = {"before": 0.0, "after": 0.0}
         print(f"{'tracker':<12}{'sequence':<22}{'frames':>7}{'before fps':>12}{'after fps':>11}{'ratio':>8}  same bytes")
         for sequence in sequences:
             sequence = sequence.head(max_frames) if max_frames else sequence
@@ -163,8 +172,12 @@ def code_comparison(root: Path, max_frames: int | None, repeats: int) -> int:
                     best["after"], outputs = min(best["after"], cpu), outputs | {text}
                 n = len(sequence)
                 identical &= len(outputs) == 1
-                print(f"{label:<12}{sequence.name[:21]:<22}{n:>7}{n / best['before']:>12.1f}{n / best['after']:>11.1f}"
+                if sequence.root.parent.name == "courtyard":
+                    totals = {side: totals[side] + best[side] for side in totals}
+                print(f"{label:<12}{sequence.root.name[:21]:<22}{n:>7}{n / best['before']:>12.1f}{n / best['after']:>11.1f}"
                       f"{best['before'] / best['after']:>7.2f}x  {len(outputs) == 1}", flush=True)
+    print(f"courtyard, clean and {len(CORRUPTED)} variants, both trackers: {totals['before']:.1f} CPU s before, "
+          f"{totals['after']:.1f} after: {totals['before'] / totals['after']:.2f}x")
     print("frames/s on process CPU time (one cv2/BLAS thread), best of the rounds; frame decoding included")
     return 0 if identical else 1
 

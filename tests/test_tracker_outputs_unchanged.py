@@ -91,3 +91,24 @@ def sequences(tmp_path_factory):
 @pytest.mark.parametrize("case", CASES, ids=["-".join(map(str, c)) for c in CASES])
 def test_tracker_outputs_are_byte_identical_to_the_pinned_digests(sequences, tmp_path, case):
     assert run_case(sequences, tmp_path, *case) == EXPECTED[case]
+
+
+@pytest.mark.parametrize("case", [("noise_gap", "sparse_vo", 0), ("scene", "flow_vo", 5)],
+                         ids=["noise_gap-sparse_vo-0", "scene-flow_vo-5"])
+def test_the_benchmarks_pre_speedup_code_writes_the_same_bytes_and_is_restored(sequences, tmp_path, case):
+    """benchmarks/tracker_baseline.py (bench_trackers --code-baseline's "before") is the old code: inside its
+    block the trackers still write the pinned bytes, and after it the current functions are back."""
+    import importlib.util
+
+    import runners.trackers.bundle_adjustment as ba
+    import runners.trackers.features as features
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "tracker_baseline.py"
+    spec = importlib.util.spec_from_file_location("tracker_baseline", path)
+    baseline = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(baseline)
+    current = (features.match_by_projection, ba._solve_schur_lm)
+    with baseline.pre_speedup_code():
+        assert features.match_by_projection is baseline.match_by_projection
+        assert run_case(sequences, tmp_path, *case) == EXPECTED[case]
+    assert (features.match_by_projection, ba._solve_schur_lm) == current

@@ -136,16 +136,18 @@ def _solve_schur_lm(p: _Problem, max_iterations: int) -> tuple[np.ndarray, np.nd
         skew = np.zeros((len(z), 3, 3))
         skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -cam[:, 2], cam[:, 1], -cam[:, 0]
         skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = cam[:, 2], -cam[:, 1], cam[:, 0]
-        J_pose = np.concatenate([-np.matmul(J_proj[free_obs], skew[free_obs]), J_proj[free_obs]], axis=2)
+        J_proj_free = J_proj[free_obs]
+        J_pose = np.concatenate([-np.matmul(J_proj_free, skew[free_obs]), J_proj_free], axis=2)
         J_point = np.matmul(J_proj, poses[p.obs_kf, :3, :3])
         norm = np.linalg.norm(residual, axis=1)
         w = np.where(norm <= HUBER_PX, 1.0, HUBER_PX / np.maximum(norm, 1e-12))
         wr = residual * w[:, None]
-        H_pp = (sum_by_kf @ _tmul(J_pose * w[free_obs, None, None], J_pose).reshape(-1, 36)).reshape(n_free, 6, 6)
+        J_pose_w_t = np.ascontiguousarray((J_pose * w[free_obs, None, None]).transpose(0, 2, 1))  # as _tmul's
+        H_pp = (sum_by_kf @ np.matmul(J_pose_w_t, J_pose).reshape(-1, 36)).reshape(n_free, 6, 6)
         g_p = sum_by_kf @ _tmul(J_pose, wr[free_obs, :, None])[:, :, 0]
         V = (sum_by_point @ _tmul(J_point * w[:, None, None], J_point).reshape(-1, 9)).reshape(n_points, 3, 3)
         g_l = sum_by_point @ _tmul(J_point, wr[:, :, None])[:, :, 0]
-        W = _tmul(J_pose * w[free_obs, None, None], J_point[free_obs])              # (n_free_obs,6,3)
+        W = np.matmul(J_pose_w_t, J_point[free_obs])                                # (n_free_obs,6,3)
         W_t = np.ascontiguousarray(W.transpose(0, 2, 1))                            # (n_free_obs,3,6)
         W_t_pairs = W_t[pj]                                                         # fixed while lam varies
         improved = converged = False

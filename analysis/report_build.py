@@ -235,6 +235,23 @@ def artifact_problem(artifacts: dict[str, dict[str, Any]], figures_dir: Path) ->
     return None
 
 
+def shared_artifacts(plan: ReportPlan, executed_dir: Path) -> dict[str, list[str]]:
+    """Artifact ids that more than one page's last run recorded, with those pages.
+
+    Two pages writing one figure or table id overwrite each other's file, so the cache check of the earlier page
+    fails on every build and it re-executes for ever; the build names such ids instead of hiding the cost.
+    """
+    writers: dict[str, list[str]] = {}
+    for page in plan.pages:
+        try:
+            key = json.loads((executed_dir / f"{page.stem}{KEY_SUFFIX}").read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            continue
+        for artifact_id in key.get("artifacts") or {}:
+            writers.setdefault(artifact_id, []).append(page.stem)
+    return {artifact_id: pages for artifact_id, pages in writers.items() if len(pages) > 1}
+
+
 LEDGER_TABLE = "tbl-ledger.csv"
 
 
@@ -362,7 +379,8 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
                               "grid": Grid(options.grid).value,
                               "code_version": code_version(), "command": _command_line(argv),
                               "plan": str(plan.path), "render_problems": [],
-                              "inputs": {req.value: where for req, where in available_inputs(options).items()}}
+                              "inputs": {req.value: where for req, where in available_inputs(options).items()},
+                              "shared_artifacts": shared_artifacts(plan, options.executed_dir)}
     sidecars = load_sidecars(options.figures_dir) if options.figures_dir.is_dir() else {}
     intro = options.index.read_text(encoding="utf-8") if options.index.is_file() else "---\ntitle: Report\n---\n"
     findings = ledger_findings(options.figures_dir)
@@ -435,6 +453,8 @@ def main(argv: list[str] | None = None) -> int:
     record = build(options, argv)
     for problem in record["render_problems"]:
         print(f"  render problem: {problem}")
+    for artifact_id, pages in record["shared_artifacts"].items():
+        print(f"  warning: {artifact_id} is written by {', '.join(pages)}: each build re-executes one of them")
     failed = [p["stem"] for p in record["pages"] if p["status"] == PageStatus.FAILED.value]
     broken = bool(failed or record["render_problems"])
     if broken:

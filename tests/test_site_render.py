@@ -301,6 +301,18 @@ def test_project_plan_parameters_of_both_grids_pass_each_notebooks_check():
             check_values(plan.notebook_path(page), page.parameters_for(grid))
 
 
+def test_an_artifact_id_written_by_two_pages_is_named(tmp_path):
+    (tmp_path / "a.ipynb").write_text("{}")
+    plan_file = tmp_path / "plan.yml"
+    plan_file.write_text("pages:\n  - notebook: a.ipynb\n  - notebook: b.ipynb\n    source: a.ipynb\n"
+                         "  - notebook: c.ipynb\n    source: a.ipynb\n")
+    executed = tmp_path / "executed"
+    executed.mkdir()
+    for stem, ids in (("a", ["tbl-x", "fig-a"]), ("b", ["tbl-x", "fig-b"]), ("c", ["fig-c"])):
+        (executed / f"{stem}.key.json").write_text(json.dumps({"artifacts": {i: {} for i in ids}}))
+    assert report_build.shared_artifacts(load_plan(plan_file), executed) == {"tbl-x": ["a", "b"]}
+
+
 def test_widget_state_is_dropped_so_the_offline_site_loads_nothing_from_a_cdn(tmp_path):
     import nbformat
 

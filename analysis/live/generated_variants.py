@@ -21,6 +21,15 @@ from runners.vocabulary import Branch
 READBACK_SCHEMA = "readback-v1"
 VERDICT_COLUMNS = ("recomputed_alone_identical", "note")
 
+FIGURE_PREFIX = "fig-generated"
+TABLE_PREFIX = "tbl-generated-variants"
+
+
+def table_id(plan) -> str:
+    """The generation table's artifact id, per sequence: two pages of one notebook (KITTI, TUM) writing one id
+    would overwrite each other's table, and each build would re-execute one of them to restore its own."""
+    return f"{TABLE_PREFIX}-{slug(plan.sequence.name)}"
+
 
 def plan_table(plan: GenerationPlan) -> pd.DataFrame:
     """One row per planned variant: condition and output folder (relative to the plan's root)."""
@@ -147,7 +156,7 @@ def readback_pages(plan: GenerationPlan, frame_index: int) -> list[dict[str, Any
     pages = []
     for branch, branch_rows in rows_by_branch(rows.values()):
         title = f"{plan.sequence.name}, generated folders, frame {frame_index}: {branch.value}"
-        pages.append(grid_page(f"fig-generated-{slug(plan.sequence.name)}-{slug(branch.value)}", clean, branch_rows,
+        pages.append(grid_page(f"{FIGURE_PREFIX}-{slug(plan.sequence.name)}-{slug(branch.value)}", clean, branch_rows,
                                severities, title,
                                caption=f"{title} (read back from disk, temporal mode {plan.temporal.value}).",
                                inputs=[output_frame_path(plan.sequence, Path(s.out_dir), frame_index)

@@ -326,12 +326,14 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
     started_at, start = utc_now(), time.monotonic()
     preexec = _make_preexec(memory_limit_bytes, memory_mode)
     with open(stdout_path, "wb") as out, open(stderr_path, "wb") as err:
+        popen = None  # held until the child is reaped here: see the end of this block
         try:
             if entry is not None:
                 pid = _fork_entry(entry, out.fileno(), err.fileno(), cwd, child_env, preexec)
             else:
-                pid = subprocess.Popen(command, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd,
-                                       env=child_env, start_new_session=True, preexec_fn=preexec).pid
+                popen = subprocess.Popen(command, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd,
+                                         env=child_env, start_new_session=True, preexec_fn=preexec)
+                pid = popen.pid
         except (OSError, subprocess.SubprocessError) as error:
             return ProcessResult(command, None, None, False, False, 0.0, 0, started_at, utc_now(), stdout_path,
                                  stderr_path, launch_error=f"cannot start {command[0]!r}: {error}")
@@ -364,6 +366,11 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
             _, status, rusage = os.wait4(pid, 0)
             returncode = os.waitstatus_to_exitcode(status)
             _ACTIVE.pop(pid, None)
+            if popen is not None:
+                # A Popen dropped while its child runs joins subprocess's list of children to reap, and the next
+                # Popen in any thread reaps it (waitpid): this wait4 then failed with ChildProcessError when
+                # runs share a process (Dask threads). Holding it and marking it reaped keeps the child ours.
+                popen.returncode = returncode
     wall = time.monotonic() - start
     peak = max(peak, int(rusage.ru_maxrss) * 1024 if rusage is not None else 0)
     exit_code = returncode if returncode >= 0 else None

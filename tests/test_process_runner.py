@@ -52,3 +52,19 @@ def test_memory_limit_by_rlimit_as_makes_allocation_fail(tmp_path):
 def test_absent_binary_is_a_launch_error(tmp_path):
     result = run_process([str(tmp_path / "no_such_tracker")], stdout_path=tmp_path / "o", stderr_path=tmp_path / "e")
     assert result.exit_code is None and "cannot start" in result.launch_error
+
+
+def test_a_popen_in_another_thread_does_not_reap_our_child(tmp_path):
+    """Every new Popen reaps the children of Popen objects dropped while running; a run's child must stay its
+    own until run_process reaps it (Dask runs sweeps in threads: this was NOT_RECORDED, 'No child processes')."""
+    import subprocess
+    import threading
+
+    results = {}
+    runner = threading.Thread(target=lambda: results.update(r=run_process(
+        [sys.executable, "-c", "pass"], stdout_path=tmp_path / "o", stderr_path=tmp_path / "e", timeout_s=30)))
+    runner.start()
+    while runner.is_alive():  # each start-up reaps every dropped Popen's exited child, as another thread's would
+        subprocess.Popen(["true"]).wait()
+    runner.join(30)
+    assert results["r"].exit_code == 0 and results["r"].launch_error is None

@@ -71,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_warm:
             warm_s, warm_status = run_main_command(target, args.build_args)
             lines.append(verdict(f"warm re-run, nothing changed (exit {warm_status})", warm_s, WARM_GOAL_S))
+            lines.append(f"warm re-run against the cold build (its baseline, same run): {cold_s / max(warm_s, 1e-9):.0f}x faster")
     finally:
         if args.keep is None:
             shutil.rmtree(workdir, ignore_errors=True)

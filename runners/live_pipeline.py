@@ -25,10 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from runners.corruptions.implementations import needs_depth
 from runners.progress import tqdm
 from runners.vocabulary import Branch
-
-_NEEDS_DEPTH = (Branch.GEOMETRY_AWARE, Branch.COMPOUND)
 
 
 @dataclass(frozen=True)
@@ -58,8 +57,7 @@ class _Streams:
 def _needs_depth(plan, base: Path) -> bool:
     from runners.sequence_io import load_sequence
 
-    return (load_sequence(base).depth_paths is None
-            and any(Branch(b) in _NEEDS_DEPTH for b, _ in plan.families))
+    return load_sequence(base).depth_paths is None and plan.needs_depth
 
 
 def _plan_runs(plan, variant, runs_root: Path, limits, streams: _Streams, tasks: StudyTasks) -> int:
@@ -87,7 +85,7 @@ def _next_task(plan, base: Path, paths, streams: _Streams, tasks: StudyTasks):
         index = streams.depth.popleft()
         return "depth", index, tasks.depth_of_frame, (str(base), str(paths.depth), index)
     for position, variant in enumerate(streams.variants):
-        if variant.condition.branch in _NEEDS_DEPTH and streams.depth_left:
+        if needs_depth(variant.condition.branch, variant.condition.family) and streams.depth_left:
             continue
         del streams.variants[position]
         c = variant.condition

@@ -40,7 +40,7 @@ from runners.vocabulary import (
     Branch,
     Condition,
     TemporalMode,
-    is_severity,
+    check_severity,
 )
 
 LIVE_ROOT = DATA_DIR / "live"
@@ -132,9 +132,8 @@ class LivePlan:
 
         for tracker in self.trackers:
             kind_of_named_tracker(tracker)  # an unknown name: UnknownTrackerError naming the known ones
-        bad = [s for s in self.severities if not is_severity(s)]
-        if bad:
-            raise ValueError(f"LivePlan: severities must be in 1..5, got {bad}")
+        for severity in self.severities:
+            check_severity(severity, "LivePlan severities")  # SeverityError (a ValueError) naming the value
         from runners.vocabulary import branch_of
 
         for branch, family in self.families:
@@ -155,6 +154,13 @@ class LivePlan:
             if tracker in self.trackers:
                 reduced[str(tracker)] = tuple(str(f) for f in families if str(f) in planned)
         object.__setattr__(self, "tracker_families", reduced)
+
+    @property
+    def needs_depth(self) -> bool:
+        """Whether any planned family reads metric depth (the family table's ``needs_depth``, not its branch)."""
+        from runners.corruptions.implementations import needs_depth
+
+        return any(needs_depth(Branch(branch), family) for branch, family in self.families)
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig(**dict(self.scene))
@@ -413,8 +419,7 @@ def warm_depth_cache(plan: LivePlan, base: Path, paths: StudyPaths, progress: bo
     from runners.sequence_io import load_sequence
 
     sequence = load_sequence(base)
-    needs = any(b in (Branch.GEOMETRY_AWARE.value, Branch.COMPOUND.value) for b, _ in plan.families)
-    if sequence.depth_paths is not None or not needs:
+    if sequence.depth_paths is not None or not plan.needs_depth:
         return 0
     with _pool(plan.workers) as pool:
         futures = [pool.submit(_depth_of_frame, str(base), str(paths.depth), i) for i in range(len(sequence))]

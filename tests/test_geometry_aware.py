@@ -9,6 +9,8 @@ from scipy import stats
 
 from runners.corruptions.depth import DatasetDepth, MissingDepthError, PlaneSweepDepth
 from runners.corruptions.geometry_aware import (
+    RAIN_LAYERS,
+    _drops_by_layer,
     apply_geometry,
     camera_of,
     fog_transmittance,
@@ -159,6 +161,25 @@ def test_rain_streaks_are_longer_and_softer_near_the_camera(tum):
     extent = [np.ptp(np.nonzero(a > 0.01)[0]) for a in (near, far)]
     assert extent[0] > 5 * extent[1], extent   # length ~ 1/z
     assert near.max() < params.streak_alpha  # defocused near drop spreads its opacity
+
+
+def test_drops_are_binned_into_exactly_the_layer_their_depth_falls_in():
+    # The renderer visits each drop once, in its depth layer [edges[k], edges[k+1]); a drop counted in two layers
+    # or dropped from its own would change the streaks without any visible error. Reference: the per-layer masks.
+    rng = np.random.default_rng(3)
+    edges = np.geomspace(0.5, 20.0, RAIN_LAYERS + 1)
+    z = np.r_[rng.uniform(0.1, 30.0, 5000), edges, edges[0] - 1e-9, edges[-1] + 1e-9]
+    drops = np.stack([rng.uniform(-8, 8, len(z)), rng.uniform(-5, 5, len(z)), z], axis=1)
+    fx, fy, cx, cy = 300.0, 310.0, 160.0, 120.0
+    binned = _drops_by_layer(drops, edges, fx, fy, cx, cy)
+    assert len(binned) == RAIN_LAYERS
+    u = np.rint(drops[:, 0] * fx / drops[:, 2] + cx).astype(np.int64)
+    v = np.rint(drops[:, 1] * fy / drops[:, 2] + cy).astype(np.int64)
+    for k, (layer_u, layer_v) in enumerate(binned):
+        inside = (z >= edges[k]) & (z < edges[k + 1])
+        expected = sorted(zip(u[inside].tolist(), v[inside].tolist()))
+        assert sorted(zip(layer_u.tolist(), layer_v.tolist())) == expected, k
+    assert sum(len(layer_u) for layer_u, _ in binned) == int(np.sum((z >= edges[0]) & (z < edges[-1])))
 
 
 def test_scene_occludes_rain_behind_it(tum_small):

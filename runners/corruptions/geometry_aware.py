@@ -353,6 +353,22 @@ def _line_kernel(length_px: float, width_px: float, angle_rad: float) -> np.ndar
     return kernel
 
 
+def _drops_by_layer(drops: np.ndarray, edges: np.ndarray, fx: float, fy: float, cx: float,
+                    cy: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Projected pixels (u, v) of the drops in each depth layer [edges[k], edges[k+1]).
+
+    Why: a frame holds ~10^5 drops, and testing every drop against every layer's depth range cost most of a
+    rain frame. One stable sort by layer visits each drop once; a layer's splat counts are integers, so the
+    order of its drops does not change a bit of the output."""
+    layer = np.searchsorted(edges, drops[:, 2], side="right") - 1  # edges[k] <= z < edges[k + 1]
+    order = np.argsort(layer, kind="stable")
+    bounds = np.searchsorted(layer[order], np.arange(len(edges)))
+    ordered = drops[order]
+    u = np.rint(ordered[:, 0] * fx / ordered[:, 2] + cx).astype(np.int64)
+    v = np.rint(ordered[:, 1] * fy / ordered[:, 2] + cy).astype(np.int64)
+    return [(u[bounds[k]:bounds[k + 1]], v[bounds[k]:bounds[k + 1]]) for k in range(len(edges) - 1)]
+
+
 def render_rain_layers(drops: np.ndarray, p: RainParameters, shape, camera, rng: np.random.Generator,
                        fall_direction_camera: np.ndarray | None = None) -> list[tuple[float, np.ndarray]]:
     """Streak opacity maps per depth layer as (layer depth [m], HxW alpha), farthest first.
@@ -373,15 +389,15 @@ def render_rain_layers(drops: np.ndarray, p: RainParameters, shape, camera, rng:
     height, width = shape
     edges = np.geomspace(p.z_near_m, p.z_far_m, RAIN_LAYERS + 1)
     layers: list[tuple[float, np.ndarray]] = []
-    u = np.rint(drops[:, 0] * fx / drops[:, 2] + cx).astype(np.int64)
-    v = np.rint(drops[:, 1] * fy / drops[:, 2] + cy).astype(np.int64)
-    for lo, hi in zip(edges[::-1][1:], edges[::-1][:-1]):
+    by_layer = _drops_by_layer(drops, edges, fx, fy, cx, cy)
+    for layer in range(RAIN_LAYERS - 1, -1, -1):
+        lo, hi = edges[layer], edges[layer + 1]
         mid = float(np.sqrt(lo * hi))
         length = p.fall_speed_m_s * p.exposure_s * fx / mid * length_scale
         width_px = p.drop_diameter_m * fx / mid
         reach = int(np.ceil(length + width_px)) + 1
-        inside = (drops[:, 2] >= lo) & (drops[:, 2] < hi) & (u >= -reach) & (u < width + reach) & \
-            (v >= -reach) & (v < height + reach)
+        u, v = by_layer[layer]
+        inside = (u >= -reach) & (u < width + reach) & (v >= -reach) & (v < height + reach)
         if not inside.any():
             continue
         padded_shape = (height + 2 * reach, width + 2 * reach)

@@ -58,15 +58,18 @@ def _outcome(study_root: Path) -> dict[str, tuple]:
     return out
 
 
-def _tracking_loop_s(study_root: Path) -> float:
-    """Seconds the trackers spent in their own frame loop, summed over runs (``tracker_info.json``): the work
-    both sides share, which no launcher or pipeline removes."""
+def _tracking_loop_s(study_root: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds the trackers spent in their own frame loops, summed over runs (``tracker_info.json``):
+    the work both sides share, which no launcher or pipeline removes. CPU is the floor: wall time also counts
+    the time a loop waited for a core that another run held."""
     import json
 
-    total = 0.0
+    wall = cpu = 0.0
     for info in (study_root / "runs" / "per_frame").rglob("tracker_output/tracker_info.json"):
-        total += float(json.loads(info.read_text(encoding="utf-8")).get("wall_time_s") or 0.0)
-    return total
+        data = json.loads(info.read_text(encoding="utf-8"))
+        wall += float(data.get("wall_time_s") or 0.0)
+        cpu += float(data.get("cpu_time_s") or data.get("wall_time_s") or 0.0)
+    return wall, cpu
 
 
 def _cpu_seconds() -> float:
@@ -103,8 +106,9 @@ def _one(args, side: str, base: Path, root: Path) -> dict:
     cpu = _cpu_seconds() - cpu
     outcome = _outcome(paths.root)
     frames = sum(n for _, _, n in outcome.values())
-    loop_s = _tracking_loop_s(paths.root)
-    return {"side": side, "wall_s": wall, "cpu_s": cpu, "loop_s": loop_s, "runs": len(outcome), "frames": frames, "fps": frames / wall,
+    loop_s, loop_cpu_s = _tracking_loop_s(paths.root)
+    return {"side": side, "wall_s": wall, "cpu_s": cpu, "loop_s": loop_s, "loop_cpu_s": loop_cpu_s,
+            "runs": len(outcome), "frames": frames, "fps": frames / wall,
             "timings": {k: round(v, 1) for k, v in result["timings"].items()}, "outcome": outcome,
             "table_rows": len(result["table"])}
 
@@ -143,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  round {round_} {side:>6}: {result['runs']} runs, {result['frames']} frames in "
                       f"{result['wall_s']:.1f} s = {result['fps']:.1f} frames/s, {result['cpu_s']:.0f} CPU s "
                       f"({1000 * result['cpu_s'] / result['frames']:.0f} CPU ms/frame; trackers' own frame loops "
-                      f"{result['loop_s']:.0f} s)  {result['timings']}", flush=True)
+                      f"{result['loop_s']:.0f} s wall, {result['loop_cpu_s']:.0f} s CPU)  {result['timings']}",
+                      flush=True)
                 if side not in best or result["fps"] > best[side]["fps"]:
                     best[side] = result
     outcomes = {side: result["outcome"] for side, result in best.items()}
@@ -158,6 +163,14 @@ def main(argv: list[str] | None = None) -> int:
             if side != "legacy":
                 print(f"ratio {side} / legacy: {best[side]['fps'] / best['legacy']['fps']:.2f}x throughput "
                       f"(wall), {best['legacy']['cpu_s'] / best[side]['cpu_s']:.2f}x less CPU")
+        # The trackers' own CPU is shared work: even a pipeline with no other cost at all, every worker busy,
+        # needs that CPU over the workers; this is the most any launcher or pipeline could give.
+        cores = max(1, min(args.workers, os.cpu_count() or 1))
+        loops_cpu = min(result["loop_cpu_s"] for result in best.values())
+        print(f"ceiling: the trackers' own frame loops are {loops_cpu:.0f} CPU s, {loops_cpu / best['legacy']['cpu_s']:.0%} "
+              f"of the legacy side's CPU; with nothing else to do the same runs need >= {loops_cpu / cores:.1f} s "
+              f"wall on {cores} cores: at most {best['legacy']['wall_s'] * cores / loops_cpu:.2f}x the legacy "
+              f"throughput without faster trackers")
     return 0 if identical else 1
 
 

@@ -357,16 +357,18 @@ def _drops_by_layer(drops: np.ndarray, edges: np.ndarray, fx: float, fy: float, 
                     cy: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """Projected pixels (u, v) of the drops in each depth layer [edges[k], edges[k+1]).
 
-    Why: a frame holds ~10^5 drops, and testing every drop against every layer's depth range cost most of a
-    rain frame. One stable sort by layer visits each drop once; a layer's splat counts are integers, so the
-    order of its drops does not change a bit of the output."""
-    layer = np.searchsorted(edges, drops[:, 2], side="right") - 1  # edges[k] <= z < edges[k + 1]
-    order = np.argsort(layer, kind="stable")
-    bounds = np.searchsorted(layer[order], np.arange(len(edges)))
-    ordered = drops[order]
-    u = np.rint(ordered[:, 0] * fx / ordered[:, 2] + cx).astype(np.int64)
-    v = np.rint(ordered[:, 1] * fy / ordered[:, 2] + cy).astype(np.int64)
-    return [(u[bounds[k]:bounds[k + 1]], v[bounds[k]:bounds[k + 1]]) for k in range(len(edges) - 1)]
+    Why: a frame holds 10^5..10^6 drops, and four float comparisons of every drop for each of the 12 layers cost
+    most of a rain frame. The layer of each drop is found once (13 byte-wide comparisons), and a layer's drops are
+    then one integer comparison away. A layer's splat counts are integers, so which drops it holds, not their
+    order, is what the output depends on: the frames are the same bits as before."""
+    z = np.ascontiguousarray(drops[:, 2])
+    layer = np.full(len(z), -1, dtype=np.int8)  # the number of edges <= z, less one: edges[k] <= z < edges[k + 1]
+    for edge in edges:
+        layer += z >= edge
+    u = np.rint(drops[:, 0] * fx / drops[:, 2] + cx).astype(np.int64)
+    v = np.rint(drops[:, 1] * fy / drops[:, 2] + cy).astype(np.int64)
+    chosen = [np.flatnonzero(layer == k) for k in range(len(edges) - 1)]
+    return [(u[index], v[index]) for index in chosen]
 
 
 def render_rain_layers(drops: np.ndarray, p: RainParameters, shape, camera, rng: np.random.Generator,

@@ -156,7 +156,7 @@ def track_sequence(sequence, vocabulary: Path, settings: Path, progress: bool = 
 
     pos = import_pyorbslam3()
     times = np.asarray(sequence.timestamps, dtype=np.float64)
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     slam = pos.Slam(str(vocabulary), str(settings), pos.Sensor.MONOCULAR, use_viewer=False)
     loaded = time.perf_counter()
     states, poses, points, map_ids = [], [], [], []
@@ -178,10 +178,12 @@ def track_sequence(sequence, vocabulary: Path, settings: Path, progress: bool = 
             points.append(int(result.num_tracked_points))
         tracked_end = time.perf_counter()
         slam.shutdown()
+        cpu = time.process_time() - cpu_started  # every ORB-SLAM3 thread, the vocabulary load included
         if counter.in_map:
             keyframes.save(slam, counter.current)
         return {"states": states, "poses": poses, "points": points, "map_ids": map_ids,
-                "keyframes": keyframes.rows(), "load_s": loaded - started, "track_s": tracked_end - loaded}
+                "keyframes": keyframes.rows(), "load_s": loaded - started, "track_s": tracked_end - loaded,
+                "cpu_s": cpu}
     finally:
         keyframes.close()
 
@@ -234,6 +236,7 @@ def run_orbslam3(sequence, out: Path, config: Orbslam3Config, vocabulary_path: s
             "n_keyframes": len(run["keyframes"]), "state_counts": state_counts(records),
             "orbslam3_state_counts": {s.value: run["states"].count(s) for s in OrbState if s in run["states"]},
             "maps": summary.as_dict(), "vocabulary_load_s": run["load_s"], "wall_time_s": run["track_s"],
+            "cpu_time_s": run["cpu_s"],
             "frames_per_second": n / run["track_s"] if run["track_s"] > 0 else None,
             "deterministic": False, "seed_applied": False}
 

@@ -65,10 +65,10 @@ def run_tracker(tracker_factory: Callable, config: Any, sequence, seed: int = 0,
     if max_frames is not None:
         sequence = sequence.head(max_frames)
     tracker = tracker_factory(camera_from_sequence(sequence), config, seed)
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     for index in tqdm(range(len(sequence)), desc=tracker.name, disable=not progress, leave=False):
         tracker.process(index, float(sequence.timestamps[index]), sequence.read_frame(index, "gray"))
-    elapsed = time.perf_counter() - started
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     records = tracker.records()
     info = {
         "name": tracker.name,
@@ -83,6 +83,9 @@ def run_tracker(tracker_factory: Callable, config: Any, sequence, seed: int = 0,
         "n_poses": sum(r.pose_wc is not None for r in records),
         "state_counts": state_counts(records),
         "wall_time_s": elapsed,
+        # the loop's CPU seconds: unlike wall time, not inflated when runs share the cores (the pipeline
+        # benchmark's floor of what no launcher or pipeline can remove)
+        "cpu_time_s": cpu,
         "frames_per_second": len(sequence) / elapsed if elapsed > 0 else None,
         "opencv": cv2.__version__,
         "cv2_threads": cv2.getNumThreads(),

@@ -254,6 +254,15 @@ def plan_summary(plan: LivePlan) -> pd.DataFrame:
     return pd.DataFrame({"value": [str(v) for v in rows.values()]}, index=list(rows))
 
 
+def plans_side_by_side(plans: Mapping[str, LivePlan]) -> pd.DataFrame:
+    """Several plans' ``plan_summary`` as one table, a column per label (a page that compares two grids).
+
+    A row one plan lacks (a reduced grid the other has) reads "-": not applicable, never a value borrowed
+    from the other plan."""
+    columns = {label: plan_summary(plan)["value"] for label, plan in plans.items()}
+    return pd.concat(columns, axis=1, sort=False).fillna("-")
+
+
 # ------------------------------------------------------------------------------------------ base sequence
 def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str | Path | None = None,
                           progress: bool = True) -> Path:

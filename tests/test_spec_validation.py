@@ -134,3 +134,21 @@ def test_frame_counts_are_counts(tmp_path):
 def test_a_live_plan_checks_its_fields(field, value):
     with pytest.raises(ParameterError, match=field):
         LivePlan(**{field: value})
+
+
+def test_plans_side_by_side_keeps_each_plans_own_values():
+    # The coherence page compares two grids in one table; a row only one plan has (ORB-SLAM3's reduced grid)
+    # must read "-" for the other, never the first plan's value, and every shared row is each plan's own.
+    from runners.live_study import plan_summary, plans_side_by_side
+
+    families = (("image_space", "gaussian_noise"), ("geometry_aware", "fog"))
+    first = LivePlan(trackers=("orbslam3", "flow_vo"), families=families, seeds=(0,),
+                     tracker_families={"orbslam3": ["fog"]})
+    second = LivePlan(trackers=("flow_vo",), families=families[:1], seeds=(0, 1), temporal="fixed")
+    table = plans_side_by_side({"per-frame": first, "coherent": second})
+    assert list(table.columns) == ["per-frame", "coherent"]
+    assert table.loc["orbslam3: reduced grid", "coherent"] == "-"
+    for label, plan in (("per-frame", first), ("coherent", second)):
+        own = plan_summary(plan)["value"]
+        assert table.loc[own.index, label].tolist() == own.tolist()
+    assert table.loc["temporal mode"].tolist() == ["per_frame", "fixed"]

@@ -60,6 +60,13 @@ def _wait_for_file(path: Path, deadline_s: float = 30.0) -> str:
 
 
 # ------------------------------------------------------------------------------------- item 1: the pool
+def _as_foreground_job() -> None:
+    """In the sweep's child before exec: SIGINT at its default, as a shell gives the job it runs in the foreground
+    (the one a Ctrl-C reaches). A test suite started in the background (``cmd &`` in a script) inherits SIGINT
+    ignored, and so would the sweep, which then never sees the interrupt this test sends."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_hanging_sweep(tmp_path: Path, workers: int = 2) -> tuple[subprocess.Popen, Path, list[psutil.Process]]:
     seq = write_kitti_sequence(tmp_path / "a", n_frames=4)
     script = write_script(tmp_path / "fake.py", EMBEDDED_FAKE)
@@ -72,7 +79,7 @@ def _start_hanging_sweep(tmp_path: Path, workers: int = 2) -> tuple[subprocess.P
     with open(tmp_path / "sweep.err", "wb") as err:
         sweep = subprocess.Popen([sys.executable, "-m", "runners.sweep", str(tmp_path / "spec.json"), "--runs-root",
                                   str(tmp_path / "runs"), "--no-progress"], stdout=subprocess.DEVNULL, stderr=err,
-                                 start_new_session=True)
+                                 start_new_session=True, preexec_fn=_as_foreground_job)
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline:  # every worker is inside a (hanging) tracker run
         if log.is_file() and len(log.read_text().splitlines()) >= workers:

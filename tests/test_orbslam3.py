@@ -73,6 +73,7 @@ def test_cli_tracks_tum_head_with_orbslam3_states_and_keyframes(shared, vocabula
     assert info["vocabulary"]["kind"] == "built" and info["vocabulary"]["sha256"] == vocabulary.sha256
     assert info["vocabulary"]["training"]["training_frames"][0]["sequence"] == TUM
     assert info["orb"]["n_features"] == 1000 and info["maps"]["n_maps"] >= 1
+    assert info["cpu_time_s"] > info["vocabulary_load_s"] * 0.5  # its threads' CPU, the vocabulary load included
     assert "Camera1.k3" in (out / "settings.yaml").read_text()
 
 

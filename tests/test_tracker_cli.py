@@ -48,6 +48,8 @@ def test_subprocess_writes_the_three_files_with_sequence_timestamps(shared, tmp_
     info = json.loads((out / INFO_FILE).read_text())
     assert info["name"] == tracker.value and info["seed"] == 3 and info["n_frames"] == 25
     assert info["version"] and isinstance(info["params"], dict) and info["params"]
+    # the loop's CPU seconds (the pipeline benchmark's floor): spent, and on one cv2 thread at most its wall time
+    assert 0 < info["cpu_time_s"] <= info["wall_time_s"] * max(1, info["cv2_threads"]) + 0.05
     if tracker == TrackerName.FLOW_VO:
         assert trajectory.num_poses == 25
 

@@ -358,11 +358,11 @@ def _drops_by_layer(drops: np.ndarray, edges: np.ndarray, fx: float, fy: float, 
     """Projected pixels (u, v) of the drops in each depth layer [edges[k], edges[k+1]).
 
     Why: a frame holds 10^5..10^6 drops, and four float comparisons of every drop for each of the 12 layers cost
-    most of a rain frame. The layer of each drop is found once (13 byte-wide comparisons), and a layer's drops are
+    most of a rain frame. The layer of each drop is found once (13 comparisons summed in int16), and a layer's drops are
     then one integer comparison away. A layer's splat counts are integers, so which drops it holds, not their
     order, is what the output depends on: the frames are the same bits as before."""
     z = np.ascontiguousarray(drops[:, 2])
-    layer = np.full(len(z), -1, dtype=np.int8)  # the number of edges <= z, less one: edges[k] <= z < edges[k + 1]
+    layer = np.full(len(z), -1, dtype=np.int16)  # the number of edges <= z, less one: edges[k] <= z < edges[k + 1]
     for edge in edges:
         layer += z >= edge
     u = np.rint(drops[:, 0] * fx / drops[:, 2] + cx).astype(np.int64)

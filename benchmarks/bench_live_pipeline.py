@@ -68,7 +68,7 @@ def _tracking_loop_s(study_root: Path) -> tuple[float, float]:
     for info in (study_root / "runs" / "per_frame").rglob("tracker_output/tracker_info.json"):
         data = json.loads(info.read_text(encoding="utf-8"))
         wall += float(data.get("wall_time_s") or 0.0)
-        cpu += float(data.get("cpu_time_s") or data.get("wall_time_s") or 0.0)
+        cpu += float(data.get("cpu_time_s", 0.0))  # never wall time in its place: the ceiling would be too low
     return wall, cpu
 
 
@@ -163,10 +163,11 @@ def main(argv: list[str] | None = None) -> int:
             if side != "legacy":
                 print(f"ratio {side} / legacy: {best[side]['fps'] / best['legacy']['fps']:.2f}x throughput "
                       f"(wall), {best['legacy']['cpu_s'] / best[side]['cpu_s']:.2f}x less CPU")
-        # The trackers' own CPU is shared work: even a pipeline with no other cost at all, every worker busy,
-        # needs that CPU over the workers; this is the most any launcher or pipeline could give.
-        cores = max(1, min(args.workers, os.cpu_count() or 1))
-        loops_cpu = min(result["loop_cpu_s"] for result in best.values())
+    # The trackers' own CPU is shared work: even a pipeline with no other cost at all, every worker busy, needs
+    # that CPU over the workers; this is the most any launcher or pipeline could give.
+    cores = max(1, min(args.workers, os.cpu_count() or 1))
+    loops_cpu = min(result["loop_cpu_s"] for result in best.values())
+    if "legacy" in best and loops_cpu > 0:  # no run got as far as its frame loop: no ceiling to state
         print(f"ceiling: the trackers' own frame loops are {loops_cpu:.0f} CPU s, {loops_cpu / best['legacy']['cpu_s']:.0%} "
               f"of the legacy side's CPU; with nothing else to do the same runs need >= {loops_cpu / cores:.1f} s "
               f"wall on {cores} cores: at most {best['legacy']['wall_s'] * cores / loops_cpu:.2f}x the legacy "

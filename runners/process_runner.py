@@ -20,6 +20,7 @@ from typing import Mapping, Sequence
 
 import psutil
 
+from runners.fork_safety import fork_is_safe, restore_in_child
 from runners.run_record import utc_now
 from runners.validation import ParameterError, positive_number
 
@@ -133,6 +134,7 @@ def _child_main(entry: InProcessEntry, out_fd: int, err_fd: int, cwd, env: Mappi
             os.chdir(cwd)
         os.environ.clear()
         os.environ.update(env)
+        restore_in_child()
         _ACTIVE.clear()
         sys.argv = [entry.module, *entry.argv]
         code = importlib.import_module(entry.module).main(list(entry.argv))
@@ -304,7 +306,8 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
 
     With ``entry`` (the same command as a Python module's ``main(argv)``), the process is a fork of this one
     instead of a fresh interpreter: no interpreter start, no imports (see ``InProcessEntry``); everything
-    below (session, limits, kills, exit code or signal, ``ru_maxrss``) is the same.
+    below (session, limits, kills, exit code or signal, ``ru_maxrss``) is the same. While a library's own
+    threads run in this process a fork is not safe (``runners.fork_safety``): the command then starts fresh.
 
     The process tree is killed at ``timeout_s`` seconds of wall time (``timed_out``) or when the summed RSS of
     the tree exceeds ``memory_limit_bytes`` (``memory_exceeded``). Peak memory is the larger of the polled tree
@@ -317,6 +320,8 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
     ``stray_processes`` says which were still running and whether any survived the kill.
     """
     _check_limits(timeout_s, memory_limit_bytes, poll_interval_s, kill_grace_s)
+    if entry is not None and not fork_is_safe():
+        entry = None  # a library's threads are running here: a fork could copy their locks held (fork_safety)
     command = [str(part) for part in command]
     stdout_path, stderr_path = Path(stdout_path), Path(stderr_path)
     stdout_path.parent.mkdir(parents=True, exist_ok=True)

@@ -309,14 +309,18 @@ def warm_modules(trackers: Iterable[TrackerSpec]) -> tuple[str, ...]:
 
 def preload(modules: Sequence[str]) -> None:
     """Pool initializer: import the trackers' modules once. A module that does not import is left to its
-    runs, each of which then records the error (a SETUP_ERROR or CRASH), as a fresh interpreter would."""
+    runs, each of which then records the error (a SETUP_ERROR or CRASH), as a fresh interpreter would.
+    The worker's own OpenCV then stays on one thread, so that its forks stay safe (``runners.fork_safety``)."""
     import importlib
+
+    from runners.fork_safety import hold_native_pools
 
     for module in modules:
         try:
             importlib.import_module(module)
         except Exception:  # noqa: BLE001 - reported by the runs themselves
             continue
+    hold_native_pools()
 
 
 def _iter_local(tasks: list[_Task], workers: int | None) -> Iterator[dict[str, Any]]:

@@ -37,6 +37,7 @@ from runners.vocabulary import (
     Branch,
     RunnerStatus,
     SeverityError,
+    UnknownFamilyError,
     branch_of,
     check_severity,
     family_labels,
@@ -81,6 +82,9 @@ class Variant:
         text("variant corruption", self.corruption)
         if self.corruption == CLEAN_CORRUPTION:
             count("variant severity", self.severity)
+            if self.branch not in ("", Branch.CLEAN.value):
+                raise ParameterError("variant branch", f"{Branch.CLEAN.value!r} (or none) for the clean sequence",
+                                     self.branch)
         else:
             if not is_family_label(self.corruption):
                 raise ParameterError("variant corruption", f"{CLEAN_CORRUPTION!r} or a corruption family of "
@@ -92,7 +96,12 @@ class Variant:
                 raise ParameterError("variant severity", f"an integer in {SEVERITIES[0]}..{SEVERITIES[-1]}",
                                      self.severity) from None
             if self.branch:
-                branch_of(self.corruption, choice("variant branch", self.branch, [b.value for b in Branch]))
+                branch = choice("variant branch", self.branch, [b.value for b in Branch])
+                try:
+                    branch_of(self.corruption, branch)
+                except UnknownFamilyError:
+                    raise ParameterError("variant branch", f"a branch that has {self.corruption!r}",
+                                         self.branch) from None
         object.__setattr__(self, "severity", int(self.severity))
         self.key_for("check", 0)
 
@@ -139,7 +148,9 @@ class SweepSpecError(ProjectError, ValueError):
 
 _SPEC_KEYS = ("variants", "trackers", "seeds", "timeout_s", "memory_limit_mb", "memory_mode", "executor",
               "workers", "dask_address")
-_VARIANT_KEYS = ("path", "seq", "corruption", "severity")  # spec variants: keys without a branch (old layout)
+# Spec variants: "branch" is optional. Without it the run key (and folder) has none, the old layout; with it one
+# family name of two branches (fog: ImageNet-C's and the geometry-aware one) can be swept twice in one spec.
+_VARIANT_KEYS = ("path", "seq", "corruption", "severity", "branch")
 _TRACKER_KEYS = ("name", "kind", "options")
 
 
@@ -155,7 +166,8 @@ def _listed(data: dict[str, Any], name: str, origin: str) -> list:
 def _variant_from_dict(data: Any, origin: str) -> Variant:
     known_keys("variant", data, _VARIANT_KEYS, origin)
     return Variant(Path(text("variant path", data["path"], origin=origin)), data["seq"],
-                   data.get("corruption", CLEAN_CORRUPTION), data.get("severity", 0))
+                   data.get("corruption", CLEAN_CORRUPTION), data.get("severity", 0),
+                   text("variant branch", data.get("branch"), optional=True, origin=origin) or "")
 
 
 def _tracker_from_dict(data: Any, origin: str) -> TrackerSpec:

@@ -59,7 +59,10 @@ BAD_VARIANTS = [
     ({"severity": 2.5}, "variant severity must be an integer in 1..5, got 2.5"),
     ({"severity": "3"}, "variant severity must be an integer in 1..5, got '3' (a string)"),
     ({"corruption": "none", "severity": -1}, "variant severity must be an integer >= 0, got -1"),
-    ({"sevrity": 2}, "variant must be an object with keys among corruption, path, seq, severity, got unknown key"),
+    ({"sevrity": 2}, "variant must be an object with keys among branch, corruption, path, seq, severity, got unknown key"),
+    ({"corruption": "rain", "branch": "image_space"}, "variant branch must be a branch that has 'rain'"),
+    ({"corruption": "none", "severity": 0, "branch": "image_space"}, "variant branch must be 'clean' (or none)"),
+    ({"branch": "sky"}, "variant branch must be one of clean, compound, geometry_aware, image_space, real"),
 ]
 
 
@@ -81,6 +84,21 @@ def test_known_corruption_labels_of_every_branch_are_accepted(tmp_path):
                                           {**_spec(tmp_path), "variants": [{"path": "p", "seq": "s",
                                                                             "corruption": "sparkle", "severity": 1}]})
                              .value)
+
+
+def test_a_spec_sweeps_one_family_name_of_two_branches_into_two_run_folders(tmp_path):
+    """fog is ImageNet-C's image-space fog and the paper's geometry-aware fog: with a branch each, one spec runs
+    both, and neither run can be taken for the other; a variant without one keeps the old layout."""
+    spec = _spec(tmp_path)
+    base = spec["variants"][0]
+    spec["variants"] = [{**base, "corruption": "fog", "severity": 3, "branch": "image_space", "path": "a"},
+                        {**base, "corruption": "fog", "severity": 3, "branch": "geometry_aware", "path": "b"},
+                        {**base, "corruption": "fog", "severity": 3, "path": "c"}]
+    variants = SweepSpec.from_dict(spec).variants
+    ids = [v.key_for("t", 0).run_id for v in variants]
+    assert ids[0].startswith(f"seq={base['seq']}/branch=image_space/corruption=fog/severity=3/")
+    assert ids[1].startswith(f"seq={base['seq']}/branch=geometry_aware/corruption=fog/severity=3/")
+    assert "branch=" not in ids[2] and len(set(ids)) == 3
 
 
 def test_the_command_line_refuses_invalid_limits_and_records_nothing(tmp_path, capsys):

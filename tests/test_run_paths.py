@@ -87,7 +87,6 @@ def test_sweep_variants_with_a_branch_get_their_own_keys(tmp_path):
     from runners.adapters.base import TrackerSpec
     from runners.sweep import Variant, build_grid
     from runners.validation import ParameterError
-    from runners.vocabulary import UnknownFamilyError
 
     image_fog = Variant(tmp_path / "a", "s", "fog", 2, "image_space")
     geometry_fog = Variant(tmp_path / "b", "s", "fog", 2, "geometry_aware")
@@ -96,7 +95,7 @@ def test_sweep_variants_with_a_branch_get_their_own_keys(tmp_path):
         "seq=s/branch=geometry_aware/corruption=fog/severity=2/tracker=t/seed=0",
         "seq=s/branch=image_space/corruption=fog/severity=2/tracker=t/seed=0"]
     assert Variant(tmp_path / "c", "s", "fog", 2).key_for("t", 0).branch == ""  # spec variants: the old layout
-    with pytest.raises(UnknownFamilyError, match="'rain' is not in branch 'image_space'"):
-        Variant(tmp_path / "d", "s", "rain", 2, "image_space")
+    with pytest.raises(ParameterError, match="variant branch must be a branch that has 'rain', got 'image_space'"):
+        Variant(tmp_path / "d", "s", "rain", 2, "image_space")  # named as a spec's field, checked at the door
     with pytest.raises(ParameterError, match="variant branch"):
         Variant(tmp_path / "d", "s", "rain", 2, "weather")

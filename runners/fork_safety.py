@@ -23,6 +23,7 @@ import threading
 
 _CV2_DEFAULT_THREADS: int | None = None  # the interpreter's own OpenCV thread count, before hold_native_pools
 _FOREIGN_AT_HOLD: int | None = None  # native threads Python did not start, once the worker was ready
+_REFUSAL_SAID = False
 
 
 def native_thread_count() -> int | None:
@@ -36,6 +37,17 @@ def native_thread_count() -> int | None:
 def _foreign_threads() -> int | None:
     native = native_thread_count()
     return None if native is None else native - threading.active_count()
+
+
+def refuse_fork_once() -> None:
+    """Say once per worker, on its stderr (the notebook's or the sweep's output), that its runs now start fresh:
+    slower, the same records, and a sign that some library started threads in the worker."""
+    global _REFUSAL_SAID
+    if not _REFUSAL_SAID:
+        _REFUSAL_SAID = True
+        print(f"[fod] worker {os.getpid()}: native threads appeared after its imports ({_foreign_threads()} now, "
+              f"{_FOREIGN_AT_HOLD} then): its runs start as fresh interpreters from here on", file=sys.stderr,
+              flush=True)
 
 
 def fork_is_safe() -> bool:

@@ -20,7 +20,7 @@ from typing import Mapping, Sequence
 
 import psutil
 
-from runners.fork_safety import fork_is_safe, restore_in_child
+from runners.fork_safety import fork_is_safe, refuse_fork_once, restore_in_child
 from runners.run_record import utc_now
 from runners.validation import ParameterError, positive_number
 
@@ -322,6 +322,7 @@ def run_process(command: Sequence[str], *, stdout_path: str | Path, stderr_path:
     _check_limits(timeout_s, memory_limit_bytes, poll_interval_s, kill_grace_s)
     if entry is not None and not fork_is_safe():
         entry = None  # a library's threads are running here: a fork could copy their locks held (fork_safety)
+        refuse_fork_once()
     command = [str(part) for part in command]
     stdout_path, stderr_path = Path(stdout_path), Path(stderr_path)
     stdout_path.parent.mkdir(parents=True, exist_ok=True)

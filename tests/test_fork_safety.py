@@ -67,12 +67,14 @@ def _worker(tmp_path: Path, case: str) -> tuple[dict, str]:
     done = subprocess.run([sys.executable, "-c", WORKER, case, str(tmp_path)], capture_output=True, text=True,
                           timeout=120, env=env, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1]), (tmp_path / "out.txt").read_text(encoding="utf-8")
+    outcome = {**json.loads(done.stdout.strip().splitlines()[-1]), "stderr": done.stderr}
+    return outcome, (tmp_path / "out.txt").read_text(encoding="utf-8")
 
 
 def test_a_warm_worker_keeps_opencv_single_threaded_and_its_forked_run_finishes(tmp_path):
     outcome, out = _worker(tmp_path, "warm_worker")
     assert outcome["safe"] and outcome["forked"], outcome  # no pool started: the run was a fork
+    assert "native threads appeared" not in outcome["stderr"]
     assert not outcome["timed_out"] and outcome["exit_code"] == 0, outcome
     # the child starts with the worker's own count from before the hold, as a fresh interpreter would
     assert "started_with=2" in out and "done" in out
@@ -85,3 +87,4 @@ def test_a_worker_in_which_a_native_pool_appeared_starts_the_run_fresh_instead_o
     assert not outcome["forked"], outcome
     assert not outcome["timed_out"] and outcome["exit_code"] == 0, outcome
     assert "done" in out
+    assert "native threads appeared after its imports" in outcome["stderr"]  # said, once

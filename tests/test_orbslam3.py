@@ -195,3 +195,35 @@ def test_live_plan_reduced_grid_for_orbslam3():
     assert {e.tracker.kind for e in grid if e.key.tracker == "orbslam3"} == {AdapterKind.ORBSLAM3}
     with pytest.raises(ValueError, match="unknown families"):
         LivePlan(trackers=("orbslam3",), tracker_families={"orbslam3": ["no_such_family"]})
+
+
+# A warm sweep on a cold vocabulary cache, in a fresh interpreter (its own forkserver, its own cache): the first run's
+# prepare builds the vocabulary inside the only worker, then the second run is forked from that worker; threads 1
+# as the live study gives it (the child then calls cv2.setNumThreads, where the hang was).
+COLD_VOCABULARY_SWEEP = """
+import json, sys
+from runners.adapters import RunLimits, TrackerSpec
+from runners.adapters.base import AdapterKind
+from runners.sweep import Variant, build_grid, run_sweep
+sequence, runs = sys.argv[1], sys.argv[2]
+spec = TrackerSpec("orbslam3", AdapterKind.ORBSLAM3, {"max_frames": 20, "vocabulary_training": "tum", "threads": 1})
+grid = build_grid([Variant(sequence, "tum_head")], [spec], [0, 1])
+table = run_sweep(grid, runs, workers=1, limits=RunLimits(timeout_s=90), progress=False, launcher="warm")
+print(json.dumps(table[["seed", "status"]].astype(str).values.tolist()))
+"""
+
+
+def test_a_warm_sweep_that_builds_the_vocabulary_in_its_worker_does_not_hang_the_next_run(shared, orbslam3_available,
+                                                                                         tmp_path):
+    """Seen in every cold build before runners.fork_safety: the vocabulary build started OpenCV's thread pool in
+    the warm worker, the next forked run hung in cv2.setNumThreads and was recorded as TIMEOUT."""
+    import os
+
+    env = {**os.environ, "FOD_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", COLD_VOCABULARY_SWEEP, str(_sequence(shared, TUM)),
+                           str(tmp_path / "runs")], capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    statuses = dict(json.loads(done.stdout.strip().splitlines()[-1]))
+    assert list((tmp_path / "cache" / "orb_vocabulary").glob("*/ORBvoc_built.txt")), "the sweep built no vocabulary"
+    assert len(statuses) == 2 and set(statuses.values()) <= {"OK", "EMPTY"}, statuses  # both ran to their end
+    assert "native threads appeared" not in done.stderr  # the worker kept forking: its OpenCV never started a pool

@@ -1,4 +1,9 @@
-"""Degenerate estimates are named: no-information APE, APE ratio, scale drift and the tracked/degenerate/failed verdict."""
+"""The calibrated verdict: failed, degenerate (no better than the sequence's null), drifted, tracked.
+
+Every estimate is built here from a ground truth (the official KITTI poses where ``../shared`` has them, else
+a generated drive) and evaluated like a run; no test is tuned to a threshold's value: each case is one the
+verdict must get right whatever the sequence, its length or the threshold's exact default.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -8,17 +13,21 @@ from evo.core.trajectory import PoseTrajectory3D
 from scipy.spatial.transform import Rotation
 from test_live_records import SEQ, _commit, _similar_copy  # noqa: F401 (the live-record fixtures' helpers)
 
+from analysis.core import null_model
 from analysis.core.degeneracy import (
     DEGENERACY_COLUMNS,
-    DegeneracyThresholds,
     RunVerdict,
+    VerdictThresholds,
     degenerate_summary,
+    informative_only,
     no_information_ape,
-    run_verdict,
-    tracked_only,
+    segment_lengths,
+    verdict_counts,
     verdicts,
 )
 from analysis.core.evaluate import evaluate_pair
+from analysis.core.null_model import NULL_COLUMNS, attach_nulls, compute_null
+from runners.trajectory_io import trajectory_from_array
 
 
 def trajectory(positions: np.ndarray, stamps: np.ndarray | None = None) -> PoseTrajectory3D:
@@ -33,38 +42,81 @@ def drive(n: int = 90) -> np.ndarray:
     return np.column_stack([40 * s, 10 * np.sin(3 * s), 0.5 * np.cos(5 * s)])
 
 
+def tum_rows(positions: np.ndarray, stamps: np.ndarray | None = None) -> np.ndarray:
+    """TUM rows whose orientation follows the direction of travel (yaw), as a vehicle's does."""
+    stamps = np.arange(len(positions)) * 0.1 if stamps is None else stamps
+    heading = np.gradient(positions[:, :2], axis=0)
+    yaw = np.unwrap(np.arctan2(heading[:, 1], heading[:, 0]))
+    return np.column_stack([stamps, positions, Rotation.from_euler("z", yaw[:, None]).as_quat()])
+
+
+@pytest.fixture(scope="module")
+def kitti00(shared) -> np.ndarray:
+    """KITTI 00's official ground truth as TUM rows (10 Hz stamps), x-z plane as the ground."""
+    from analysis.archive.ground_truth import kitti_poses_to_tum, read_kitti_poses
+
+    poses = read_kitti_poses(shared / "kitti_odometry_poses" / "00.txt")
+    return kitti_poses_to_tum(poses, np.arange(len(poses)) * 0.1)
+
+
+def judged(gt: np.ndarray, est_positions: np.ndarray, thresholds: VerdictThresholds = VerdictThresholds(),
+           n_draws: int = 200) -> tuple[str, dict]:
+    """Evaluate an estimate against ``gt`` like a run, attach the sequence's null, and judge it."""
+    result = evaluate_pair(trajectory_from_array(gt), trajectory(est_positions, gt[:, 0]))
+    row = {"run_id": "r", "sequence": "s", "valid": True, **{k: result[k] for k in
+           ("ape_ratio", "scale_drift", "t_first", "t_last", "local_drift_pct")}}
+    table = attach_nulls(pd.DataFrame([row]).astype({"valid": "boolean"}), {"s": gt}, n_draws=n_draws)  # cached per span
+    return verdicts(table, thresholds).iloc[0], table.iloc[0].to_dict()
+
+
+def heading_drift(positions: np.ndarray, total_deg: float) -> np.ndarray:
+    """The same steps, each turned by a heading error that grows linearly to ``total_deg`` at the end."""
+    steps = np.diff(positions, axis=0)
+    angles = np.radians(np.linspace(0, total_deg, len(steps)))
+    turned = np.column_stack([np.cos(angles) * steps[:, 0] - np.sin(angles) * steps[:, 2], steps[:, 1],
+                              np.sin(angles) * steps[:, 0] + np.cos(angles) * steps[:, 2]])  # about KITTI's y (up)
+    return np.vstack([positions[:1], positions[0] + np.cumsum(turned, axis=0)])
+
+
+def scale_growth(positions: np.ndarray, factor: float) -> np.ndarray:
+    steps = np.diff(positions, axis=0) * np.geomspace(1, factor, len(positions) - 1)[:, None]
+    return np.vstack([positions[:1], positions[0] + np.cumsum(steps, axis=0)])
+
+
+def noisy(positions: np.ndarray, sigma: float, seed: int = 0) -> np.ndarray:
+    return positions + np.random.default_rng(seed).normal(0, sigma, positions.shape)
+
+
+# --- the measures ---------------------------------------------------------------------------------------------
+
+
 def test_no_information_ape_is_the_ape_of_a_constant_estimate():
     gt = drive()
     expected = np.sqrt(np.mean(np.sum((gt - gt.mean(axis=0)) ** 2, axis=1)))
     assert no_information_ape(gt) == pytest.approx(expected)
-    # a (nearly) constant estimate: Sim(3) alignment shrinks it onto the centroid, APE -> the reference
     blob = np.random.default_rng(0).normal(0, 1e-6, gt.shape)
     result = evaluate_pair(trajectory(gt), trajectory(blob))
     assert result["ape_noinfo"] == pytest.approx(expected)
     assert result["ape_rmse"] <= expected * (1 + 1e-9) and result["ape_ratio"] > 0.99
 
 
-def test_a_similarity_copy_is_tracked_with_no_scale_drift():
-    gt = drive()
-    est = 0.2 * Rotation.from_euler("z", 30, degrees=True).apply(gt) + 5.0
-    result = evaluate_pair(trajectory(gt), trajectory(est))
-    assert result["ape_ratio"] < 1e-9
-    assert result["scale_first"] == pytest.approx(5.0) and result["scale_last"] == pytest.approx(5.0)
+def test_a_similarity_copy_has_no_scale_drift_and_no_local_error():
+    gt = tum_rows(drive())
+    turn = Rotation.from_euler("z", 30, degrees=True)
+    est = np.column_stack([gt[:, 0], 0.2 * turn.apply(gt[:, 1:4]) + 5.0, (turn * Rotation.from_quat(gt[:, 4:])).as_quat()])
+    result = evaluate_pair(trajectory_from_array(gt), trajectory_from_array(est))
+    assert result["ape_ratio"] < 1e-9 and result["local_drift_pct"] < 1e-6
     assert result["scale_drift"] == pytest.approx(1.0)
-    assert run_verdict(True, result["ape_ratio"], result["scale_drift"]) is RunVerdict.TRACKED
+    assert result["path_length_m"] == pytest.approx(np.sum(np.linalg.norm(np.diff(gt[:, 1:4], axis=0), axis=1)))
 
 
-def test_an_estimate_whose_scale_grows_a_thousandfold_is_degenerate():
-    """The issue's flow_vo case: locally the right shape, but the scale grows by ~10^3 along the way."""
-    gt = drive(120)
-    steps = np.diff(gt, axis=0, prepend=gt[:1])
-    growth = np.logspace(0, 3, len(gt))[:, None]
-    est = np.cumsum(steps * growth, axis=0)
-    result = evaluate_pair(trajectory(gt), trajectory(est))
-    assert result["scale_drift"] > 100
-    assert run_verdict(True, result["ape_ratio"], result["scale_drift"]) is RunVerdict.DEGENERATE
-    loose = DegeneracyThresholds(max_ape_ratio=1.5, max_scale_drift=1e4)
-    assert run_verdict(True, result["ape_ratio"], result["scale_drift"], loose) is RunVerdict.TRACKED
+def test_local_drift_grows_with_a_heading_drift_that_the_global_ratio_hides_less():
+    """Locally consistent but globally off: a slow heading drift has a small local error per metre."""
+    gt = tum_rows(drive(200))
+    drifted = tum_rows(heading_drift(gt[:, [1, 3, 2]], 45.0)[:, [0, 2, 1]])  # turn about z (up in this drive)
+    worse = tum_rows(noisy(gt[:, 1:4], 0.5))
+    slow, jitter = (evaluate_pair(trajectory_from_array(gt), trajectory_from_array(e)) for e in (drifted, worse))
+    assert slow["local_drift_pct"] < jitter["local_drift_pct"]
 
 
 def test_unassociable_pair_has_the_columns_as_nan():
@@ -72,28 +124,146 @@ def test_unassociable_pair_has_the_columns_as_nan():
     assert not result["associable"] and all(np.isnan(result[c]) for c in DEGENERACY_COLUMNS)
 
 
-def test_verdicts_follow_validity_and_thresholds():
-    table = pd.DataFrame({"valid": pd.array([True, True, True, False, None, True], dtype="boolean"),
-                          "ape_ratio": [0.1, 0.92, 0.1, np.nan, np.nan, np.nan],
-                          "scale_drift": [1.2, 1.0, 1e-3, np.nan, np.nan, np.nan]})
-    assert verdicts(table).tolist()[:4] == ["tracked", "degenerate", "degenerate", "failed"]
-    assert pd.isna(verdicts(table).iloc[4]) and pd.isna(verdicts(table).iloc[5])  # no measure: no verdict
+def test_segment_lengths_are_kittis_on_long_routes_and_fractions_on_short_ones():
+    assert segment_lengths(3700.0) == (100, 200, 300, 400, 500, 600, 700, 800)
+    assert segment_lengths(394.0) == (100, 200, 300)
+    assert segment_lengths(40.0) == pytest.approx((4, 8, 12, 16, 20))
+    assert segment_lengths(0.0) == ()
+
+
+def test_the_null_is_evaluated_like_a_run():
+    """A null estimate's ratio from the stacked-array path equals evo's evaluation of the same positions."""
+    gt = tum_rows(drive(120))
+    rng = np.random.default_rng(3)
+    route = null_model.Route.of(gt)
+    for name, make in null_model.GENERATORS.items():
+        positions = make(route, rng)
+        expected = evaluate_pair(trajectory_from_array(gt), trajectory(positions, gt[:, 0]))["ape_ratio"]
+        if name is not null_model.NullEstimate.STRAIGHT_LINE:  # evo's Umeyama refuses a collinear estimate
+            assert null_model.estimate_ratio(gt, gt[:, 0], positions) == pytest.approx(expected, rel=1e-9)
+
+
+def test_the_null_is_seeded_and_cached_by_the_ground_truth(tmp_path):
+    gt = tum_rows(drive(60))
+    first = null_model.null_model("s", gt, n_draws=20, cache_root=tmp_path)
+    assert null_model.null_model("s", gt, n_draws=20, cache_root=tmp_path) == first
+    assert len(list(tmp_path.iterdir())) == 1
+    other = gt.copy()
+    other[:, 1] *= 1.5
+    assert null_model.null_model("s", other, n_draws=20, cache_root=tmp_path).fingerprint != first.fingerprint
+    assert len(list(tmp_path.iterdir())) == 2
+    assert compute_null("s", gt, n_draws=20, seed=1).draws != first.draws
+
+
+def test_shuffled_steps_keep_the_routes_own_step_lengths():
+    gt = tum_rows(drive(80))
+    positions = null_model._shuffled_steps(null_model.Route.of(gt), np.random.default_rng(0))
+    ours = np.sort(np.linalg.norm(np.diff(positions, axis=0), axis=1))
+    true = np.sort(np.linalg.norm(np.diff(gt[:, 1:4], axis=0), axis=1))
+    assert ours == pytest.approx(true, rel=1e-9)
+
+
+# --- the verdict on KITTI 00's ground truth ------------------------------------------------------------------------
+
+
+def test_the_truth_with_small_noise_is_tracked(kitti00):
+    verdict, row = judged(kitti00, noisy(kitti00[:, 1:4], 0.5))
+    assert verdict == RunVerdict.TRACKED.value and row["null_share"] == 0
+
+
+@pytest.mark.parametrize("make", [lambda p: heading_drift(p, 90.0), lambda p: scale_growth(p, 5.0)],
+                         ids=["90-degree-heading-drift", "x5-scale-growth"])
+def test_the_true_shape_with_heavy_drift_is_drifted_not_degenerate(kitti00, make):
+    verdict, row = judged(kitti00, make(kitti00[:, 1:4]))
+    assert verdict == RunVerdict.DRIFTED.value, row
+    assert row["ape_ratio"] < row["null_q01"]  # informative: below the null, whatever the fixed 0.5 line said
+
+
+@pytest.mark.parametrize("kind", ["random-walk", "shuffled-turns"])
+@pytest.mark.parametrize("seed", [101, 102, 103])
+def test_estimates_without_information_are_degenerate(kitti00, kind, seed):
+    """Built here independently of the null's own code and seeds: plausible motion with no knowledge of the route."""
+    rng = np.random.default_rng(seed)
+    positions = kitti00[:, 1:4]
+    lengths = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    if kind == "random-walk":  # the true step lengths, each in a random direction on KITTI's ground plane (x-z)
+        angle = rng.uniform(0, 2 * np.pi, len(lengths))
+        steps = np.column_stack([np.cos(angle), np.zeros_like(angle), np.sin(angle)]) * lengths[:, None]
+    else:  # the route's own heading changes and step lengths, in shuffled order, driven on the ground plane
+        heading = np.unwrap(np.arctan2(np.diff(positions[:, 2]), np.diff(positions[:, 0])))
+        turns = rng.permutation(np.diff(heading, prepend=heading[0]))
+        angle = heading[0] + np.cumsum(turns)
+        steps = np.column_stack([np.cos(angle), np.zeros_like(angle), np.sin(angle)]) * rng.permutation(lengths)[:, None]
+    est = np.vstack([positions[:1], positions[0] + np.cumsum(steps, axis=0)])
+    verdict, row = judged(kitti00, est)
+    assert verdict == RunVerdict.DEGENERATE.value, row
+
+
+def test_on_a_short_head_a_ratio_below_half_that_the_null_reaches_is_degenerate(kitti00):
+    """The fixed 0.5 line's failure: on a short stretch a null draw scores well under 0.5."""
+    head = kitti00[:300]
+    null = compute_null("head", head, n_draws=200)
+    draw = null_model._shuffled_steps(null_model.Route.of(head), np.random.default_rng(11))
+    verdict, row = judged(head, draw)
+    assert row["ape_ratio"] < 0.5 and null.quantile(0.5) < 0.5
+    assert verdict == RunVerdict.DEGENERATE.value
+
+
+@pytest.mark.parametrize("fraction", [0.1, 0.3, 1.0])
+def test_verdicts_keep_their_meaning_when_the_sequence_is_cut(kitti00, fraction):
+    gt = kitti00[: int(len(kitti00) * fraction)]
+    extent = no_information_ape(gt[:, 1:4])
+    assert judged(gt, noisy(gt[:, 1:4], 0.005 * extent))[0] == RunVerdict.TRACKED.value
+    # a straight line at constant speed (with a millimetre of jitter: evo cannot align an exactly collinear one)
+    along = gt[:, 0] - gt[0, 0]
+    line = noisy(np.column_stack([along, np.zeros_like(along), np.zeros_like(along)]), 1e-3)
+    assert judged(gt, line)[0] == RunVerdict.DEGENERATE.value
+    assert judged(gt, gt[::-1, 1:4].copy())[0] == RunVerdict.DEGENERATE.value
+
+
+def test_a_runaway_scale_is_degenerate_even_with_a_good_ratio():
+    gt = tum_rows(drive(120))
+    verdict, row = judged(gt, scale_growth(gt[:, 1:4], 1e3), n_draws=50)
+    assert max(row["scale_drift"], 1 / row["scale_drift"]) > 10 and verdict == RunVerdict.DEGENERATE.value
+
+
+# --- tables ------------------------------------------------------------------------------------------------------
+
+
+def _table(ratios, shares, valid=None):
+    n = len(ratios)
+    return pd.DataFrame({"group": "g", "branch": "b", "method": "m", "status": "OK",
+                         "valid": pd.array(valid if valid is not None else [True] * n, dtype="boolean"),
+                         "ape_rmse": ratios, "ape_ratio": ratios, "scale_drift": [1.0] * n,
+                         "null_share": shares, "null_trivial_min": [0.9] * n, "null_q01": [0.8] * n})
+
+
+def test_verdicts_follow_validity_the_null_and_thresholds():
+    table = _table([0.05, 0.5, 0.85, np.nan, 0.3], [0.0, 0.0, 0.3, np.nan, np.nan],
+                   valid=[True, True, True, False, True])
+    assert verdicts(table).tolist()[:4] == ["tracked", "drifted", "degenerate", "failed"]
+    assert pd.isna(verdicts(table).iloc[4])  # valid, but no null to compare with: no verdict (never imputed)
+    assert verdicts(table, VerdictThresholds(drift_ape_ratio=0.6)).tolist()[1] == "tracked"
+    assert verdicts(table, VerdictThresholds(null_quantile=0.4)).tolist()[2] != "degenerate"
     with pytest.raises(ValueError):
-        DegeneracyThresholds(max_scale_drift=0.5)
+        VerdictThresholds(max_scale_drift=0.5)
 
 
-def test_set_aside_and_summary():
-    table = pd.DataFrame({"group": "g", "branch": "b", "method": ["m"] * 3, "status": ["OK", "OK", "CRASH"],
-                          "valid": pd.array([True, True, False], dtype="boolean"),
-                          "ape_rmse": [1.0, 9.0, np.nan], "ape_ratio": [0.1, 0.9, np.nan],
-                          "scale_drift": [1.0, 1.0, np.nan]})
+def test_set_aside_keeps_drifted_runs_and_drops_degenerate_ones():
+    table = _table([0.05, 0.5, 0.85], [0.0, 0.0, 0.3])
     summary = degenerate_summary(table).iloc[0]
-    assert (summary["n_valid"], summary["n_degenerate"], summary["by_ape_ratio"]) == (2, 1, 1)
-    aside = tracked_only(table)
-    assert aside["valid"].tolist() == [True, False, False] and aside["status"].tolist() == table["status"].tolist()
+    assert (summary["n_valid"], summary["n_degenerate"], summary["n_drifted"]) == (3, 1, 1)
+    aside = informative_only(table)
+    assert aside["valid"].tolist() == [True, True, False] and aside["status"].tolist() == table["status"].tolist()
 
 
-def test_live_rows_carry_the_measures_and_the_verdict(tmp_path):
+def test_verdict_counts_list_every_verdict():
+    counts = verdict_counts(_table([0.05, 0.5, 0.85, np.nan], [0.0, 0.0, 0.3, np.nan],
+                                   valid=[True, True, True, False])).set_index("method")
+    assert counts.loc["m", ["tracked", "drifted", "degenerate", "failed", "no verdict"]].tolist() == [1, 1, 1, 1, 0]
+
+
+def test_live_rows_carry_the_measures_the_null_and_the_verdict(tmp_path):
     from analysis.live.live_records import ground_truth_of, load_live_runs
     from runners.run_paths import RunKey
     from runners.synthetic_scene import SceneConfig, write_sequence
@@ -113,19 +283,7 @@ def test_live_rows_carry_the_measures_and_the_verdict(tmp_path):
     assert clean.loc["sparse_vo", "verdict"] == "degenerate" and clean.loc["sparse_vo", "ape_ratio"] > 0.9
     assert bool(clean.loc["sparse_vo", "valid"])  # valid by the paper's rule, named degenerate beside it
     assert table[table["condition"] == "fog"]["verdict"].tolist() == ["failed"]
-    assert clean["ape_noinfo"].nunique() == 1 and clean["ape_noinfo"].iloc[0] > 0
-
-
-def test_verdict_counts_per_branch_and_tracker():
-    from analysis.core.degeneracy import verdict_counts, verdict_findings
-
-    table = pd.DataFrame({"branch": ["clean"] * 4, "method": ["a", "a", "a", "b"],
-                          "valid": pd.array([True, True, False, None], dtype="boolean"),
-                          "ape_ratio": [0.1, 0.9, np.nan, np.nan], "scale_drift": [1.0, 1.0, np.nan, np.nan]})
-    counts = verdict_counts(table).set_index("method")
-    assert counts.loc["a", ["tracked", "degenerate", "failed", "no verdict"]].tolist() == [1, 1, 1, 0]
-    assert counts.loc["b", "no verdict"] == 1 and counts.loc["a", "median_ape_ratio"] == pytest.approx(0.5)
-    assert "clean, a: 1 tracked, 1 degenerate" in verdict_findings(table)
+    assert clean[list(NULL_COLUMNS)].notna().all().all() and clean["null_q01"].nunique() == 1
 
 
 def test_cached_records_carry_the_measures_and_are_keyed_by_the_degeneracy_code(tmp_path):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.archive.set_aside import TRACKED_ONLY, set_aside_comparison, set_aside_findings
+from analysis.archive.set_aside import INFORMATIVE_ONLY, set_aside_comparison, set_aside_findings
 from analysis.core.degeneracy import RunVerdict
 
 pytestmark = pytest.mark.slow  # real trackers, the whole archive or process kills: outside the fast loop
@@ -38,9 +38,9 @@ def test_valid_learned_geometry_aware_runs_on_kitti00_are_degenerate(table):
 def test_set_aside_recomputes_the_claims(table):
     comparison = set_aside_comparison(table)
     wins = comparison.wins.set_index("branch")
-    assert wins.loc["geometry_aware", "n_paired"] > 0 and np.isnan(wins.loc["geometry_aware", "n_paired_tracked"])
+    assert wins.loc["geometry_aware", "n_paired"] > 0 and np.isnan(wins.loc["geometry_aware", "n_paired_informative"])
     rates = comparison.rates.set_index(["branch", "method"])
-    assert (rates["n_tracked"] <= rates["n_valid"]).all()
-    assert TRACKED_ONLY in comparison.claims and len(comparison.claims) > 30
+    assert (rates["n_informative"] <= rates["n_valid"]).all()
+    assert INFORMATIVE_ONLY in comparison.claims and len(comparison.claims) > 30
     findings = set_aside_findings(comparison)
     assert findings[0].startswith(f"{int(comparison.summary['n_degenerate'].sum())} of ")

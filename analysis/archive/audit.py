@@ -5,7 +5,7 @@ import os
 from concurrent.futures import as_completed
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import pandas as pd
@@ -26,7 +26,8 @@ from analysis.archive.frame_index import (  # noqa: F401 (re-exported)
     read_frame_index,
 )
 from analysis.core.convention import DEFAULT_CONVENTION, EvaluationConvention, rpe_metric
-from analysis.core.degeneracy import DEGENERACY_COLUMNS
+from analysis.core.degeneracy import DEGENERACY_COLUMNS, with_verdicts
+from analysis.core.null_model import attach_nulls
 from runners.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 from runners.worker_pool import inheriting_context, worker_pool
 
@@ -250,10 +251,13 @@ def reevaluate_table_uncached(table: pd.DataFrame, archive_root: str | os.PathLi
     return pd.DataFrame([{"run_id": r, **dict(sorted(results[r].items()))} for r, *_ in items])
 
 
-def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:
+def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame,
+                        ground_truths: Mapping[str, Any] | None = None, convention: Any = None) -> pd.DataFrame:
     """The run table with re-evaluated KITTI runs' metrics (frame-index association) in ape_rmse / rpe_rmse.
 
-    The degenerate-estimate measures (``analysis.core.degeneracy``) are replaced by their frame-index values too.
+    The degenerate-estimate measures (``analysis.core.degeneracy``) are replaced by their frame-index values too,
+    and so is the associated span; with ``ground_truths`` (sequence -> ``GroundTruth``) each run's null is
+    recomputed for its new span and the verdicts are judged again (``analysis.core.null_model``).
     The as-published values stay in ``ape_rmse_time`` / ``rpe_rmse_time``; a run that now associates becomes
     valid (status OK); rows not re-evaluated (4Seasons, runs without trajectory, MISSING) are unchanged.
     """
@@ -271,14 +275,17 @@ def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.Da
     out.loc[hit, "rpe_rmse"] = ids.map(re_idx["index_rpe_rmse"]).to_numpy()
     out.loc[hit, "n_assoc"] = ids.map(re_idx["index_n_assoc"]).to_numpy()
     out.loc[hit, "coverage"] = ids.map(re_idx["index_coverage"]).to_numpy()
-    for column in DEGENERACY_COLUMNS:  # the degenerate-estimate measures under the same (frame-index) association
-        if f"index_{column}" in re_idx:
-            out.loc[hit, column] = ids.map(re_idx[f"index_{column}"]).to_numpy()
+    for column in (*DEGENERACY_COLUMNS, "t_first", "t_last"):  # the measures under the frame-index association
+        values = ids.map(re_idx[f"index_{column}"]).to_numpy() if f"index_{column}" in re_idx else np.nan
+        out.loc[hit, column] = values  # a measure the re-evaluation did not compute stays missing
     out.loc[hit, "association"] = "frame_index"
     newly = hit & (out["status"] != "OK")
     out.loc[newly, "status_message"] = "associable by frame index (not by time): " + out.loc[newly, "status"].astype(str)
     out.loc[newly, "status"] = "OK"
     out.loc[hit, "valid"] = True
+    if ground_truths is not None:
+        arrays = {seq: gt.data for seq, gt in ground_truths.items() if getattr(gt, "data", None) is not None}
+        out = with_verdicts(attach_nulls(out, arrays, convention))
     return out
 
 

@@ -21,10 +21,9 @@ from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
-from evo.core import geometry, metrics, sync
+from evo.core import geometry, metrics
 from evo.core.filters import FilterException
 from evo.core.geometry import GeometryException
-from scipy.spatial.transform import Rotation
 from tqdm.auto import tqdm
 
 from analysis.archive.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
@@ -38,14 +37,15 @@ from analysis.archive.frame_index import (
 )
 from analysis.core import record_cache
 from analysis.core.convention import EVO_UNIT, Alignment, EvaluationConvention, convention_from
-from analysis.core.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_information_ape
+from analysis.core.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, local_drift_pct, no_information_ape, path_length
+from analysis.core.pose_arrays import matching_time_indices, se3_from_tum, umeyama_alignment  # noqa: F401 (re-exported)
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.code_version import source_code_version
 from runners.config import cache_dir
 from runners.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.worker_pool import inheriting_context, worker_pool
 
-SCHEMA = "failure-or-drift/audit-reevaluation/3"  # 3: degenerate-estimate measures per association
+SCHEMA = "failure-or-drift/audit-reevaluation/4"  # 4: path length and local drift per association
 MIN_ASSOCIATED = 3
 RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pairs
 
@@ -59,15 +59,6 @@ def code_version() -> str:
         f"evo={evo.__version__}")
 
 
-def se3_from_tum(data: np.ndarray) -> np.ndarray:
-    """``(n, 8)`` TUM rows (t x y z qx qy qz qw) as stacked ``(n, 4, 4)`` SE(3) matrices (unit quaternions)."""
-    out = np.zeros((len(data), 4, 4))
-    out[:, :3, :3] = Rotation.from_quat(data[:, 4:8]).as_matrix()
-    out[:, :3, 3] = data[:, 1:4]
-    out[:, 3, 3] = 1.0
-    return out
-
-
 def _inverse(poses: np.ndarray) -> np.ndarray:
     out = np.zeros_like(poses)
     rt = np.swapaxes(poses[:, :3, :3], 1, 2)
@@ -79,41 +70,6 @@ def _inverse(poses: np.ndarray) -> np.ndarray:
 
 def _left(transform: np.ndarray, poses: np.ndarray) -> np.ndarray:
     return transform @ poses  # broadcast over the stack (batched BLAS)
-
-
-def umeyama_alignment(x: np.ndarray, y: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float]:
-    """evo's ``geometry.umeyama_alignment`` (same equations, same degeneracy check) with the covariance as
-    one matrix product instead of evo's Python loop of outer products (its cost on 4541 poses)."""
-    m, n = x.shape
-    mean_x, mean_y = x.mean(axis=1), y.mean(axis=1)
-    sigma_x = 1.0 / n * (np.linalg.norm(x - mean_x[:, np.newaxis]) ** 2)
-    cov_xy = np.multiply(1.0 / n, (y - mean_y[:, np.newaxis]) @ (x - mean_x[:, np.newaxis]).T)
-    u, d, v = np.linalg.svd(cov_xy)
-    if np.count_nonzero(d > np.finfo(d.dtype).eps) < m - 1:
-        raise GeometryException("Degenerate covariance rank, Umeyama alignment is not possible")
-    s = np.eye(m)
-    if np.linalg.det(u) * np.linalg.det(v) < 0.0:
-        s[m - 1, m - 1] = -1
-    r = u.dot(s).dot(v)
-    c = 1 / sigma_x * np.trace(np.diag(d).dot(s)) if with_scale else 1.0
-    return r, mean_y - np.multiply(c, r.dot(mean_x)), float(c)
-
-
-def matching_time_indices(stamps_1: np.ndarray, stamps_2: np.ndarray, max_diff: float) -> tuple[np.ndarray, np.ndarray]:
-    """evo's ``sync.matching_time_indices`` (sorted ``stamps_2``) in one vectorised pass, same arithmetic and
-    tie rules; unsorted stamps go to evo's own function."""
-    stamps_1, stamps_2 = np.asarray(stamps_1, dtype=float), np.asarray(stamps_2, dtype=float)
-    if len(stamps_2) == 0 or not np.all(np.diff(stamps_2) >= 0):
-        ids_1, ids_2 = sync.matching_time_indices(stamps_1, stamps_2, max_diff)
-        return np.asarray(ids_1, dtype=int), np.asarray(ids_2, dtype=int)
-    inside = ~((stamps_1 < stamps_2[0] - max_diff) | (stamps_1 > stamps_2[-1] + max_diff))
-    index = np.minimum(np.searchsorted(stamps_2, stamps_1, side="right"), len(stamps_2) - 1)
-    diff_ub = stamps_2[index] - stamps_1
-    diff_lb = np.where(index > 0, stamps_1 - stamps_2[np.maximum(index - 1, 0)], np.inf)
-    upper = (diff_ub <= max_diff) & (diff_ub < diff_lb)
-    lower = ~upper & (diff_lb <= max_diff) & (diff_lb <= diff_ub)
-    keep = inside & (upper | lower)
-    return np.nonzero(keep)[0], np.where(upper, index, index - 1)[keep]
 
 
 def _umeyama(est: np.ndarray, ref: np.ndarray, with_scale: bool) -> tuple[np.ndarray, float]:
@@ -195,9 +151,10 @@ def _pairs(est: np.ndarray, delta: float, unit: metrics.Unit, all_pairs: bool) -
 
 
 def rpe_translation_rmse(ref: np.ndarray, est: np.ndarray, delta: float, unit: metrics.Unit,
-                         all_pairs: bool) -> float:
-    """evo's translation-part RPE RMSE (pairs chosen on the estimate, as evo's default) on stacked poses."""
-    pairs = _pairs(est, delta, unit, all_pairs)
+                         all_pairs: bool, *, pairs_from_reference: bool = False) -> float:
+    """evo's translation-part RPE RMSE on stacked poses (pairs chosen on the estimate, as evo's default, or on
+    the reference as evo's ``pairs_from_reference``)."""
+    pairs = _pairs(ref if pairs_from_reference else est, delta, unit, all_pairs)
     i, j = pairs[:, 0], pairs[:, 1]
     q_rel = _inverse(ref[i]) @ ref[j]
     p_rel = _inverse(est[i]) @ est[j]
@@ -226,7 +183,16 @@ def degeneracy_of_arrays(ref: np.ndarray, est: np.ndarray, ape_rmse: float) -> d
     with np.errstate(all="ignore"):
         drift = first / last if np.isfinite(first) and np.isfinite(last) else float("nan")
     return {"ape_noinfo": noinfo, "ape_ratio": ape_ratio(ape_rmse, noinfo), "scale_first": first,
-            "scale_last": last, "scale_drift": float(drift)}
+            "scale_last": last, "scale_drift": float(drift), "path_length_m": path_length(ref[:, :3, 3])}
+
+
+def _local_drift(ref: np.ndarray, aligned: np.ndarray, length_m: float) -> float:
+    def rpe_at(delta: float) -> float:
+        try:
+            return rpe_translation_rmse(ref, aligned, delta, metrics.Unit.meters, False, pairs_from_reference=True)
+        except (FilterException, metrics.MetricsException):
+            return float("nan")
+    return local_drift_pct(rpe_at, length_m)
 
 
 def associated_metrics(ref: np.ndarray, est: np.ndarray, convention: EvaluationConvention,
@@ -248,6 +214,7 @@ def associated_metrics(ref: np.ndarray, est: np.ndarray, convention: EvaluationC
         return out
     out["ape_rmse"] = _rmse(np.linalg.norm(aligned[:, :3, 3] - ref[:, :3, 3], axis=1))
     out.update(degeneracy_of_arrays(ref, est, out["ape_rmse"]))
+    out["local_drift_pct"] = _local_drift(ref, aligned, out["path_length_m"])
     try:
         out["rpe_rmse"] = rpe_translation_rmse(ref, aligned, convention.evo_delta, EVO_UNIT[convention.rpe_unit],
                                                convention.rpe_all_pairs)
@@ -280,16 +247,18 @@ def reevaluate_arrays(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray, gt_
     kept_frames, kept_est = frame_of[keep], est_se3[keep]
     _, first = np.unique(kept_frames, return_index=True)  # one pose per frame
     out["n_unmapped"] = int((~keep).sum())
-    variants = {"index": (gt_se3[kept_frames[first]], kept_est[first])}
+    variants = {"index": (kept_frames[first], kept_est[first])}
     gt_ids, est_ids = _time_pairs(gt[:, 0], est[:, 0], convention.max_diff)
     if len(gt_ids):
-        variants["time"] = (gt_se3[gt_ids], est_se3[est_ids])
+        variants["time"] = (gt_ids, est_se3[est_ids])
     else:
         out["time_error"] = f"no pose associates within {convention.max_diff} s"
         out.update(time_ape_rmse=np.nan, time_rpe_rmse=np.nan, time_rpe_m_rmse=np.nan, time_n_assoc=0,
                    time_coverage=0.0, time_associable=False)
-    for prefix, (ref, cand) in variants.items():
-        result = associated_metrics(ref, cand, convention, rpe_delta_m)
+    for prefix, (ref_ids, cand) in variants.items():
+        result = associated_metrics(gt_se3[ref_ids], cand, convention, rpe_delta_m)
+        if len(ref_ids):  # the associated span: the null it is compared with (analysis.core.null_model)
+            result.update(t_first=float(gt[ref_ids.min(), 0]), t_last=float(gt[ref_ids.max(), 0]))
         out.update({f"{prefix}_{key}": value for key, value in result.items()})
         out[f"{prefix}_coverage"] = result["n_assoc"] / len(gt) if len(gt) else np.nan
     return out

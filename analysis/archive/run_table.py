@@ -20,8 +20,9 @@ from analysis.archive.archive_layout import (
 from analysis.archive.ground_truth import FOURSEASONS_REFERENCE, GroundTruth, load_ground_truths
 from analysis.archive.run_status import RunStatus, Verdict, execution_verdict, validity
 from analysis.core.convention import EvaluationConvention, convention_from
-from analysis.core.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, verdicts
+from analysis.core.degeneracy import DEGENERACY_COLUMNS, VERDICT_COLUMN, VERDICT_REASON_COLUMN, verdict_columns
 from analysis.core.evaluate import EvalTask, evaluate_runs
+from analysis.core.null_model import NULL_COLUMNS, attach_nulls
 from runners.atomic_io import atomic_write_bytes, sha256_file
 from runners.config import cache_dir, resolve_inputs, shared_dir
 from runners.trajectory_io import EmptyTrajectoryError, TrajectoryFormatError, read_frame_list, read_tum_array
@@ -34,11 +35,12 @@ COLUMNS = [
     # extra evidence columns (after the agreed schema)
     "archived_status", "consolidation_status", "exp_log", "alternatives", "n_frames", "frame_times_max_dev_s",
     "gt_source", "evidence_notes",
-    # degenerate estimates (analysis.core.degeneracy): no-information APE, APE ratio, thirds' scales, verdict
-    *DEGENERACY_COLUMNS, VERDICT_COLUMN,
+    # failure or drift (analysis.core.degeneracy): no-information APE, APE ratio, thirds' scales, path length, local
+    # drift, the run's null (analysis.core.null_model) and the verdict with its reason
+    *DEGENERACY_COLUMNS, *NULL_COLUMNS, VERDICT_COLUMN, VERDICT_REASON_COLUMN,
 ]
 FLOAT_COLUMNS = ["ape_rmse", "rpe_rmse", "coverage", "t_first", "t_last", "time_span_s", "archived_ape",
-                 "archived_rpe", "archived_coverage_pct", "frame_times_max_dev_s", *DEGENERACY_COLUMNS]
+                 "archived_rpe", "archived_coverage_pct", "frame_times_max_dev_s", *DEGENERACY_COLUMNS, *NULL_COLUMNS]
 INT_COLUMNS = ["severity", "n_est", "n_gt", "n_assoc", "n_frames"]
 SUMMARY_GLOB = "Results_Consolidated/*/*/summary.csv"
 
@@ -250,7 +252,8 @@ def build_run_table(archive_root: str | Path | None = None, kitti_poses: str | P
                                       f"{deviation:.4g} s from the ground truth's, by frame index")
     for row in rows.values():  # messages name files relative to the archive root
         row["status_message"] = (row.get("status_message") or "").replace(f"{root}/", "")
-    table = _to_frame(list(rows.values()))
+    table = _to_frame(list(rows.values()), {k: gt.data for k, gt in truths.items() if gt.available}, convention,
+                      cache)
     if cache and convention.is_default:
         buffer = io.StringIO()
         table.to_csv(buffer, index=False)
@@ -291,13 +294,14 @@ def apply_evaluation(row: dict, evaluation: dict) -> None:
         row.update(status=RunStatus(outcome).value, status_message=message)
 
 
-def _to_frame(rows: list[dict]) -> pd.DataFrame:
+def _to_frame(rows: list[dict], gt_arrays: dict[str, np.ndarray], convention: EvaluationConvention,
+              cache: bool) -> pd.DataFrame:
     table = pd.DataFrame(rows).reindex(columns=COLUMNS)
     table["status_message"] = table["status_message"].fillna("")
     table["evidence_notes"] = table["evidence_notes"].fillna("")
     table["valid"] = pd.array([validity(RunStatus(s)) for s in table["status"]], dtype="boolean")
-    table = _coerce(table)
-    table[VERDICT_COLUMN] = verdicts(table)
+    table = _coerce(attach_nulls(_coerce(table), gt_arrays, convention, cache=cache))
+    table[[VERDICT_COLUMN, VERDICT_REASON_COLUMN]] = verdict_columns(table)
     return table
 
 
@@ -307,8 +311,9 @@ def _coerce(table: pd.DataFrame) -> pd.DataFrame:
     for col in INT_COLUMNS:
         table[col] = pd.to_numeric(table[col], errors="coerce").astype("Int64")
     table["valid"] = table["valid"].astype("boolean")
-    if VERDICT_COLUMN in table:
-        table[VERDICT_COLUMN] = table[VERDICT_COLUMN].astype("string")
+    for name in (VERDICT_COLUMN, VERDICT_REASON_COLUMN):
+        if name in table:
+            table[name] = table[name].astype("string")
     return table
 
 

@@ -25,7 +25,7 @@ from analysis.core.convention import (
     convention_from,
     rpe_metric,
 )
-from analysis.core.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics
+from analysis.core.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics, local_drift_pct
 from analysis.core.table_status import RunStatus
 from runners.atomic_io import atomic_write_json
 from runners.code_version import source_code_version
@@ -102,8 +102,21 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
         out["rpe_rmse"] = float(rpe.get_statistic(metrics.StatisticsType.rmse))
     except (metrics.MetricsException, FilterException) as exc:
         out["rpe_error"] = str(exc)
-    out.update(shape, ape_ratio=ape_ratio(out["ape_rmse"], shape["ape_noinfo"]), scale=float(scale), associable=True)
+    out.update(shape, ape_ratio=ape_ratio(out["ape_rmse"], shape["ape_noinfo"]), scale=float(scale), associable=True,
+               local_drift_pct=local_drift_pct(lambda length: _rpe_over_path(gt_sync, est_aligned, length),
+                                               shape["path_length_m"]))
     return out
+
+
+def _rpe_over_path(gt_sync: PoseTrajectory3D, est_aligned: PoseTrajectory3D, length_m: float) -> float:
+    """evo's translation RPE RMSE over consecutive segments of ``length_m`` metres of the ground truth's path."""
+    rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=length_m, delta_unit=metrics.Unit.meters,
+                      all_pairs=False, pairs_from_reference=True)
+    try:
+        rpe.process_data((gt_sync, est_aligned))
+    except (metrics.MetricsException, FilterException):
+        return float("nan")
+    return float(rpe.get_statistic(metrics.StatisticsType.rmse))
 
 
 @dataclass(frozen=True)

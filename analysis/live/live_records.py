@@ -26,8 +26,9 @@ import pandas as pd
 from analysis.archive.run_status import RunStatus, validity
 from analysis.archive.run_table import COLUMNS, FLOAT_COLUMNS, INT_COLUMNS, apply_evaluation
 from analysis.core.convention import DEFAULT_CONVENTION
-from analysis.core.degeneracy import VERDICT_COLUMN, verdicts
+from analysis.core.degeneracy import VERDICT_COLUMN, VERDICT_REASON_COLUMN, verdict_columns
 from analysis.core.evaluate import EvalTask, evaluate_runs
+from analysis.core.null_model import attach_nulls
 from analysis.live.time_coverage import COVERAGE_COLUMNS, time_coverage
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.run_paths import RUN_RECORD_FILE, iter_complete_runs
@@ -187,10 +188,10 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
                             progress=progress) if tasks else {}
     for run_id, evaluation in records.items():
         apply_evaluation(rows[run_id], evaluation)
-    return _to_frame(list(rows.values()))
+    return _to_frame(list(rows.values()), gt_arrays, cache)
 
 
-def _to_frame(rows: list[dict]) -> pd.DataFrame:
+def _to_frame(rows: list[dict], gt_arrays: Mapping[str, np.ndarray], cache: bool = True) -> pd.DataFrame:
     columns = list(COLUMNS) + [c for c in LIVE_COLUMNS if c not in COLUMNS]
     table = pd.DataFrame(rows).reindex(columns=columns)
     if table.empty:
@@ -202,5 +203,6 @@ def _to_frame(rows: list[dict]) -> pd.DataFrame:
             table[name] = pd.to_numeric(table[name], errors="coerce").astype("float64")
     for name in [*INT_COLUMNS, "seed", "peak_rss_bytes", "n_frames"]:
         table[name] = pd.to_numeric(table[name], errors="coerce").astype("Int64")
-    table[VERDICT_COLUMN] = verdicts(table)
+    table = attach_nulls(table, gt_arrays, cache=cache)  # each run's null: its sequence's, over its span
+    table[[VERDICT_COLUMN, VERDICT_REASON_COLUMN]] = verdict_columns(table)
     return table.sort_values("run_id").reset_index(drop=True)

@@ -26,21 +26,25 @@ def test_kitti00_no_information_ape_is_the_ground_truths_spread(table, shared):
     assert 190 < expected < 200
 
 
-def test_valid_learned_geometry_aware_runs_on_kitti00_are_degenerate(table):
-    rows = table[(table["branch"] == "geometry_aware") & (table["method"] == "dpvo") & table["valid"].fillna(False)]
-    assert len(rows) > 0 and (rows["verdict"] == RunVerdict.DEGENERATE.value).all()
-    assert rows["ape_ratio"].between(0.5, 1.0).all()  # 117-190 m against ~194 m of no information
-    orb = table[(table["branch"] == "geometry_aware") & (table["method"] == "orb") & table["valid"].fillna(False)]
-    assert (orb["verdict"] == RunVerdict.TRACKED.value).all()
+def test_the_verdicts_of_the_clean_kitti_runs(table):
+    """Measured in the archive: the learned trackers keep KITTI 00's route with heavy drift (the 0.5 line called
+    them degenerate); ORB-SLAM2 tracks it; ORB-SLAM2's known failure on the KITTI 01 highway is degenerate."""
+    clean = table[table["group"] == "kitti_clean"].set_index(["sequence", "method"])
+    assert clean.loc[("00", "orb"), "verdict"] == RunVerdict.TRACKED.value
+    for method in ("dpvo", "droid"):
+        assert clean.loc[("00", method), "verdict"] == RunVerdict.DRIFTED.value
+        assert clean.loc[("00", method), "ape_ratio"] >= 0.5  # what the former fixed line set aside
+    assert clean.loc[("01", "orb"), "verdict"] == RunVerdict.DEGENERATE.value
+    assert clean[["null_q01", "null_trivial_min", "null_share"]].notna().all().all()
     assert set(table.loc[table["valid"].eq(False).fillna(False), "verdict"]) == {RunVerdict.FAILED.value}
 
 
 def test_set_aside_recomputes_the_claims(table):
     comparison = set_aside_comparison(table)
-    wins = comparison.wins.set_index("branch")
-    assert wins.loc["geometry_aware", "n_paired"] > 0 and np.isnan(wins.loc["geometry_aware", "n_paired_informative"])
     rates = comparison.rates.set_index(["branch", "method"])
     assert (rates["n_informative"] <= rates["n_valid"]).all()
+    wins = comparison.wins.set_index("branch")
+    assert (wins["n_paired_informative"].fillna(0) <= wins["n_paired"]).all()
     assert INFORMATIVE_ONLY in comparison.claims and len(comparison.claims) > 30
     findings = set_aside_findings(comparison)
     assert findings[0].startswith(f"{int(comparison.summary['n_degenerate'].sum())} of ")

@@ -11,11 +11,16 @@ from runners.run_record import RunRecord, commit_run, new_staging_dir, write_tra
 from runners.vocabulary import RunnerStatus
 
 
-def _commit(root, key: RunKey, poses: np.ndarray, input_dir: str) -> None:
+def _commit(root, key: RunKey, poses: np.ndarray, input_dir: str, *, deterministic: bool | None = True,
+            status: RunnerStatus = RunnerStatus.OK) -> None:
     staging = new_staging_dir(run_dir(root, key))
-    record = RunRecord(key=key, tracker={"name": key.tracker}, parameters={"seed": key.seed}, status=RunnerStatus.OK,
-                       message="", inputs={"n_frames": len(poses), "sequence_dir": input_dir})
-    record.trajectory = write_trajectory(staging, poses)
+    record = RunRecord(key=key, tracker={"name": key.tracker, "deterministic": deterministic},
+                       parameters={"seed": key.seed}, status=status, message="",
+                       inputs={"n_frames": len(poses), "sequence_dir": input_dir})
+    record.trajectory = write_trajectory(staging, poses) if len(poses) else None
+    if not len(poses):  # an EMPTY run: the tracker's own 0-byte trajectory, as ORB-SLAM3 leaves it
+        (staging / "tracker_output").mkdir()
+        (staging / "tracker_output" / "trajectory.tum").write_bytes(b"")
     assert commit_run(staging, run_dir(root, key), record)
 
 
@@ -36,6 +41,12 @@ def table(tmp_path_factory):
     for seed in (0, 1):  # a stochastic corruption: each seed its own input folder, identical bytes are no repeat
         _commit(root / "runs", RunKey(SEQ, "fog", 3, "sparse_vo", seed), _similar_copy(truth.data, 0.5),
                 str(root / f"fog_repeat{seed}"))
+    for seed in (0, 1):  # a multi-threaded tracker, EMPTY twice: byte-identical empty files, still two attempts
+        _commit(root / "runs", RunKey(SEQ, "none", 0, "orbslam3", seed), np.empty((0, 8)), str(base),
+                deterministic=False, status=RunnerStatus.EMPTY)
+    for seed in (0, 1):  # a record that does not say (written before adapters declared it): never collapsed
+        _commit(root / "runs", RunKey(SEQ, "none", 0, "old_vo", seed), _similar_copy(truth.data, 0.5), str(base),
+                deterministic=None)
     return load_live_runs(root / "runs", {SEQ: truth}, cache=False, progress=False)
 
 
@@ -48,6 +59,21 @@ def test_identical_repeats_are_marked_against_the_lowest_seed(table):
     assert marked[["repeat_of"]].loc[[key("flow_vo", 0), key("flow_vo", 2), key("sparse_vo", 0, "fog", 3),
                                       key("sparse_vo", 1, "fog", 3)]].isna().all().all()
     assert len(distinct_runs(table)) == len(table) - 3
+    assert marked.loc[[key("orbslam3", 1), key("old_vo", 1)], "repeat_of"].isna().all()  # not declared deterministic
+
+
+def test_rate_and_verdict_tables_count_the_same_attempts(table):
+    """Two identical EMPTY runs of a non-deterministic tracker: two attempts in the rate and the verdict table."""
+    from analysis.core.degeneracy import verdict_counts
+    from analysis.live.live_figures import live_page_data
+
+    data = live_page_data(table, "sparse_vo", "flow_vo", n_boot=20)
+    rates = data.rates.set_index(["branch", "method"])
+    verdicts = verdict_counts(data.table).set_index(["branch", "method"])
+    assert rates.loc[("clean", "orbslam3"), "n_attempts"] == 2 == verdicts.loc[("clean", "orbslam3"), "failed"]
+    for cell in rates.index:
+        assert rates.loc[cell, "n_attempts"] == verdicts.loc[cell, ["tracked", "drifted", "degenerate", "failed",
+                                                                   "no verdict"]].sum()
 
 
 def test_bootstrap_resamples_only_seeds_that_vary(table):
@@ -65,4 +91,4 @@ def test_live_page_counts_repeats_once(table):
     data = live_page_data(table, "sparse_vo", "flow_vo", n_boot=50)
     rates = data.rates.set_index(["branch", "method"])
     assert rates.loc[("clean", "sparse_vo"), "n_attempts"] == 1 and rates.loc[("clean", "flow_vo"), "n_attempts"] == 2
-    assert "3 of 8 runs are byte-identical repeats" in findings_markdown(data)
+    assert "3 of 12 runs are byte-identical repeats" in findings_markdown(data)

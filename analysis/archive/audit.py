@@ -27,7 +27,7 @@ from analysis.archive.frame_index import (  # noqa: F401 (re-exported)
 )
 from analysis.core.convention import DEFAULT_CONVENTION, EvaluationConvention, rpe_metric
 from analysis.core.degeneracy import DEGENERACY_COLUMNS, with_verdicts
-from analysis.core.null_model import attach_nulls
+from analysis.core.null_model import NULL_COLUMNS, attach_nulls
 from runners.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 from runners.worker_pool import inheriting_context, worker_pool
 
@@ -283,10 +283,12 @@ def corrected_run_table(table: pd.DataFrame, reevaluated: pd.DataFrame,
     out.loc[newly, "status_message"] = "associable by frame index (not by time): " + out.loc[newly, "status"].astype(str)
     out.loc[newly, "status"] = "OK"
     out.loc[hit, "valid"] = True
-    if ground_truths is not None:
+    if ground_truths is None:  # a null for the old span would judge the new one: missing instead, never stale
+        out.loc[hit, list(NULL_COLUMNS)] = np.nan
+    else:
         arrays = {seq: gt.data for seq, gt in ground_truths.items() if getattr(gt, "data", None) is not None}
-        out = with_verdicts(attach_nulls(out, arrays, convention))
-    return out
+        out = attach_nulls(out, arrays, convention)
+    return with_verdicts(out)
 
 
 def rpe_comparison(table: pd.DataFrame, reevaluated: pd.DataFrame) -> pd.DataFrame:

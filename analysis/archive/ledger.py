@@ -6,8 +6,9 @@ Each claim (``analysis.archive.ledger_claims``) names a check here. A check read
 claim is computed from its findings (:func:`verdict`), never typed. The numbers page and the audit's
 survival count are views of the evaluated ledger (:func:`numbers_view`, :func:`survival_sentences`).
 
-The degenerate-run analysis (issue 11: a tracked / degenerate / failed verdict per run) plugs in as a third
-view, ``evaluate_ledger(..., degenerate=View(...))``; without it every claim says "not assessed".
+The degenerate-run analysis (a tracked / drifted / degenerate / failed verdict per run, judged against each sequence's
+null: ``analysis.core.degeneracy``) plugs in as a third view, ``evaluate_ledger(..., degenerate=View(...))``; without
+it every claim says "not assessed".
 """
 from __future__ import annotations
 
@@ -544,8 +545,9 @@ class LedgerRun:
     claims: pd.DataFrame
 
 
-# The degenerate-run analysis' hook (issue 11): maps the corrected run table to one where every run judged
-# degenerate is no longer a valid run. None: not assessed (the ledger column says so, nothing is guessed).
+# The degenerate-run analysis' hook: maps the corrected run table (its verdicts judged against each run's null,
+# analysis.core.degeneracy) to one where every run judged degenerate is no longer a valid run
+# (``degeneracy.informative_only``). None: not assessed (the ledger column says so, nothing is guessed).
 DegenerateAnalysis = Callable[[pd.DataFrame], pd.DataFrame]
 
 
@@ -562,7 +564,7 @@ def compute(archive_root: Path, kitti_poses: str | Path | None = None, *, conven
     truths = load_ground_truths(archive_root, kitti_poses or resolve_inputs().kitti_poses, locate_runs(archive_root))
     reevaluated = audit.reevaluate_table(table, archive_root, truths, rpe_delta_m=rpe_delta_m, workers=workers,
                                          progress=False, convention=convention)
-    corrected = audit.corrected_run_table(table, reevaluated)
+    corrected = audit.corrected_run_table(table, reevaluated, truths, convention)
     stamps = audit.stamp_audit(table, archive_root, truths, progress=False)
     published, after = build_views(table, corrected, stamps, archive_root, metric)
     degenerate_view = (View("degenerate", degenerate(corrected), published.evidence, metric)

@@ -237,17 +237,38 @@ def _time_pairs(gt_stamps: np.ndarray, est_stamps: np.ndarray, max_diff: float) 
     return np.asarray(gt_ids, dtype=int), np.asarray(est_ids, dtype=int)
 
 
+def _by_frame_index(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ground-truth rows, estimate rows) of the frame-index association: one pose per frame, the first."""
+    frame_of, mapped = map_poses_to_frames(est[:, 0], frames)
+    keep = mapped & (frame_of < len(gt))
+    _, first = np.unique(frame_of[keep], return_index=True)
+    return frame_of[keep][first], np.nonzero(keep)[0][first]
+
+
+def aligned_by_frame_index(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray,
+                           convention: EvaluationConvention | dict | None = None) -> np.ndarray | None:
+    """The estimate's positions associated by frame index and aligned as the re-evaluation aligns them
+    (for drawing: ``analysis.core.trajectory_figures``); None when fewer than three poses associate."""
+    gt_ids, est_ids = _by_frame_index(est, frames, gt)
+    if len(gt_ids) < MIN_ASSOCIATED:
+        return None
+    try:
+        aligned, _ = ARRAY_ALIGNERS[convention_from(convention).alignment](se3_from_tum(est[est_ids]),
+                                                                           se3_from_tum(gt[gt_ids]))
+    except GeometryException:
+        return None
+    return aligned[:, :3, 3]
+
+
 def reevaluate_arrays(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray, gt_se3: np.ndarray,
                       convention: EvaluationConvention, rpe_delta_m: float) -> dict[str, Any]:
     """One run's record: frame-index (``index_*``) and time (``time_*``) association, same metrics."""
     est_se3 = se3_from_tum(est)
     out: dict[str, Any] = {"n_est": int(len(est)), "n_frames": int(len(frames)), "n_gt": int(len(gt))}
     frame_of, mapped = map_poses_to_frames(est[:, 0], frames)
-    keep = mapped & (frame_of < len(gt))
-    kept_frames, kept_est = frame_of[keep], est_se3[keep]
-    _, first = np.unique(kept_frames, return_index=True)  # one pose per frame
-    out["n_unmapped"] = int((~keep).sum())
-    variants = {"index": (kept_frames[first], kept_est[first])}
+    out["n_unmapped"] = int((~(mapped & (frame_of < len(gt)))).sum())
+    index_gt, index_est = _by_frame_index(est, frames, gt)  # one pose per frame
+    variants = {"index": (index_gt, est_se3[index_est])}
     gt_ids, est_ids = _time_pairs(gt[:, 0], est[:, 0], convention.max_diff)
     if len(gt_ids):
         variants["time"] = (gt_ids, est_se3[est_ids])

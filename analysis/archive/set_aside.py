@@ -9,6 +9,7 @@ values), so it lives here, beside the claims it recomputes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Mapping
 
 import pandas as pd
 
@@ -16,10 +17,16 @@ from analysis.archive import numbers
 from analysis.archive import statistics as st
 from analysis.core.degeneracy import (
     DEFAULT_THRESHOLDS,
+    FORMER_FIXED_RATIO,
+    VALID_VERDICTS,
+    VERDICT_COLUMN,
     VerdictThresholds,
     degenerate_summary,
+    former_fixed_line,
     informative_only,
+    with_verdicts,
 )
+from analysis.core.null_model import NullModel
 
 
 @dataclass(frozen=True)
@@ -59,6 +66,23 @@ def set_aside_comparison(table: pd.DataFrame, metric: str = "ape_rmse",
                                        INFORMATIVE_ONLY: numbers.claims_table(numbers.reproduce_values(aside, metric))})
     return SetAsideComparison(degenerate_summary(table, thresholds=thresholds), rates, conditional, wins,
                               numbers.survival(compared, AS_PUBLISHED, INFORMATIVE_ONLY))
+
+
+def verdict_change_findings(table: pd.DataFrame, nulls: Mapping[str, NullModel],
+                            thresholds: VerdictThresholds = DEFAULT_THRESHOLDS) -> list[str]:
+    """What the calibrated verdict changed against the former fixed line, and why, from ``table``'s verdicts."""
+    judged = with_verdicts(table, thresholds)
+    valid = judged[VERDICT_COLUMN].isin(VALID_VERDICTS)
+    former = int(former_fixed_line(judged, thresholds).sum())
+    counts = judged.loc[valid, VERDICT_COLUMN].value_counts()
+    q01 = {seq: model.quantile(0.01) for seq, model in nulls.items()}
+    low, high = min(q01, key=q01.get), max(q01, key=q01.get)
+    return [f"With the former fixed line (APE ratio >= {FORMER_FIXED_RATIO:g}), {former} of {int(valid.sum())} valid "
+            f"runs were degenerate. Judged against each sequence's own null, {counts.get('degenerate', 0)} are "
+            f"degenerate, {counts.get('drifted', 0)} drifted (informative, globally off) and "
+            f"{counts.get('tracked', 0)} tracked.",
+            f"Why: the 1st percentile of what estimates without information score ranges from {q01[low]:.2f} "
+            f"(sequence {low}) to {q01[high]:.2f} (sequence {high}); no fixed line can stand in for it."]
 
 
 def set_aside_findings(comparison: SetAsideComparison) -> list[str]:

@@ -84,6 +84,17 @@ class VerdictThresholds:
 
 
 DEFAULT_THRESHOLDS = VerdictThresholds()
+# The project's former rule, kept only so the pages can say what the calibrated verdict changed: a valid run
+# was degenerate from this APE ratio on, whatever its sequence.
+FORMER_FIXED_RATIO = 0.5
+
+
+def former_fixed_line(table: pd.DataFrame, thresholds: VerdictThresholds = DEFAULT_THRESHOLDS) -> pd.Series:
+    """Which valid runs the former fixed line (``FORMER_FIXED_RATIO``, or the scale rule) called degenerate."""
+    valid = table["valid"].astype("boolean").fillna(False).astype(bool)
+    ratio, drift = _column(table, "ape_ratio"), _column(table, "scale_drift")
+    runaway = np.abs(np.log(drift.where(drift > 0))) >= np.log(thresholds.max_scale_drift)
+    return valid & ((ratio >= FORMER_FIXED_RATIO) | runaway) & (ratio.notna() | drift.notna())
 
 
 def no_information_ape(gt_positions: np.ndarray) -> float:

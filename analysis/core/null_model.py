@@ -273,9 +273,15 @@ def attach_nulls(table: pd.DataFrame, gt_arrays: Mapping[str, np.ndarray],
     return out
 
 
+def null_models(gt_arrays: Mapping[str, np.ndarray], convention: EvaluationConvention | Mapping | None = None,
+                **kwargs) -> dict[str, NullModel]:
+    """Each sequence's null over its whole ground truth (what the figures and the null table show)."""
+    return {seq: null_model(seq, gt, convention, **kwargs) for seq, gt in gt_arrays.items()
+            if gt is not None and len(gt) >= MIN_NULL_POSES}
+
+
 def null_quantile_table(gt_arrays: Mapping[str, np.ndarray], convention: EvaluationConvention | Mapping | None = None,
                         **kwargs) -> pd.DataFrame:
     """One row per sequence: its whole ground truth's null quantiles and deterministic estimates' ratios."""
-    rows = [{"sequence": seq, "poses": len(gt), **null_model(seq, gt, convention, **kwargs).summary()}
-            for seq, gt in gt_arrays.items() if gt is not None and len(gt) >= MIN_NULL_POSES]
-    return pd.DataFrame(rows)
+    return pd.DataFrame([{"sequence": seq, "poses": model.n_poses, **model.summary()}
+                         for seq, model in null_models(gt_arrays, convention, **kwargs).items()])

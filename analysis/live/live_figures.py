@@ -334,7 +334,7 @@ def coherence_ids(sequence: str, coherent_mode: str) -> dict[str, str]:
 
 def live_ids(tag: str) -> dict[str, str]:
     """Figure and table ids of one sequence's live pages (ids are Quarto labels and file stems)."""
-    names = ("failure", "selection", "correlations", "coverage", "coherence")
+    names = ("failure", "selection", "correlations", "coverage", "coherence", "null", "verdicts", "trajectories")
     ids = {name: f"fig-live-{tag}-{name}" for name in names}
     ids.update({f"tbl_{name}": f"tbl-live-{tag}-{name}" for name in
                 ("rates", "conditional", "delta", "wins", "rho", "coverage", "coherence", "coherence-wins")})

@@ -44,7 +44,7 @@ from runners.vocabulary import (
 
 LIVE_GROUP = "live"
 LIVE_COLUMNS: tuple[str, ...] = ("seed", "temporal", "run_status", "wall_time_s", "peak_rss_bytes",
-                                 "n_frames") + COVERAGE_COLUMNS
+                                 "n_frames", "deterministic") + COVERAGE_COLUMNS
 RUNNER_TO_TABLE: dict[RunnerStatus, RunStatus] = {
     RunnerStatus.EMPTY: RunStatus.EMPTY,
     RunnerStatus.CRASH: RunStatus.CRASH,
@@ -130,6 +130,7 @@ def _base_row(key, folder: Path, record, runs_root: Path, temporal: str) -> dict
         "temporal": (record.parameters or {}).get("temporal", temporal), "run_status": record.status.value,
         "wall_time_s": record.wall_time_s, "peak_rss_bytes": record.peak_rss_bytes,
         "n_frames": (record.inputs or {}).get("n_frames"),
+        "deterministic": (record.tracker or {}).get("deterministic"),  # as the run's adapter declared it
     }
 
 
@@ -201,6 +202,7 @@ def _to_frame(rows: list[dict], gt_arrays: Mapping[str, np.ndarray], cache: bool
     for name in [*FLOAT_COLUMNS, *COVERAGE_COLUMNS, "wall_time_s"]:
         if name in table:
             table[name] = pd.to_numeric(table[name], errors="coerce").astype("float64")
+    table["deterministic"] = table["deterministic"].astype("boolean")
     for name in [*INT_COLUMNS, "seed", "peak_rss_bytes", "n_frames"]:
         table[name] = pd.to_numeric(table[name], errors="coerce").astype("Int64")
     table = attach_nulls(table, gt_arrays, cache=cache)  # each run's null: its sequence's, over its span

@@ -7,7 +7,8 @@ status, trajectory sha256) equals an earlier seed's is marked ``repeat_of`` that
 count the distinct runs only (``distinct_runs``), and the bootstrap resamples only seeds that differ in
 at least one tracker's run (``distinct_seeds``), i.e. over what does vary (the corruption seeds, or a
 stochastic tracker's draws). A run without a trajectory file (a crash) is never called a repeat: nothing
-proves it identical.
+proves it identical. Nor is a run of a tracker that does not declare itself deterministic (the run record's
+``tracker.deterministic``, from its adapter): two byte-identical EMPTY runs of ORB-SLAM3 are two attempts.
 """
 from __future__ import annotations
 
@@ -47,7 +48,8 @@ def mark_identical_repeats(table: pd.DataFrame) -> pd.DataFrame:
     if "input_dir" not in out:
         out["input_dir"] = [_input_dir(d) for d in out.get("run_dir", pd.Series(None, index=out.index))]
     out["repeat_of"] = pd.Series(pd.NA, index=out.index, dtype="string")
-    known = out["trajectory_sha256"].notna() & out["input_dir"].notna()
+    declared = out["deterministic"].astype("boolean").fillna(False) if "deterministic" in out else False
+    known = out["trajectory_sha256"].notna() & out["input_dir"].notna() & declared
     keys = ["method", "input_dir", "status", "trajectory_sha256", *CELL_KEYS]
     ordered = out[known].assign(_severity=out["severity"].astype("Int64")).sort_values(["seed", "run_id"])
     ordered["severity"] = ordered["_severity"]

@@ -143,6 +143,9 @@ class TrackerAdapter(ABC):
     # Whether a ``python -m module`` command of this adapter may run as a fork of a warm worker
     # (``runners.process_runner.InProcessEntry``); external programs always start fresh.
     warm_start: bool = False
+    # Whether the same input and seed give the same trajectory bytes: only then is an identical repeat no new
+    # attempt (analysis.live.repeats); a multi-threaded system (ORB-SLAM3) or an unknown program is not.
+    deterministic: bool = False
 
     def warm_modules(self) -> tuple[str, ...]:
         """Modules a warm worker imports once before its first run (none: nothing to warm)."""

@@ -27,6 +27,7 @@ class EmbeddedAdapter(TrackerAdapter):
 
     kind = AdapterKind.EMBEDDED
     warm_start = True
+    deterministic = True  # single-threaded given its seed; tests/test_tracker_outputs_unchanged.py pins the bytes
 
     def warm_modules(self) -> tuple[str, ...]:
         """The tracker module itself (cv2, numpy, scipy and the tracker's code), unless a script is run."""

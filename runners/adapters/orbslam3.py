@@ -67,6 +67,7 @@ class Orbslam3Adapter(EmbeddedAdapter):
     """ORB-SLAM3 monocular, per-frame trajectory (keyframes and settings kept beside it)."""
 
     kind = AdapterKind.ORBSLAM3
+    deterministic = False  # multi-threaded: its repeats differ, and an identical pair (two EMPTY runs) is two attempts
 
     def __init__(self, spec: TrackerSpec) -> None:
         super().__init__(spec)

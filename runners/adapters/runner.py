@@ -129,6 +129,7 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
     work = staging / "_work"
     try:
         record.tracker["version"] = adapter.version()
+        record.tracker["deterministic"] = adapter.deterministic
         try:
             adapter.check_installation()
             sequence = preflight(load_checked_sequence(sequence_dir))  # decode every frame: bad input is no failure

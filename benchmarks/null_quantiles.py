@@ -1,0 +1,86 @@
+"""The null quantiles of the shared sequences, measured: what estimates without information about the route score.
+
+Usage: ``.venv/bin/python benchmarks/null_quantiles.py [--draws 200] [--out docs/data/null_quantiles.md]``.
+For every sequence the project evaluates against (KITTI 00-10 from the official poses; the shared KITTI 07 and
+TUM fr1_xyz heads at the live pages' default lengths and whole; the procedural courtyard at the default
+page's size) it computes the null over the whole ground truth (``analysis.core.null_model``, the verdict's
+reference) and writes a Markdown table that ``docs/verdicts.md`` points to. Nothing in that table is typed.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from analysis.archive.ground_truth import kitti_poses_to_tum, read_kitti_poses  # noqa: E402
+from analysis.core.null_model import null_quantile_table  # noqa: E402
+from analysis.live.live_records import ground_truth_of  # noqa: E402
+from runners.config import resolve_inputs  # noqa: E402
+
+LIVE_HEADS = {"kitti_07_head160": (30, 160), "tum_fr1_xyz_head90": (30, 90)}
+
+
+def shared_ground_truths(work: Path) -> dict[str, np.ndarray]:
+    """Every ground truth the pages evaluate against, by the name the table prints."""
+    inputs = resolve_inputs()
+    out: dict[str, np.ndarray] = {}
+    if inputs.kitti_poses is not None:
+        for path in sorted(Path(inputs.kitti_poses).glob("[0-9][0-9].txt")):
+            poses = read_kitti_poses(path)
+            out[f"KITTI {path.stem}"] = kitti_poses_to_tum(poses, np.arange(len(poses)) * 0.1)
+    if inputs.sequences is not None:
+        for name, lengths in LIVE_HEADS.items():
+            folder = Path(inputs.sequences) / name
+            if not folder.is_dir():
+                continue
+            truth = ground_truth_of(name, folder)
+            for n in lengths:  # the head as the live page crops it: the frames' time span
+                end = truth.frame_times[min(n, len(truth.frame_times)) - 1] + 0.01
+                out[f"{name}, {n} frames"] = truth.data[truth.data[:, 0] <= end]
+    from runners.synthetic_scene import SceneConfig, write_sequence
+
+    scene = write_sequence(work / "synthetic_courtyard", SceneConfig(width=192, height=144, n_frames=40, seed=0),
+                           progress=False)
+    out["procedural courtyard, 40 frames"] = ground_truth_of("synthetic_courtyard", scene).data
+    return out
+
+
+def markdown_table(table: pd.DataFrame) -> str:
+    """A pipe table (ratios to 3 decimals), without a dependency on ``tabulate``."""
+    cells = [[f"{v:.3f}" if isinstance(v, float) else str(v) for v in row] for row in table.itertuples(index=False)]
+    lines = ["| " + " | ".join(table.columns) + " |", "|" + "---|" * len(table.columns)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in cells])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--out", type=Path, default=Path("docs/data/null_quantiles.md"))
+    args = parser.parse_args()
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory() as work:
+        table = null_quantile_table(shared_ground_truths(Path(work)), n_draws=args.draws, cache=False)
+    elapsed = time.perf_counter() - started
+    shown = table[["sequence", "poses", "q01", "q05", "q50", "shuffled_steps_q01", "random_walk_q01",
+                   "straight_line", "time_reversed"]].rename(columns={
+        "poses": "poses", "q01": "1st pct", "q05": "5th pct", "q50": "median", "shuffled_steps_q01": "shuffled 1st pct",
+        "random_walk_q01": "random walk 1st pct", "straight_line": "straight line", "time_reversed": "time reversed"})
+    text = (f"<!-- written by benchmarks/null_quantiles.py --draws {args.draws}; do not edit -->\n\n"
+            + markdown_table(shown)
+            + f"\n\n{args.draws} draws per random family, seed 0; computed in {elapsed:.0f} s.\n")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text, encoding="utf-8")
+    print(text)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    pd.set_option("display.width", 200)
+    main()

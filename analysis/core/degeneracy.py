@@ -303,6 +303,17 @@ def runs_with_verdict(table: pd.DataFrame, verdict: RunVerdict, thresholds: Verd
     return rows[[c for c in columns if c in rows.columns]].sort_values("ape_ratio", ascending=False).reset_index(drop=True)
 
 
+def verdict_definitions(thresholds: VerdictThresholds = DEFAULT_THRESHOLDS) -> str:
+    """The four verdicts in one paragraph, with the page's thresholds (the pages print this, never a copy)."""
+    return (f"Each evaluated run is compared with estimates that know nothing about its route, evaluated like a run on "
+            f"the same ground truth (the route's steps shuffled, a random walk with its step lengths, a straight "
+            f"line, the route played backwards: its *null*). A valid run is **degenerate** when more than "
+            f"{thresholds.null_quantile:.1%} of the null's random draws score as well, a trivial estimate does, or "
+            f"its Sim(3) scale changes {thresholds.max_scale_drift:g}-fold between its first and last third; "
+            f"**drifted** when it beats the null but its APE ratio (APE / no-information APE) is "
+            f"{thresholds.drift_ape_ratio:g} or more; **tracked** otherwise. A run that is not valid is **failed**.")
+
+
 def verdict_findings(table: pd.DataFrame, thresholds: VerdictThresholds = DEFAULT_THRESHOLDS) -> str:
     """Markdown bullets: per branch and tracker, how many runs got each verdict."""
     lines = [f"- {r.branch}, {r.method}: " + ", ".join(f"{getattr(r, v.value)} {v.value}" for v in VERDICT_ORDER)

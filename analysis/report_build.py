@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import os
@@ -17,6 +18,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from analysis.site.build_inputs import BuildInputs, needed_requirements, page_input_values, resolve_build_inputs
 from analysis.core.notebook_params import NotebookParameterError, check_values
 from analysis.core.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
 from analysis.site.landing import landing_markdown, placeholder_markdown
@@ -35,14 +37,11 @@ from analysis.site.plan import (
 from analysis.site.quarto import Renderer, choose_renderer, quarto_version, render_quarto, stage_quarto_project
 from runners.atomic_io import atomic_write_json, sha256_bytes, sha256_file
 from runners.config import (
-    ARCHIVE_NAME,
     ENV_VARS,
     EXECUTED_DIR,
     FIGURES_DIR,
     PROJECT_ROOT,
     SITE_DIR,
-    resolve_inputs,
-    shared_dir,
 )
 
 DEFAULT_PLAN = PROJECT_ROOT / "notebooks" / "report_plan.yml"
@@ -83,21 +82,13 @@ class BuildOptions:
     render_only: bool = False  # execute nothing; render the earlier executed copies
     execution_timeout_s: int | None = None
     grid: Grid = Grid.DEFAULT  # the plan's reduced default grids, or its full: overrides
+    corruption_samples: str | None = None
+    offline: bool = False  # never fetch (also $FOD_OFFLINE=1): pages whose inputs are not here are skipped
 
 
 def available_inputs(options: BuildOptions) -> dict[Requirement, str | None]:
-    """Location of each requirement, or None when it is not available here."""
-    locations = resolve_inputs(archive=options.archive, kitti_poses=options.kitti_poses, sequences=options.sequences)
-    def existing(path: Path | None) -> str | None:
-        return str(path) if path is not None and path.exists() else None
-    shared = shared_dir()
-    archive = existing(locations.archive)
-    cached_tree = locations.cache / "archive" / ARCHIVE_NAME
-    if archive is None and locations.archive is None and cached_tree.is_dir():
-        archive = str(cached_tree)  # extracted earlier by analysis.archive.archive_source (verified when opened)
-    return {Requirement.ARCHIVE: archive, Requirement.KITTI_POSES: existing(locations.kitti_poses),
-            Requirement.SEQUENCES: existing(locations.sequences),
-            Requirement.SHARED: str(shared) if shared is not None else None}
+    """Location of each requirement, or None when it is not available here (local copies and cache; no fetch)."""
+    return resolve_build_inputs(dataclasses.replace(options, offline=True), set())[1].locations
 
 
 def input_environment(options: BuildOptions) -> dict[str, str]:
@@ -105,7 +96,8 @@ def input_environment(options: BuildOptions) -> dict[str, str]:
 
     Kernels inherit them, so notebooks that take no location parameter still use the build's inputs.
     """
-    given = {"archive": options.archive, "kitti_poses": options.kitti_poses, "sequences": options.sequences}
+    given = {"archive": options.archive, "kitti_poses": options.kitti_poses, "sequences": options.sequences,
+             "corruption_samples": options.corruption_samples}
     return {ENV_VARS[key]: str(Path(value).expanduser().resolve()) for key, value in given.items() if value}
 
 
@@ -125,15 +117,17 @@ def execution_key(notebook: Path, parameters: dict[str, Any], environment: dict[
     return sha256_bytes(payload.encode())
 
 
-def page_parameters(page: PageSpec, notebook: Path, inputs: dict[Requirement, str | None],
+def page_parameters(page: PageSpec, notebook: Path, inputs: dict[Requirement, str | None] | BuildInputs,
                     grid: Grid = Grid.DEFAULT) -> dict[str, Any]:
     """Plan parameters (of ``grid``) plus build-level input locations the notebook declares and the plan does not set."""
     import papermill
     declared = papermill.inspect_notebook(str(notebook))
     parameters = page.parameters_for(grid)
-    for requirement in INJECTABLE:
-        if requirement.value in declared and requirement.value not in parameters and inputs[requirement]:
-            parameters[requirement.value] = inputs[requirement]
+    values = page_input_values(inputs) if isinstance(inputs, BuildInputs) else \
+        {r.value: inputs[r] for r in INJECTABLE if inputs.get(r)}
+    for name, where in values.items():
+        if name in declared and name not in parameters:
+            parameters[name] = where
     return parameters
 
 
@@ -286,9 +280,13 @@ def _earlier_run(options: BuildOptions, page: PageSpec) -> str:
     return f"not selected; showing the earlier executed copy (that run: {ended})"
 
 
-def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], sections: dict[str, str]) -> list[dict[str, Any]]:
+def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], sections: dict[str, str],
+             build_inputs: BuildInputs | None = None) -> list[dict[str, Any]]:
     """Execute (or skip, with the reason) every plan entry; one record per entry, in plan order."""
-    inputs = available_inputs(options)
+    if build_inputs is None:
+        options, build_inputs = resolve_build_inputs(dataclasses.replace(options, offline=True), set())
+    inputs = build_inputs.locations
+    problems = {r.value: why for r, why in build_inputs.problems.items()}
     records: list[dict[str, Any]] = []
     for number, page in enumerate(plan.pages, start=1):
         page_started = time.monotonic()
@@ -305,9 +303,9 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
             record.update(status=PageStatus.NOT_SELECTED.value, reason=_earlier_run(options, page),
                           executed=str(earlier) if earlier.is_file() else None)
         elif missing:
-            record.update(status=PageStatus.SKIPPED.value, reason="; ".join(_missing_reason(m) for m in missing))
+            record.update(status=PageStatus.SKIPPED.value, reason="; ".join(problems.get(m) or _missing_reason(m) for m in missing))
         else:
-            parameters = page_parameters(page, notebook, inputs, options.grid)
+            parameters = page_parameters(page, notebook, build_inputs, options.grid)
             record["parameters"] = parameters
             try:
                 check_values(notebook, parameters)  # the notebook's own check, before a kernel starts
@@ -358,6 +356,14 @@ def site_pages(plan: ReportPlan, records: list[dict[str, Any]]) -> list[SitePage
                      markdown=None if r.get("executed") else placeholder_markdown(r["title"], r)) for r in records]
 
 
+def selected_pages(plan: ReportPlan, options: BuildOptions) -> list[PageSpec]:
+    """The pages this build executes (present, selected by --only, not --render-only): whose inputs it fetches."""
+    if options.render_only:
+        return []
+    return [p for p in plan.pages if plan.notebook_path(p).is_file()
+            and (not options.only or p.stem in options.only or p.notebook in options.only)]
+
+
 def _command_line(argv: list[str] | None) -> str:
     return "python -m analysis.report_build " + " ".join(shlex.quote(a) for a in (argv or []))
 
@@ -370,7 +376,8 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
     if unknown:
         raise SystemExit(f"--only {sorted(unknown)}: not in the report plan {plan.path}")
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    records = run_plan(plan, options, nav_titles(navbar), nav_sections(navbar))
+    options, build_inputs = resolve_build_inputs(options, needed_requirements(selected_pages(plan, options)))
+    records = run_plan(plan, options, nav_titles(navbar), nav_sections(navbar), build_inputs)
     renderer = choose_renderer(options.renderer)
     renderer_label = (f"Quarto {quarto_version()}" if renderer is Renderer.QUARTO
                       else "offline renderer (nbconvert HTML, no Quarto on PATH)")
@@ -379,7 +386,7 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
                               "grid": Grid(options.grid).value,
                               "code_version": code_version(), "command": _command_line(argv),
                               "plan": str(plan.path), "render_problems": [],
-                              "inputs": {req.value: where for req, where in available_inputs(options).items()},
+                              **build_inputs.record(),
                               "shared_artifacts": shared_artifacts(plan, options.executed_dir)}
     sidecars = load_sidecars(options.figures_dir) if options.figures_dir.is_dir() else {}
     intro = options.index.read_text(encoding="utf-8") if options.index.is_file() else "---\ntitle: Report\n---\n"
@@ -419,6 +426,8 @@ def parse_args(argv: list[str] | None) -> BuildOptions:
     parser.add_argument("--archive", help="authors' archive (tarball or extracted tree)")
     parser.add_argument("--kitti-poses", help="folder with KITTI odometry NN.txt poses")
     parser.add_argument("--sequences", help="folder with image sequences")
+    parser.add_argument("--offline", action="store_true",
+                        help="never touch the network (also FOD_OFFLINE=1): inputs not found locally are not fetched")
     parser.add_argument("--plan", type=Path, default=DEFAULT_PLAN, help="report plan YAML")
     parser.add_argument("--quarto-config", type=Path, default=DEFAULT_QUARTO)
     parser.add_argument("--index", type=Path, default=DEFAULT_INDEX, help="landing page intro (.qmd)")
@@ -437,7 +446,7 @@ def parse_args(argv: list[str] | None) -> BuildOptions:
                         site_dir=args.site_dir.resolve(), renderer=Renderer(args.renderer), only=tuple(args.only),
                         archive=args.archive, kitti_poses=args.kitti_poses, sequences=args.sequences,
                         force=args.force, render_only=args.render_only, execution_timeout_s=args.execution_timeout,
-                        grid=Grid(args.grid))
+                        grid=Grid(args.grid), offline=args.offline)
 
 
 def _interrupt_on_sigterm(signum: int, frame: Any) -> None:

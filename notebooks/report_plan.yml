@@ -1,8 +1,9 @@
 # Report plan: the notebooks `python -m analysis.report_build` executes, in this order.
 # notebook:   file in this folder; one that does not exist yet is listed as "not present".
 # parameters: papermill parameters (literals) for this page.
-# requires:   inputs that must be available, else the page is skipped with the reason:
-#             archive (the authors' archive), shared (../shared), kitti_poses, sequences.
+# requires:   inputs that must be available, else the page is skipped with the reason: the catalogue's inputs
+#             (runners/inputs.py: archive, kitti_poses, tum_fr1_xyz_head90, kitti_07_head160, corruption_samples;
+#             found locally, else fetched and verified), shared (../shared), sequences (any sequences folder).
 # full:       parameter overrides of the heavier grid (`python -m analysis.report_build --grid full`, or
 #             `bash scripts/report.sh --grid full`): the default build runs the live pages (and the generation
 #             pages, the audit's sensitivity grid) on reduced grids that still draw every figure, sized so a
@@ -12,48 +13,48 @@
 # parameters cell declares a parameter of that name and the build was given / found a location.
 pages:
   - notebook: inputs.ipynb
-    requires: [archive]
+    requires: [archive, kitti_poses]
     parameters: {}
   - notebook: paper_run_table.ipynb
-    requires: [archive]
+    requires: [archive, kitti_poses]
     parameters: {}
   - notebook: paper_statistics.ipynb
-    requires: [archive]
+    requires: [archive, kitti_poses]
     parameters: {}
   - notebook: paper_figures.ipynb
-    requires: [archive]
+    requires: [archive, kitti_poses]
     parameters: {}
   - notebook: paper_numbers.ipynb
-    requires: [archive]
+    requires: [archive, kitti_poses]
     parameters: {}
   # The convention-sensitivity grid re-evaluates the whole archive once per extra convention (about 3 min each
   # cold on 2 cores): the default build varies the association tolerance only, --grid full the alignment too.
   - notebook: paper_audit.ipynb
-    requires: [archive]
+    requires: [archive, kitti_poses]
     parameters: {sensitivity_max_diffs: [0.01, 0.05], sensitivity_alignments: [sim3]}
     full: {sensitivity_alignments: [sim3, se3]}
   # Every claim of the paper, checked as published and after the audit's correction (issue 12).
   - notebook: paper_ledger.ipynb
-    requires: [archive]
+    requires: [archive, kitti_poses]
     parameters: {}
   - notebook: corruption_samples.ipynb
-    requires: [sequences]
+    requires: [kitti_07_head160, tum_fr1_xyz_head90, corruption_samples]
     parameters: {}
   - notebook: corruption_parameters.ipynb
-    requires: [sequences, shared]
+    requires: [kitti_07_head160, tum_fr1_xyz_head90, corruption_samples]
     parameters: {}
   # Corrupted copies of the first 10 (--grid full: 20) frames of each shared sequence (the paper's 23 families, severities 1/3/5).
   - notebook: corrupt_sequence.ipynb
-    requires: [sequences]
+    requires: [kitti_07_head160]
     parameters: {n_frames: 10}
     full: {n_frames: 20}
   - notebook: corrupt_sequence_tum.ipynb
     source: corrupt_sequence.ipynb
-    requires: [sequences]
+    requires: [tum_fr1_xyz_head90]
     parameters: {sequence: tum_fr1_xyz_head90, n_frames: 10}
     full: {n_frames: 20}
   - notebook: sweep.ipynb
-    requires: [sequences]
+    requires: [kitti_07_head160]
     parameters: {}
   # The live pages. The default build runs reduced grids that still draw every figure, sized so that a newcomer's
   # first build stays within about 20 minutes on 2 cores; --grid full runs the heavier ones (the notebooks' own
@@ -81,13 +82,13 @@ pages:
   # The real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
   - notebook: live_study_kitti07.ipynb
     source: live_study.ipynb
-    requires: [sequences]
+    requires: [kitti_07_head160]
     parameters: {sequence: kitti_07_head160, n_frames: 30, tracker_config: {}, seeds: [0, 1],
                  tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]}, families: [[image_space, gaussian_noise], [image_space, motion_blur], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
     full: {n_frames: 40, families: paper, seeds: [0, 1, 2], tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}}
   - notebook: live_study_tum.ipynb
     source: live_study.ipynb
-    requires: [sequences]
+    requires: [tum_fr1_xyz_head90]
     parameters: {sequence: tum_fr1_xyz_head90, n_frames: 30, tracker_config: {}, seeds: [0, 1],
                  tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]}, families: [[image_space, gaussian_noise], [image_space, motion_blur], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
     full: {n_frames: 40, families: paper, seeds: [0, 1, 2], tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}}

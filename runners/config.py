@@ -2,27 +2,34 @@
 
 Every location can be overridden with an environment variable (listed in ``ENV_VARS``);
 notebooks take the same values as papermill parameters and pass them to ``resolve_inputs``.
+``resolve_input`` resolves one input of the catalogue (``runners.inputs``) in this order: argument, environment
+variable, ``../shared``, cache (verified), fetch (``runners.fetch.fetch_input``, passed in by the caller).
 """
 from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Callable
+
+from runners import inputs
+from runners.errors import ProjectError
+from runners.inputs import (  # noqa: F401 - the pins are defined with the catalogue; re-exported for callers
+    ARCHIVE_COMMIT,
+    ARCHIVE_NAME,
+    ARCHIVE_REPO,
+    ARCHIVE_TARBALL_SHA256,
+    KITTI_POSES_COMMIT,
+    KITTI_POSES_REPO,
+)
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DATA_DIR = PROJECT_ROOT / "data"
 CACHE_DIR = DATA_DIR / "cache"
-MANIFEST_DIR = DATA_DIR / "manifests"
+MANIFEST_DIR = inputs.MANIFEST_DIR
 FIGURES_DIR = PROJECT_ROOT / "figures"
 EXECUTED_DIR = DATA_DIR / "executed"
 SITE_DIR = PROJECT_ROOT / "_site"
-
-ARCHIVE_NAME = "master_thesis_vslamlab_robustness-697c33d"
-ARCHIVE_REPO = "abhaythomas/master_thesis_vslamlab_robustness"
-ARCHIVE_COMMIT = "697c33dc619f4ce1a9fdb01a8cc6156b5332ceef"
-ARCHIVE_TARBALL_SHA256 = "8be83da75c30adc3afcfa18d373121faf1e3cbcc74721475146cb3dc8634cbef"
-KITTI_POSES_REPO = "Huangying-Zhan/kitti-odom-eval"
-KITTI_POSES_COMMIT = "4b850b0815dcd28edef893ca3422125b04a02397"
 
 ENV_VARS = {
     "shared": "FOD_SHARED",          # folder laid out like ../shared (archive/, sequences/, ...)
@@ -31,6 +38,9 @@ ENV_VARS = {
     "sequences": "FOD_SEQUENCES",    # folder with VSLAM-LAB / KITTI / TUM sequences
     "cache": "FOD_CACHE",            # where extracted / downloaded inputs and caches live
     "orb_vocabulary": "FOD_ORB_VOCABULARY",  # a DBoW2 ORB vocabulary (the official ORBvoc.txt) for ORB-SLAM3
+    "corruption_samples": "FOD_CORRUPTION_SAMPLES",  # the paper's corruption_samples folder
+    "offline": "FOD_OFFLINE",        # 1: never touch the network (local copies and the cache only)
+    "mirror": inputs.MIRROR_ENV,     # base URL replacing every catalogue host (<mirror>/<host>/<path>)
 }
 
 
@@ -116,3 +126,59 @@ def sequence_folder(sequence: str | Path, sequences: str | Path | None = None) -
     if not path.is_dir():
         raise FileNotFoundError(f"{path}: sequence folder not found")
     return path
+
+
+def offline() -> bool:
+    """Whether ``$FOD_OFFLINE`` forbids every download (``1``, ``true``, ``yes``)."""
+    return os.environ.get(ENV_VARS["offline"], "").strip().lower() in {"1", "true", "yes"}
+
+
+@dataclass(frozen=True)
+class ResolvedInput:
+    """Where an input was found (``origin``: argument, environment, shared, cache, fetched) or, with ``path``
+    None, why it is not available (``reason``)."""
+
+    name: str
+    path: Path | None
+    origin: str
+    reason: str = ""
+
+
+def _local_candidates(spec: inputs.InputSpec, argument: str | None) -> list[tuple[str, Path, bool]]:
+    """(origin, path, explicit) in resolution order; an explicit copy that is not there is not looked past
+    (except inside a sequences folder, which is a collection: another may hold the sequence)."""
+    found = []
+    given = [("argument", Path(argument).expanduser().resolve() if argument else None),
+             ("environment", _env_path(spec.env))]
+    for origin, path in given:
+        if path is not None:
+            found.append((origin, path / spec.name if spec.under_sequences else path, not spec.under_sequences))
+    shared = shared_dir()
+    if shared is not None:
+        found.append(("shared", shared / spec.shared_path, False))
+    return found
+
+
+def resolve_input(name: str, argument: str | None = None, *, cache: Path | None = None,
+                  fetcher: Callable[..., Path] | None = None) -> ResolvedInput:
+    """Resolve input ``name``: argument, environment variable, ``../shared``, the cache (only when every file
+    verifies), then ``fetcher(name, cache)`` (None: offline, nothing is downloaded)."""
+    spec = inputs.CATALOGUE[name]
+    for origin, path, explicit in _local_candidates(spec, argument):
+        if path.exists():
+            return ResolvedInput(name, path, origin)
+        if explicit:
+            return ResolvedInput(name, None, origin, f"{path} does not exist")
+    cache = cache or cache_dir()
+    cached = cache / spec.cache_path
+    if spec.fetch is not inputs.Fetch.NONE and cached.is_dir() and not inputs.verify_folder(name, cached):
+        return ResolvedInput(name, cached, "cache")
+    if spec.fetch is inputs.Fetch.NONE:
+        return ResolvedInput(name, None, "unavailable", spec.provide)
+    if fetcher is None:
+        return ResolvedInput(name, None, "offline", f"not fetched: offline (--offline or {ENV_VARS['offline']}=1); "
+                                                    f"{spec.size_text()} from {spec.sources[0].url}")
+    try:
+        return ResolvedInput(name, fetcher(name, cache), "fetched")
+    except (ProjectError, OSError) as error:
+        return ResolvedInput(name, None, "fetch failed", str(error))

@@ -15,8 +15,6 @@ import shutil
 import tarfile
 import tempfile
 import time
-import urllib.error
-import urllib.request
 import uuid
 from enum import Enum
 from pathlib import Path, PurePosixPath
@@ -24,7 +22,7 @@ from pathlib import Path, PurePosixPath
 import pandas as pd
 from tqdm.auto import tqdm
 
-from runners import config
+from runners import config, fetch, inputs
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
 from runners.errors import ProjectError
 from runners.run_record import is_stale_temp_name, temp_prefix
@@ -242,27 +240,19 @@ def download_archive(cache: Path | None = None, files: pd.DataFrame | None = Non
                      progress: bool = True, timeout: float = 60.0) -> Path:
     """Download every manifest file from the public repository at the pinned commit, verifying each.
 
-    Files already present with the right sha256 are kept, so an interrupted download resumes.
+    The download itself is ``runners.fetch.fetch_raw_files`` (the catalogue's raw-file fetcher, also used by the
+    report build): files already present with the right sha256 are kept, so an interrupted download resumes, and
+    a file whose bytes differ is kept aside under ``<cache>/rejected/archive/`` and never used.
     """
     files = archive_files() if files is None else files
-    dest = (cache or config.cache_dir()) / "archive" / config.ARCHIVE_NAME
-    failures: list[str] = []
-    rows = list(zip(files["path"], files["sha256"]))
-    for rel, expected in tqdm(rows, desc="downloading archive", unit="file", disable=not progress):
-        target = dest / rel
-        if target.is_file() and sha256_file(target) == expected:
-            continue
-        url = RAW_URL.format(repo=config.ARCHIVE_REPO, commit=config.ARCHIVE_COMMIT, path=rel)
-        try:
-            with urllib.request.urlopen(url, timeout=timeout) as response:
-                data = response.read()
-        except (urllib.error.URLError, OSError) as exc:
-            failures.append(f"{rel}: {exc}")
-            continue
-        if sha256_bytes(data) != expected:
-            failures.append(f"{rel}: downloaded bytes do not match the manifest sha256")
-            continue
-        atomic_write_bytes(target, data)
+    cache = cache or config.cache_dir()
+    dest = cache / "archive" / config.ARCHIVE_NAME
+    entries = tuple(inputs.FileEntry(rel, int(size), sha, rel)
+                    for rel, size, sha in zip(files["path"], files["bytes"], files["sha256"]))
+    url_of = lambda entry: inputs.mirrored(RAW_URL.format(repo=config.ARCHIVE_REPO,  # noqa: E731
+                                                          commit=config.ARCHIVE_COMMIT, path=entry.path))
+    result = fetch.fetch_raw_files("archive", entries, dest, cache, timeout=timeout, progress=progress, url_of=url_of)
+    failures = [f"{m.message()} (kept aside as {aside})" for m, aside in result.refused] + result.failed
     if failures:
         raise ArchiveError(f"download of the archive into {dest} is incomplete ({len(failures)} file(s)), "
                            f"e.g. {failures[0]}. Re-run to resume, or set {config.ENV_VARS['archive']} "

@@ -95,7 +95,9 @@ def landing_markdown(intro_qmd: str, records: list[Mapping[str, Any]], sidecars:
     if version.get("dirty"):
         code += " (with uncommitted changes)"
     rendered = {r["stem"] for r in records if r.get("executed")}
-    inputs = "".join(f"  - {name}: {f'`{where}`' if where else '**not available** (pages that need it are skipped)'}\n"
+    problems = build.get("input_problems") or {}
+    inputs = "".join(f"  - {name}: {f'`{where}`' if where else '**not available** (pages that need it are skipped)'}"
+                     f"{': ' + _cell(problems[name]) if not where and problems.get(name) else ''}\n"
                      for name, where in sorted((build.get("inputs") or {}).items()))
     body = (f"{intro.rstrip()}\n\n## Findings\n\n{findings or NO_FINDINGS}\n\n## Build\n\n"
             f"- Renderer: **{build['renderer_label']}**\n- Built: {build['finished']}\n- Code version: {code}\n"

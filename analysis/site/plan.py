@@ -16,6 +16,10 @@ class Requirement(str, enum.Enum):
     SHARED = "shared"
     KITTI_POSES = "kitti_poses"
     SEQUENCES = "sequences"
+    # inputs of the catalogue (runners/inputs.py): found locally, else fetched from their public source
+    TUM_FR1_XYZ = "tum_fr1_xyz_head90"
+    KITTI_07 = "kitti_07_head160"
+    CORRUPTION_SAMPLES = "corruption_samples"
 
 
 class Grid(str, enum.Enum):

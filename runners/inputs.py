@@ -86,14 +86,15 @@ class InputSpec:
 
     @property
     def download_bytes(self) -> int | None:
-        sizes = [s.size_bytes for s in self.sources]
-        return None if not sizes or any(s is None for s in sizes) else sum(sizes)
+        """Bytes of the sources whose size is pinned (None: none is)."""
+        sizes = [s.size_bytes for s in self.sources if s.size_bytes is not None]
+        return sum(sizes) if sizes else None
 
     def size_text(self) -> str:
-        """``221.6 MB`` or the source's note (``about 4 MB``) when the size is not pinned."""
-        if self.download_bytes is not None:
-            return f"{self.download_bytes / 1e6:.1f} MB"
-        return "; ".join(s.size_note for s in self.sources if s.size_note) or "size unknown"
+        """``448.2 MB + a few kB``: the pinned sizes, then the notes of the sources whose size is not pinned."""
+        notes = list(dict.fromkeys(s.size_note for s in self.sources if s.size_bytes is None and s.size_note))
+        known = [f"{self.download_bytes / 1e6:.1f} MB"] if self.download_bytes is not None else []
+        return " + ".join(known + notes) or "size unknown"
 
 
 @dataclass(frozen=True)

@@ -18,9 +18,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from analysis.site.build_inputs import BuildInputs, needed_requirements, page_input_values, resolve_build_inputs
 from analysis.core.notebook_params import NotebookParameterError, check_values
 from analysis.core.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
+from analysis.site.build_inputs import BuildInputs, needed_requirements, page_input_values, resolve_build_inputs
 from analysis.site.landing import landing_markdown, placeholder_markdown
 from analysis.site.offline import SitePage, render_offline
 from analysis.site.plan import (

@@ -154,7 +154,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         self.end_headers()
         key = faults.hit(faults.slow_bytes_per_s, self.path)
         rate = faults.slow_bytes_per_s[key] if key else 0
-        step = max(1, rate // 20) if rate else len(data)
+        step = max(1, rate // 20 if rate else len(data))
         try:
             for offset in range(start, len(data), step):
                 self.wfile.write(data[offset:offset + step])
@@ -201,3 +201,35 @@ def timed(fn, *args, **kwargs):
     started = time.monotonic()
     result = fn(*args, **kwargs)
     return result, time.monotonic() - started
+
+
+def measure(shared: Path) -> list[str]:
+    """Cold fetch of every fetchable input from a loopback mirror into an empty cache: seconds and bytes each.
+
+    ``python -m tests.loopback_mirror`` prints it (docs/inputs.md quotes the numbers)."""
+    import os
+    import tempfile
+
+    from runners.fetch import fetch_input
+
+    lines = []
+    with tempfile.TemporaryDirectory() as folder:
+        root, seconds = timed(build_mirror, Path(folder) / "mirror", shared)
+        lines.append(f"mirror built from {shared} in {seconds:.1f} s")
+        with MirrorServer(root) as server:
+            os.environ[inputs.MIRROR_ENV] = server.url
+            for name, spec in inputs.CATALOGUE.items():
+                if spec.fetch is inputs.Fetch.NONE:
+                    continue
+                served = len(server.requests)
+                path, seconds = timed(fetch_input, name, Path(folder) / "cache", progress=False)
+                size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+                lines.append(f"{name}: {seconds:.1f} s cold, {len(server.requests) - served} request(s), "
+                             f"{size / 1e6:.1f} MB verified into {path.relative_to(folder)}")
+    return lines
+
+
+if __name__ == "__main__":
+    import sys
+
+    print("\n".join(measure(Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parents[2] / "shared")))

@@ -211,3 +211,27 @@ def test_a_clone_without_shared_builds_the_archive_inputs_page(shared, no_shared
     assert "fetching archive" in build.stderr and "fetching kitti_poses" in build.stderr
     assert (tmp_path / "figures" / "tbl-inputs-ground-truth.csv").is_file()
     print(f"build of the inputs page with a cold fetch from the loopback mirror: {seconds:.1f} s")
+
+
+def test_the_pinned_kitti_poses_agree_with_the_authors_archive(shared):
+    """The pinned poses are third-party copies: their row counts equal the frame lists (KITTI times.txt) of the
+    authors' clean runs for all 11 sequences, and 00's positions equal the archive's own 00 ground truth."""
+    import re
+    import tarfile
+
+    import numpy as np
+
+    from analysis.archive.ground_truth import read_kitti_poses
+
+    frames, truth_00 = {}, None
+    with tarfile.open(shared / "archive" / f"{inputs.ARCHIVE_NAME}.tar.xz", "r:xz") as tar:
+        for member in tar:
+            found = re.search(r"kitti_clean[^/]*/KITTI/(\d\d)/rgb_exp\.txt$", member.name)
+            if found and member.isfile():
+                frames.setdefault(found.group(1), set()).add(len(tar.extractfile(member).read().splitlines()))
+            if member.name.endswith("far_focus_00_1/vslamlab_evaluation/00000_gt.tum"):
+                truth_00 = np.loadtxt(tar.extractfile(member), skiprows=1)
+    poses = {f"{n:02d}": read_kitti_poses(shared / "kitti_odometry_poses" / f"{n:02d}.txt") for n in range(11)}
+    assert frames == {seq: {len(rows)} for seq, rows in poses.items()}
+    assert np.abs(truth_00[:, 1:4] - poses["00"][:, [3, 7, 11]]).max() < 1e-9
+    assert [e.path for e in inputs.files("kitti_poses")] == [f"{n:02d}.txt" for n in range(11)]

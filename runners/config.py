@@ -104,12 +104,20 @@ def resolve_inputs(archive: str | None = None, kitti_poses: str | None = None,
         return None
 
     archive_path = pick(archive, "archive", f"archive/{ARCHIVE_NAME}.tar.xz")
-    return InputLocations(
-        archive=archive_path,
-        kitti_poses=pick(kitti_poses, "kitti_poses", "kitti_odometry_poses"),
-        sequences=pick(sequences, "sequences", "sequences"),
-        cache=Path(cache).expanduser().resolve() if cache else cache_dir(),
-    )
+    cache_root = Path(cache).expanduser().resolve() if cache else cache_dir()
+    poses = pick(kitti_poses, "kitti_poses", "kitti_odometry_poses")
+    if poses is None and not kitti_poses and _env_path("kitti_poses") is None:
+        poses = _verified_cache("kitti_poses", cache_root)  # fetched earlier by runners.fetch (the report build)
+    seqs = pick(sequences, "sequences", "sequences")
+    if seqs is None and not sequences and _env_path("sequences") is None and (cache_root / "sequences").is_dir():
+        seqs = cache_root / "sequences"
+    return InputLocations(archive=archive_path, kitti_poses=poses, sequences=seqs, cache=cache_root)
+
+
+def _verified_cache(name: str, cache: Path) -> Path | None:
+    """The cached copy of catalogue input ``name`` when every one of its files verifies, else None."""
+    folder = cache / inputs.CATALOGUE[name].cache_path
+    return folder if folder.is_dir() and not inputs.verify_folder(name, folder) else None
 
 
 def sequence_folder(sequence: str | Path, sequences: str | Path | None = None) -> Path:
@@ -170,8 +178,8 @@ def resolve_input(name: str, argument: str | None = None, *, cache: Path | None 
         if explicit:
             return ResolvedInput(name, None, origin, f"{path} does not exist")
     cache = cache or cache_dir()
-    cached = cache / spec.cache_path
-    if spec.fetch is not inputs.Fetch.NONE and cached.is_dir() and not inputs.verify_folder(name, cached):
+    cached = _verified_cache(name, cache) if spec.fetch is not inputs.Fetch.NONE else None
+    if cached is not None:
         return ResolvedInput(name, cached, "cache")
     if spec.fetch is inputs.Fetch.NONE:
         return ResolvedInput(name, None, "unavailable", spec.provide)

@@ -147,7 +147,7 @@ def _plan(demo, pages: dict[str, str]) -> None:
 
 def test_404_and_a_hang_skip_only_the_pages_of_their_input(mirror_root, no_shared, monkeypatch, tmp_path):
     faults = Faults(missing={"rgbd_dataset_freiburg1_xyz.tgz"}, hang={"data_odometry_poses.zip"})
-    monkeypatch.setenv(TIMEOUT_ENV, "1")
+    monkeypatch.setenv(TIMEOUT_ENV, "3")  # the hang times out; the samples, served at once, do not even on a busy machine
     demo = write_demo_project(tmp_path / "demo")
     _plan(demo, {"needs_tum": "tum_fr1_xyz_head90", "needs_poses": "kitti_poses", "needs_samples": "corruption_samples"})
     options = report_build.BuildOptions(

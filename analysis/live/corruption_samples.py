@@ -278,11 +278,11 @@ def save_pages(pages: list[dict[str, Any]], *, notebook: str, parameters: dict[s
 
 def resolve_page_inputs(sequences: str, sequence_names: list[str], samples: str) -> tuple[list[Path], Path | None]:
     """Sequence folders (from ``sequences`` or the configured location) and the paper-samples folder, if any."""
-    from runners.config import sequence_folder, shared_dir
+    from runners.config import resolve_input, sequence_folder
 
     paths = [sequence_folder(name, sequences) for name in sequence_names]
-    shared = shared_dir()
-    samples_dir = Path(samples) if samples else (shared / "corruption_samples" if shared else None)
+    # "" : $FOD_CORRUPTION_SAMPLES, ../shared/corruption_samples or a verified fetched copy in the cache (no download)
+    samples_dir = Path(samples) if samples else resolve_input("corruption_samples").path
     return paths, (samples_dir if samples_dir is not None and samples_dir.is_dir() else None)
 
 

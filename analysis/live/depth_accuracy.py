@@ -12,7 +12,7 @@ import pandas as pd
 from scipy import stats
 from tqdm import tqdm
 
-from runners.config import resolve_inputs, shared_dir
+from runners.config import resolve_input, resolve_inputs
 from runners.corruptions.depth import CachedDepth, DatasetDepth, MissingDepthError, depth_errors
 from runners.corruptions.geometry_aware import apply_geometry
 from runners.corruptions.geometry_params import TEMPORAL_BEHAVIOUR
@@ -56,11 +56,11 @@ def resolve_page_inputs(sequences: str | None = None, tum_sequence: str | None =
                                 "$FOD_SEQUENCES / provide ../shared/sequences")
     tum = _existing(tum_sequence or folder / TUM_SEQUENCE, "TUM sequence")
     kitti = _existing(kitti_sequence or folder / KITTI_SEQUENCE, "KITTI sequence")
-    if not samples:
-        shared = shared_dir()
-        if shared is None:
-            raise FileNotFoundError("no corruption_samples folder: pass samples= or provide ../shared")
-        samples = shared / "corruption_samples"
+    if not samples:  # $FOD_CORRUPTION_SAMPLES, ../shared/corruption_samples or a verified copy in the cache
+        samples = resolve_input("corruption_samples").path
+        if samples is None:
+            raise FileNotFoundError("no corruption_samples folder: pass samples=, set $FOD_CORRUPTION_SAMPLES, "
+                                    "provide ../shared or fetch it (python -m runners.fetch corruption_samples)")
     return PageInputs(tum=tum, kitti=kitti, samples=_existing(samples, "corruption samples folder"))
 
 

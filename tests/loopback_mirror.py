@@ -229,7 +229,25 @@ def measure(shared: Path) -> list[str]:
     return lines
 
 
-if __name__ == "__main__":
-    import sys
+def serve(shared: Path, folder: Path) -> None:
+    """Build the mirror in ``folder`` and serve it until interrupted, printing its URL (for a manual fresh clone)."""
+    root = folder if (folder / "raw.githubusercontent.com").is_dir() else build_mirror(folder, shared)
+    with MirrorServer(root) as server:
+        print(f"FOD_MIRROR={server.url}", flush=True)
+        try:
+            server.stop.wait()
+        except KeyboardInterrupt:
+            pass
 
-    print("\n".join(measure(Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parents[2] / "shared")))
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="loopback mirror of the catalogue's sources, built from ../shared")
+    parser.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[2] / "shared")
+    parser.add_argument("--serve", type=Path, metavar="FOLDER", help="build the mirror there and serve it")
+    args = parser.parse_args()
+    if args.serve:
+        serve(args.shared, args.serve)
+    else:
+        print("\n".join(measure(args.shared)))

@@ -155,7 +155,7 @@ CATALOGUE: dict[str, InputSpec] = {spec.name: spec for spec in (
         verified="nothing is fetched (no small official download); a provided folder is read as given",
         env="sequences", shared_path="sequences/kitti_07_head160", cache_path="sequences/kitti_07_head160",
         under_sequences=True,
-        provide="provide <sequences>/kitti_07_head160/ (pass --sequences DIR or set FOD_SEQUENCES=DIR) holding "
+        provide="provide DIR/kitti_07_head160/ (pass --sequences DIR or set FOD_SEQUENCES=DIR) holding "
                 "image_0/000000.png..000159.png, calib.txt and times.txt from KITTI data_odometry_gray.zip / "
                 "data_odometry_calib.zip (dataset/sequences/07/) and poses/07.txt from data_odometry_poses.zip"),
 )}

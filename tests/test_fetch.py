@@ -67,7 +67,7 @@ def test_cold_fetch_verifies_and_caches_every_small_input(mirror_root, no_shared
         assert (head / name).read_bytes() == (shared / "sequences" / "tum_fr1_xyz_head90" / name).read_bytes()
     assert not list((no_shared / "downloads").glob("*"))  # containers are dropped once their files verified
     assert resolve_input("kitti_07_head160", fetcher=fetch_input).reason.startswith(
-        "provide <sequences>/kitti_07_head160/")
+        "provide DIR/kitti_07_head160/ (pass --sequences DIR")
 
 
 def test_a_killed_download_resumes_with_a_range_request(mirror_root, no_shared, monkeypatch):

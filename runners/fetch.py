@@ -29,7 +29,7 @@ from runners import config, inputs
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes
 from runners.errors import ProjectError
 from runners.progress import tqdm
-from runners.run_record import temp_prefix
+from runners.run_record import is_stale_temp_name, temp_prefix
 
 TIMEOUT_ENV = "FOD_FETCH_TIMEOUT_S"  # seconds without a byte before a download counts as failed
 DEFAULT_TIMEOUT_S = 60.0
@@ -138,10 +138,12 @@ def fetch_raw_files(name: str, entries: tuple[inputs.FileEntry, ...], dest: Path
 
     def one(entry: inputs.FileEntry) -> None:
         target = dest / entry.path
-        if target.is_file() and target.stat().st_size == entry.bytes and \
-                inputs.check_bytes(name, entry, target.read_bytes())[0]:
-            result.kept += 1
-            return
+        if target.is_file():
+            accepted, found = inputs.check_bytes(name, entry, target.read_bytes())
+            if accepted:
+                result.kept += 1
+                return
+            reject(cache, inputs.Mismatch(name, entry.path, entry.sha256, found), path=target)  # kept aside
         try:
             data = _get_bytes(url_of(entry), timeout)
         except FetchError as error:
@@ -175,9 +177,20 @@ def _raw_input(name: str, cache: Path, timeout: float, progress: bool) -> Path:
 
 
 def _staging(cache: Path, spec: inputs.InputSpec) -> Path:
+    """A fresh temporary folder beside the input's cache folder (those of killed fetches are removed first)."""
     final = cache / spec.cache_path
     final.parent.mkdir(parents=True, exist_ok=True)
+    for folder in final.parent.iterdir():
+        if folder.is_dir() and folder.name.startswith(".fetch-") and is_stale_temp_name(folder.name):
+            shutil.rmtree(folder, ignore_errors=True)
     return Path(tempfile.mkdtemp(prefix=temp_prefix(f"fetch-{spec.name}"), dir=final.parent))
+
+
+def _set_aside_bad_cache(name: str, folder: Path, cache: Path) -> None:
+    """Files of an earlier cached copy that no longer verify are kept aside (named why), not silently replaced."""
+    for mismatch in inputs.verify_folder(name, folder) if folder.is_dir() else []:
+        if mismatch.found:
+            reject(cache, mismatch, path=folder / mismatch.path)
 
 
 def _install(name: str, staging: Path, cache: Path) -> Path:
@@ -189,6 +202,7 @@ def _install(name: str, staging: Path, cache: Path) -> Path:
         raise _refuse(name, problems)
     final = cache / spec.cache_path
     if final.exists():
+        _set_aside_bad_cache(name, final, cache)
         shutil.rmtree(final)
     os.replace(staging, final)
     return final

@@ -139,6 +139,19 @@ def test_poses_that_differ_only_in_formatting_are_accepted(mirror_root, no_share
     assert (folder / "03.txt").read_bytes() == crlf and inputs.verify_folder("kitti_poses", folder) == []
 
 
+def test_a_cached_file_that_went_bad_is_set_aside_and_fetched_again(mirror_root, no_shared, monkeypatch):
+    with MirrorServer(mirror_root) as server:
+        monkeypatch.setenv(inputs.MIRROR_ENV, server.url)
+        for name, rel in (("kitti_poses", "07.txt"), ("corruption_samples", inputs.files("corruption_samples")[0].path)):
+            folder = fetch_input(name, no_shared, progress=False)
+            (folder / rel).write_bytes(b"edited")
+            again = resolve_input(name, fetcher=fetch_input)
+            assert again.origin == "fetched" and inputs.verify_folder(name, again.path) == []
+            aside = [p.name for p in (no_shared / "rejected" / name).iterdir()]
+            assert len(aside) == 1 and aside[0].startswith(rel.replace("/", "__") + ".REJECTED-sha256-mismatch-expected-")
+            assert aside[0].endswith(hashlib.sha256(b"edited").hexdigest()[:12])
+
+
 def _plan(demo, pages: dict[str, str]) -> None:
     lines = ["pages:"] + [f"  - notebook: {stem}.ipynb\n    source: delta.ipynb\n    requires: [{needs}]"
                           for stem, needs in pages.items()]

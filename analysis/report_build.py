@@ -303,7 +303,8 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
             record.update(status=PageStatus.NOT_SELECTED.value, reason=_earlier_run(options, page),
                           executed=str(earlier) if earlier.is_file() else None)
         elif missing:
-            record.update(status=PageStatus.SKIPPED.value, reason="; ".join(problems.get(m) or _missing_reason(m) for m in missing))
+            record.update(status=PageStatus.SKIPPED.value, reason="; ".join(f"{m} not available: {problems[m]}" if m in problems
+                                                              else _missing_reason(m) for m in missing))
         else:
             parameters = page_parameters(page, notebook, build_inputs, options.grid)
             record["parameters"] = parameters

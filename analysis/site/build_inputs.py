@@ -31,7 +31,8 @@ LINKED_SEQUENCES = "sequences-linked"  # <cache>/<this>/<name> -> each sequence,
 
 @dataclass(frozen=True)
 class BuildInputs:
-    """Per requirement its location (None: not available) and, for those, why; ``resolved`` per catalogue input."""
+    """Per requirement its location (None: not available) and, for those, why (``problems``, the reason alone);
+    ``resolved`` per catalogue input."""
 
     locations: dict[Requirement, str | None]
     problems: dict[Requirement, str]
@@ -81,7 +82,7 @@ def resolve_build_inputs(options: Any, needed: set[Requirement], *, log: Any = N
         resolved[name] = result
         locations[requirement] = str(result.path) if result.path is not None else None
         if result.path is None:
-            problems[requirement] = f"{name} not available: {result.reason}"
+            problems[requirement] = result.reason
     sequences = [Path(locations[r]) for r in SEQUENCE_INPUTS if locations[r]]
     root = _sequences_root(sequences, options.sequences)
     locations[Requirement.SEQUENCES] = root if root and Path(root).exists() else None

@@ -427,6 +427,7 @@ def parse_args(argv: list[str] | None) -> BuildOptions:
     parser.add_argument("--archive", help="authors' archive (tarball or extracted tree)")
     parser.add_argument("--kitti-poses", help="folder with KITTI odometry NN.txt poses")
     parser.add_argument("--sequences", help="folder with image sequences")
+    parser.add_argument("--corruption-samples", help="the paper's corruption_samples folder")
     parser.add_argument("--offline", action="store_true",
                         help="never touch the network (also FOD_OFFLINE=1): inputs not found locally are not fetched")
     parser.add_argument("--plan", type=Path, default=DEFAULT_PLAN, help="report plan YAML")
@@ -447,7 +448,7 @@ def parse_args(argv: list[str] | None) -> BuildOptions:
                         site_dir=args.site_dir.resolve(), renderer=Renderer(args.renderer), only=tuple(args.only),
                         archive=args.archive, kitti_poses=args.kitti_poses, sequences=args.sequences,
                         force=args.force, render_only=args.render_only, execution_timeout_s=args.execution_timeout,
-                        grid=Grid(args.grid), offline=args.offline)
+                        grid=Grid(args.grid), offline=args.offline, corruption_samples=args.corruption_samples)
 
 
 def _interrupt_on_sigterm(signum: int, frame: Any) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import csv
 import enum
+import functools
 import hashlib
 import io
 import os
@@ -178,8 +179,9 @@ def _read_tsv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle, delimiter="\t"))
 
 
+@functools.lru_cache(maxsize=None)
 def files(name: str) -> tuple[FileEntry, ...]:
-    """Every file the project reads from input ``name``, with its pinned size and sha256."""
+    """Every file the project reads from input ``name``, with its pinned size and sha256 (read once)."""
     spec = CATALOGUE[name]
     if name == "archive":
         return tuple(FileEntry(r["path"], int(r["bytes"]), r["sha256"],

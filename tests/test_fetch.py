@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -178,6 +179,22 @@ def test_404_and_a_hang_skip_only_the_pages_of_their_input(mirror_root, no_share
     assert record["input_origins"]["archive"] == "not needed"  # nothing is fetched that no selected page needs
     landing = (demo.site_dir / "index.html").read_text(encoding="utf-8")
     assert "tum_fr1_xyz_head90 not available" in landing and "HTTP 404" in landing and "timed out" in landing
+
+
+def test_sequences_from_two_places_are_given_to_the_pages_as_one_folder(mirror_root, no_shared, monkeypatch, tmp_path):
+    """KITTI 07 provided by the user, the TUM head fetched: the pages get one folder holding both (links)."""
+    mine = tmp_path / "my-sequences"
+    (mine / "kitti_07_head160" / "image_0").mkdir(parents=True)
+    with MirrorServer(mirror_root) as server:
+        monkeypatch.setenv(inputs.MIRROR_ENV, server.url)
+        options, found = resolve_build_inputs(report_build.parse_args(["--sequences", str(mine)]),
+                                              {Requirement.TUM_FR1_XYZ, Requirement.KITTI_07})
+    assert found.resolved["kitti_07_head160"].origin == "argument"
+    assert found.resolved["tum_fr1_xyz_head90"].origin == "fetched"
+    root = found.locations[Requirement.SEQUENCES]
+    assert options.sequences == root and root != str(mine)
+    assert (Path(root) / "kitti_07_head160").resolve() == (mine / "kitti_07_head160").resolve()
+    assert (Path(root) / "tum_fr1_xyz_head90").resolve() == no_shared / "sequences" / "tum_fr1_xyz_head90"
 
 
 def test_offline_never_touches_the_network(mirror_root, no_shared, monkeypatch):

@@ -298,8 +298,7 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
         earlier = options.executed_dir / page.notebook
         if not notebook.is_file():
             record.update(status=PageStatus.NOT_PRESENT.value, reason=f"{notebook.name} not present in {plan.notebooks_dir}")
-        elif options.render_only or (options.only and page.stem not in options.only
-                                     and page.notebook not in options.only):
+        elif not is_selected(page, options):
             record.update(status=PageStatus.NOT_SELECTED.value, reason=_earlier_run(options, page),
                           executed=str(earlier) if earlier.is_file() else None)
         elif missing:
@@ -357,12 +356,14 @@ def site_pages(plan: ReportPlan, records: list[dict[str, Any]]) -> list[SitePage
                      markdown=None if r.get("executed") else placeholder_markdown(r["title"], r)) for r in records]
 
 
+def is_selected(page: PageSpec, options: BuildOptions) -> bool:
+    """Whether this build executes ``page`` (no --render-only; --only names it, or no --only)."""
+    return not options.render_only and (not options.only or page.stem in options.only or page.notebook in options.only)
+
+
 def selected_pages(plan: ReportPlan, options: BuildOptions) -> list[PageSpec]:
-    """The pages this build executes (present, selected by --only, not --render-only): whose inputs it fetches."""
-    if options.render_only:
-        return []
-    return [p for p in plan.pages if plan.notebook_path(p).is_file()
-            and (not options.only or p.stem in options.only or p.notebook in options.only)]
+    """The pages this build executes (present and selected): the inputs it fetches are theirs."""
+    return [p for p in plan.pages if plan.notebook_path(p).is_file() and is_selected(p, options)]
 
 
 def _command_line(argv: list[str] | None) -> str:

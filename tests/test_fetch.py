@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from analysis import report_build
+from analysis.archive.archive_source import ArchiveError, open_archive
 from analysis.site.build_inputs import CATALOGUED, resolve_build_inputs
 from analysis.site.demo import write_demo_project
 from analysis.site.plan import Requirement
@@ -204,6 +205,8 @@ def test_offline_never_touches_the_network(mirror_root, no_shared, monkeypatch):
         _, flagged = resolve_build_inputs(report_build.parse_args(["--offline"]), everything)
         monkeypatch.setenv(ENV_VARS["offline"], "1")
         _, by_env = resolve_build_inputs(report_build.parse_args([]), everything)
+        with pytest.raises(ArchiveError, match=ENV_VARS["offline"]):
+            open_archive(progress=False)  # the archive's own downloader obeys it too
         cli = subprocess.run([sys.executable, "-m", "runners.fetch", "kitti_poses"], cwd=PROJECT_ROOT,
                              env={**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}, capture_output=True, text=True,
                              timeout=120)

@@ -275,6 +275,7 @@ def open_archive(source: str | Path | None = None, *, cache: str | Path | None =
     locations = config.resolve_inputs(archive=str(source) if source else None,
                                       cache=str(cache) if cache else None)
     files = archive_files()
+    download = download and not config.offline()  # $FOD_OFFLINE=1: never touch the network
     path = locations.archive
     if path is not None and not path.exists():
         raise ArchiveError(f"archive source {path} does not exist; set {config.ENV_VARS['archive']} to the "
@@ -290,7 +291,7 @@ def open_archive(source: str | Path | None = None, *, cache: str | Path | None =
         if not download:
             raise ArchiveError(f"no archive found: set {config.ENV_VARS['archive']} to the "
                                f"{config.ARCHIVE_NAME}.tar.xz tarball or its extracted folder, "
-                               "or allow the download from the public repository")
+                               f"or allow the download from the public repository (unset {config.ENV_VARS['offline']})")
         return download_archive(locations.cache, files, progress=progress)
     if path.is_dir():
         return verify_tree(_tree_root(path), files, progress=progress, use_stamp=False)

@@ -78,6 +78,20 @@ def figure_live_null(table: pd.DataFrame, gt: LiveGroundTruth) -> Figure:
     return figure_null(table, nulls, markers, title=f"{gt.sequence}: each run's APE ratio against the sequence's null")
 
 
+def null_findings(table: pd.DataFrame, gt: LiveGroundTruth) -> str:
+    """What this sequence's null asks of a run, and how many valid runs meet it (from the data)."""
+    model = null_models({gt.sequence: gt.data}).get(gt.sequence)
+    if model is None:
+        return f"{gt.sequence}: too few ground-truth poses for a null."
+    valid = table[table[VERDICT_COLUMN].isin(("tracked", "drifted", "degenerate"))]
+    informative = int(valid[VERDICT_COLUMN].isin(("tracked", "drifted")).sum())
+    return (f"On this sequence ({model.n_poses} ground-truth poses), estimates without information about the route "
+            f"reach an APE ratio of {model.quantile(0.01):.3f} at their 1st percentile (straight line "
+            f"{model.trivial.get('straight_line', np.nan):.3f}, route backwards "
+            f"{model.trivial.get('time_reversed', np.nan):.3f}): a run has to score below that to show it knows the "
+            f"route. {informative} of {len(valid)} valid runs do.")
+
+
 def figure_live_verdicts(table: pd.DataFrame, gt: LiveGroundTruth) -> Figure:
     return verdict_exemplars(table, lambda run: gt.data[:, 1:4], lambda run: run_positions(run, gt), _label_run)
 

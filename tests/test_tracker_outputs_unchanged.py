@@ -5,6 +5,11 @@ small generated sequence (the procedural courtyard of ``runners.synthetic_scene`
 frames are noise, which drives sparse_vo through LOST and RELOC and flow_vo through MOTION_MODEL) and compares the
 sha256 of ``trajectory.tum`` and ``tracking_state.csv`` with the digests below.
 
+Issue 26 (runners.trackers 0.3.0) appended the health ratio columns (``runners.trackers.health.RATIOS``) to
+``tracking_state.csv``, on purpose. The trajectory digests did not move; the state file is now pinned twice: its six
+``health.BASE`` columns (each line cut after its sixth field) still hash to the digests of commit b162e50, and the
+whole file (with the ratio columns) to ``EXPECTED_WITH_RATIOS``, produced by ``output_digests`` at issue 26.
+
 How the digests were obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
 the issue-15 speed-ups: KD-tree per frame, 64-bit popcount, vectorised ratio filter, BA loop invariants), i.e.
 ``git archive b162e50 runners | tar -x -C /tmp/orig`` and
@@ -23,6 +28,7 @@ import pytest
 from runners.synthetic_scene import SceneConfig, write_sequence
 from runners.trackers.failure_inputs import write_sequence_with_failure_tail
 from runners.trackers.flow_vo import main as flow_vo_main
+from runners.trackers.health import BASE
 from runners.trackers.sparse_vo import main as sparse_vo_main
 from runners.trackers.trajectory_writer import STATE_FILE, TRAJECTORY_FILE
 
@@ -53,6 +59,27 @@ EXPECTED = {
         "ecaa6adc5813efb35a780150e732bdcac748326137cfe0870b6133da757969e5"),
 }
 
+# (sequence, tracker, seed) -> sha256 of the whole tracking_state.csv with the ratio columns (issue 26)
+EXPECTED_WITH_RATIOS: dict = {
+    ('noise_gap', 'flow_vo', 0):
+        "17957971c8baa52bdbdcac9c9698095335dd7e7ab6dc2fb6e6f8a1e93e23de97",
+    ('noise_gap', 'sparse_vo', 0):
+        "a1a18cbb371417fd434b3f1567f2e77232d82c6d3ec8a3df85d4994f11295375",
+    ('scene', 'flow_vo', 0):
+        "6df9cfadd7a34a4382739ee560056ec915ebfdbf89e0fb2abc3d50faf92afc95",
+    ('scene', 'flow_vo', 5):
+        "7a19785ca6d32f2612c66a304fd51b796ad15dd14314342bcf898d161ba52fba",
+    ('scene', 'sparse_vo', 0):
+        "4f45edbb766bcb16e1d48736f19e321cf5d30ee13e277972b3b1aaccd0d90d5c",
+    ('scene', 'sparse_vo', 5):
+        "3331d82775e962924fa98545e3bcc6f5404ad922bee53d61233c20959683860b",
+}
+
+
+def base_columns(text: bytes) -> bytes:
+    """The file as a reader of the six ``BASE`` columns sees it: every line cut after its sixth field."""
+    return b"".join(b",".join(line.split(b",")[:len(BASE)]) + b"\n" for line in text.splitlines())
+
 
 def make_sequences(root: str | Path) -> dict[str, Path]:
     """The generated inputs: the courtyard scene, and the same with frames 16-19 replaced by noise."""
@@ -64,8 +91,8 @@ def make_sequences(root: str | Path) -> dict[str, Path]:
     return {"scene": scene, "noise_gap": gap}
 
 
-def run_case(sequences: dict[str, Path], out_root: Path, sequence: str, tracker: str, seed: int) -> tuple[str, str]:
-    """Run one tracker CLI and return the sha256 of its trajectory and state files."""
+def run_case(sequences: dict[str, Path], out_root: Path, sequence: str, tracker: str, seed: int) -> tuple[str, str, str]:
+    """Run one tracker CLI; the sha256 of its trajectory, of its state file's ``BASE`` columns, of its state file."""
     out = Path(out_root) / f"{sequence}-{tracker}-{seed}"
     threads = cv2.getNumThreads()
     try:
@@ -74,7 +101,8 @@ def run_case(sequences: dict[str, Path], out_root: Path, sequence: str, tracker:
     finally:
         cv2.setNumThreads(threads)
     assert code == 0, f"{tracker} exited {code} on {sequence}"
-    return tuple(hashlib.sha256((out / name).read_bytes()).hexdigest() for name in (TRAJECTORY_FILE, STATE_FILE))
+    trajectory, state = ((out / name).read_bytes() for name in (TRAJECTORY_FILE, STATE_FILE))
+    return tuple(hashlib.sha256(data).hexdigest() for data in (trajectory, base_columns(state), state))
 
 
 def output_digests(root: str | Path) -> dict:
@@ -90,7 +118,9 @@ def sequences(tmp_path_factory):
 
 @pytest.mark.parametrize("case", CASES, ids=["-".join(map(str, c)) for c in CASES])
 def test_tracker_outputs_are_byte_identical_to_the_pinned_digests(sequences, tmp_path, case):
-    assert run_case(sequences, tmp_path, *case) == EXPECTED[case]
+    digests = run_case(sequences, tmp_path, *case)
+    assert digests[:2] == EXPECTED[case]
+    assert digests[2] == EXPECTED_WITH_RATIOS[case]
 
 
 @pytest.mark.parametrize("case", [("noise_gap", "sparse_vo", 0), ("scene", "flow_vo", 5)],
@@ -110,5 +140,6 @@ def test_the_benchmarks_pre_speedup_code_writes_the_same_bytes_and_is_restored(s
     current = (features.match_by_projection, ba._solve_schur_lm)
     with baseline.pre_speedup_code():
         assert features.match_by_projection is baseline.match_by_projection
-        assert run_case(sequences, tmp_path, *case) == EXPECTED[case]
+        digests = run_case(sequences, tmp_path, *case)
+        assert digests[:2] == EXPECTED[case] and digests[2] == EXPECTED_WITH_RATIOS[case]
     assert (features.match_by_projection, ba._solve_schur_lm) == current

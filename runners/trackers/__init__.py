@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from enum import Enum
 
-TRACKERS_VERSION = "0.2.0"  # 0.2.0: the seed drives every RANSAC draw (runners.trackers.seeded)
+TRACKERS_VERSION = "0.3.0"  # 0.3.0: tracking_state.csv gains the health ratios (runners.trackers.health); trajectories unchanged
+# 0.2.0: the seed drives every RANSAC draw (runners.trackers.seeded)
 
 
 class TrackerName(str, Enum):

@@ -8,6 +8,7 @@ import numpy as np
 
 from runners.trackers import TrackingState
 from runners.trackers.geometry import PinholeCamera, invert_pose, make_pose, transform_points, triangulate
+from runners.trackers.health import ratio
 from runners.trackers.seeded import find_essential, frame_rng
 from runners.trackers.trajectory_writer import FrameRecord
 
@@ -93,6 +94,7 @@ class FlowVO:
         self._ref_index = 0
         self._last_pose = np.eye(4)
         self._velocity: np.ndarray | None = None          # per-frame relative motion T_cw(k) T_cw(k-1)^-1
+        self._candidates = 0                              # corners given to the last essential-matrix RANSAC
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
@@ -105,7 +107,10 @@ class FlowVO:
             self._previous_gray = gray
             return record
         alive = self._track_flow(gray)
+        survival = ratio(int(alive.sum()), len(alive))
+        self._candidates = 0
         pose, state, n_inliers, depth = self._estimate(frame_index, alive)
+        health = (self._candidates or None, ratio(n_inliers, self._candidates), survival)
         if state == TrackingState.MOTION_MODEL:
             pose = (self._velocity if self._velocity is not None else np.eye(4)) @ self._last_pose
             self._reset_reference(gray, frame_index, pose, None)
@@ -119,7 +124,7 @@ class FlowVO:
         self._last_pose = pose
         self._previous_gray = gray
         record = FrameRecord(frame_index, timestamp, state, n_inliers, len(self._tracks), False,
-                             invert_pose(pose))
+                             invert_pose(pose), *health)
         self._records.append(record)
         return record
 
@@ -181,6 +186,7 @@ class FlowVO:
         if flow < c.min_flow_px:
             return None, TrackingState.INIT, 0, None
         K = self.camera.K
+        self._candidates = len(current)
         try:
             E, mask = find_essential(self._rng, self._ref_pixels, current, K, 0.999, c.ransac_threshold_px,
                                      c.ransac_max_iterations)

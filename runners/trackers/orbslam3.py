@@ -5,7 +5,8 @@
 
 * ``trajectory.tum``: ``pose_wc`` of every frame ORB-SLAM3 tracked (state OK), at the sequence's own
   timestamps; RECENTLY_LOST frames are gaps (their poses are motion-model guesses, not tracking);
-* ``tracking_state.csv``: the project's state columns plus ORB-SLAM3's own state and the map id;
+* ``tracking_state.csv``: the project's state columns plus ORB-SLAM3's own state and the map id, then the
+  health ratios (``runners.trackers.health.ORBSLAM3_LAYOUT``; keypoints of the frame, tracked / keypoints);
 * ``keyframe_trajectory.tum`` + ``keyframes.csv``: the keyframe poses (what ORB-SLAM2's examples export),
   saved from each map before ORB-SLAM3 replaces it and, for the last map, after shutdown;
 * ``settings.yaml`` (generated from the calibration unless ``--settings``) and ``tracker_info.json``
@@ -35,6 +36,7 @@ import numpy as np
 from runners.atomic_io import atomic_write_json, atomic_write_text, sha256_file
 from runners.errors import ProjectError
 from runners.trackers import TRACKERS_VERSION
+from runners.trackers.health import ORBSLAM3_LAYOUT, format_count, format_ratio, ratio
 from runners.trackers.orbslam3_maps import NO_MAP, ORB_TO_PROJECT_STATE, TRACKED, MapCounter, OrbState, summarize
 from runners.trackers.orbslam3_settings import (
     SettingsError,
@@ -46,7 +48,6 @@ from runners.trackers.orbslam3_vocabulary import VocabularySetupError, resolve_v
 from runners.trackers.tracker_cli import ConfigError, build_parser, load_cli_inputs
 from runners.trackers.trajectory_writer import (
     INFO_FILE,
-    STATE_COLUMNS,
     STATE_FILE,
     TRAJECTORY_FILE,
     FrameRecord,
@@ -60,7 +61,7 @@ NAME = "orbslam3"
 KEYFRAME_TRAJECTORY = "keyframe_trajectory.tum"
 KEYFRAME_MAPS = "keyframes.csv"
 SETTINGS_FILE = "settings.yaml"
-ORB_STATE_COLUMNS = STATE_COLUMNS + ("orbslam3_state", "map_id")
+ORB_STATE_COLUMNS = ORBSLAM3_LAYOUT  # every column defined in runners.trackers.health
 SUMMARY_PREFIX = "ORBSLAM3_SUMMARY "
 DEBIAN_LIBS = "libgl1 libegl1 libopengl0 libsm6 libice6 libx11-6 libxext6"
 INSTALL_HINT = f"pip install pyorbslam3==0.1.1 and apt-get install {DEBIAN_LIBS}"
@@ -159,7 +160,7 @@ def track_sequence(sequence, vocabulary: Path, settings: Path, progress: bool = 
     started, cpu_started = time.perf_counter(), time.process_time()
     slam = pos.Slam(str(vocabulary), str(settings), pos.Sensor.MONOCULAR, use_viewer=False)
     loaded = time.perf_counter()
-    states, poses, points, map_ids = [], [], [], []
+    states, poses, points, map_ids, keypoints = [], [], [], [], []
     keyframes = KeyframeCollector(times)
     counter = MapCounter()
     try:
@@ -176,12 +177,13 @@ def track_sequence(sequence, vocabulary: Path, settings: Path, progress: bool = 
             poses.append(np.array(result.pose_wc, dtype=np.float64) if state in TRACKED and result.pose_valid
                          else None)
             points.append(int(result.num_tracked_points))
+            keypoints.append(len(slam.tracked_keypoints()))  # every keypoint of the frame (mvKeysUn)
         tracked_end = time.perf_counter()
         slam.shutdown()
         cpu = time.process_time() - cpu_started  # every ORB-SLAM3 thread, the vocabulary load included
         if counter.in_map:
             keyframes.save(slam, counter.current)
-        return {"states": states, "poses": poses, "points": points, "map_ids": map_ids,
+        return {"states": states, "poses": poses, "points": points, "map_ids": map_ids, "keypoints": keypoints,
                 "keyframes": keyframes.rows(), "load_s": loaded - started, "track_s": tracked_end - loaded,
                 "cpu_s": cpu}
     finally:
@@ -195,10 +197,19 @@ def state_csv_text(sequence, run: dict) -> str:
     kf_frames = {float(row[0]) for _, row in run["keyframes"]}
     for index, state in enumerate(run["states"]):
         t = float(sequence.timestamps[index])
+        n_corr, inlier_ratio = _keypoint_health(run, index)
         writer.writerow([index, format_timestamp(t), ORB_TO_PROJECT_STATE[state].value,
                          run["points"][index], run["points"][index], int(t in kf_frames), state.value,
-                         run["map_ids"][index]])
+                         run["map_ids"][index], format_count(n_corr), format_ratio(inlier_ratio), ""])
     return buffer.getvalue()
+
+
+def _keypoint_health(run: dict, index: int) -> tuple[int | None, float]:
+    """(keypoints of the frame, tracked map points / keypoints); missing for a run recorded without keypoints."""
+    keypoints = run.get("keypoints")
+    if not keypoints:
+        return None, float("nan")
+    return keypoints[index], ratio(run["points"][index], keypoints[index])
 
 
 def keyframe_outputs(run: dict) -> tuple[str, str]:
@@ -211,7 +222,8 @@ def keyframe_outputs(run: dict) -> tuple[str, str]:
 
 def records_of(sequence, run: dict) -> list[FrameRecord]:
     return [FrameRecord(i, float(sequence.timestamps[i]), ORB_TO_PROJECT_STATE[s], run["points"][i],
-                        run["points"][i], False, run["poses"][i]) for i, s in enumerate(run["states"])]
+                        run["points"][i], False, run["poses"][i], *_keypoint_health(run, i))
+            for i, s in enumerate(run["states"])]
 
 
 def run_orbslam3(sequence, out: Path, config: Orbslam3Config, vocabulary_path: str | None = None,

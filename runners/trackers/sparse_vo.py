@@ -1,7 +1,7 @@
 """Sparse keyframe monocular VO on grid-bucketed ORB features that declares LOST when support collapses."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -20,6 +20,7 @@ from runners.trackers.geometry import (
     transform_points,
     triangulate,
 )
+from runners.trackers.health import ratio
 from runners.trackers.local_map import Keyframe, PointMap, points_of
 from runners.trackers.seeded import find_essential, frame_rng, solve_pnp_ransac
 from runners.trackers.trajectory_writer import FrameRecord
@@ -98,6 +99,7 @@ class SparseVO:
         self._last_pose: np.ndarray | None = None
         self._velocity = np.eye(4)
         self._frames_since_keyframe = 0
+        self._pnp_candidates = 0  # correspondences of the last PnP attempt (the inlier ratio's denominator)
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
@@ -120,8 +122,7 @@ class SparseVO:
             pose_wc = None
             if tracked is not None:
                 pose_wc = invert_pose(tracked.relative @ tracked.reference.pose)
-            out.append(FrameRecord(record.frame_index, record.timestamp, record.state, record.n_inliers,
-                                   record.n_map_points, record.is_keyframe, pose_wc))
+            out.append(replace(record, pose_wc=pose_wc))
         return out
 
     # ------------------------------------------------------------------ initialisation
@@ -187,7 +188,7 @@ class SparseVO:
         self._velocity = np.eye(4)
         self._frames_since_keyframe = 0
         return FrameRecord(index, timestamp, TrackingState.OK, int(good.sum()), self.point_map.n_alive,
-                           True, None)
+                           True, None, len(qi), ratio(int(inlier.sum()), len(qi)))
 
     def _normalise_scale(self) -> None:
         """Scale the initial map so that the median point depth in the first keyframe is 1."""
@@ -209,6 +210,8 @@ class SparseVO:
                 self._tracked[index] = _Tracked(self.keyframes[0], pose @ invert_pose(self.keyframes[0].pose))
                 record.state, record.n_inliers = TrackingState.OK, len(inliers)
                 record.n_map_points = self.point_map.n_alive
+                record.n_correspondences = self._pnp_candidates
+                record.inlier_ratio = ratio(len(inliers), self._pnp_candidates)
 
     def _triangulation_ok(self, points: np.ndarray, pose_a: np.ndarray, pose_b: np.ndarray,
                           px_a: np.ndarray, px_b: np.ndarray, feats_a: FrameFeatures,
@@ -231,6 +234,7 @@ class SparseVO:
     def _pnp(self, world: np.ndarray, pixels: np.ndarray, guess: np.ndarray | None,
              iterations: int) -> tuple[np.ndarray | None, np.ndarray]:
         c = self.config
+        self._pnp_candidates = len(world)
         if len(world) < 6:
             return None, np.zeros(0, dtype=np.int64)
         K = self.camera.K
@@ -303,6 +307,7 @@ class SparseVO:
         ids = points_of(self.keyframes[-c.local_map_keyframes:], self.point_map)
         guess = self._velocity @ self._last_pose
         pose, mids, kps = self._track_against_map(features, guess, ids)
+        n_candidates = self._pnp_candidates  # on success the last PnP is the tight refinement pass
         if pose is None:
             self.state = TrackingState.LOST
             return FrameRecord(index, timestamp, TrackingState.LOST, 0, self.point_map.n_alive, False, None)
@@ -318,7 +323,8 @@ class SparseVO:
         else:
             ref = self.keyframes[-1]
             self._tracked[index] = _Tracked(ref, pose @ invert_pose(ref.pose))
-        return FrameRecord(index, timestamp, state, len(mids), self.point_map.n_alive, is_keyframe, None)
+        return FrameRecord(index, timestamp, state, len(mids), self.point_map.n_alive, is_keyframe, None,
+                           n_candidates, ratio(len(mids), n_candidates))
 
     def _update_visibility(self, pose: np.ndarray, ids: np.ndarray, found: np.ndarray) -> None:
         cam = transform_points(pose, self.point_map.positions[ids])
@@ -401,17 +407,19 @@ class SparseVO:
     def _relocalise(self, index: int, timestamp: float, features: FrameFeatures) -> FrameRecord:
         c = self.config
         ids = points_of(self.keyframes[-c.local_map_keyframes:], self.point_map)
+        self._pnp_candidates = 0
         pose, inliers = self._pnp_global(features, ids) if len(features) else (None, [])
+        health = (self._pnp_candidates, ratio(len(inliers), self._pnp_candidates))
         if pose is None or len(inliers) < c.reloc_min_inliers:
             return FrameRecord(index, timestamp, TrackingState.LOST, len(inliers), self.point_map.n_alive,
-                               False, None)
+                               False, None, *health)
         self.state = TrackingState.RELOC
         self._last_pose = pose
         self._velocity = np.eye(4)
         ref = self.keyframes[-1]
         self._tracked[index] = _Tracked(ref, pose @ invert_pose(ref.pose))
         return FrameRecord(index, timestamp, TrackingState.RELOC, len(inliers), self.point_map.n_alive,
-                           False, None)
+                           False, None, *health)
 
 
 def main(argv: list[str] | None = None) -> int:

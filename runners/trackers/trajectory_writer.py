@@ -12,16 +12,19 @@ from scipy.spatial.transform import Rotation
 
 from runners.atomic_io import atomic_write_json, atomic_write_text
 from runners.trackers import TrackingState
+from runners.trackers.health import EMBEDDED_LAYOUT, format_count, format_ratio
 
 TRAJECTORY_FILE = "trajectory.tum"
 STATE_FILE = "tracking_state.csv"
 INFO_FILE = "tracker_info.json"
-STATE_COLUMNS = ("frame", "timestamp", "state", "n_inliers", "n_map_points", "keyframe")
+STATE_COLUMNS = EMBEDDED_LAYOUT  # defined (with every column's meaning) in runners.trackers.health
 
 
 @dataclass
 class FrameRecord:
-    """What a tracker reports for one input frame; ``pose_wc`` (4x4 camera-to-world) is None if untracked."""
+    """What a tracker reports for one input frame; ``pose_wc`` (4x4 camera-to-world) is None if untracked.
+
+    The last three fields are the health ratios of ``runners.trackers.health`` (None / NaN: not measured)."""
 
     frame_index: int
     timestamp: float
@@ -30,6 +33,9 @@ class FrameRecord:
     n_map_points: int
     is_keyframe: bool
     pose_wc: np.ndarray | None
+    n_correspondences: int | None = None
+    inlier_ratio: float | None = None
+    fb_survival: float | None = None
 
 
 def format_timestamp(timestamp: float) -> str:
@@ -56,7 +62,9 @@ def state_csv_text(records: Iterable[FrameRecord]) -> str:
     writer.writerow(STATE_COLUMNS)
     for r in records:
         writer.writerow([r.frame_index, format_timestamp(r.timestamp), TrackingState(r.state).value,
-                         int(r.n_inliers), int(r.n_map_points), int(bool(r.is_keyframe))])
+                         int(r.n_inliers), int(r.n_map_points), int(bool(r.is_keyframe)),
+                         format_count(r.n_correspondences), format_ratio(r.inlier_ratio),
+                         format_ratio(r.fb_survival)])
     return buffer.getvalue()
 
 

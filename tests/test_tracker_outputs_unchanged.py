@@ -64,15 +64,15 @@ EXPECTED_WITH_RATIOS: dict = {
     ('noise_gap', 'flow_vo', 0):
         "17957971c8baa52bdbdcac9c9698095335dd7e7ab6dc2fb6e6f8a1e93e23de97",
     ('noise_gap', 'sparse_vo', 0):
-        "a1a18cbb371417fd434b3f1567f2e77232d82c6d3ec8a3df85d4994f11295375",
+        "a203cdca454040a781aad74fdc31b6d972eb09fa82bc1c75a7e8e724516aff7c",
     ('scene', 'flow_vo', 0):
         "6df9cfadd7a34a4382739ee560056ec915ebfdbf89e0fb2abc3d50faf92afc95",
     ('scene', 'flow_vo', 5):
         "7a19785ca6d32f2612c66a304fd51b796ad15dd14314342bcf898d161ba52fba",
     ('scene', 'sparse_vo', 0):
-        "4f45edbb766bcb16e1d48736f19e321cf5d30ee13e277972b3b1aaccd0d90d5c",
+        "78b8044169e6ed82e7870fe656a7426a03e3696de40d808306344bc575d0e567",
     ('scene', 'sparse_vo', 5):
-        "3331d82775e962924fa98545e3bcc6f5404ad922bee53d61233c20959683860b",
+        "3ac199532be073f06496c70dc2e0d939b005c99f65b3790753f9cd36bfe6edab",
 }
 
 

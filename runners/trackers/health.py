@@ -61,8 +61,9 @@ COLUMNS: dict[str, HealthColumn] = {c.name: c for c in (
                  "corners given to the essential-matrix RANSAC; orbslam3: keypoints extracted in the frame"),
     HealthColumn("inlier_ratio", "float", Direction.HIGHER_IS_HEALTHIER, "inlier ratio",
                  "n_inliers / n_correspondences of the estimate of this frame (sparse_vo, flow_vo: also when "
-                 "the estimate was then rejected); orbslam3: tracked map points / keypoints; empty when no "
-                 "estimate was attempted"),
+                 "the estimate was then rejected, e.g. a failed relocalisation); orbslam3: tracked map points / "
+                 "keypoints; empty when no estimate was attempted, and on the frame where sparse_vo loses "
+                 "tracking (several searches, none kept)"),
     HealthColumn("fb_survival", "float", Direction.HIGHER_IS_HEALTHIER, "forward-backward survival",
                  "flow_vo only: share of the corners tracked from the previous frame that pass the "
                  "forward-backward check (and stay inside the image); empty for the other trackers and on "

@@ -188,7 +188,7 @@ class SparseVO:
         self._velocity = np.eye(4)
         self._frames_since_keyframe = 0
         return FrameRecord(index, timestamp, TrackingState.OK, int(good.sum()), self.point_map.n_alive,
-                           True, None, len(qi), ratio(int(inlier.sum()), len(qi)))
+                           True, None, len(qi), ratio(int(good.sum()), len(qi)))
 
     def _normalise_scale(self) -> None:
         """Scale the initial map so that the median point depth in the first keyframe is 1."""

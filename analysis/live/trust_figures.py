@@ -1,0 +1,119 @@
+"""Figures of the ``live_trust`` page: exemplar runs, AUROCs with run-bootstrap intervals, reliability curves."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from analysis.live.trust import CORRUPTED, EVENTS, TRACKER_NAMES, signal_label  # noqa: E402
+from runners.vocabulary import Branch  # noqa: E402
+
+IDS = {"exemplars": "fig-live-trust-exemplars", "auroc": "fig-live-trust-auroc",
+       "auroc_loss": "fig-live-trust-auroc-loss", "reliability": "fig-live-trust-reliability",
+       "tbl_auroc": "tbl-live-trust-auroc", "tbl_auroc_loss": "tbl-live-trust-auroc-loss",
+       "tbl_silent": "tbl-live-trust-silent", "tbl_inputs": "tbl-live-trust-inputs",
+       "tbl_reliability": "tbl-live-trust-reliability"}
+BRANCH_ORDER = [CORRUPTED, Branch.IMAGE_SPACE.value, Branch.GEOMETRY_AWARE.value, Branch.COMPOUND.value,
+                Branch.CLEAN.value]
+
+
+def best_signals(aurocs: pd.DataFrame, event: str = "worst") -> dict[tuple[str, str], str]:
+    """(sequence, method) -> the signal with the highest AUROC for ``event`` over the corrupted runs."""
+    data = aurocs[(aurocs["event"] == event) & (aurocs["branch"] == CORRUPTED) & aurocs["auroc"].notna()]
+    return {key: group.sort_values("auroc").iloc[-1]["signal"] for key, group in data.groupby(["sequence", "method"])}
+
+
+def exemplar_runs(frames: pd.DataFrame) -> pd.DataFrame:
+    """Per tracker, the corrupted run with the most silent-drift frames (ties: the largest local error)."""
+    corrupted = frames[(frames["branch"] != Branch.CLEAN.value) & frames["local_error"].notna()]
+    if corrupted.empty:
+        return pd.DataFrame()
+    per_run = corrupted.assign(silent=(corrupted["worst"] == 1) & corrupted["healthy"]).groupby(
+        ["method", "run_id"]).agg(silent=("silent", "sum"), peak=("local_error", "max")).reset_index()
+    return per_run.sort_values(["method", "silent", "peak"], ascending=[True, False, False]).groupby(
+        "method").head(1).reset_index(drop=True)
+
+
+def figure_exemplars(frames: pd.DataFrame, aurocs: pd.DataFrame) -> Figure:
+    """Per tracker (column): its best signal over time (top) and its local error with the worst-decile
+    threshold (bottom); frames the tracker did not call OK are shaded, worst-decile frames it called OK are red."""
+    chosen = exemplar_runs(frames)
+    best = best_signals(aurocs)
+    n = max(len(chosen), 1)
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 5.2), sharex="col", squeeze=False)
+    for column, row in enumerate(chosen.to_dict("records")):
+        run = frames[frames["run_id"] == row["run_id"]].sort_values("frame")
+        signal = best.get((run["sequence"].iloc[0], row["method"]), "n_inliers")
+        top, bottom = axes[0, column], axes[1, column]
+        top.plot(run["frame"], run[signal], color="tab:blue")
+        top.set_ylabel(signal_label(signal))
+        bottom.plot(run["frame"], run["local_error"], color="black", marker=".", lw=1)
+        bottom.axhline(run["threshold"].iloc[0], color="tab:red", ls="--", lw=1, label="clean 90th percentile")
+        silent = run[(run["worst"] == 1) & run["healthy"]]
+        bottom.scatter(silent["frame"], silent["local_error"], color="tab:red", zorder=3, label="silent drift")
+        for ax in (top, bottom):
+            for frame in run.loc[~run["healthy"], "frame"]:
+                ax.axvspan(frame - 0.5, frame + 0.5, color="0.85", lw=0)
+        condition = f"{run['condition'].iloc[0]} s{run['severity'].iloc[0]} seed {run['seed'].iloc[0]}"
+        top.set_title(f"{TRACKER_NAMES.get(row['method'], row['method'])}\n{run['sequence'].iloc[0]}, {condition}",
+                      fontsize=9)
+        bottom.set_xlabel("frame")
+        bottom.set_ylabel("local error (RPE, m)")
+        bottom.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def figure_aurocs(aurocs: pd.DataFrame, event: str = "worst") -> Figure:
+    """AUROC per signal with its run-bootstrap interval; rows sequences, columns trackers, markers branches."""
+    data = aurocs[aurocs["event"] == event]
+    sequences, methods = sorted(data["sequence"].unique()), sorted(data["method"].unique())
+    fig, axes = plt.subplots(max(len(sequences), 1), max(len(methods), 1), squeeze=False,
+                             figsize=(4.2 * max(len(methods), 1), 3.2 * max(len(sequences), 1)))
+    branches = [b for b in BRANCH_ORDER if b in set(data["branch"])]
+    for i, sequence in enumerate(sequences):
+        for j, method in enumerate(methods):
+            ax = axes[i, j]
+            cell = data[(data["sequence"] == sequence) & (data["method"] == method)]
+            signals = list(dict.fromkeys(cell["signal"]))
+            for k, branch in enumerate(branches):
+                part = cell[cell["branch"] == branch].set_index("signal").reindex(signals)
+                x = np.arange(len(signals)) + (k - (len(branches) - 1) / 2) * 0.15
+                ax.errorbar(x, part["auroc"], yerr=[part["auroc"] - part["low"], part["high"] - part["auroc"]],
+                            fmt="o", ms=4, capsize=2, label=branch)
+            ax.axhline(0.5, color="0.5", ls=":", lw=1)
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_xticks(range(len(signals)), [signal_label(s) for s in signals], rotation=35, ha="right",
+                          fontsize=7)
+            ax.set_title(f"{TRACKER_NAMES.get(method, method)} on {sequence}", fontsize=9)
+            ax.set_ylabel(f"AUROC: {EVENTS[event]}", fontsize=8)
+    if len(sequences) and len(methods):
+        axes[0, -1].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return fig
+
+
+def figure_reliability(table: pd.DataFrame) -> Figure:
+    """Median (solid) and 90th-percentile (dashed) local error per signal bin (low signal -> high signal)."""
+    sequences, methods = sorted(table["sequence"].unique()), sorted(table["method"].unique())
+    fig, axes = plt.subplots(max(len(sequences), 1), max(len(methods), 1), squeeze=False,
+                             figsize=(4.2 * max(len(methods), 1), 3.0 * max(len(sequences), 1)))
+    for i, sequence in enumerate(sequences):
+        for j, method in enumerate(methods):
+            ax = axes[i, j]
+            cell = table[(table["sequence"] == sequence) & (table["method"] == method)]
+            for number, (signal, part) in enumerate(cell.groupby("signal", sort=True)):
+                color = f"C{number}"
+                ax.plot(part["bin"], part["error_q50"], color=color, marker="o", ms=3, label=signal_label(signal))
+                ax.plot(part["bin"], part["error_q90"], color=color, ls="--", lw=1)
+            ax.set_yscale("log")
+            ax.set_xlabel("signal bin (quantiles, low -> high)", fontsize=8)
+            ax.set_ylabel("local error (m)", fontsize=8)
+            ax.set_title(f"{TRACKER_NAMES.get(method, method)} on {sequence}", fontsize=9)
+            ax.legend(fontsize=6)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,163 @@
+"""Issue 26: the signal tests give the right answer on runs built to have a known one.
+
+Synthetic runs whose signal is built to predict the error must score AUROC near 1, an independent signal near
+0.5, an anti-correlated one near 0; the AUROC agrees with scipy's Mann-Whitney U; the local-error window reads no
+ground truth after the run's last frame; a column an older record lacks stays missing.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import mannwhitneyu
+
+from analysis.live.trust import (
+    CORRUPTED,
+    BootstrapSpec,
+    add_events_and_derived,
+    auroc_table,
+    reliability,
+    silent_drift,
+    weighted_auroc,
+)
+from analysis.live.trust_frames import frame_ground_truth, local_errors, lost_within, read_health, window_error
+from runners.trackers.health import BASE, COLUMNS
+
+N_FRAMES = 60
+
+
+def _synthetic_frames(kind: str, n_runs: int = 8, seed: int = 0) -> pd.DataFrame:
+    """Clean and corrupted runs of one tracker whose local error is drawn at random and whose inlier ratio is
+    built from it: ``predictive`` (falls as the error grows), ``independent`` or ``anti`` (rises with it)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for run in range(n_runs):
+        branch = "clean" if run < n_runs // 2 else "image_space"
+        error = rng.lognormal(mean=-3 if branch == "clean" else -2.5, sigma=0.6, size=N_FRAMES)
+        noise = rng.normal(0, 0.01, N_FRAMES)
+        signal = {"predictive": 1 - error / error.max() + noise, "independent": rng.uniform(0, 1, N_FRAMES),
+                  "anti": error / error.max() + noise}[kind]
+        for frame in range(N_FRAMES):
+            rows.append({"sequence": "synthetic", "method": "flow_vo", "branch": branch, "run_id": f"r{run}",
+                         "frame": frame, "local_error": error[frame], "inlier_ratio": signal[frame],
+                         "n_inliers": 100.0, "n_map_points": 100.0, "n_correspondences": 120.0,
+                         "fb_survival": np.nan, "healthy": True, "lost_within": float(frame % 10 == 0)})
+    return pd.DataFrame(rows)
+
+
+def _auroc(kind: str) -> pd.Series:
+    frames = add_events_and_derived(_synthetic_frames(kind))
+    table = auroc_table(frames, BootstrapSpec(n_boot=200, rng_seed=1))
+    return table.set_index(["branch", "event", "signal"]).loc[(CORRUPTED, "worst", "inlier_ratio")]
+
+
+def test_a_signal_built_to_predict_the_error_scores_near_one():
+    row = _auroc("predictive")
+    assert row["auroc"] > 0.95 and row["low"] > 0.9 and row["n_runs"] == 4
+
+
+def test_an_independent_signal_scores_near_one_half_with_an_interval_around_it():
+    row = _auroc("independent")
+    assert 0.4 < row["auroc"] < 0.6 and row["low"] < 0.5 < row["high"]
+
+
+def test_an_anti_correlated_signal_scores_near_zero():
+    row = _auroc("anti")
+    assert row["auroc"] < 0.05 and row["high"] < 0.1
+
+
+def test_the_worst_decile_is_the_clean_runs_top_ten_percent():
+    frames = add_events_and_derived(_synthetic_frames("predictive"))
+    clean = frames[frames["branch"] == "clean"]
+    assert clean["worst"].mean() == pytest.approx(0.1, abs=0.01)
+    assert frames[frames["branch"] != "clean"]["worst"].mean() > 0.1
+
+
+def test_weighted_auroc_is_the_mann_whitney_u_over_the_pairs_and_weights_are_repeats():
+    rng = np.random.default_rng(3)
+    risk = rng.integers(0, 6, 200).astype(float)  # many ties
+    label = (rng.uniform(size=200) < 0.3).astype(float)
+    u = mannwhitneyu(risk[label == 1], risk[label == 0]).statistic
+    assert weighted_auroc(risk, label)[0] == pytest.approx(u / ((label == 1).sum() * (label == 0).sum()))
+    weights = rng.integers(0, 3, 200)
+    repeated = np.repeat(np.arange(200), weights)
+    assert weighted_auroc(risk, label, weights[None, :])[0] == pytest.approx(
+        weighted_auroc(risk[repeated], label[repeated])[0])
+    assert np.isnan(weighted_auroc(risk, np.zeros(200))[0])  # no event: missing, not 0.5
+
+
+def _walk(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, 3] = np.cumsum(rng.normal(0, 0.1, (n, 3)) + [0.1, 0, 0], axis=0)
+    return poses
+
+
+def test_the_local_error_window_reads_no_ground_truth_after_the_last_frame():
+    n, k = 20, 4
+    times = np.arange(n) * 0.1
+    truth = _walk(n + 10)
+    estimate = truth[:n].copy()
+    estimate[:, :3, 3] *= 3.0
+    estimate[8:, :3, 3] += np.random.default_rng(1).normal(0, 0.02, (n - 8, 3))
+    gt_rows = np.column_stack([np.arange(n + 10) * 0.1, truth[:, :3, 3], np.tile([0, 0, 0, 1.0], (n + 10, 1))])
+    poisoned = gt_rows.copy()
+    poisoned[n:, 1:4] = 1e6  # ground truth after the run's last frame: absurd on purpose
+    errors = local_errors(estimate, frame_ground_truth(gt_rows[:n], times), times, k)
+    assert np.array_equal(errors, local_errors(estimate, frame_ground_truth(poisoned, times), times, k),
+                          equal_nan=True)
+    assert np.isnan(errors[n - k:]).all() and np.isfinite(errors[:n - k]).all()
+    assert np.allclose(errors[:4], 0, atol=1e-9)  # a scaled copy of the truth has no error after Sim(3)
+    last = frame_ground_truth(gt_rows, times)  # only the run's frames are ever kept
+    assert last.shape == (n, 4, 4)
+
+
+def test_window_error_is_evo_rpe_after_the_windows_own_sim3_alignment():
+    truth = _walk(6, seed=2)
+    times = np.arange(6) * 0.1
+    moved = truth.copy()
+    moved[:, :3, 3] = 0.5 * truth[:, :3, 3] + [3, -1, 2]
+    assert window_error(moved, truth, times) == pytest.approx(0, abs=1e-9)
+    bent = moved.copy()
+    bent[3:, 1, 3] += 0.2
+    assert window_error(bent, truth, times) > 0.01
+
+
+def test_a_window_with_an_untracked_frame_or_across_two_maps_is_missing():
+    n = 12
+    times = np.arange(n) * 0.1
+    truth = _walk(n)
+    estimate = truth.copy()
+    estimate[6] = np.nan
+    errors = local_errors(estimate, truth, times, 3)
+    assert np.isnan(errors[3:7]).all() and np.isfinite(errors[:3]).all()
+    segments = np.array([0] * 5 + [1] * 7)
+    split = local_errors(truth, truth, times, 3, segments)
+    assert np.isnan(split[2:5]).all() and np.isfinite(split[5:9]).all()
+
+
+def test_lost_within_marks_the_k_frames_before_a_loss_and_never_reads_past_the_end():
+    tracked = np.array([1, 1, 1, 1, 1, 0, 0, 1, 1, 1], bool)
+    assert np.array_equal(lost_within(tracked, 2), [0, 0, 0, 1, 1, np.nan, np.nan, 0, np.nan, np.nan],
+                          equal_nan=True)
+
+
+def test_an_old_state_file_lacks_the_ratio_columns_and_reads_them_as_missing(tmp_path):
+    path = tmp_path / "tracking_state.csv"
+    path.write_text(",".join(BASE) + "\n0,0.0,OK,10,20,1\n1,0.1,LOST,0,20,0\n")
+    table = read_health(path)
+    assert set(COLUMNS) <= set(table.columns)
+    assert table["inlier_ratio"].isna().all() and table["fb_survival"].isna().all()
+    assert table["n_inliers"].tolist() == [10, 0]
+
+
+def test_silent_drift_counts_worst_frames_the_tracker_called_ok_and_reliability_bins_the_signal():
+    frames = add_events_and_derived(_synthetic_frames("predictive"))
+    frames.loc[frames.index[::2], "healthy"] = False
+    silent = silent_drift(frames).set_index("branch")
+    worst = frames[(frames["branch"] == "image_space") & (frames["worst"] == 1)]
+    assert silent.loc["image_space", "n_worst"] == len(worst)
+    assert silent.loc["image_space", "n_silent"] == int(worst["healthy"].sum())
+    curve = reliability(frames)
+    ratio = curve[curve["signal"] == "inlier_ratio"].sort_values("bin")
+    assert len(ratio) == 5 and ratio["error_q50"].is_monotonic_decreasing

@@ -58,6 +58,8 @@ website:
             text: "Live study: KITTI 07 head"
           - href: live_study_tum.ipynb
             text: "Live study: TUM fr1_xyz head"
+          - href: live_trust.ipynb
+            text: "Live study: can a tracker tell when to distrust itself?"
           - href: sweep.ipynb
             text: Tracker sweep
 

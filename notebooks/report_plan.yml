@@ -91,3 +91,9 @@ pages:
     parameters: {sequence: tum_fr1_xyz_head90, n_frames: 30, tracker_config: {}, seeds: [0, 1],
                  tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]}, families: [[image_space, gaussian_noise], [image_space, motion_blur], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
     full: {n_frames: 40, families: paper, seeds: [0, 1, 2], tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}}
+  # Issue 26: the trackers' health signals tested against their measured local error, on the run records the three
+  # live study pages above wrote (nothing is tracked here; a study whose run table is absent is listed as missing).
+  - notebook: live_trust.ipynb
+    requires: []
+    parameters: {studies: [{sequence: synthetic_courtyard, scene: {width: 192, height: 144, n_frames: 40, seed: 0}}, {sequence: kitti_07_head160, n_frames: 30}, {sequence: tum_fr1_xyz_head90, n_frames: 30}]}
+    full: {studies: [{sequence: synthetic_courtyard, scene: {width: 192, height: 144, n_frames: 60, seed: 0}}, {sequence: kitti_07_head160, n_frames: 40}, {sequence: tum_fr1_xyz_head90, n_frames: 40}]}

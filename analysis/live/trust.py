@@ -77,6 +77,11 @@ def add_events_and_derived(frames: pd.DataFrame, quantile: float = WORST_QUANTIL
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         out["combined"] = np.nanmean(np.vstack(z), axis=0) if z else np.nan
+    floor = out[out["branch"] == Branch.CLEAN.value].groupby(["sequence", "method"])["combined"].quantile(
+        1 - quantile).rename("combined_floor")
+    out = out.join(floor, on=["sequence", "method"])
+    # healthy by its signals too: the state is OK and the combined signal is not in its clean bottom decile
+    out["signals_healthy"] = out["healthy"].astype(bool) & (out["combined"] >= out["combined_floor"]).fillna(False)
     return out
 
 
@@ -155,7 +160,7 @@ def reliability(frames: pd.DataFrame, n_bins: int = 5,
     the signal's quantiles (``n_bins``; fewer where values repeat), then each bin's error quantiles."""
     rows = []
     for (sequence, method), group in frames.groupby(["sequence", "method"], sort=True):
-        for signal in signals_of(method):
+        for signal in [s for s in signals_of(method) if s != "state_ok"]:  # a 0/1 state has no quantile bins
             data = group[[signal, "local_error", "worst"]].dropna(subset=[signal, "local_error"])
             if data[signal].nunique() < 2:
                 continue
@@ -171,14 +176,18 @@ def reliability(frames: pd.DataFrame, n_bins: int = 5,
 
 
 def silent_drift(frames: pd.DataFrame) -> pd.DataFrame:
-    """Per sequence x tracker x branch: frames in the worst decile, and how many of them the tracker called OK."""
+    """Per sequence x tracker x branch: frames in the worst decile, how many of them the tracker called OK
+    (``n_silent``), and how many it called OK while its combined signal was also above its clean bottom decile
+    (``n_silent_signals``: silent even by its own signals)."""
     data = frames[frames["worst"].notna()]
     keys = ["sequence", "method", "branch"]
     worst = data[data["worst"] == 1]
     table = data.groupby(keys).size().rename("n_frames").to_frame()
     table["n_worst"] = worst.groupby(keys).size()
     table["n_silent"] = worst[worst["healthy"]].groupby(keys).size()
-    table = table.fillna({"n_worst": 0, "n_silent": 0}).astype({"n_worst": int, "n_silent": int}).reset_index()
+    table["n_silent_signals"] = worst[worst["signals_healthy"]].groupby(keys).size()
+    counts = {"n_worst": 0, "n_silent": 0, "n_silent_signals": 0}
+    table = table.fillna(counts).astype(dict.fromkeys(counts, int)).reset_index()
     with np.errstate(invalid="ignore", divide="ignore"):
         table["share_silent"] = table["n_silent"] / table["n_worst"].where(table["n_worst"] > 0)
     return table
@@ -187,6 +196,7 @@ def silent_drift(frames: pd.DataFrame) -> pd.DataFrame:
 def silent_per_tracker(silent: pd.DataFrame) -> pd.DataFrame:
     """Silent-drift counts per sequence x tracker over the corrupted branches (clean frames left out)."""
     corrupted = silent[silent["branch"] != Branch.CLEAN.value]
-    table = corrupted.groupby(["sequence", "method"])[["n_frames", "n_worst", "n_silent"]].sum().reset_index()
+    table = corrupted.groupby(["sequence", "method"])[["n_frames", "n_worst", "n_silent", "n_silent_signals"]]\
+        .sum().reset_index()
     table["share_silent"] = table["n_silent"] / table["n_worst"].where(table["n_worst"] > 0)
     return table

@@ -58,7 +58,7 @@ def figure_exemplars(frames: pd.DataFrame, aurocs: pd.DataFrame) -> Figure:
         for ax in (top, bottom):
             for frame in run.loc[~run["healthy"], "frame"]:
                 ax.axvspan(frame - 0.5, frame + 0.5, color="0.85", lw=0)
-        condition = f"{run['condition'].iloc[0]} s{run['severity'].iloc[0]} seed {run['seed'].iloc[0]}"
+        condition = f"{run['condition'].iloc[0]} s{int(run['severity'].iloc[0])} seed {int(run['seed'].iloc[0])}"
         top.set_title(f"{TRACKER_NAMES.get(row['method'], row['method'])}\n{run['sequence'].iloc[0]}, {condition}",
                       fontsize=9)
         bottom.set_xlabel("frame")

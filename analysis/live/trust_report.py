@@ -84,6 +84,17 @@ def study_frames(study: Mapping[str, Any], live_root: str | Path | None, horizon
             pd.DataFrame(runs), str(paths.run_table))
 
 
+def studies_table(studies: Sequence[Mapping[str, Any]], live_root: str | Path | None = None) -> pd.DataFrame:
+    """Each study the page reads: its folder and whether its run table exists (absent: not run, missing)."""
+    rows = []
+    for study in studies:
+        plan = LivePlan.from_parameters(**dict(study))
+        table = study_paths(plan, live_root).run_table
+        rows.append({"sequence": plan.sequence, "study": plan.study_id, "run_table": str(table),
+                     "found": table.is_file()})
+    return pd.DataFrame(rows)
+
+
 def inputs_table(runs: pd.DataFrame) -> pd.DataFrame:
     """Runs read per sequence x tracker x recorded tracker version, and how many carry the ratio columns."""
     if runs.empty:
@@ -118,12 +129,14 @@ def _interval(row: Mapping[str, Any]) -> str:
     return f"{row['auroc']:.2f} [{row['low']:.2f}, {row['high']:.2f}]"
 
 
-def _verdict(row: Mapping[str, Any]) -> str:
-    if row["low"] > 0.5:
-        return "flags"
-    if row["high"] < 0.5:
-        return "ranks backwards"
-    return "does not reliably flag"
+def _verdict(row: Mapping[str, Any], obj: str = "") -> str:
+    """From the interval: flags (it lies above 0.5), ranks backwards (below 0.5), does not reliably flag."""
+    words = ("flags", "ranks {} backwards", "does not reliably flag") if obj else \
+        ("flags", "ranks backwards", "does not reliably flag")
+    word = words[0] if row["low"] > 0.5 else words[1] if row["high"] < 0.5 else words[2]
+    if not obj:
+        return word.replace(" {}", "")
+    return word.format(obj) if "{}" in word else f"{word} {obj}"
 
 
 def _branch_words(branch: str) -> str:
@@ -145,7 +158,7 @@ def signal_sentences(aurocs: pd.DataFrame, event: str = "worst", branch: str = C
                 f"{EVENTS[event]} with AUROC {_interval(best)} under {_branch_words(branch)} "
                 f"({best['n_runs']} runs, {best['n_events']} of {best['n_frames']} frames are events)")
         if worst["signal"] != best["signal"]:
-            text += f"; its {signal_label(worst['signal'])} {_verdict(worst)} them ({_interval(worst)})"
+            text += f"; its {signal_label(worst['signal'])} {_verdict(worst, 'them')} ({_interval(worst)})"
         out.append(text + ".")
     return out
 
@@ -168,7 +181,8 @@ def silent_sentences(totals: pd.DataFrame) -> list[str]:
             continue
         out.append(f"On {row['sequence']}, {row['n_silent']} of {TRACKER_NAMES.get(row['method'], row['method'])}'s "
                    f"{row['n_worst']} worst-decile frames under corruption ({row['share_silent']:.0%}) were "
-                   f"reported with state OK (silent drift).")
+                   f"reported with state OK (silent drift), {row['n_silent_signals']} of them with the combined "
+                   f"signal above its clean bottom decile too.")
     return out
 
 
@@ -180,9 +194,12 @@ def findings_markdown(data: TrustData, max_sentences: int = 4) -> str:
     sentences = signal_sentences(data.aurocs)
     first = data.frames["sequence"].iloc[0]
     chosen = [s for s in sentences if s.startswith(f"On {first},")][:max_sentences - 1]
-    silent = [s for s in silent_sentences(data.silent_totals) if s.startswith(f"On {first},")]
-    if silent:
-        chosen.append(" ".join(silent))
+    totals = data.silent_totals[(data.silent_totals["sequence"] == first) & (data.silent_totals["n_worst"] > 0)]
+    if len(totals):
+        counts = "; ".join(f"{TRACKER_NAMES.get(r['method'], r['method'])} {r['n_silent']} of {r['n_worst']} "
+                           f"({r['share_silent']:.0%})" for r in totals.to_dict("records"))
+        chosen.append(f"Silent drift on {first}: of the worst-decile frames under corruption, the tracker itself "
+                      f"reported state OK on {counts}.")
     return " ".join(chosen) if chosen else "No signal could be tested (no event frame and non-event frame pair)."
 
 

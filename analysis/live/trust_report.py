@@ -13,7 +13,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
-from tqdm.auto import tqdm
 
 from analysis.live.live_records import ground_truth_of
 from analysis.live.trust import (
@@ -30,6 +29,7 @@ from analysis.live.trust import (
 )
 from analysis.live.trust_frames import DEFAULT_HORIZON, run_frames, state_file
 from runners.live_study import LivePlan, study_paths
+from runners.progress import tqdm
 from runners.run_record import TRACKER_OUTPUT_DIR, TRAJECTORY_FILE, load_run_record
 from runners.trackers.health import RATIOS
 from runners.vocabulary import Branch, RunnerStatus

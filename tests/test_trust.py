@@ -161,3 +161,14 @@ def test_silent_drift_counts_worst_frames_the_tracker_called_ok_and_reliability_
     curve = reliability(frames)
     ratio = curve[curve["signal"] == "inlier_ratio"].sort_values("bin")
     assert len(ratio) == 5 and ratio["error_q50"].is_monotonic_decreasing
+
+
+def test_runs_without_the_ratio_columns_count_as_missing_for_those_signals_and_get_no_combined_value():
+    frames = _synthetic_frames("predictive")
+    old = frames["run_id"].isin(["r0", "r5"])  # one clean and one corrupted record written before 0.3.0
+    frames.loc[old, ["inlier_ratio", "n_correspondences"]] = np.nan
+    frames = add_events_and_derived(frames)
+    assert frames.loc[old, "combined"].isna().all() and frames.loc[~old, "combined"].notna().all()
+    table = auroc_table(frames, BootstrapSpec(n_boot=50)).set_index(["branch", "event", "signal"])
+    assert table.loc[(CORRUPTED, "worst", "inlier_ratio"), "n_runs"] == 3
+    assert table.loc[(CORRUPTED, "worst", "n_inliers"), "n_runs"] == 4

@@ -65,18 +65,21 @@ def add_events_and_derived(frames: pd.DataFrame, quantile: float = WORST_QUANTIL
     out["worst"] = np.where(np.isfinite(error) & np.isfinite(out["threshold"].to_numpy(float)),
                             (error > out["threshold"].to_numpy(float)).astype(float), np.nan)
     out["state_ok"] = out["healthy"].astype(float)
-    z = []
+    z, counts = [], []
     for signal in SIGNALS:
         moments = _clean_moments(out, signal)
         joined = out[["sequence", "method"]].join(moments, on=["sequence", "method"])
         written = out["method"].map(lambda m, s=signal: s in WRITTEN_BY.get(m, SIGNALS)).to_numpy(bool)
         std = joined["std"].to_numpy(float)
+        used = written & (std > 0)  # a signal constant over the clean frames cannot rank anything: left out
         with np.errstate(invalid="ignore", divide="ignore"):
             score = (out[signal].to_numpy(float) - joined["mean"].to_numpy(float)) / np.where(std > 0, std, np.nan)
-        z.append(np.where(written, score, np.nan))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        out["combined"] = np.nanmean(np.vstack(z), axis=0) if z else np.nan
+        z.append(np.where(used, score, 0.0))
+        counts.append(used.astype(float))
+    # the mean over the signals the tracker writes (with a clean spread); missing when any of them is missing on
+    # the frame (an old record without the ratio columns gets no combined value made of fewer signals)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out["combined"] = np.sum(z, axis=0) / np.sum(counts, axis=0)
     floor = out[out["branch"] == Branch.CLEAN.value].groupby(["sequence", "method"])["combined"].quantile(
         1 - quantile).rename("combined_floor")
     out = out.join(floor, on=["sequence", "method"])

@@ -172,3 +172,24 @@ def test_runs_without_the_ratio_columns_count_as_missing_for_those_signals_and_g
     table = auroc_table(frames, BootstrapSpec(n_boot=50)).set_index(["branch", "event", "signal"])
     assert table.loc[(CORRUPTED, "worst", "inlier_ratio"), "n_runs"] == 3
     assert table.loc[(CORRUPTED, "worst", "n_inliers"), "n_runs"] == 4
+
+
+def test_window_error_equals_evo_rpe_on_the_sim3_aligned_trajectories():
+    from evo.core import metrics
+    from evo.core.trajectory import PoseTrajectory3D
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    for trial in range(5):
+        truth = _walk(7, seed=trial)
+        truth[:, :3, :3] = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.05, (7, 3)), axis=0)).as_matrix()
+        est = truth.copy()
+        est[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.02, (7, 3))).as_matrix() @ truth[:, :3, :3]
+        est[:, :3, 3] = 2.5 * truth[:, :3, 3] + rng.normal(0, 0.05, (7, 3))
+        times = np.arange(7) * 0.1
+        reference = PoseTrajectory3D(poses_se3=list(truth), timestamps=times)
+        estimate = PoseTrajectory3D(poses_se3=list(est), timestamps=times)
+        estimate.align(reference, correct_scale=True)
+        rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames)
+        rpe.process_data((reference, estimate))
+        assert window_error(est, truth) == pytest.approx(rpe.get_statistic(metrics.StatisticsType.rmse), rel=1e-9)

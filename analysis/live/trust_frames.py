@@ -15,7 +15,6 @@ columns come from ``runners.trackers.health``; a column an older record lacks is
 """
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -88,28 +87,35 @@ def frame_ground_truth(gt_rows: np.ndarray, frame_times: np.ndarray,
     return _fill(np.full((len(frame_times), 4, 4), np.nan), np.asarray(gt_rows, float), frame_times, max_diff)
 
 
-def _trajectory(poses: np.ndarray, times: np.ndarray):
-    from evo.core.trajectory import PoseTrajectory3D
+def _inverse(poses: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(poses)
+    rotation_t = np.transpose(poses[:, :3, :3], (0, 2, 1))
+    out[:, :3, :3] = rotation_t
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", rotation_t, poses[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out
 
-    return PoseTrajectory3D(poses_se3=list(poses), timestamps=np.asarray(times, float))
 
+def window_error(est: np.ndarray, gt: np.ndarray, times: np.ndarray | None = None) -> float:
+    """RPE (translation part, delta 1 frame, RMSE) of one window after a Sim(3) alignment of the window alone.
 
-def window_error(est: np.ndarray, gt: np.ndarray, times: np.ndarray) -> float:
-    """evo RPE (translation, delta 1 frame, RMSE) of one window after Sim(3)-aligning the window to the truth."""
-    from evo.core import metrics
-    from evo.core.geometry import GeometryException
+    The alignment is evo's Umeyama (``evo.core.geometry.umeyama_alignment``, what ``PoseTrajectory3D.align``
+    with ``correct_scale`` calls); the RPE is evo's definition, ||trans((Q_i^-1 Q_i+1)^-1 (P_i^-1 P_i+1))||,
+    computed on the arrays: relative poses do not see the alignment's rotation and translation, only its scale,
+    and ``align`` formats every matrix for its debug log (most of its cost). tests/test_trust.py checks the value
+    against ``evo.core.metrics.RPE`` on aligned ``PoseTrajectory3D`` windows."""
+    from evo.core.geometry import GeometryException, umeyama_alignment
 
-    estimate, truth = _trajectory(est, times), _trajectory(gt, times)
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            estimate.align(truth, correct_scale=True)
+        _, _, scale = umeyama_alignment(est[:, :3, 3].T, gt[:, :3, 3].T, with_scale=True)
     except GeometryException:  # a degenerate window (no motion): no scale to align
         return float("nan")
-    rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames,
-                      all_pairs=False)
-    rpe.process_data((truth, estimate))
-    return float(rpe.get_statistic(metrics.StatisticsType.rmse))
+    scaled = est.copy()
+    scaled[:, :3, 3] *= scale
+    rel_est = _inverse(scaled[:-1]) @ scaled[1:]
+    rel_gt = _inverse(gt[:-1]) @ gt[1:]
+    errors = np.linalg.norm((_inverse(rel_gt) @ rel_est)[:, :3, 3], axis=1)
+    return float(np.sqrt(np.mean(errors ** 2)))
 
 
 def local_errors(est: np.ndarray, gt: np.ndarray, times: np.ndarray, horizon: int = DEFAULT_HORIZON,
@@ -127,7 +133,7 @@ def local_errors(est: np.ndarray, gt: np.ndarray, times: np.ndarray, horizon: in
             continue
         if segment is not None and len(set(segment[window].tolist())) != 1:
             continue
-        out[t] = window_error(est[window], gt[window], times[window])
+        out[t] = window_error(est[window], gt[window])
     return out
 
 

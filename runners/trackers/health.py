@@ -10,7 +10,7 @@ risk score by that direction and nothing else. The file layouts are derived from
 * ``ORBSLAM3_LAYOUT``: ``BASE``, ORB-SLAM3's own state and the map id, then ``RATIOS``.
 
 The ratio columns come last so that a reader of an older file (written before 0.3.0) finds every column it knew
-at the same place; a column a file lacks is missing (``read_health`` gives NaN), never imputed. A ratio cell is
+at the same place; a column a file lacks is missing (``analysis.live.trust_frames.read_health`` gives NaN), never imputed. A ratio cell is
 empty when its denominator did not exist on that frame (no RANSAC ran, no corner to track): missing, not zero.
 """
 from __future__ import annotations
@@ -48,7 +48,8 @@ COLUMNS: dict[str, HealthColumn] = {c.name: c for c in (
                  "corners in front of both cameras after the essential-matrix RANSAC (recoverPose); orbslam3: "
                  "TrackResult.num_tracked_points (map points tracked in the frame)"),
     HealthColumn("n_map_points", "int", Direction.HIGHER_IS_HEALTHIER, "map points",
-                 "sparse_vo: live map points; flow_vo: corners tracked into the next frame; orbslam3: "
+                 "sparse_vo: live map points; flow_vo: corners held for the next frame (survivors of the "
+                 "forward-backward check plus corners detected anew); orbslam3: "
                  "TrackResult.num_tracked_points (the bindings expose no map size)"),
     HealthColumn("keyframe", "int", Direction.NONE, "keyframe", "1 when the frame became a keyframe"),
     HealthColumn("orbslam3_state", "str", Direction.NONE, "ORB-SLAM3 state",

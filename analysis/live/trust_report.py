@@ -169,8 +169,8 @@ def missing_event_sentences(aurocs: pd.DataFrame, event: str = "lost_within", br
         return []
     data = aurocs[(aurocs["event"] == event) & (aurocs["branch"] == branch)]
     never = data.groupby(["sequence", "method"])["n_events"].max()
-    return [f"On {sequence}, {TRACKER_NAMES.get(method, method)} never stopped returning poses in a corrupted run, "
-            f"so no signal can be tested against {EVENTS[event]} (missing, not chance)."
+    return [f"On {sequence}, no corrupted run of {TRACKER_NAMES.get(method, method)} read here stopped returning "
+            f"poses after tracking, so no signal can be tested against {EVENTS[event]} (missing, not chance)."
             for (sequence, method), n in never.items() if n == 0]
 
 

@@ -28,13 +28,15 @@ def best_signals(aurocs: pd.DataFrame, event: str = "worst") -> dict[tuple[str, 
 
 
 def exemplar_runs(frames: pd.DataFrame) -> pd.DataFrame:
-    """Per tracker, the corrupted run with the most silent-drift frames (ties: the largest local error)."""
-    corrupted = frames[(frames["branch"] != Branch.CLEAN.value) & frames["local_error"].notna()]
+    """Per tracker, the corrupted run whose frames are split most evenly between its worst decile and the rest
+    (where a signal has something to separate; ties: more silent-drift frames, then the run id)."""
+    corrupted = frames[(frames["branch"] != Branch.CLEAN.value) & frames["worst"].notna()]
     if corrupted.empty:
         return pd.DataFrame()
     per_run = corrupted.assign(silent=(corrupted["worst"] == 1) & corrupted["healthy"]).groupby(
-        ["method", "run_id"]).agg(silent=("silent", "sum"), peak=("local_error", "max")).reset_index()
-    return per_run.sort_values(["method", "silent", "peak"], ascending=[True, False, False]).groupby(
+        ["method", "run_id"]).agg(n_worst=("worst", "sum"), n=("worst", "size"), silent=("silent", "sum")).reset_index()
+    per_run["balance"] = np.minimum(per_run["n_worst"], per_run["n"] - per_run["n_worst"])
+    return per_run.sort_values(["method", "balance", "silent", "run_id"], ascending=[True, False, False, True]).groupby(
         "method").head(1).reset_index(drop=True)
 
 

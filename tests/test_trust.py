@@ -193,3 +193,17 @@ def test_window_error_equals_evo_rpe_on_the_sim3_aligned_trajectories():
         rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames)
         rpe.process_data((reference, estimate))
         assert window_error(est, truth) == pytest.approx(rpe.get_statistic(metrics.StatisticsType.rmse), rel=1e-9)
+
+
+def test_with_no_study_run_the_page_data_is_empty_says_so_and_still_draws(tmp_path):
+    from analysis.live.trust_figures import figure_aurocs, figure_exemplars, figure_reliability
+    from analysis.live.trust_report import findings_markdown, studies_table, trust_data
+
+    study = {"sequence": "synthetic_courtyard", "scene": {"width": 96, "height": 72, "n_frames": 10, "seed": 0}}
+    data = trust_data([study], tmp_path, progress=False)
+    assert data.frames.empty and data.aurocs.empty and data.run_tables == []
+    assert "No live study run table was found" in findings_markdown(data)
+    assert studies_table([study], tmp_path)["found"].tolist() == [False]
+    for figure in (figure_exemplars(data.frames, data.aurocs), figure_aurocs(data.aurocs),
+                   figure_reliability(data.reliability)):
+        assert "no run records were read" in figure.axes[0].texts[0].get_text()

@@ -21,6 +21,17 @@ BRANCH_ORDER = [CORRUPTED, Branch.IMAGE_SPACE.value, Branch.GEOMETRY_AWARE.value
                 Branch.CLEAN.value]
 
 
+NOTHING_READ = "no run records were read (run the live study pages first: this page tracks nothing)"
+
+
+def _empty_figure(message: str = NOTHING_READ) -> Figure:
+    """A figure that says why it is empty (missing data is shown as missing, never drawn as zero)."""
+    fig, ax = plt.subplots(figsize=(6, 1.5))
+    ax.text(0.5, 0.5, message, ha="center", va="center", wrap=True)
+    ax.set_axis_off()
+    return fig
+
+
 def best_signals(aurocs: pd.DataFrame, event: str = "worst") -> dict[tuple[str, str], str]:
     """(sequence, method) -> the signal with the highest AUROC for ``event`` over the corrupted runs."""
     data = aurocs[(aurocs["event"] == event) & (aurocs["branch"] == CORRUPTED) & aurocs["auroc"].notna()]
@@ -43,7 +54,9 @@ def exemplar_runs(frames: pd.DataFrame) -> pd.DataFrame:
 def figure_exemplars(frames: pd.DataFrame, aurocs: pd.DataFrame) -> Figure:
     """Per tracker (column): its best signal over time (top) and its local error with the worst-decile
     threshold (bottom); frames the tracker did not call OK are shaded, worst-decile frames it called OK are red."""
-    chosen = exemplar_runs(frames)
+    chosen = exemplar_runs(frames) if not frames.empty else pd.DataFrame()
+    if chosen.empty:
+        return _empty_figure()
     best = best_signals(aurocs)
     n = max(len(chosen), 1)
     fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 5.2), sharex="col", squeeze=False)
@@ -72,6 +85,8 @@ def figure_exemplars(frames: pd.DataFrame, aurocs: pd.DataFrame) -> Figure:
 
 def figure_aurocs(aurocs: pd.DataFrame, event: str = "worst") -> Figure:
     """AUROC per signal with its run-bootstrap interval; rows sequences, columns trackers, markers branches."""
+    if aurocs.empty:
+        return _empty_figure()
     data = aurocs[aurocs["event"] == event]
     sequences, methods = sorted(data["sequence"].unique()), sorted(data["method"].unique())
     fig, axes = plt.subplots(max(len(sequences), 1), max(len(methods), 1), squeeze=False,
@@ -101,6 +116,8 @@ def figure_aurocs(aurocs: pd.DataFrame, event: str = "worst") -> Figure:
 
 def figure_reliability(table: pd.DataFrame) -> Figure:
     """Median (solid) and 90th-percentile (dashed) local error per signal bin (low signal -> high signal)."""
+    if table.empty:
+        return _empty_figure()
     sequences, methods = sorted(table["sequence"].unique()), sorted(table["method"].unique())
     fig, axes = plt.subplots(max(len(sequences), 1), max(len(methods), 1), squeeze=False,
                              figsize=(4.2 * max(len(methods), 1), 3.0 * max(len(sequences), 1)))

@@ -13,7 +13,7 @@ from analysis.live.trust_frames import read_health
 from runners.synthetic_scene import SceneConfig, write_sequence
 from runners.trackers.failure_inputs import write_sequence_with_failure_tail
 from runners.trackers.flow_vo import main as flow_vo_main
-from runners.trackers.health import COLUMNS, EMBEDDED_LAYOUT, ORBSLAM3_LAYOUT, RATIOS, WRITTEN_BY, Direction
+from runners.trackers.health import COLUMNS, EMBEDDED_LAYOUT, ORBSLAM3_LAYOUT, RATIOS, SIGNALS_BY_TRACKER, Direction
 from runners.trackers.sparse_vo import main as sparse_vo_main
 from runners.trackers.trajectory_writer import STATE_FILE
 
@@ -47,7 +47,7 @@ def test_every_column_is_defined_once_with_a_meaning_and_each_layout_is_made_of_
         assert set(layout) <= set(COLUMNS) and len(set(layout)) == len(layout)
     assert set(ORBSLAM3_LAYOUT) == set(COLUMNS)
     assert all(c.meaning and c.label for c in COLUMNS.values())
-    assert all(COLUMNS[s].direction is Direction.HIGHER_IS_HEALTHIER for cols in WRITTEN_BY.values() for s in cols)
+    assert all(COLUMNS[s].direction is Direction.HIGHER_IS_HEALTHIER for cols in SIGNALS_BY_TRACKER.values() for s in cols)
 
 
 @pytest.mark.parametrize("tracker", ["sparse_vo", "flow_vo"])

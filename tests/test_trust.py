@@ -207,3 +207,12 @@ def test_with_no_study_run_the_page_data_is_empty_says_so_and_still_draws(tmp_pa
     for figure in (figure_exemplars(data.frames, data.aurocs), figure_aurocs(data.aurocs),
                    figure_reliability(data.reliability)):
         assert "no run records were read" in figure.axes[0].texts[0].get_text()
+
+
+def test_the_findings_say_how_many_runs_lack_the_ratio_columns():
+    from analysis.live.trust_report import old_records_sentence
+
+    inputs = pd.DataFrame({"sequence": ["s", "s"], "method": ["flow_vo", "flow_vo"],
+                           "tracker_version": ["0.2.0", "0.3.0"], "n_runs": [3, 5], "n_with_ratios": [0, 5]})
+    assert old_records_sentence(inputs).startswith("3 of the 8 runs read carry no ratio columns")
+    assert old_records_sentence(inputs.iloc[1:]) == ""

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from runners.trackers.health import COLUMNS, SIGNALS, WRITTEN_BY, Direction
+from runners.trackers.health import COLUMNS, SIGNALS, SIGNALS_BY_TRACKER, Direction
 from runners.vocabulary import Branch
 
 WORST_QUANTILE = 0.9
@@ -42,8 +42,8 @@ def signal_label(signal: str) -> str:
 
 
 def signals_of(method: str) -> tuple[str, ...]:
-    """The signals analysed for a tracker: those it writes (``health.WRITTEN_BY``), then the derived ones."""
-    return tuple(s for s in SIGNALS if s in WRITTEN_BY.get(method, SIGNALS)) + tuple(DERIVED)
+    """The signals analysed for a tracker: its own (``health.SIGNALS_BY_TRACKER``), then the derived ones."""
+    return tuple(s for s in SIGNALS if s in SIGNALS_BY_TRACKER.get(method, SIGNALS)) + tuple(DERIVED)
 
 
 def error_thresholds(frames: pd.DataFrame, quantile: float = WORST_QUANTILE) -> pd.Series:
@@ -69,7 +69,7 @@ def add_events_and_derived(frames: pd.DataFrame, quantile: float = WORST_QUANTIL
     for signal in SIGNALS:
         moments = _clean_moments(out, signal)
         joined = out[["sequence", "method"]].join(moments, on=["sequence", "method"])
-        written = out["method"].map(lambda m, s=signal: s in WRITTEN_BY.get(m, SIGNALS)).to_numpy(bool)
+        written = out["method"].map(lambda m, s=signal: s in SIGNALS_BY_TRACKER.get(m, SIGNALS)).to_numpy(bool)
         std = joined["std"].to_numpy(float)
         used = written & (std > 0)  # a signal constant over the clean frames cannot rank anything: left out
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -200,7 +200,22 @@ def findings_markdown(data: TrustData, max_sentences: int = 4) -> str:
                            f"({r['share_silent']:.0%})" for r in totals.to_dict("records"))
         chosen.append(f"Silent drift on {first}: of the worst-decile frames under corruption, the tracker itself "
                       f"reported state OK on {counts}.")
+    old = old_records_sentence(data.inputs)
+    if old:
+        chosen.append(old)
     return " ".join(chosen) if chosen else "No signal could be tested (no event frame and non-event frame pair)."
+
+
+def old_records_sentence(inputs: pd.DataFrame) -> str:
+    """Says how many runs read lack the ratio columns (written before runners.trackers 0.3.0), if any."""
+    if inputs.empty:
+        return ""
+    lacking = int((inputs["n_runs"] - inputs["n_with_ratios"]).sum())
+    if lacking == 0:
+        return ""
+    return (f"{lacking} of the {int(inputs['n_runs'].sum())} runs read carry no ratio columns (written before "
+            f"runners.trackers 0.3.0): their ratio signals are missing, not imputed; delete those run folders under "
+            f"the live root to re-run them.")
 
 
 def branch_markdown(data: TrustData) -> str:

@@ -77,11 +77,12 @@ RATIOS: tuple[str, ...] = ("n_correspondences", "inlier_ratio", "fb_survival")
 EMBEDDED_LAYOUT: tuple[str, ...] = BASE + RATIOS
 ORBSLAM3_LAYOUT: tuple[str, ...] = BASE + ORBSLAM3_OWN + RATIOS
 SIGNALS: tuple[str, ...] = tuple(n for n, c in COLUMNS.items() if c.direction is Direction.HIGHER_IS_HEALTHIER)
-# the columns a tracker writes with a value (the others of its layout are empty on every row)
-WRITTEN_BY: dict[str, tuple[str, ...]] = {
+# the distinct signals each tracker reports (the other signal columns of its layout are empty on every row, and
+# ORB-SLAM3's n_map_points is a copy of its n_inliers -- the bindings expose no map size -- so not a signal of its own)
+SIGNALS_BY_TRACKER: dict[str, tuple[str, ...]] = {
     "sparse_vo": ("n_inliers", "n_map_points", "n_correspondences", "inlier_ratio"),
     "flow_vo": ("n_inliers", "n_map_points", "n_correspondences", "inlier_ratio", "fb_survival"),
-    "orbslam3": ("n_inliers", "n_map_points", "n_correspondences", "inlier_ratio"),
+    "orbslam3": ("n_inliers", "n_correspondences", "inlier_ratio"),
 }
 
 

@@ -13,3 +13,11 @@ class ProjectError(Exception):
 
 class SequenceError(ProjectError, ValueError):
     """A sequence file is missing, unreadable, truncated or inconsistent (the message names the file)."""
+
+
+class SetupError(ProjectError, RuntimeError):
+    """The run cannot start: bad input or the tracker is not installed. The message says what to fix."""
+
+
+class OutputError(ProjectError, OSError):
+    """An output folder cannot be written (not a folder, read-only, on a full or missing disk): named, before work."""

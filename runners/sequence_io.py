@@ -15,11 +15,14 @@ from runners.atomic_io import atomic_write_bytes, atomic_write_text
 from runners.camera import (  # noqa: F401 (re-exported: the sequence's camera types)
     TUM_CAMERA_DEFAULTS,
     Intrinsics,
+    check_intrinsics,
     intrinsics_from_opencv_yaml,
     parse_opencv_yaml,
     read_text_file,
+    vslamlab_camera,
 )
 from runners.errors import SequenceError  # noqa: F401 (re-exported)
+from runners.text_tables import Row, check_increasing, csv_rows, floats_of, numeric_rows
 from runners.trajectory_io import TrajectoryFormatError, read_tum_rows
 from runners.tum_camera import TUM_INTRINSICS_FILE, intrinsics_yaml, tum_intrinsics
 
@@ -206,56 +209,38 @@ def write_frame(path: Path, image: np.ndarray) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------- text formats
-def _data_rows(path: Path, *, separator: str | None = None) -> list[list[str]]:
-    """Non-empty, non-comment rows whose first field is numeric (drops '#' comments and header lines)."""
-    rows = []
-    for line in read_text_file(path).splitlines():
-        stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
-            continue
-        fields = [f.strip() for f in (stripped.split(separator) if separator else stripped.split())]
-        try:
-            float(fields[0])
-        except ValueError:
-            continue  # header line
-        rows.append(fields)
-    return rows
+QUATERNION_NORM_TOLERANCE = 1e-3  # a ground-truth quaternion's |norm - 1| (TUM's 4 decimals are within 1e-4)
+_FRAME_LIST = "'timestamp filename' (seconds, then a path relative to the folder)"
+
+
+def frame_path(root: Path, name: str, listed_in: Path, line: int) -> Path:
+    """``root / name`` for a frame named in a list, which must be a path relative to the folder, inside it."""
+    relative = Path(name)
+    if relative.is_absolute() or ".." in relative.parts:
+        raise SequenceError(f"{listed_in}: line {line}: frame path {name!r}; accepted: a path relative to the "
+                            f"sequence folder, inside it (e.g. rgb/000000.png)")
+    return root / relative
+
+
+def read_timestamped_rows(path: Path) -> tuple[np.ndarray, list[str], list[int]]:
+    """TUM-style ``timestamp filename`` list (rgb.txt, depth.txt): seconds, names (which may hold spaces) and
+    each row's line; timestamps must be finite and strictly increasing."""
+    rows = numeric_rows(path, accepts=_FRAME_LIST, min_fields=2, maxsplit=1)
+    stamps = np.array([float(row.fields[0]) for row in rows], dtype=np.float64)
+    lines = [row.line for row in rows]
+    check_increasing(path, stamps, lines)
+    return stamps, [row.fields[1].strip() for row in rows], lines
 
 
 def read_timestamped_list(path: Path) -> tuple[np.ndarray, list[str]]:
     """TUM-style ``timestamp filename`` list (rgb.txt, depth.txt): (float64 seconds, relative paths)."""
-    rows = _data_rows(path)
-    if any(len(row) < 2 for row in rows):
-        raise SequenceError(f"{path}: every line must be 'timestamp filename'")
-    return np.array([float(row[0]) for row in rows], dtype=np.float64), [row[1] for row in rows]
+    stamps, names, _ = read_timestamped_rows(path)
+    return stamps, names
 
 
 def _intrinsics_from_vslamlab_yaml(path: Path, width: int, height: int) -> tuple[Intrinsics, float | None]:
-    """VSLAM-LAB calibration.yaml: ``cameras: [{cam_name: rgb_0, focal_length, principal_point, ...}]``."""
-    import yaml
-
-    text = read_text_file(path)
-    if text.lstrip().startswith("%YAML:1.0"):
-        return intrinsics_from_opencv_yaml(path, width, height), None
-    try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as error:
-        raise SequenceError(f"{path}: invalid YAML ({error})") from error
-    cameras = data.get("cameras") or []
-    camera = next((c for c in cameras if c.get("cam_name") == "rgb_0"), cameras[0] if cameras else None)
-    if camera is None:
-        raise SequenceError(f"{path}: no 'cameras' entry")
-    try:
-        fx, fy = (float(v) for v in camera["focal_length"])
-        cx, cy = (float(v) for v in camera["principal_point"])
-    except (KeyError, TypeError, ValueError) as error:
-        raise SequenceError(f"{path}: camera needs focal_length [fx, fy] and principal_point [cx, cy]") from error
-    w, h = (int(v) for v in camera.get("image_dimension", [width, height]))
-    if (w, h) == (0, 0):
-        w, h = width, height
-    distortion = tuple(float(v) for v in camera.get("distortion_coefficients", []) or [])
-    depth_factor = camera.get("depth_factor")
-    return Intrinsics(fx, fy, cx, cy, w, h, distortion), (float(depth_factor) if depth_factor else None)
+    """VSLAM-LAB calibration.yaml (either form): ``runners.camera.vslamlab_camera``."""
+    return vslamlab_camera(path, width, height)
 
 
 # --------------------------------------------------------------------------------------------- ground truth
@@ -274,8 +259,13 @@ def read_tum_like_trajectory(path: Path):
         raise SequenceError(str(error)) from error
     if not len(table):
         raise SequenceError(f"{path}: no poses")
-    header = read_text_file(path).splitlines()[0] if path.suffix.lower() == ".csv" else ""
+    header = read_text_file(path).lstrip("\ufeff").splitlines()[0] if path.suffix.lower() == ".csv" else ""
     stamps = table[:, 0] / 1e9 if "(ns)" in header else table[:, 0]
+    norms = np.linalg.norm(table[:, 4:8], axis=1)
+    if (np.abs(norms - 1.0) > QUATERNION_NORM_TOLERANCE).any():
+        bad = int(np.argmax(np.abs(norms - 1.0) > QUATERNION_NORM_TOLERANCE))
+        raise SequenceError(f"{path}: pose {bad + 1} (t={table[bad, 0]!r}): quaternion norm {norms[bad]:.6g}; "
+                            f"accepted: unit quaternions qx qy qz qw (|norm - 1| <= {QUATERNION_NORM_TOLERANCE})")
     quat_wxyz = np.roll(table[:, 4:8], 1, axis=1)
     return PoseTrajectory3D(positions_xyz=table[:, 1:4], orientations_quat_wxyz=quat_wxyz, timestamps=stamps)
 
@@ -299,16 +289,15 @@ def _kitti_poses_to_trajectory(poses_path: Path, timestamps: np.ndarray, root: P
     """
     from evo.core.trajectory import PoseTrajectory3D
 
-    rows = _data_rows(poses_path)
+    accepts = "12 numbers per line (a 3x4 camera-to-world pose, row-major)"
+    rows = numeric_rows(poses_path, accepts=accepts, min_fields=12, max_fields=12, header=False)
     indices = list(range(len(timestamps))) if indices is None else indices
     if indices and len(rows) <= indices[-1]:
         raise SequenceError(f"{poses_path}: {len(rows)} poses, but {root} has frame number {indices[-1]}")
     poses = []
-    for line_no, row in ((i + 1, rows[i]) for i in indices):
-        if len(row) != 12:
-            raise SequenceError(f"{poses_path}: row {line_no} has {len(row)} values, expected 12")
+    for row in (rows[i] for i in indices):
         pose = np.eye(4)
-        pose[:3, :] = np.array([float(v) for v in row]).reshape(3, 4)
+        pose[:3, :] = np.array(floats_of(poses_path, row, accepts)).reshape(3, 4)
         poses.append(pose)
     return PoseTrajectory3D(poses_se3=poses, timestamps=np.asarray(timestamps, dtype=np.float64))
 
@@ -335,20 +324,17 @@ def _frame_files(folder: Path) -> list[Path]:
 
 def _load_kitti(root: Path) -> Sequence:
     frames = _frame_files(root / "image_0")
-    times = [float(row[0]) for row in _data_rows(root / "times.txt")]
+    times_rows = numeric_rows(root / "times.txt", accepts="one time in seconds per line", max_fields=1,
+                              header=False)
+    times = [float(row.fields[0]) for row in times_rows]
+    check_increasing(root / "times.txt", np.array(times), [row.line for row in times_rows])
     indices = kitti_frame_indices(frames)
     if indices[-1] >= len(times):
         raise SequenceError(f"{root / 'times.txt'}: {len(times)} timestamps, but frame {frames[-1].name} "
                             f"needs row {indices[-1] + 1}")
     width, height = image_size(frames[0])
     calib = root / "calib.txt"
-    p0 = None
-    for line in read_text_file(calib).splitlines():
-        if line.startswith("P0:"):
-            p0 = [float(v) for v in line.split()[1:]]
-    if p0 is None or len(p0) != 12:
-        raise SequenceError(f"{calib}: no 'P0:' row with 12 numbers")
-    intrinsics = Intrinsics(p0[0], p0[5], p0[2], p0[6], width, height)
+    intrinsics = check_intrinsics(_kitti_p0(calib, width, height), f"{calib} (P0)", (width, height))
     poses = sorted((root / "poses").glob("*.txt")) if (root / "poses").is_dir() else []
     gt = poses[0] if len(poses) == 1 else (root / "poses" / f"{root.name}.txt" if poses else None)
     if gt is not None and not gt.is_file():
@@ -356,6 +342,19 @@ def _load_kitti(root: Path) -> Sequence:
     metadata = [root / "times.txt", calib] + poses
     return Sequence(root, root.name, SequenceLayout.KITTI.value, frames, np.array([times[i] for i in indices]),
                     intrinsics, groundtruth_path=gt, metadata_files=metadata, camera_source="calib.txt (P0)")
+
+
+def _kitti_p0(calib: Path, width: int, height: int) -> Intrinsics:
+    """The camera of KITTI's ``calib.txt`` row ``P0:`` (12 numbers, the 3x4 projection of camera 0)."""
+    accepts = "a row 'P0: ' then 12 numbers (the 3x4 projection matrix of camera 0)"
+    for number, line in enumerate(read_text_file(calib).splitlines(), start=1):
+        if line.startswith("P0:"):
+            values = line.split()[1:]
+            p0 = floats_of(calib, Row(number, values), accepts)
+            if len(p0) != 12:
+                raise SequenceError(f"{calib}: line {number}: {len(p0)} numbers; accepted: {accepts}")
+            return Intrinsics(p0[0], p0[5], p0[2], p0[6], width, height)
+    raise SequenceError(f"{calib}: no 'P0:' row; accepted: {accepts}")
 
 
 def _associate_nearest(stamps: np.ndarray, candidates: np.ndarray, max_diff: float) -> list[int | None]:
@@ -377,10 +376,10 @@ def _associate_nearest(stamps: np.ndarray, candidates: np.ndarray, max_diff: flo
 
 
 def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
-    stamps, names = read_timestamped_list(root / "rgb.txt")
+    stamps, names, lines = read_timestamped_rows(root / "rgb.txt")
     if not names:
-        raise SequenceError(f"{root / 'rgb.txt'}: lists no frames")
-    frames = [root / name for name in names]
+        raise SequenceError(f"{root / 'rgb.txt'}: lists no frames; accepted: {_FRAME_LIST} per line")
+    frames = [frame_path(root, name, root / "rgb.txt", line) for name, line in zip(names, lines)]
     width, height = image_size(frames[0])
     depth_paths, depth_scale, gt = None, None, None
     metadata = [root / "rgb.txt"]
@@ -388,18 +387,16 @@ def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
         intrinsics, depth_scale = _intrinsics_from_vslamlab_yaml(root / "calibration.yaml", width, height)
         metadata.append(root / "calibration.yaml")
         camera_source = "calibration.yaml"
-        pairs = parse_opencv_yaml(root / "calibration.yaml")
-        if "depth_factor" in pairs:
-            depth_scale = float(pairs["depth_factor"])
     else:
 
         intrinsics, camera_source = tum_intrinsics(root, width, height)
         metadata += sorted(p for p in root.glob("intrinsics*/*") if p.is_file())
         metadata += [p for p in (root / "accelerometer.txt",) if p.is_file()]
     if (root / "depth.txt").is_file():
-        depth_stamps, depth_names = read_timestamped_list(root / "depth.txt")
+        depth_stamps, depth_names, depth_lines = read_timestamped_rows(root / "depth.txt")
         matches = _associate_nearest(stamps, depth_stamps, TUM_DEPTH_ASSOCIATION_MAX_DIFF_S)
-        depth_paths = [None if m is None else root / depth_names[m] for m in matches]
+        depth_paths = [None if m is None else frame_path(root, depth_names[m], root / "depth.txt", depth_lines[m])
+                       for m in matches]
         depth_scale = depth_scale or TUM_DEPTH_SCALE
         metadata.append(root / "depth.txt")
     if (root / "groundtruth.txt").is_file():
@@ -409,31 +406,29 @@ def _load_rgb_txt(root: Path, layout: SequenceLayout) -> Sequence:
                     metadata, camera_source)
 
 
-def _load_vslamlab(root: Path) -> Sequence:
-    import csv
+_CSV_COLUMNS = {"ts": ("ts_rgb_0", "ts_rgb0"), "path": ("path_rgb_0", "path_rgb0"),
+                "depth": ("path_depth_0", "path_depth0")}
 
+
+def _load_vslamlab(root: Path) -> Sequence:
     csv_path = root / "rgb.csv"
-    with open(csv_path, newline="", encoding="utf-8") as handle:
-        rows = list(csv.reader(handle))
-    if len(rows) < 2:
+    header, columns, body = csv_rows(csv_path, _CSV_COLUMNS, may_be_empty=("depth",))
+    if "ts" not in columns or "path" not in columns:
+        raise SequenceError(f"{csv_path}: header {header}; accepted: a first line with ts_rgb_0 (ns) and "
+                            f"path_rgb_0 columns (optionally ts_depth_0 (ns), path_depth_0)")
+    if not body:
         raise SequenceError(f"{csv_path}: no frames listed")
-    header = [h.strip() for h in rows[0]]
-    ts_col = next((i for i, h in enumerate(header) if h.startswith("ts_rgb") and h.split()[0] in
-                   ("ts_rgb_0", "ts_rgb0")), None)
-    path_col = next((i for i, h in enumerate(header) if h in ("path_rgb_0", "path_rgb0")), None)
-    if ts_col is None or path_col is None:
-        raise SequenceError(f"{csv_path}: header needs ts_rgb_0 and path_rgb_0 columns, got {header}")
+    ts_col, path_col, depth_col = columns["ts"], columns["path"], columns.get("depth")
     scale = 1e-9 if "(ns)" in header[ts_col] else 1.0
-    depth_col = next((i for i, h in enumerate(header) if h in ("path_depth_0", "path_depth0")), None)
-    body = [r for r in rows[1:] if r]
-    try:
-        stamps = np.array([float(r[ts_col]) * scale for r in body], dtype=np.float64)
-    except (ValueError, IndexError) as error:
-        raise SequenceError(f"{csv_path}: bad timestamp ({error})") from error
-    frames = [root / r[path_col].strip() for r in body]
+    accepts = f"a number in column {header[ts_col]!r}"
+    stamps = np.array([floats_of(csv_path, Row(r.line, [r.fields[ts_col]]), accepts)[0] * scale for r in body],
+                      dtype=np.float64)
+    check_increasing(csv_path, stamps, [r.line for r in body])
+    frames = [frame_path(root, r.fields[path_col], csv_path, r.line) for r in body]
     width, height = image_size(frames[0])
     intrinsics, depth_scale = _intrinsics_from_vslamlab_yaml(root / "calibration.yaml", width, height)
-    depth_paths = [root / r[depth_col].strip() for r in body] if depth_col is not None else None
+    depth_paths = ([frame_path(root, r.fields[depth_col], csv_path, r.line) if r.fields[depth_col] else None
+                    for r in body] if depth_col is not None else None)
     if depth_paths is not None and depth_scale is None:
         depth_scale = TUM_DEPTH_SCALE
     gt = root / "groundtruth.csv" if (root / "groundtruth.csv").is_file() else None

@@ -10,7 +10,13 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from runners.camera import TUM_CAMERA_DEFAULTS, Intrinsics, intrinsics_from_opencv_yaml, parse_opencv_yaml
+from runners.camera import (
+    TUM_CAMERA_DEFAULTS,
+    Intrinsics,
+    check_intrinsics,
+    intrinsics_from_opencv_yaml,
+    read_opencv_yaml,
+)
 from runners.errors import SequenceError
 
 # A TUM camera named in a folder name: ``rgbd_dataset_freiburg2_desk``, ``tum_fr1_xyz_head90``, ``fr3_office``.
@@ -24,23 +30,30 @@ def tum_camera_of(name: str) -> str | None:
     return found.pop() if len(found) == 1 else None
 
 
+def camera_files(root: Path) -> list[Path]:
+    """The YAML files that may hold a raw TUM folder's camera: exactly ``intrinsics*/*.yaml``, monocular ones
+    first. A stray ``*.yaml`` at the root (e.g. a KITTI ORB-SLAM settings file copied in) is never taken."""
+    files = sorted(p for p in root.glob("intrinsics*/*.yaml") if p.is_file())
+    return sorted(files, key=lambda p: ("monocular" not in p.name.lower(), p.as_posix()))
+
+
 def tum_intrinsics(root: Path, width: int, height: int) -> tuple[Intrinsics, str]:
     """Intrinsics of a raw TUM folder and where they came from: an intrinsics YAML in the folder, else the
     official values of the one TUM camera its name identifies; anything else is refused (never a guess)."""
-    for pattern in ("intrinsics*/*Monocular*.yaml", "intrinsics*/*.yaml", "*.yaml"):
-        for candidate in sorted(root.glob(pattern)):
-            pairs = parse_opencv_yaml(candidate)
-            if "Camera.fx" in pairs:
-                return intrinsics_from_opencv_yaml(candidate, width, height), candidate.relative_to(root).as_posix()
+    for candidate in camera_files(root):
+        if "Camera.fx" in read_opencv_yaml(candidate):
+            return intrinsics_from_opencv_yaml(candidate, width, height), candidate.relative_to(root).as_posix()
     camera = tum_camera_of(root.name)
     if camera is None:
         raise SequenceError(
             f"{root}: no camera calibration. Add calibration.yaml (VSLAM-LAB format, see README 'Sequence formats'), "
-            f"or an OpenCV-style intrinsics/<name>.yaml with Camera.fx/fy/cx/cy, or name the folder after its TUM "
+            f"or an OpenCV-style intrinsics/<name>.yaml with Camera.fx/fy/cx/cy (a *.yaml at the folder's root is not "
+            f"read), or name the folder after its TUM "
             f"camera (e.g. rgbd_dataset_freiburg2_desk)")
     fx, fy, cx, cy, *dist = TUM_CAMERA_DEFAULTS[camera]
-    return (Intrinsics(fx, fy, cx, cy, width, height, tuple(dist) if any(dist) else ()),
-            f"TUM {camera} (official intrinsics, camera named by the folder name)")
+    source = f"TUM {camera} (official intrinsics, camera named by the folder name)"
+    intrinsics = Intrinsics(fx, fy, cx, cy, width, height, tuple(dist) if any(dist) else ())
+    return check_intrinsics(intrinsics, f"{root}: {source}", (width, height)), source
 
 
 def intrinsics_yaml(intrinsics: Intrinsics) -> str:

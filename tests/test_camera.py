@@ -29,8 +29,10 @@ TUM_OFFICIAL = {
 
 
 def raw_tum(tmp_path, name: str, *, with_depth: bool = False):
-    """A raw TUM RGB-D folder (rgb/ + rgb.txt + groundtruth.txt) named ``name``, no intrinsics file."""
-    root = write_synthetic_sequence(tmp_path / name, SequenceLayout.TUM, n_frames=4, with_depth=with_depth)
+    """A raw TUM RGB-D folder (rgb/ + rgb.txt + groundtruth.txt) named ``name``, no intrinsics file; its frames
+    are the TUM cameras' 640x480 (their official principal points lie inside only such frames)."""
+    root = write_synthetic_sequence(tmp_path / name, SequenceLayout.TUM, n_frames=4, with_depth=with_depth,
+                                    width=640, height=480)
     shutil.rmtree(root / "intrinsics")
     return root
 

@@ -13,7 +13,7 @@ from runners.adapters.runner import RunLimits, run_tracker
 from runners.atomic_io import atomic_write_text
 from runners.preflight import PreflightError, preflight
 from runners.run_paths import RunKey
-from runners.sequence_io import SequenceLayout, load_sequence
+from runners.sequence_io import SequenceError, SequenceLayout, load_sequence
 from runners.vocabulary import RunnerStatus
 
 
@@ -60,7 +60,7 @@ BREAKS = {"truncated frame": truncate, "different-size frame": resize, "undecoda
 def test_bad_input_is_a_setup_error_not_a_tracker_failure(tmp_path, problem):
     root = _sequence(tmp_path)
     culprit = BREAKS[problem](root)
-    with pytest.raises(PreflightError, match=str(culprit.name)):
+    with pytest.raises(SequenceError, match=str(culprit.name)):  # a PreflightError, or the loader's own refusal
         preflight(load_sequence(root))
     record = run_tracker(root, TrackerSpec("flow_vo", "embedded", {"threads": 1}), RunKey("seq", "none", 0, "flow_vo", 0),
                          tmp_path / "runs", limits=RunLimits(timeout_s=120))

@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from runners.errors import ProjectError
+from runners.errors import SetupError  # noqa: F401 (re-exported: where adapters have always taken it)
 from runners.process_runner import ProcessResult
 from runners.run_record import TimestampSource, map_to_frame_times, read_raw_trajectory
 from runners.sequence_io import Sequence
@@ -28,10 +28,6 @@ class AdapterKind(str, Enum):
     VSLAMLAB = "vslamlab"
     EMBEDDED = "embedded"
     ORBSLAM3 = "orbslam3"          # ORB-SLAM3 monocular through pyorbslam3 (runners.adapters.orbslam3)
-
-
-class SetupError(ProjectError, RuntimeError):
-    """The run cannot start: bad input or the tracker is not installed. The message says what to fix."""
 
 
 @dataclass(frozen=True)

@@ -10,41 +10,16 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from runners.adapters.base import SetupError
 from runners.atomic_io import atomic_write_text, sha256_file
-from runners.sequence_io import Intrinsics, Sequence, SequenceError, load_sequence
+from runners.sequence_io import Intrinsics, Sequence
 
 
 def load_checked_sequence(sequence_dir: str | Path) -> Sequence:
-    """Load a sequence and check every listed frame exists and is non-empty; ``SetupError`` otherwise."""
-    try:
-        sequence = load_sequence(sequence_dir)
-    except (SequenceError, OSError, ValueError) as error:
-        raise SetupError(f"bad input sequence: {error}") from error
-    if len(sequence) == 0:
-        raise SetupError(f"bad input sequence: {sequence_dir} lists no frames")
-    missing = [path for path in sequence.frame_paths if not path.is_file()]
-    if missing:
-        raise SetupError(f"bad input sequence: {len(missing)} of {len(sequence)} frames are missing, "
-                         f"first {missing[0]}")
-    if str(getattr(sequence.layout, "value", sequence.layout)) == "kitti":
-        _check_kitti_numbering(sequence)
-    empty = [path for path in sequence.frame_paths if path.stat().st_size == 0]
-    if empty:
-        raise SetupError(f"bad input sequence: {len(empty)} frames are empty files, first {empty[0]}")
-    stamps = np.asarray(sequence.timestamps, dtype=np.float64)
-    if stamps.size != len(sequence) or not np.all(np.isfinite(stamps)) or np.any(np.diff(stamps) <= 0):
-        raise SetupError(f"bad input sequence: {sequence_dir} timestamps are not finite and strictly increasing")
-    return sequence
+    """Load a sequence and check its structure and camera (``runners.preflight.open_sequence`` without decoding
+    the frames); a ``PreflightError`` (a ``SetupError``) otherwise."""
+    from runners.preflight import open_sequence
 
-
-def _check_kitti_numbering(sequence: Sequence) -> None:
-    """KITTI frames are numbered 000000, 000001, ...: a gap means a missing frame (times would shift)."""
-    for position, path in enumerate(sequence.frame_paths):
-        if not path.stem.isdigit() or int(path.stem) != position:
-            expected = f"{position:06d}{path.suffix}"
-            raise SetupError(f"bad input sequence: frame {path.parent / expected} is missing "
-                             f"(found {path.name} at position {position} of image_0/)")
+    return open_sequence(sequence_dir, decode=False)
 
 
 def link_frames(sequence: Sequence, folder: Path, stem_width: int = 6) -> list[str]:

@@ -111,7 +111,9 @@ def load_cli_inputs(args: argparse.Namespace, config_cls: type, name: str):
 
     Every tracker's CLI (embedded or ORB-SLAM3) refuses the same bad input the same way, before any work.
     """
-    from runners.sequence_io import SequenceError, load_sequence
+    from runners.errors import OutputError
+    from runners.preflight import check_output_dir, open_sequence
+    from runners.sequence_io import SequenceError
 
     if args.threads is not None:  # our own OpenCV (frame decoding); a wrapped system's threads are its own
         cv2.setNumThreads(args.threads)
@@ -119,12 +121,10 @@ def load_cli_inputs(args: argparse.Namespace, config_cls: type, name: str):
         config = load_config(config_cls, args.config)
         if args.max_frames is not None and args.max_frames < 1:
             raise ConfigError(f"--max-frames must be >= 1, got {args.max_frames}")
-        sequence = load_sequence(args.sequence)
-        if args.max_frames is not None:
-            sequence = sequence.head(args.max_frames)
-        if len(sequence) == 0:
-            raise SequenceError(f"{args.sequence}: sequence has no frames")
-    except (ConfigError, SequenceError, OSError) as error:
+        # the sweep's own check (runners.preflight): schema, timestamps, camera ranges, every used frame decoded
+        sequence = open_sequence(args.sequence, max_frames=args.max_frames)
+        check_output_dir(args.out, "--out")
+    except (ConfigError, SequenceError, OutputError, OSError) as error:
         print(f"{name}: error: {error}", file=sys.stderr)
         return None
     return config, sequence

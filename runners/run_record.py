@@ -125,6 +125,8 @@ class RunRecord:
     diagnostics: dict[str, Any] = field(default_factory=dict)
     # pids of descendants still running when the tracker ended, and of any that survived the runner's kill
     stray_processes: dict[str, list[int]] = field(default_factory=dict)
+    # everything that changes the result (runners.run_identity): compared on resume
+    identity: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
     host: dict[str, Any] = field(default_factory=host_info)
     code: dict[str, Any] = field(default_factory=git_code_version)

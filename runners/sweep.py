@@ -22,12 +22,20 @@ from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Sequence
 
-from runners.adapters.base import SetupError, TrackerSpec
+from runners.adapters.base import TrackerSpec
+from runners.adapters.registry import check_tracker_options
 from runners.adapters.runner import RunLimits, run_tracker
 from runners.adapters.staging import input_digest, load_checked_sequence
-from runners.errors import ProjectError
+from runners.errors import OutputError, ProjectError
 from runners.process_runner import MemoryLimitMode
 from runners.progress import tqdm
+from runners.run_identity import (
+    INPUT_IDENTITY_FIELDS,
+    identity_differences,
+    limits_verdict,
+    recorded_identity,
+    run_identity,
+)
 from runners.run_paths import DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
 from runners.run_record import load_run_record, remove_stale_temp_dirs
 from runners.validation import ParameterError, choice, count, known_keys, positive_number, seed_list, text
@@ -37,6 +45,7 @@ from runners.vocabulary import (
     Branch,
     RunnerStatus,
     SeverityError,
+    SweepOutcome,
     UnknownFamilyError,
     branch_of,
     check_severity,
@@ -129,13 +138,16 @@ def build_grid(variants: Iterable[Variant], trackers: Iterable[TrackerSpec], see
     variants, trackers, seeds = list(variants), list(trackers), sorted(set(seed_list("seeds", seeds)))
     names = [t.name for t in trackers]
     if len(set(names)) != len(names):
-        raise ValueError(f"tracker names must be unique in a sweep, got {names}")
+        raise ParameterError("trackers", "unique tracker names (the name is part of the run key)", names,
+                             got=f"tracker names must be unique in a sweep, got {names}")
+    for tracker in trackers:
+        check_tracker_options(tracker)
     claimed: dict[tuple[str, str, str, int], Path] = {}
     for variant in variants:
         label = (variant.seq, variant.branch, variant.corruption, int(variant.severity))
         if label in claimed and claimed[label] != variant.sequence_dir:
-            raise ValueError(f"variant {label} given twice with different folders: {claimed[label]} and "
-                             f"{variant.sequence_dir}")
+            raise ParameterError("variants", "one folder per (seq, branch, corruption, severity)", label,
+                                 got=f"{label} given twice with different folders: {claimed[label]} and {variant.sequence_dir}")
         claimed[label] = variant.sequence_dir
     unique = {(v.seq, v.branch, v.corruption, int(v.severity)): v for v in variants}
     grid = [GridEntry(v, t, s) for v in unique.values() for t in trackers for s in seeds]
@@ -172,7 +184,8 @@ def _variant_from_dict(data: Any, origin: str) -> Variant:
 
 def _tracker_from_dict(data: Any, origin: str) -> TrackerSpec:
     known_keys("tracker", data, _TRACKER_KEYS, origin)
-    return TrackerSpec(text("tracker name", data.get("name"), origin=origin), data["kind"], data.get("options", {}))
+    spec = TrackerSpec(text("tracker name", data.get("name"), origin=origin), data["kind"], data.get("options", {}))
+    return check_tracker_options(spec, origin)
 
 
 @dataclass
@@ -203,9 +216,11 @@ class SweepSpec:
             executor = choice("executor", data.get("executor", ExecutorKind.LOCAL.value),
                               [e.value for e in ExecutorKind], origin)
             seeds = seed_list("seeds", data.get("seeds", [0]), origin=origin)
-            return cls(variants=variants, trackers=trackers, seeds=seeds, limits=limits,
+            spec = cls(variants=variants, trackers=trackers, seeds=seeds, limits=limits,
                        executor=ExecutorKind(executor), workers=count("workers", data.get("workers"), minimum=1, optional=True, origin=origin),
                        dask_address=text("dask_address", data.get("dask_address"), optional=True, origin=origin))
+            spec.grid()  # duplicate tracker names, one label with two folders: refused here, named
+            return spec
         except ParameterError as error:
             if origin and not str(error).startswith(origin):
                 raise ParameterError(error.field, error.accepts, error.value, origin, error.got) from error
@@ -244,7 +259,8 @@ def _summary(key: RunKey, record, action: str) -> dict[str, Any]:
             "n_poses": (record.trajectory or {}).get("n_poses", 0), "action": action}
 
 
-NOT_RECORDED = "NOT_RECORDED"  # summary-only status: the runner itself failed, no record was written (retried later)
+NOT_RECORDED = SweepOutcome.NOT_RECORDED.value  # summary-only: the runner itself failed, no record (retried later)
+IDENTITY_CHANGED = SweepOutcome.IDENTITY_CHANGED.value  # summary-only: another identity's record holds the key
 
 
 def _not_recorded(key: RunKey, error: BaseException) -> dict[str, Any]:
@@ -269,13 +285,9 @@ def input_digests(entries: Sequence[GridEntry], hash_frame_content: bool = False
     for folder in sorted({entry.variant.sequence_dir for entry in entries}):
         try:
             digests[folder] = input_digest(load_checked_sequence(folder), hash_frame_content)
-        except SetupError:
+        except (ProjectError, OSError):  # bad input: that variant's runs record it (SETUP_ERROR), the others run
             digests[folder] = None
     return digests
-
-
-# Fields of an input digest that identify the input itself (not where it lies on disk).
-INPUT_IDENTITY_FIELDS = ("frame_manifest_sha256", "frame_content_sha256", "metadata_sha256", "variant_sha256")
 
 
 def inputs_changed(recorded: dict[str, Any] | None, current: dict[str, Any] | None) -> bool:
@@ -286,13 +298,45 @@ def inputs_changed(recorded: dict[str, Any] | None, current: dict[str, Any] | No
                if current.get(name) is not None)
 
 
+def _refused(entry: GridEntry, differences: list[str]) -> dict[str, Any]:
+    folder = run_dir(Path("."), entry.key).as_posix()
+    return {**entry.key.as_dict(), "run_id": entry.key.run_id, "status": IDENTITY_CHANGED,
+            "message": f"the record at {folder} was made under another identity ({'; '.join(differences)}); it is "
+                       "kept and not reported as this spec's result: give the changed tracker its own name or use "
+                       "another runs root (docs/inputs_and_faults.md)",
+            "wall_time_s": None, "peak_rss_bytes": None, "n_poses": 0, "action": "refused"}
+
+
+def current_identity(entry: GridEntry, limits: RunLimits, versions: dict[str, str | None]) -> dict[str, Any]:
+    """The identity this spec gives ``entry`` (input left out: an input change re-runs, ``inputs_changed``)."""
+    options = {k: str(v) if isinstance(v, Path) else v for k, v in entry.tracker.options.items()}
+    return run_identity(entry.tracker.name, entry.tracker.kind.value, options, versions.get(entry.tracker.name),
+                        entry.seed, limits.as_dict(), None)
+
+
+def identity_changes(record, entry: GridEntry, limits: RunLimits, versions: dict[str, str | None]) -> list[str]:
+    """What differs between ``record``'s identity and this spec's for ``entry`` (``runners.run_identity``);
+    ``["rerun"]`` when only its limit did and it was killed there."""
+    differences = identity_differences(recorded_identity(record), current_identity(entry, limits, versions))
+    verdict = limits_verdict(record, limits.as_dict())
+    if verdict == "rerun":
+        return differences or ["rerun"]
+    return differences + ([verdict] if verdict else [])
+
+
 def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: bool = True,
-         digests: dict[Path, dict[str, Any] | None] | None = None) -> tuple[list[GridEntry], list[dict[str, Any]]]:
-    """Split the grid into entries still to run and summary rows of complete records (skipped).
+         digests: dict[Path, dict[str, Any] | None] | None = None,
+         limits: RunLimits | None = None) -> tuple[list[GridEntry], list[dict[str, Any]]]:
+    """Split the grid into entries still to run and summary rows of complete records (skipped or refused).
 
     With ``digests`` (current input digest per input folder), a finished record made from different
-    input is stale and runs again; the new record replaces it atomically.
+    input is stale and runs again; the new record replaces it atomically. With ``limits`` (the sweep's), a
+    finished record made under another identity (options, config, tracker version, seed, limits:
+    ``runners.run_identity``) is refused: an ``IDENTITY_CHANGED`` row naming what differs, the record kept.
     """
+    from runners.adapters.registry import make_adapter
+
+    versions = {t.name: make_adapter(t).version() for t in {e.tracker for e in grid}} if limits is not None else {}
     pending, done = [], []
     for entry in grid:
         folder = run_dir(runs_root, entry.key)
@@ -307,6 +351,11 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
             pending.append(entry)
         elif inputs_changed(record.inputs, current):
             pending.append(entry)
+        elif limits is not None and (differences := identity_changes(record, entry, limits, versions)):
+            if differences == ["rerun"]:
+                pending.append(entry)  # killed at its limit, now another limit: the limit's result, re-run
+            else:
+                done.append(_refused(entry, differences))
         else:
             done.append(_summary(entry.key, record, "skipped"))
     return pending, done
@@ -386,12 +435,17 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
     ``launcher``: how the local pool starts runs (``Launcher``); the serial and Dask executors, whose runs
     share a process with other threads, always start a fresh interpreter.
     """
+    from runners.preflight import check_output_dir
+
     executor = ExecutorKind(executor)
+    if executor is ExecutorKind.DASK and dask_client is None and not dask_address:
+        raise ParameterError("dask_address", "a scheduler address (tcp://host:port) with the Dask executor",
+                             dask_address)
     warm = Launcher(launcher) is Launcher.WARM and executor is ExecutorKind.LOCAL
-    runs_root = Path(runs_root)
+    runs_root = check_output_dir(runs_root, "runs root")  # read-only, a file: refused before any run
     remove_stale_temp_dirs(runs_root)
     digests = input_digests(grid, hash_frame_content)
-    pending, rows = plan(grid, runs_root, retry_setup_errors, digests)
+    pending, rows = plan(grid, runs_root, retry_setup_errors, digests, limits)
     tasks = make_tasks(pending, runs_root, limits, digests, warm)
     if executor is ExecutorKind.SERIAL:
         results: Iterable[dict[str, Any]] = (execute_task(task) for task in tasks)
@@ -486,12 +540,30 @@ def status_counts(table: pd.DataFrame) -> pd.DataFrame:
     return counts.reset_index()
 
 
+def _workers_argument(value: str) -> int:
+    """``--workers``: an integer >= 1 (0 or a negative number is refused, never taken for the default)."""
+    try:
+        return int(count("--workers", int(value), minimum=1))
+    except (ValueError, ParameterError):
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value!r}") from None
+
+
+def report_unfinished(table: pd.DataFrame) -> int:
+    """Print every entry that has no record of this spec's run, with its reason, to stderr; return how many."""
+    unfinished = table[table["status"].isin([outcome.value for outcome in SweepOutcome])]
+    for row in unfinished.itertuples():
+        print(f"{row.status}: {row.run_id}: {row.message}", file=sys.stderr)
+    return len(unfinished)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Exit 0 when every entry has a record of this spec's run, 1 when some have none (each printed with its
+    reason: ``NOT_RECORDED``, ``IDENTITY_CHANGED``), 2 for a spec, runs root or option that is refused."""
     parser = argparse.ArgumentParser(description="Run (or resume) a sweep described by a JSON spec.")
     parser.add_argument("spec", help="JSON sweep spec (variants, trackers, seeds, timeout_s, memory_limit_mb)")
     parser.add_argument("--runs-root", default=str(DEFAULT_RUNS_ROOT))
     parser.add_argument("--executor", choices=[kind.value for kind in ExecutorKind], default=None)
-    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--workers", type=_workers_argument, default=None)
     parser.add_argument("--dask-address", default=None)
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
@@ -504,11 +576,15 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("executor", "workers", "dask_address"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
-    table = run_sweep_spec(spec, args.runs_root, **options)
+    try:
+        table = run_sweep_spec(spec, args.runs_root, **options)
+    except (OutputError, ParameterError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     counts = table["status"].value_counts().to_dict()
     print(json.dumps({"runs": len(table), "status_counts": counts,
                       "ran": int((table["action"] == "ran").sum())}, sort_keys=True))
-    return 0
+    return 1 if report_unfinished(table) else 0
 
 
 if __name__ == "__main__":

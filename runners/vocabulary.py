@@ -294,3 +294,10 @@ class RunnerStatus(str, Enum):
     def tracker_ran(self) -> bool:
         """False only when the tracker was never started (the configuration stays 'missing')."""
         return self is not RunnerStatus.SETUP_ERROR
+
+
+class SweepOutcome(str, Enum):
+    """Summary-only statuses of a sweep entry that has no record of this spec's run (never in ``run.json``)."""
+
+    NOT_RECORDED = "NOT_RECORDED"          # the runner itself failed, no record was written (retried later)
+    IDENTITY_CHANGED = "IDENTITY_CHANGED"  # a record made under another identity holds the key (refused, kept)

@@ -34,5 +34,5 @@ def test_dask_local_cluster_runs_grid_and_skips_finished(tmp_path):
 def test_dask_executor_without_client_or_address_is_a_clear_error(tmp_path):
     seq = write_kitti_sequence(tmp_path / "seq", n_frames=4)
     grid = build_grid([Variant(seq, "tiny")], [TrackerSpec("fake", "embedded", {"script": "x.py"})], [0])
-    with pytest.raises(ValueError, match="needs a dask_client or a dask_address"):
+    with pytest.raises(ValueError, match="dask_address must be a scheduler address"):
         run_sweep(grid, tmp_path / "runs", executor=ExecutorKind.DASK, progress=False)

@@ -90,7 +90,7 @@ def test_sweep_variants_with_a_branch_get_their_own_keys(tmp_path):
 
     image_fog = Variant(tmp_path / "a", "s", "fog", 2, "image_space")
     geometry_fog = Variant(tmp_path / "b", "s", "fog", 2, "geometry_aware")
-    grid = build_grid([image_fog, geometry_fog], [TrackerSpec("t", "embedded", {"tracker": "sparse_vo"})], [0])
+    grid = build_grid([image_fog, geometry_fog], [TrackerSpec("t", "embedded", {"module": "runners.trackers.sparse_vo"})], [0])
     assert [entry.key.run_id for entry in grid] == [
         "seq=s/branch=geometry_aware/corruption=fog/severity=2/tracker=t/seed=0",
         "seq=s/branch=image_space/corruption=fog/severity=2/tracker=t/seed=0"]

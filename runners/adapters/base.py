@@ -136,6 +136,8 @@ class TrackerAdapter(ABC):
 
     # The option naming a path inside the tracker's git checkout (its commit is the version), if any.
     checkout_option: str | None = None
+    # Every option name this adapter reads (``version`` is everyone's): any other name is refused, listing these.
+    accepted_options: tuple[str, ...] = ("version",)
     # Whether a ``python -m module`` command of this adapter may run as a fork of a warm worker
     # (``runners.process_runner.InProcessEntry``); external programs always start fresh.
     warm_start: bool = False

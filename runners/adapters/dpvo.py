@@ -48,6 +48,7 @@ class DpvoAdapter(TrackerAdapter):
     checkout_option = "root"
 
     kind = AdapterKind.DPVO
+    accepted_options = ("config", "network", "opts", "python", "root", "seed_bootstrap", "stride", "version")
 
     def _root(self) -> Path:
         return require_file(self.options.get("root"), "DPVO checkout (folder with demo.py)", "root")

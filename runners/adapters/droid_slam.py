@@ -43,6 +43,7 @@ class DroidSlamAdapter(TrackerAdapter):
     checkout_option = "root"
 
     kind = AdapterKind.DROID_SLAM
+    accepted_options = ("buffer", "droid_args", "python", "root", "stride", "upsample", "weights", "version")
 
     def check_installation(self) -> None:
         require_file(self.options.get("root"), "DROID-SLAM checkout", "root")

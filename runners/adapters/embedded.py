@@ -26,6 +26,7 @@ class EmbeddedAdapter(TrackerAdapter):
     """Runs ``runners.trackers.sparse_vo`` / ``flow_vo`` (or a contract-following script) as a subprocess."""
 
     kind = AdapterKind.EMBEDDED
+    accepted_options = ("module", "script", "python", "max_frames", "config", "threads", "version")
     warm_start = True
 
     def warm_modules(self) -> tuple[str, ...]:

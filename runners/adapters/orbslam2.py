@@ -100,6 +100,7 @@ class OrbSlam2Adapter(TrackerAdapter):
     checkout_option = "executable"
 
     kind = AdapterKind.ORBSLAM2
+    accepted_options = ("example", "executable", "orb", "rgb_order", "vocabulary", "xvfb", "version")
 
     def _example(self) -> OrbSlam2Example:
         style = self.options.get("example")

@@ -67,6 +67,7 @@ class Orbslam3Adapter(EmbeddedAdapter):
     """ORB-SLAM3 monocular, per-frame trajectory (keyframes and settings kept beside it)."""
 
     kind = AdapterKind.ORBSLAM3
+    accepted_options = EmbeddedAdapter.accepted_options + ("vocabulary", "vocabulary_training", "download_vocabulary", "settings")
 
     def __init__(self, spec: TrackerSpec) -> None:
         super().__init__(spec)

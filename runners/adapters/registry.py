@@ -6,6 +6,7 @@ import importlib
 from runners.adapters.base import AdapterKind, TrackerAdapter, TrackerSpec
 from runners.errors import ProjectError
 from runners.trackers import TrackerName
+from runners.validation import known_keys
 
 
 class UnknownTrackerError(ProjectError, ValueError):
@@ -43,6 +44,14 @@ def adapter_class(kind: AdapterKind | str) -> type[TrackerAdapter]:
     """The adapter class for ``kind``; an unknown kind is a ValueError naming the known ones, never a fallback."""
     module, name = ADAPTERS[AdapterKind(kind)]
     return getattr(importlib.import_module(module), name)
+
+
+def check_tracker_options(spec: TrackerSpec, origin: str = "") -> TrackerSpec:
+    """``spec`` whose option names are all its adapter's (``accepted_options``); a typo (``max_frame``) is a
+    ``ParameterError`` listing the accepted names, never an ignored option and a full-length run."""
+    accepted = adapter_class(spec.kind).accepted_options
+    known_keys(f"tracker {spec.name!r} options", dict(spec.options), accepted, origin)
+    return spec
 
 
 def make_adapter(spec: TrackerSpec) -> TrackerAdapter:

@@ -8,10 +8,12 @@ from typing import Any
 
 from runners.adapters.base import SetupError, TrackerSpec, classify
 from runners.adapters.registry import make_adapter
-from runners.adapters.staging import input_digest, load_checked_sequence
+from runners.adapters.staging import check_variant_label, input_digest, load_checked_sequence
 from runners.atomic_io import with_path
+from runners.errors import SequenceError
 from runners.preflight import preflight
 from runners.process_runner import InProcessEntry, MemoryLimitMode, run_process
+from runners.run_identity import run_identity
 from runners.run_paths import RunKey, is_complete, run_dir
 from runners.run_record import (
     STDERR_FILE,
@@ -104,6 +106,12 @@ def _stray_note(result) -> str:
     return note
 
 
+def identity_of(spec: TrackerSpec, record: RunRecord, limits: RunLimits) -> dict[str, Any]:
+    """The identity of the run ``record`` is being made for (``runners.run_identity``)."""
+    return run_identity(spec.name, spec.kind.value, record.tracker["options"], record.tracker.get("version"),
+                        record.key.seed, limits.as_dict(), record.inputs)
+
+
 def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_root: str | Path, *,
                 limits: RunLimits = RunLimits(), digest: dict[str, Any] | None = None, replace: bool = False,
                 extra_parameters: dict[str, Any] | None = None, warm: bool = False) -> RunRecord:
@@ -132,12 +140,15 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
         try:
             adapter.check_installation()
             sequence = preflight(load_checked_sequence(sequence_dir))  # decode every frame: bad input is no failure
+            check_variant_label(sequence.root, key)
             record.inputs = digest if digest is not None else input_digest(sequence)
+            record.identity = identity_of(spec, record, limits)
             work.mkdir()
             prepared = adapter.prepare(sequence, work, key.seed)
-        except SetupError as error:
+        except (SetupError, SequenceError) as error:
             record.message = str(error)
             record.inputs = record.inputs or {"sequence_dir": str(sequence_dir)}
+            record.identity = record.identity or identity_of(spec, record, limits)
             record.finished_at = utc_now()
             shutil.rmtree(work, ignore_errors=True)
             return record if commit_run(staging, final, record, replace=replace) else load_run_record(final)

@@ -11,6 +11,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from runners.atomic_io import atomic_write_text, sha256_file
+from runners.preflight import PreflightError
 from runners.sequence_io import Intrinsics, Sequence
 
 
@@ -20,6 +21,34 @@ def load_checked_sequence(sequence_dir: str | Path) -> Sequence:
     from runners.preflight import open_sequence
 
     return open_sequence(sequence_dir, decode=False)
+
+
+def variant_label(root: Path) -> dict[str, Any] | None:
+    """(branch, family, severity) that a generated variant's ``manifest.json`` records, or None without one."""
+    manifest = Path(root) / "manifest.json"
+    if not manifest.is_file():
+        return None
+    try:
+        parameters = json.loads(manifest.read_text(encoding="utf-8")).get("parameters") or {}
+    except (OSError, ValueError, AttributeError) as error:
+        raise PreflightError(f"bad input sequence: {manifest}: unreadable manifest ({error})") from error
+    return {name: parameters.get(name) for name in ("branch", "family", "severity")}
+
+
+def check_variant_label(root: Path, key) -> None:
+    """A run's variant label (corruption, severity, branch of its key) is what the folder's manifest says it
+    holds; a mislabelled variant is bad input (``PreflightError``), never recorded under the wrong label."""
+    label = variant_label(root)
+    if label is None or label.get("family") is None:
+        return
+    same = label["family"] == key.corruption and label.get("severity") == key.severity and (
+        not key.branch or not label.get("branch") or label["branch"] == key.branch)
+    if not same:
+        raise PreflightError(
+            f"bad input sequence: {Path(root) / 'manifest.json'}: holds {label.get('branch')}/{label['family']} "
+            f"severity {label.get('severity')}, but the run is labelled corruption={key.corruption} "
+            f"severity={key.severity}{f' branch={key.branch}' if key.branch else ''}; accepted: the label its "
+            "manifest records")
 
 
 def link_frames(sequence: Sequence, folder: Path, stem_width: int = 6) -> list[str]:

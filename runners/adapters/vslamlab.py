@@ -101,6 +101,7 @@ class VslamlabAdapter(TrackerAdapter):
     checkout_option = "root"
 
     kind = AdapterKind.VSLAMLAB
+    accepted_options = ("baseline", "pixi", "root", "settings_yaml", "upsample", "verbose", "vocabulary", "network", "weights", "version")
 
     @property
     def baseline(self) -> VslamlabBaseline:

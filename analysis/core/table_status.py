@@ -21,13 +21,14 @@ class RunStatus(str, Enum):
     MALFORMED = "MALFORMED"  # trajectory file unreadable (header, NaN/inf, columns, timestamps, < 3 poses)
     INPUT_MISSING = "INPUT_MISSING"  # a file the evidence says should exist is absent
     CHECKSUM_MISMATCH = "CHECKSUM_MISMATCH"  # a source file's sha256 differs from the archive manifest
+    UNEVALUABLE = "UNEVALUABLE"  # the run's record or its sequence cannot be evaluated (message says why)
 
 
 # Failures attributable to the tracker: they count against validity V_r.
 TRACKER_FAILURES = frozenset({RunStatus.EMPTY, RunStatus.CRASH, RunStatus.KILLED, RunStatus.UNASSOCIABLE})
 # No verdict about the tracker is possible: validity stays missing.
 NO_VERDICT = frozenset({RunStatus.MISSING, RunStatus.MALFORMED, RunStatus.INPUT_MISSING,
-                        RunStatus.CHECKSUM_MISMATCH})
+                        RunStatus.CHECKSUM_MISMATCH, RunStatus.UNEVALUABLE})
 
 
 def validity(status: RunStatus) -> bool | None:

@@ -179,7 +179,13 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
         else:
             row["status"] = RUNNER_TO_TABLE[record.status].value
         tracked = row["status"] not in (RunStatus.MISSING.value, RunStatus.MALFORMED.value)
-        coverage = time_coverage(pose_times if tracked else [], gt.frame_times).as_dict() if tracked else {}
+        try:
+            coverage = time_coverage(pose_times if tracked else [], gt.frame_times).as_dict() if tracked else {}
+        except ValueError as error:  # e.g. a 1-frame sequence: this run is unevaluable, the others are evaluated
+            if row["status"] is None:
+                tasks.pop()
+            row.update(status=RunStatus.UNEVALUABLE.value, status_message=f"{folder / RUN_RECORD_FILE}: {error}")
+            coverage = {}
         row.update({name: coverage.get(name, np.nan) for name in COVERAGE_COLUMNS})
         rows[key.run_id] = row
     gt_arrays = {seq: gt.data for seq, gt in ground_truths.items()}

@@ -33,8 +33,11 @@ def tum_copy(shared: Path, folder: Path, n_frames: int = 8) -> Path:
 
 
 def kitti_copy(shared: Path, folder: Path, n_frames: int = 8) -> Path:
-    """A raw KITTI folder: the first ``n_frames`` of the shared KITTI head."""
-    return copy_sequence(load_sequence(shared / "sequences" / KITTI).head(n_frames), folder)
+    """A raw KITTI folder: the first ``n_frames`` of the shared KITTI head (times.txt cut to those frames)."""
+    root = copy_sequence(load_sequence(shared / "sequences" / KITTI).head(n_frames), folder)
+    times = (root / "times.txt").read_text().splitlines()[:n_frames]
+    (root / "times.txt").write_text("\n".join(times) + "\n")
+    return root
 
 
 def old_layout(shared: Path, folder: Path, calibration: str, n_frames: int = 8) -> Path:

@@ -267,7 +267,8 @@ def plans_side_by_side(plans: Mapping[str, LivePlan]) -> pd.DataFrame:
 def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str | Path | None = None,
                           progress: bool = True) -> Path:
     """Render (synthetic) or copy the head of a shared sequence into ``paths.sequence_root/<name>``."""
-    from runners.sequence_io import SequenceError, copy_sequence, load_sequence
+    from runners.preflight import open_sequence
+    from runners.sequence_io import SequenceError, copy_sequence
 
     target = paths.sequence_root / plan.sequence
     if plan.sequence == LiveSequence.SYNTHETIC.value:
@@ -279,17 +280,15 @@ def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str 
     if source_root is None or not (Path(source_root) / plan.sequence).is_dir():
         raise FileNotFoundError(f"sequence {plan.sequence!r} not found under {source_root} (give sequences_dir, "
                                 "set FOD_SEQUENCES, or use the embedded synthetic sequence)")
-    source = load_sequence(Path(source_root) / plan.sequence)
-    head = source.head(plan.n_frames) if plan.n_frames else source
+    # the entry points' one check (runners.preflight): bad input is refused here, named, before any work
+    head = open_sequence(Path(source_root) / plan.sequence, max_frames=plan.n_frames or None)
     if target.exists():
         shutil.rmtree(target)  # an interrupted copy (no marker): start it again
     copy_sequence(head, target)
-    copy = load_sequence(target)  # marked complete only once it reads back: every frame, as the trackers will
+    copy = open_sequence(target)  # marked complete only once it passes the trackers' own check, every frame
     if len(copy) != len(head):
         raise SequenceError(f"{target}: the copy lists {len(copy)} frames, expected {len(head)}")
-    for index in range(len(copy)):
-        copy.read_frame(index, "gray")
-    atomic_write_json(marker, {"source": str(source.root), "n_frames": len(head), "layout": copy.layout,
+    atomic_write_json(marker, {"source": str(head.root), "n_frames": len(head), "layout": copy.layout,
                                "camera_source": copy.camera_source})
     return target
 

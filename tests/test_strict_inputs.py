@@ -270,3 +270,31 @@ def test_opencv_form_is_read_by_filestorage_and_its_strings_refused(shared, tmp_
                                                             height=480))
     assert load_sequence(good).intrinsics.distortion == pytest.approx((0.1, 0.01, 0.0, 0.0, 0.001))
     assert np.isfinite(load_sequence(good).intrinsics.matrix()).all()
+
+
+def test_a_gray_first_frame_in_a_colour_sequence_is_refused(shared, tmp_path):
+    root = tum_copy(shared, tmp_path / "seq")
+    first = load_sequence(root).frame_paths[0]
+    cv2.imwrite(str(first), cv2.imread(str(first), cv2.IMREAD_GRAYSCALE))
+    with pytest.raises(PreflightError, match=r"a colour frame in a sequence whose first frame .* is gray"):
+        open_sequence(root)
+
+
+def test_generation_refuses_more_frames_than_the_sequence_has(shared, tmp_path, capsys):
+    from runners.corruptions.generate_cli import main
+
+    root = tum_copy(shared, tmp_path / "seq", n_frames=10)
+    assert main([str(root), str(tmp_path / "out"), "--families", "gaussian_noise", "--severities", "1",
+                 "--n-frames", "50", "--quiet"]) == 2
+    assert "at most the sequence's 10 frames" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "frames=50").exists()
+
+
+def test_generation_refuses_the_bad_input_the_trackers_refuse(shared, tmp_path, capsys):
+    from runners.corruptions.generate_cli import main
+
+    root = tum_copy(shared, tmp_path / "seq")
+    _nan_time(root)
+    assert main([str(root), str(tmp_path / "out"), "--families", "gaussian_noise", "--severities", "1",
+                 "--quiet"]) == 2
+    assert "rgb.txt: line" in capsys.readouterr().err and not (tmp_path / "out").exists()

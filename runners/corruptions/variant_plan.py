@@ -8,8 +8,8 @@ from typing import Any, Iterable
 from runners.config import DATA_DIR, sequence_folder
 from runners.corruptions.depth import default_provider
 from runners.corruptions.generate import GenerationResult, VariantSpec, generate_variants, variant_dir
-from runners.sequence_io import Sequence, load_sequence
-from runners.validation import count
+from runners.sequence_io import Sequence
+from runners.validation import ParameterError, count
 from runners.vocabulary import Branch, Condition, TemporalMode, conditions_for
 
 DEFAULT_VARIANTS_ROOT = DATA_DIR / "corrupted"
@@ -46,10 +46,14 @@ def plan_generation(sequence: str | Path, families: Iterable[str] | None, severi
     (default root ``data/corrupted``). Seeds depend on the sequence name and frame index only, so a shortened
     sequence's frames are the full sequence's first frames, corrupted identically (per-frame mode).
     """
+    from runners.preflight import open_sequence
+
     n_frames = count("n_frames", n_frames)  # not -5 ("all but the last 5", in a folder named frames=-5) or 1.7
-    seq = load_sequence(sequence_folder(sequence, sequences))
-    if n_frames:
-        seq = seq.head(n_frames)
+    # the entry points' one check (runners.preflight): schema, camera, every frame to corrupt decoded
+    seq = open_sequence(sequence_folder(sequence, sequences), max_frames=n_frames or None)
+    if n_frames > len(seq):  # a folder named frames=50 must hold 50 frames
+        raise ParameterError("n_frames", f"0 (all) or at most the sequence's {len(seq)} frames", n_frames,
+                             str(seq.root))
     mode = TemporalMode(temporal)
     root = Path(output_root).expanduser() if output_root else DEFAULT_VARIANTS_ROOT
     root = root / f"frames={int(n_frames) if n_frames else 'all'}"

@@ -11,7 +11,7 @@ from test_live_records import SEQ, _commit, _similar_copy
 from runners.adapters.base import TrackerSpec
 from runners.adapters.runner import RunLimits, run_tracker
 from runners.atomic_io import atomic_write_text
-from runners.preflight import PreflightError, preflight
+from runners.preflight import preflight
 from runners.run_paths import RunKey
 from runners.sequence_io import SequenceError, SequenceLayout, load_sequence
 from runners.vocabulary import RunnerStatus

@@ -11,7 +11,14 @@ import json
 import numpy as np
 import pytest
 from fake_trackers import EMBEDDED_FAKE, write_script
-from strict_inputs_helpers import README_VSLAMLAB_YAML, kitti_copy, rewrite_rgb_txt, rgb_txt_rows, tum_copy, vslamlab_layout
+from strict_inputs_helpers import (
+    README_VSLAMLAB_YAML,
+    kitti_copy,
+    rewrite_rgb_txt,
+    rgb_txt_rows,
+    tum_copy,
+    vslamlab_layout,
+)
 
 from runners.adapters.base import TrackerSpec
 from runners.run_paths import run_dir

@@ -10,6 +10,7 @@ takes, so they refuse the same bad input the same way, before any work.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 import tempfile
@@ -24,6 +25,9 @@ from runners.errors import OutputError, SetupError
 from runners.sequence_io import Sequence, SequenceError, load_sequence
 from runners.trajectory_io import MIN_POSES
 
+# Set by the runner in a tracker's environment: the frame manifest it has just checked, every frame decoded; a
+# tracker command line given the same manifest does not decode every frame a second time (its cheap checks stay).
+PREFLIGHTED_VAR = "FOD_PREFLIGHTED"
 MIN_FRAMES = MIN_POSES  # fewer frames than evaluation needs poses: nothing a tracker does can be evaluated
 # libjpeg's warnings about damaged data (it decodes on, filling what it lost with one flat value)
 _JPEG_DAMAGE = (b"Corrupt JPEG data", b"Premature end of JPEG file", b"JPEG datastream contains no image")
@@ -148,16 +152,27 @@ def preflight(sequence: Sequence) -> Sequence:
     return sequence
 
 
-def open_sequence(path: str | Path, *, max_frames: int | None = None, decode: bool = True) -> Sequence:
+def frame_manifest_sha256(sequence: Sequence) -> str:
+    """sha256 of the frame list (relative path, size, time of every frame): what the runner's preflight saw."""
+    manifest = hashlib.sha256()
+    for path, t in zip(sequence.frame_paths, np.asarray(sequence.timestamps, dtype=np.float64)):
+        manifest.update(f"{path.relative_to(sequence.root).as_posix()}\t{path.stat().st_size}\t{t!r}\n".encode())
+    return manifest.hexdigest()
+
+
+def open_sequence(path: str | Path, *, max_frames: int | None = None, decode: bool = True,
+                  checked_manifest: str | None = None) -> Sequence:
     """Load ``path`` and check it (every entry point's one way in): the loader's schema, then ``check_structure``
     and ``check_calibration`` on the whole sequence, then (``decode``) every frame of its first ``max_frames``
-    (all by default) decoded. Any problem is a ``PreflightError`` naming the file and what is accepted."""
+    (all by default) decoded, unless ``checked_manifest`` is this sequence's ``frame_manifest_sha256`` (the
+    runner decoded them just before). Any problem is a ``PreflightError`` naming the file and what is accepted."""
     try:
         sequence = load_sequence(path)
     except (SequenceError, OSError) as error:
         raise PreflightError(f"bad input sequence: {error}") from error
     check_structure(sequence)
     check_calibration(sequence)
+    decode = decode and not (checked_manifest and checked_manifest == frame_manifest_sha256(sequence))
     if max_frames is not None:
         sequence = sequence.head(max_frames)
     if decode:

@@ -75,6 +75,19 @@ def limits_verdict(record, limits: Mapping[str, Any]) -> str | None:
     return None
 
 
+def identity_changes(record, tracker, seed: int, limits: Mapping[str, Any], version: str | None) -> list[str]:
+    """What differs between ``record``'s identity and the one ``tracker`` (a ``TrackerSpec``) with ``seed`` and
+    ``limits`` gives now (input left out: an input change re-runs); ``["rerun"]`` when only its limits did and
+    it was killed at one."""
+    options = {k: str(v) if isinstance(v, Path) else v for k, v in tracker.options.items()}
+    current = run_identity(tracker.name, tracker.kind.value, options, version, seed, limits, None)
+    differences = identity_differences(recorded_identity(record), current)
+    verdict = limits_verdict(record, limits)
+    if verdict == "rerun":
+        return differences or ["rerun"]
+    return differences + ([verdict] if verdict else [])
+
+
 def identity_differences(recorded: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
     """``field: recorded -> current`` for each compared field that differs (empty: the same identity)."""
     return [f"{field}: {json.dumps(recorded.get(field), sort_keys=True)} -> {json.dumps(current.get(field), sort_keys=True)}"

@@ -29,13 +29,7 @@ from runners.adapters.staging import input_digest, load_checked_sequence
 from runners.errors import OutputError, ProjectError
 from runners.process_runner import MemoryLimitMode
 from runners.progress import tqdm
-from runners.run_identity import (
-    INPUT_IDENTITY_FIELDS,
-    identity_differences,
-    limits_verdict,
-    recorded_identity,
-    run_identity,
-)
+from runners.run_identity import INPUT_IDENTITY_FIELDS, identity_changes
 from runners.run_paths import DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
 from runners.run_record import load_run_record, remove_stale_temp_dirs
 from runners.validation import ParameterError, choice, count, known_keys, positive_number, seed_list, text
@@ -307,23 +301,6 @@ def _refused(entry: GridEntry, differences: list[str]) -> dict[str, Any]:
             "wall_time_s": None, "peak_rss_bytes": None, "n_poses": 0, "action": "refused"}
 
 
-def current_identity(entry: GridEntry, limits: RunLimits, versions: dict[str, str | None]) -> dict[str, Any]:
-    """The identity this spec gives ``entry`` (input left out: an input change re-runs, ``inputs_changed``)."""
-    options = {k: str(v) if isinstance(v, Path) else v for k, v in entry.tracker.options.items()}
-    return run_identity(entry.tracker.name, entry.tracker.kind.value, options, versions.get(entry.tracker.name),
-                        entry.seed, limits.as_dict(), None)
-
-
-def identity_changes(record, entry: GridEntry, limits: RunLimits, versions: dict[str, str | None]) -> list[str]:
-    """What differs between ``record``'s identity and this spec's for ``entry`` (``runners.run_identity``);
-    ``["rerun"]`` when only its limit did and it was killed there."""
-    differences = identity_differences(recorded_identity(record), current_identity(entry, limits, versions))
-    verdict = limits_verdict(record, limits.as_dict())
-    if verdict == "rerun":
-        return differences or ["rerun"]
-    return differences + ([verdict] if verdict else [])
-
-
 def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: bool = True,
          digests: dict[Path, dict[str, Any] | None] | None = None,
          limits: RunLimits | None = None) -> tuple[list[GridEntry], list[dict[str, Any]]]:
@@ -351,7 +328,8 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
             pending.append(entry)
         elif inputs_changed(record.inputs, current):
             pending.append(entry)
-        elif limits is not None and (differences := identity_changes(record, entry, limits, versions)):
+        elif limits is not None and (differences := identity_changes(
+                record, entry.tracker, entry.seed, limits.as_dict(), versions.get(entry.tracker.name))):
             if differences == ["rerun"]:
                 pending.append(entry)  # killed at its limit, now another limit: the limit's result, re-run
             else:

@@ -1,6 +1,7 @@
 """The runner interface: one tracker on one sequence folder -> one complete run record (or none)."""
 from __future__ import annotations
 
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,7 +12,7 @@ from runners.adapters.registry import make_adapter
 from runners.adapters.staging import check_variant_label, input_digest, load_checked_sequence
 from runners.atomic_io import with_path
 from runners.errors import SequenceError
-from runners.preflight import preflight
+from runners.preflight import PREFLIGHTED_VAR, frame_manifest_sha256, preflight
 from runners.process_runner import InProcessEntry, MemoryLimitMode, run_process
 from runners.run_identity import run_identity
 from runners.run_paths import RunKey, is_complete, run_dir
@@ -154,6 +155,8 @@ def run_tracker(sequence_dir: str | Path, spec: TrackerSpec, key: RunKey, runs_r
             return record if commit_run(staging, final, record, replace=replace) else load_run_record(final)
         record.command = list(prepared.command)
         record.parameters.update(prepared.parameters)
+        prepared.env = {**(os.environ if prepared.env is None else prepared.env),
+                        PREFLIGHTED_VAR: frame_manifest_sha256(sequence)}  # decoded above: the CLI need not again
         entry = InProcessEntry.of_command(prepared.command) if warm and adapter.warm_start else None
         result = run_process(prepared.command, stdout_path=staging / STDOUT_FILE, stderr_path=staging / STDERR_FILE,
                              cwd=prepared.cwd, env=prepared.env, timeout_s=limits.timeout_s,

@@ -11,7 +11,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from runners.atomic_io import atomic_write_text, sha256_file
-from runners.preflight import PreflightError
+from runners.preflight import PreflightError, frame_manifest_sha256
 from runners.sequence_io import Intrinsics, Sequence
 
 
@@ -100,12 +100,9 @@ def input_digest(sequence: Sequence, hash_frame_content: bool = False) -> dict[s
 
     Content hashing reads every frame (slow for long sequences): the sweep computes this once per sequence.
     """
-    manifest = hashlib.sha256()
     content = hashlib.sha256()
-    for path, t in zip(sequence.frame_paths, np.asarray(sequence.timestamps, dtype=np.float64)):
-        manifest.update(f"{path.relative_to(sequence.root).as_posix()}\t{path.stat().st_size}\t{t!r}\n".encode())
-        if hash_frame_content:
-            content.update(sha256_file(path).encode())
+    for path in sequence.frame_paths if hash_frame_content else ():
+        content.update(sha256_file(path).encode())
     intr = sequence.intrinsics
     return {
         "sequence_dir": str(sequence.root),
@@ -117,7 +114,7 @@ def input_digest(sequence: Sequence, hash_frame_content: bool = False) -> dict[s
         "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width,
                        "height": intr.height, "distortion": list(intr.distortion)},
         "camera_source": sequence.camera_source,
-        "frame_manifest_sha256": manifest.hexdigest(),
+        "frame_manifest_sha256": frame_manifest_sha256(sequence),
         "frame_content_sha256": content.hexdigest() if hash_frame_content else None,
         "metadata_sha256": {path.relative_to(sequence.root).as_posix(): sha256_file(path)
                             for path in sorted(sequence.metadata_files) if path.is_file()},

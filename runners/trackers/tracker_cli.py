@@ -112,7 +112,7 @@ def load_cli_inputs(args: argparse.Namespace, config_cls: type, name: str):
     Every tracker's CLI (embedded or ORB-SLAM3) refuses the same bad input the same way, before any work.
     """
     from runners.errors import OutputError
-    from runners.preflight import check_output_dir, open_sequence
+    from runners.preflight import PREFLIGHTED_VAR, check_output_dir, open_sequence
     from runners.sequence_io import SequenceError
 
     if args.threads is not None:  # our own OpenCV (frame decoding); a wrapped system's threads are its own
@@ -122,7 +122,8 @@ def load_cli_inputs(args: argparse.Namespace, config_cls: type, name: str):
         if args.max_frames is not None and args.max_frames < 1:
             raise ConfigError(f"--max-frames must be >= 1, got {args.max_frames}")
         # the sweep's own check (runners.preflight): schema, timestamps, camera ranges, every used frame decoded
-        sequence = open_sequence(args.sequence, max_frames=args.max_frames)
+        sequence = open_sequence(args.sequence, max_frames=args.max_frames,
+                                 checked_manifest=os.environ.get(PREFLIGHTED_VAR))
         check_output_dir(args.out, "--out")
     except (ConfigError, SequenceError, OutputError, OSError) as error:
         print(f"{name}: error: {error}", file=sys.stderr)

@@ -59,29 +59,6 @@ def check_structure(sequence: Sequence) -> None:
     stamps = np.asarray(sequence.timestamps, dtype=np.float64)
     if stamps.size != len(sequence) or not np.all(np.isfinite(stamps)) or np.any(np.diff(stamps) <= 0):
         raise PreflightError(f"bad input sequence: {root} timestamps are not finite and strictly increasing")
-    check_one_colour_kind(sequence)
-
-
-def png_is_gray(path: Path) -> bool | None:
-    """Whether a PNG is single-channel gray (colour type 0 or 4, from its header), None for other files."""
-    if path.suffix.lower() != ".png":
-        return None
-    with open(path, "rb") as handle:
-        head = handle.read(26)
-    return len(head) == 26 and head[25] in (0, 4)
-
-
-def check_one_colour_kind(sequence: Sequence) -> None:
-    """All PNG frames are gray or all are colour: generation decides from the first frame how to read every
-    frame (a gray first frame would make every corrupted copy gray)."""
-    kinds = [png_is_gray(path) for path in sequence.frame_paths]
-    first = kinds[0]
-    odd = next((i for i, kind in enumerate(kinds) if first is not None and kind is not None and kind != first), None)
-    if odd is not None:
-        name = {True: "gray", False: "colour"}
-        raise PreflightError(f"bad input sequence: {sequence.frame_paths[odd]}: a {name[kinds[odd]]} frame in a "
-                             f"sequence whose first frame {sequence.frame_paths[0].name} is {name[first]}; accepted: "
-                             "frames all gray or all colour")
 
 
 def check_calibration(sequence: Sequence) -> None:

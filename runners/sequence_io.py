@@ -110,13 +110,11 @@ class Sequence:
 
     @property
     def is_gray(self) -> bool:
-        """True when the frames are single-channel images (PNG colour type 0 in the first frame's header)."""
-        path = self.frame_paths[0]
-        if path.suffix.lower() != ".png":
-            return read_image(path, "unchanged").ndim == 2
-        with open(path, "rb") as handle:
-            head = handle.read(26)
-        return len(head) == 26 and head[25] == 0
+        """True when the frames are single-channel images: every PNG frame's header says colour type 0 (one gray
+        frame among colour ones must not make every corrupted copy gray); other files: the first frame decoded."""
+        if self.frame_paths[0].suffix.lower() != ".png":
+            return read_image(self.frame_paths[0], "unchanged").ndim == 2
+        return all(_png_colour_type(path) == 0 for path in self.frame_paths)
 
     def relative_frame_path(self, index: int) -> Path:
         """Path of frame ``index`` relative to the sequence root (kept identical in written copies)."""
@@ -124,6 +122,15 @@ class Sequence:
 
 
 # ----------------------------------------------------------------------------------------------- reading images
+def _png_colour_type(path: Path) -> int | None:
+    """A PNG's colour type from its header (0: gray, 2: RGB, ...), None for another or a short file."""
+    if path.suffix.lower() != ".png":
+        return None
+    with open(path, "rb") as handle:
+        head = handle.read(26)
+    return head[25] if len(head) == 26 else None
+
+
 def check_image_complete(path: Path, data: bytes) -> None:
     """Raise :class:`SequenceError` if a PNG/JPEG byte stream is empty or truncated."""
     if not data:

@@ -272,12 +272,16 @@ def test_opencv_form_is_read_by_filestorage_and_its_strings_refused(shared, tmp_
     assert np.isfinite(load_sequence(good).intrinsics.matrix()).all()
 
 
-def test_a_gray_first_frame_in_a_colour_sequence_is_refused(shared, tmp_path):
-    root = tum_copy(shared, tmp_path / "seq")
+def test_a_gray_first_frame_does_not_make_every_corrupted_copy_gray(shared, tmp_path):
+    from runners.corruptions.generate import generate_variant
+
+    root = tum_copy(shared, tmp_path / "seq", n_frames=4)
     first = load_sequence(root).frame_paths[0]
     cv2.imwrite(str(first), cv2.imread(str(first), cv2.IMREAD_GRAYSCALE))
-    with pytest.raises(PreflightError, match=r"a colour frame in a sequence whose first frame .* is gray"):
-        open_sequence(root)
+    out = generate_variant(load_sequence(root), "contrast", 1, tmp_path / "contrast", progress=False).out_dir
+    copy = load_sequence(out)
+    frame = cv2.imread(str(copy.frame_paths[1]), cv2.IMREAD_UNCHANGED)
+    assert frame.ndim == 3 and np.abs(frame[..., 0].astype(int) - frame[..., 2]).mean() > 1  # colour stays colour
 
 
 def test_generation_refuses_more_frames_than_the_sequence_has(shared, tmp_path, capsys):

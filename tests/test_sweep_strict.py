@@ -154,7 +154,12 @@ def test_one_unevaluable_run_never_breaks_the_evaluation_of_the_others(shared, t
     one = truths["single"].data
     step = np.array([1e-3, 0, 0, 0, 0, 0, 0, 0])
     _commit(runs, RunKey("single", "none", 0, "t", 0), RunnerStatus.OK, np.vstack([one, one + step, one + 2 * step]))
-    table = load_live_runs(runs, truths, workers=1, cache=False, progress=False).set_index("sequence")
+    _commit(runs, RunKey("good", "none", 0, "broken", 0), RunnerStatus.OK, _similar_copy(truths["good"].data, 0.5))
+    (run_dir(runs, RunKey("good", "none", 0, "broken", 0)) / "run.json").write_text("{not json")
+    everything = load_live_runs(runs, truths, workers=1, cache=False, progress=False)
+    broken = everything.set_index("method").loc["broken"]
+    assert broken["status"] == "UNEVALUABLE" and "not valid JSON" in broken["status_message"]
+    table = everything[everything["method"] == "t"].set_index("sequence")
     assert table.loc["good", "status"] == "OK" and np.isfinite(table.loc["good", "ape_rmse"])
     assert table.loc["single", "status"] == "UNEVALUABLE"
     assert "seq=single" in table.loc["single", "status_message"] and "two frame times" in table.loc["single",

@@ -147,7 +147,11 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
     for key, folder in iter_complete_runs(runs_root):
         if run_ids is not None and key.run_id not in run_ids:
             continue
-        record = load_run_record(folder)
+        try:
+            record = load_run_record(folder)
+        except (ValueError, OSError) as error:  # an unreadable run.json: this run's row says so, the rest go on
+            rows[key.run_id] = _unreadable_row(key, folder, error)
+            continue
         if key.seq not in ground_truths:
             raise KeyError(f"{folder / RUN_RECORD_FILE}: no ground truth given for sequence {key.seq!r}")
         gt = ground_truths[key.seq]
@@ -194,6 +198,15 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
     for run_id, evaluation in records.items():
         apply_evaluation(rows[run_id], evaluation)
     return _to_frame(list(rows.values()))
+
+
+def _unreadable_row(key, folder: Path, error: Exception) -> dict:
+    """The row of a run whose record cannot be read: its key's fields, UNEVALUABLE, the reason."""
+    branch, condition = branch_and_condition(key.corruption, {}, key.branch)
+    return {"run_id": key.run_id, "group": LIVE_GROUP, "branch": branch, "method": key.tracker, "sequence": key.seq,
+            "condition": condition, "severity": None if key.corruption == CLEAN_CORRUPTION else key.severity,
+            "status": RunStatus.UNEVALUABLE.value, "status_message": str(error), "metric_source": "none",
+            "run_dir": str(folder), "seed": key.seed}
 
 
 def _to_frame(rows: list[dict]) -> pd.DataFrame:

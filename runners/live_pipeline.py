@@ -68,7 +68,7 @@ def _plan_runs(plan, variant, runs_root: Path, limits, streams: _Streams, tasks:
 
     entries = tasks.grid([variant])
     digests = input_digests(entries)
-    pending, done = plan_entries(entries, runs_root, True, digests)
+    pending, done = plan_entries(entries, runs_root, True, digests, limits)  # another identity's record: refused
     streams.summaries.extend(done)
     streams.runs.extend(make_tasks(pending, runs_root, limits, digests, warm=plan.launcher == "warm"))
     return len(done)

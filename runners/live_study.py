@@ -495,7 +495,6 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     """
     import time
 
-    from runners.adapters.runner import RunLimits
 
     paths = study_paths(plan, live_root)
     timings: dict[str, float] = {}
@@ -506,14 +505,23 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     step = time.perf_counter()
     stochastic = cached_probe(plan, base, paths)
     variants = plan_variants(plan, base, paths, stochastic)
-    limits = RunLimits(timeout_s=plan.timeout_s,
-                       memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
+    limits = study_limits(plan)
     generated, sweep = PIPELINES[plan.pipeline](plan, base, paths, variants, limits, progress, timings)
     grid = build_live_grid(plan, variants)
     timings["corrupt_track_s"] = time.perf_counter() - step
     timings["total_s"] = time.perf_counter() - started
+    from runners.sweep import refused_run_ids
+
     return {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,
-            "run_ids": {entry.key.run_id for entry in grid}, "timings": timings}
+            "run_ids": {entry.key.run_id for entry in grid} - refused_run_ids(sweep), "timings": timings}
+
+
+def study_limits(plan: LivePlan):
+    """The ``RunLimits`` of the study's runs (its timeout and memory limit)."""
+    from runners.adapters.runner import RunLimits
+
+    return RunLimits(timeout_s=plan.timeout_s,
+                     memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
 
 
 def _phased(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant], limits, progress: bool,

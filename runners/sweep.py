@@ -339,6 +339,13 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
     return pending, done
 
 
+def refused_run_ids(summary: "pd.DataFrame | Sequence[dict[str, Any]]") -> set[str]:
+    """Run ids a summary marks ``IDENTITY_CHANGED``: their records are another identity's, never this spec's
+    result (an evaluation of this spec leaves them out, so they stay missing)."""
+    rows = summary.to_dict("records") if hasattr(summary, "to_dict") else list(summary)
+    return {row["run_id"] for row in rows if row["status"] == IDENTITY_CHANGED}
+
+
 def warm_modules(trackers: Iterable[TrackerSpec]) -> tuple[str, ...]:
     """What a warm worker imports once for these trackers (each adapter says; unknown kinds: nothing)."""
     from runners.adapters.registry import make_adapter

@@ -219,3 +219,19 @@ def test_a_bad_calib_txt_is_named_in_the_sweep(shared, tmp_path, fake):
     assert table["status"].tolist() == ["SETUP_ERROR"] and "calib.txt: line 1" in table["message"][0]
     assert not (run_dir(tmp_path / "runs", build_grid([Variant(seq, "k")], [TrackerSpec(
         "fake", "embedded", {"script": str(fake)})], [0])[0].key) / "trajectory.tum").exists()
+
+
+def test_refused_run_ids_are_what_an_evaluation_of_the_new_spec_leaves_out(shared, tmp_path, fake):
+    """The live study evaluates only its grid's run ids minus these (``runners.live_study``, ``live_results``)."""
+    from runners.adapters.runner import RunLimits
+    from runners.sweep import plan, refused_run_ids
+
+    seq = kitti_copy(shared, tmp_path / "seq")
+    old = build_grid([Variant(seq, "k")], [TrackerSpec("fake", "embedded", {"script": str(fake)})], [0])
+    run_sweep(old, tmp_path / "runs", executor="serial", progress=False)
+    assert refused_run_ids(plan(old, tmp_path / "runs", True, None, RunLimits())[1]) == set()
+    bumped = build_grid([Variant(seq, "k")], [TrackerSpec("fake", "embedded", {"script": str(fake),
+                                                                               "version": "2"})], [0])
+    _, finished = plan(bumped, tmp_path / "runs", True, None, RunLimits())
+    assert refused_run_ids(finished) == {bumped[0].key.run_id}
+    assert "tracker_version" in finished[0]["message"]

@@ -22,8 +22,11 @@ from runners.live_study import (
     cached_probe,
     plan_variants,
     run_live_study,
+    study_limits,
     study_paths,
 )
+from runners.sweep import plan as plan_entries
+from runners.sweep import refused_run_ids
 
 
 def evaluate_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *, workers: int | None = None,
@@ -67,6 +70,8 @@ def live_study_results(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT,
     paths = study_paths(plan, live_root)
     base = paths.sequence_root / plan.sequence
     variants = plan_variants(plan, base, paths, cached_probe(plan, base, paths))
-    run_ids = {entry.key.run_id for entry in build_live_grid(plan, variants)}
+    grid = build_live_grid(plan, variants)
+    _, finished = plan_entries(grid, paths.runs, True, None, study_limits(plan))  # another identity's: left out
+    run_ids = {entry.key.run_id for entry in grid} - refused_run_ids(finished)
     table = evaluate_live_study(plan, live_root, workers=plan.workers, progress=progress, run_ids=run_ids)
     return {"paths": paths, "table": table, "timings": {"evaluate_s": time.perf_counter() - started}}

@@ -267,7 +267,8 @@ def plans_side_by_side(plans: Mapping[str, LivePlan]) -> pd.DataFrame:
 def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str | Path | None = None,
                           progress: bool = True) -> Path:
     """Render (synthetic) or copy the head of a shared sequence into ``paths.sequence_root/<name>``."""
-    from runners.sequence_io import SequenceError, copy_sequence, load_sequence
+    from runners.preflight import open_sequence
+    from runners.sequence_io import SequenceError, copy_sequence
 
     target = paths.sequence_root / plan.sequence
     if plan.sequence == LiveSequence.SYNTHETIC.value:
@@ -279,17 +280,15 @@ def prepare_base_sequence(plan: LivePlan, paths: StudyPaths, sequences_dir: str 
     if source_root is None or not (Path(source_root) / plan.sequence).is_dir():
         raise FileNotFoundError(f"sequence {plan.sequence!r} not found under {source_root} (give sequences_dir, "
                                 "set FOD_SEQUENCES, or use the embedded synthetic sequence)")
-    source = load_sequence(Path(source_root) / plan.sequence)
-    head = source.head(plan.n_frames) if plan.n_frames else source
+    # the entry points' one check (runners.preflight): bad input is refused here, named, before any work
+    head = open_sequence(Path(source_root) / plan.sequence, max_frames=plan.n_frames or None)
     if target.exists():
         shutil.rmtree(target)  # an interrupted copy (no marker): start it again
     copy_sequence(head, target)
-    copy = load_sequence(target)  # marked complete only once it reads back: every frame, as the trackers will
+    copy = open_sequence(target)  # marked complete only once it passes the trackers' own check, every frame
     if len(copy) != len(head):
         raise SequenceError(f"{target}: the copy lists {len(copy)} frames, expected {len(head)}")
-    for index in range(len(copy)):
-        copy.read_frame(index, "gray")
-    atomic_write_json(marker, {"source": str(source.root), "n_frames": len(head), "layout": copy.layout,
+    atomic_write_json(marker, {"source": str(head.root), "n_frames": len(head), "layout": copy.layout,
                                "camera_source": copy.camera_source})
     return target
 
@@ -496,7 +495,6 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     """
     import time
 
-    from runners.adapters.runner import RunLimits
 
     paths = study_paths(plan, live_root)
     timings: dict[str, float] = {}
@@ -507,14 +505,23 @@ def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
     step = time.perf_counter()
     stochastic = cached_probe(plan, base, paths)
     variants = plan_variants(plan, base, paths, stochastic)
-    limits = RunLimits(timeout_s=plan.timeout_s,
-                       memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
+    limits = study_limits(plan)
     generated, sweep = PIPELINES[plan.pipeline](plan, base, paths, variants, limits, progress, timings)
     grid = build_live_grid(plan, variants)
     timings["corrupt_track_s"] = time.perf_counter() - step
     timings["total_s"] = time.perf_counter() - started
+    from runners.sweep import refused_run_ids
+
     return {"paths": paths, "base": base, "stochastic": stochastic, "variants": generated, "sweep": sweep,
-            "run_ids": {entry.key.run_id for entry in grid}, "timings": timings}
+            "run_ids": {entry.key.run_id for entry in grid} - refused_run_ids(sweep), "timings": timings}
+
+
+def study_limits(plan: LivePlan):
+    """The ``RunLimits`` of the study's runs (its timeout and memory limit)."""
+    from runners.adapters.runner import RunLimits
+
+    return RunLimits(timeout_s=plan.timeout_s,
+                     memory_limit_bytes=int(plan.memory_limit_mb * 2**20) if plan.memory_limit_mb else None)
 
 
 def _phased(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[PlannedVariant], limits, progress: bool,

@@ -149,7 +149,11 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
     for key, folder in iter_complete_runs(runs_root):
         if run_ids is not None and key.run_id not in run_ids:
             continue
-        record = load_run_record(folder)
+        try:
+            record = load_run_record(folder)
+        except (ValueError, OSError) as error:  # an unreadable run.json: this run's row says so, the rest go on
+            rows[key.run_id] = _unreadable_row(key, folder, error)
+            continue
         if key.seq not in ground_truths:
             raise KeyError(f"{folder / RUN_RECORD_FILE}: no ground truth given for sequence {key.seq!r}")
         gt = ground_truths[key.seq]
@@ -181,7 +185,13 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
         else:
             row["status"] = RUNNER_TO_TABLE[record.status].value
         tracked = row["status"] not in (RunStatus.MISSING.value, RunStatus.MALFORMED.value)
-        coverage = time_coverage(pose_times if tracked else [], gt.frame_times).as_dict() if tracked else {}
+        try:
+            coverage = time_coverage(pose_times if tracked else [], gt.frame_times).as_dict() if tracked else {}
+        except ValueError as error:  # e.g. a 1-frame sequence: this run is unevaluable, the others are evaluated
+            if row["status"] is None:
+                tasks.pop()
+            row.update(status=RunStatus.UNEVALUABLE.value, status_message=f"{folder / RUN_RECORD_FILE}: {error}")
+            coverage = {}
         row.update({name: coverage.get(name, np.nan) for name in COVERAGE_COLUMNS})
         rows[key.run_id] = row
     gt_arrays = {seq: gt.data for seq, gt in ground_truths.items()}
@@ -190,6 +200,15 @@ def load_live_runs(runs_root: str | Path, ground_truths: Mapping[str, LiveGround
     for run_id, evaluation in records.items():
         apply_evaluation(rows[run_id], evaluation)
     return _to_frame(list(rows.values()), gt_arrays, cache)
+
+
+def _unreadable_row(key, folder: Path, error: Exception) -> dict:
+    """The row of a run whose record cannot be read: its key's fields, UNEVALUABLE, the reason."""
+    branch, condition = branch_and_condition(key.corruption, {}, key.branch)
+    return {"run_id": key.run_id, "group": LIVE_GROUP, "branch": branch, "method": key.tracker, "sequence": key.seq,
+            "condition": condition, "severity": None if key.corruption == CLEAN_CORRUPTION else key.severity,
+            "status": RunStatus.UNEVALUABLE.value, "status_message": str(error), "metric_source": "none",
+            "run_dir": str(folder), "seed": key.seed}
 
 
 def _to_frame(rows: list[dict], gt_arrays: Mapping[str, np.ndarray], cache: bool = True) -> pd.DataFrame:

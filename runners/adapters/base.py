@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from runners.errors import ProjectError
+from runners.errors import SetupError  # noqa: F401 (re-exported: where adapters have always taken it)
 from runners.process_runner import ProcessResult
 from runners.run_record import TimestampSource, map_to_frame_times, read_raw_trajectory
 from runners.sequence_io import Sequence
@@ -28,10 +28,6 @@ class AdapterKind(str, Enum):
     VSLAMLAB = "vslamlab"
     EMBEDDED = "embedded"
     ORBSLAM3 = "orbslam3"          # ORB-SLAM3 monocular through pyorbslam3 (runners.adapters.orbslam3)
-
-
-class SetupError(ProjectError, RuntimeError):
-    """The run cannot start: bad input or the tracker is not installed. The message says what to fix."""
 
 
 @dataclass(frozen=True)
@@ -140,6 +136,8 @@ class TrackerAdapter(ABC):
 
     # The option naming a path inside the tracker's git checkout (its commit is the version), if any.
     checkout_option: str | None = None
+    # Every option name this adapter reads (``version`` is everyone's): any other name is refused, listing these.
+    accepted_options: tuple[str, ...] = ("version",)
     # Whether a ``python -m module`` command of this adapter may run as a fork of a warm worker
     # (``runners.process_runner.InProcessEntry``); external programs always start fresh.
     warm_start: bool = False

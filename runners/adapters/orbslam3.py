@@ -68,6 +68,7 @@ class Orbslam3Adapter(EmbeddedAdapter):
 
     kind = AdapterKind.ORBSLAM3
     deterministic = False  # multi-threaded: its repeats differ, and an identical pair (two EMPTY runs) is two attempts
+    accepted_options = EmbeddedAdapter.accepted_options + ("vocabulary", "vocabulary_training", "download_vocabulary", "settings")
 
     def __init__(self, spec: TrackerSpec) -> None:
         super().__init__(spec)

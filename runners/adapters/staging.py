@@ -10,41 +10,45 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from runners.adapters.base import SetupError
 from runners.atomic_io import atomic_write_text, sha256_file
-from runners.sequence_io import Intrinsics, Sequence, SequenceError, load_sequence
+from runners.preflight import PreflightError, frame_manifest_sha256
+from runners.sequence_io import Intrinsics, Sequence
 
 
 def load_checked_sequence(sequence_dir: str | Path) -> Sequence:
-    """Load a sequence and check every listed frame exists and is non-empty; ``SetupError`` otherwise."""
+    """Load a sequence and check its structure and camera (``runners.preflight.open_sequence`` without decoding
+    the frames); a ``PreflightError`` (a ``SetupError``) otherwise."""
+    from runners.preflight import open_sequence
+
+    return open_sequence(sequence_dir, decode=False)
+
+
+def variant_label(root: Path) -> dict[str, Any] | None:
+    """(branch, family, severity) that a generated variant's ``manifest.json`` records, or None without one."""
+    manifest = Path(root) / "manifest.json"
+    if not manifest.is_file():
+        return None
     try:
-        sequence = load_sequence(sequence_dir)
-    except (SequenceError, OSError, ValueError) as error:
-        raise SetupError(f"bad input sequence: {error}") from error
-    if len(sequence) == 0:
-        raise SetupError(f"bad input sequence: {sequence_dir} lists no frames")
-    missing = [path for path in sequence.frame_paths if not path.is_file()]
-    if missing:
-        raise SetupError(f"bad input sequence: {len(missing)} of {len(sequence)} frames are missing, "
-                         f"first {missing[0]}")
-    if str(getattr(sequence.layout, "value", sequence.layout)) == "kitti":
-        _check_kitti_numbering(sequence)
-    empty = [path for path in sequence.frame_paths if path.stat().st_size == 0]
-    if empty:
-        raise SetupError(f"bad input sequence: {len(empty)} frames are empty files, first {empty[0]}")
-    stamps = np.asarray(sequence.timestamps, dtype=np.float64)
-    if stamps.size != len(sequence) or not np.all(np.isfinite(stamps)) or np.any(np.diff(stamps) <= 0):
-        raise SetupError(f"bad input sequence: {sequence_dir} timestamps are not finite and strictly increasing")
-    return sequence
+        parameters = json.loads(manifest.read_text(encoding="utf-8")).get("parameters") or {}
+    except (OSError, ValueError, AttributeError) as error:
+        raise PreflightError(f"bad input sequence: {manifest}: unreadable manifest ({error})") from error
+    return {name: parameters.get(name) for name in ("branch", "family", "severity")}
 
 
-def _check_kitti_numbering(sequence: Sequence) -> None:
-    """KITTI frames are numbered 000000, 000001, ...: a gap means a missing frame (times would shift)."""
-    for position, path in enumerate(sequence.frame_paths):
-        if not path.stem.isdigit() or int(path.stem) != position:
-            expected = f"{position:06d}{path.suffix}"
-            raise SetupError(f"bad input sequence: frame {path.parent / expected} is missing "
-                             f"(found {path.name} at position {position} of image_0/)")
+def check_variant_label(root: Path, key) -> None:
+    """A run's variant label (corruption, severity, branch of its key) is what the folder's manifest says it
+    holds; a mislabelled variant is bad input (``PreflightError``), never recorded under the wrong label."""
+    label = variant_label(root)
+    if label is None or label.get("family") is None:
+        return
+    same = label["family"] == key.corruption and label.get("severity") == key.severity and (
+        not key.branch or not label.get("branch") or label["branch"] == key.branch)
+    if not same:
+        raise PreflightError(
+            f"bad input sequence: {Path(root) / 'manifest.json'}: holds {label.get('branch')}/{label['family']} "
+            f"severity {label.get('severity')}, but the run is labelled corruption={key.corruption} "
+            f"severity={key.severity}{f' branch={key.branch}' if key.branch else ''}; accepted: the label its "
+            "manifest records")
 
 
 def link_frames(sequence: Sequence, folder: Path, stem_width: int = 6) -> list[str]:
@@ -96,12 +100,9 @@ def input_digest(sequence: Sequence, hash_frame_content: bool = False) -> dict[s
 
     Content hashing reads every frame (slow for long sequences): the sweep computes this once per sequence.
     """
-    manifest = hashlib.sha256()
     content = hashlib.sha256()
-    for path, t in zip(sequence.frame_paths, np.asarray(sequence.timestamps, dtype=np.float64)):
-        manifest.update(f"{path.relative_to(sequence.root).as_posix()}\t{path.stat().st_size}\t{t!r}\n".encode())
-        if hash_frame_content:
-            content.update(sha256_file(path).encode())
+    for path in sequence.frame_paths if hash_frame_content else ():
+        content.update(sha256_file(path).encode())
     intr = sequence.intrinsics
     return {
         "sequence_dir": str(sequence.root),
@@ -113,7 +114,7 @@ def input_digest(sequence: Sequence, hash_frame_content: bool = False) -> dict[s
         "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width,
                        "height": intr.height, "distortion": list(intr.distortion)},
         "camera_source": sequence.camera_source,
-        "frame_manifest_sha256": manifest.hexdigest(),
+        "frame_manifest_sha256": frame_manifest_sha256(sequence),
         "frame_content_sha256": content.hexdigest() if hash_frame_content else None,
         "metadata_sha256": {path.relative_to(sequence.root).as_posix(): sha256_file(path)
                             for path in sorted(sequence.metadata_files) if path.is_file()},

@@ -32,9 +32,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
-from tqdm.auto import tqdm
 
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from runners.progress import tqdm
 
 GENERATOR_VERSION = "synthetic_scene/1"
 DEFAULT_SEQUENCE_NAME = "synthetic_courtyard"

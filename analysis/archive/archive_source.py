@@ -22,11 +22,11 @@ from enum import Enum
 from pathlib import Path, PurePosixPath
 
 import pandas as pd
-from tqdm.auto import tqdm
 
 from runners import config
 from runners.atomic_io import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
 from runners.errors import ProjectError
+from runners.progress import tqdm
 from runners.run_record import is_stale_temp_name, temp_prefix
 
 MANIFEST_PATH = config.MANIFEST_DIR / "archive_files.tsv"

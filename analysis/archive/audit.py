@@ -13,7 +13,6 @@ from evo.core import metrics, sync
 from evo.core.filters import FilterException
 from evo.core.geometry import GeometryException
 from evo.core.trajectory import PoseTrajectory3D
-from tqdm.auto import tqdm
 
 from analysis.archive.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
 from analysis.archive.frame_index import (  # noqa: F401 (re-exported)
@@ -27,6 +26,7 @@ from analysis.archive.frame_index import (  # noqa: F401 (re-exported)
 )
 from analysis.core.convention import DEFAULT_CONVENTION, EvaluationConvention, rpe_metric
 from analysis.core.degeneracy import DEGENERACY_COLUMNS
+from runners.progress import tqdm
 from runners.trajectory_io import TrajectoryFormatError, read_tum_array, trajectory_from_array
 from runners.worker_pool import inheriting_context, worker_pool
 

@@ -25,7 +25,6 @@ from evo.core import geometry, metrics, sync
 from evo.core.filters import FilterException
 from evo.core.geometry import GeometryException
 from scipy.spatial.transform import Rotation
-from tqdm.auto import tqdm
 
 from analysis.archive.archive_layout import FRAME_LIST_NAME, TRAJECTORY_NAME
 from analysis.archive.frame_index import (
@@ -42,6 +41,7 @@ from analysis.core.degeneracy import MIN_POSES_PER_THIRD, ape_ratio, no_informat
 from runners.atomic_io import sha256_bytes, sha256_file
 from runners.code_version import source_code_version
 from runners.config import cache_dir
+from runners.progress import tqdm
 from runners.trajectory_io import TrajectoryFormatError, overflowing_row, read_tum_array
 from runners.worker_pool import inheriting_context, worker_pool
 

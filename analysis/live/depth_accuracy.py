@@ -10,7 +10,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from scipy import stats
-from tqdm import tqdm
 
 from runners.config import resolve_inputs, shared_dir
 from runners.corruptions.depth import CachedDepth, DatasetDepth, MissingDepthError, depth_errors
@@ -23,6 +22,7 @@ from runners.corruptions.registry import (
     PAPER_IMAGE_SPACE,
     Family,
 )
+from runners.progress import tqdm
 from runners.vocabulary import Branch
 
 TUM_SEQUENCE = "tum_fr1_xyz_head90"

@@ -25,6 +25,7 @@ SITE_FIGURES = "figures"
 SITE_EXECUTED = "executed"
 SITE_ASSETS = "assets"
 FIGURE_SUFFIXES = {".png", ".svg", ".json", ".csv"}
+SCROLL_FRAME = "fod-scroll"  # a table's own horizontal scroll frame (analysis.core.display writes tables in one)
 
 SITE_CSS = """
 .fod-navbar{position:sticky;top:0;z-index:10;background:#1f3a5f;color:#fff;padding:.4em 1em;font-family:sans-serif;
@@ -46,6 +47,11 @@ SITE_CSS = """
 a.anchor-link{visibility:hidden;text-decoration:none;margin-left:.2em}
 h1:hover a.anchor-link,h2:hover a.anchor-link,h3:hover a.anchor-link{visibility:visible}
 table{border-collapse:collapse}th,td{border:1px solid #ddd;padding:.2em .5em}
+.fod-scroll{overflow-x:auto;max-width:100%;margin:.5em 0}
+.fod-scroll th:first-child,.fod-scroll td:first-child{position:sticky;left:0;background:#fff;z-index:1}
+.fod-scroll td.fod-num{text-align:right;font-variant-numeric:tabular-nums}
+.fod-scroll th{background:#f3f5f8;text-align:left}
+details.fod-code>summary,details.fod-parameters>summary{cursor:pointer;color:#555;font-size:.85em}
 """
 
 
@@ -189,17 +195,21 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
 
 
 PARAMETERS_TABLE_KEY = "fod_parameters_table"
+PARAMETERS_TITLE = "Parameters of this page"
 PARAMETER_TAGS = ("parameters", "injected-parameters")
 
 
 def _drop_frozen_progress(nb: nbformat.NotebookNode) -> None:
-    """Progress bars as they ended: a widget's text form is its first state (0 %), so drop it; a text bar
-    rewritten with carriage returns keeps its last state."""
+    """No progress on a page: a widget's text form is its first state (0 %), so drop it; stderr (progress bars,
+    warnings) went to the build's terminal live, so drop it; a stdout line rewritten with carriage returns keeps
+    its last state."""
     for cell in nb.cells:
         kept = []
         for output in cell.get("outputs", []):
             if "application/vnd.jupyter.widget-view+json" in output.get("data", {}):
                 continue
+            if output.get("output_type") == "stream" and output.get("name") == "stderr":
+                continue  # progress bars and warnings reached the build's terminal while the page ran
             if output.get("output_type") == "stream" and "\r" in output.get("text", ""):
                 output["text"] = "\n".join(line.rsplit("\r", 1)[-1] for line in output["text"].split("\n"))
             kept.append(output)
@@ -214,7 +224,15 @@ def _shown_value(value: Any) -> str:
     from runners.config import PROJECT_ROOT
     if isinstance(value, str) and os.path.isabs(value):
         return os.path.relpath(value, PROJECT_ROOT)
-    return repr(value) if not isinstance(value, str) else (value or '""')
+    if isinstance(value, str):
+        return value or '""'
+    if not isinstance(value, (dict, list, tuple)):
+        return repr(value)
+    import json
+    try:
+        return json.dumps(value)  # {"width": 192}: a container in JSON, no Python dict repr on a page
+    except TypeError:
+        return str(value)
 
 
 def _assignments(source: str) -> dict[str, Any]:
@@ -255,7 +273,7 @@ def _parameters_as_table(nb: nbformat.NotebookNode) -> None:
     for name in list(defaults) + [n for n in given if n not in defaults]:
         value = given.get(name, defaults.get(name))
         rows.append(f"| `{name}` | `{_shown_value(value)}` | {'this page' if name in given else 'default'} |")
-    first.source = "**Parameters of this page**\n\n" + "\n".join(rows)
+    first.source = f"**{PARAMETERS_TITLE}**\n\n" + "\n".join(rows)
 
 
 def _copy_asset(source: Path, site_root: Path) -> str:
@@ -277,13 +295,18 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
             anchor = soup.new_tag("a", id=f"cell-{ordinal}")
             anchor["class"] = "fod-cell-anchor"
             node.insert_before(anchor)
-    for wrapper in soup.select("div.jp-Cell-inputWrapper"):  # code folded by default, one click away
-        details = soup.new_tag("details")
-        details["class"] = "fod-code"
-        summary = soup.new_tag("summary")
-        summary.string = "Code"
-        wrapper.wrap(details)
-        details.insert(0, summary)
+    for wrapper in soup.select("div.jp-CodeCell div.jp-Cell-inputWrapper"):  # code (only code) folded, one click away
+        _fold(soup, wrapper, "Code", "fod-code")
+    for marker in soup.select("div.jp-MarkdownCell strong"):  # the parameters table: details, folded
+        if marker.get_text() == PARAMETERS_TITLE:
+            _fold(soup, marker.find_parent("div", class_="jp-Cell-inputWrapper"), PARAMETERS_TITLE, "fod-parameters")
+    for prompt in soup.select(".jp-InputPrompt, .jp-OutputPrompt"):  # no In [n]: / Out[n]: on a report page
+        prompt.decompose()
+    for table in soup.find_all("table"):  # a wide table scrolls inside its own frame, first column fixed
+        if table.find_parent(class_=SCROLL_FRAME) is None:
+            frame = soup.new_tag("div")
+            frame["class"] = SCROLL_FRAME
+            table.wrap(frame)
     for line in soup.select("div.fod-provenance[data-alt]"):  # every figure's alt text is its caption
         image = line.find_previous("img")
         if image is not None:
@@ -301,6 +324,17 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
         else:
             problems.append(f"{page.stem}: image {src!r} not found")
     return str(soup), problems
+
+
+def _fold(soup: BeautifulSoup, node: Any, label: str, css_class: str) -> None:
+    if node is None:
+        return
+    details = soup.new_tag("details")
+    details["class"] = css_class
+    summary = soup.new_tag("summary")
+    summary.string = label
+    node.wrap(details)
+    details.insert(0, summary)
 
 
 def _shell(title: str, body_html: str, navbar: str, footer: str) -> str:

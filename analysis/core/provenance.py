@@ -156,18 +156,21 @@ def page_stem(sidecar: Mapping[str, Any]) -> str:
     return Path(sidecar.get("executed_notebook") or sidecar.get("notebook") or "").stem
 
 
+PAPERMILL_MODULE = "analysis.run_notebook"  # papermill's CLI with the report build's kernel settings
+
+
 def papermill_command(notebook: str | os.PathLike, parameters: Mapping[str, Any],
                       executed: str | os.PathLike | None = None) -> str:
     """The one papermill command line that re-executes ``notebook`` with ``parameters``.
 
     It runs as written from the project root in a plain shell: the project's interpreter by its relative
-    path (``.venv/bin/python -m papermill``), paths relative to the project root, and path parameters
-    relative to the kernel's folder (``--cwd``).
+    path, papermill through ``analysis.run_notebook`` (papermill's arguments, the build's quiet IPC kernel), paths
+    relative to the project root, and path parameters relative to the kernel's folder (``--cwd``).
     """
     source = resolve_notebook(notebook)
     output = Path(executed) if executed is not None else EXECUTED_DIR / source.name
     kernel_cwd = source.resolve().parent
-    parts = [_interpreter(), "-m", "papermill", _display_path(source.resolve()), _display_path(output.resolve()),
+    parts = [_interpreter(), "-m", PAPERMILL_MODULE, _display_path(source.resolve()), _display_path(output.resolve()),
              "--cwd", _display_path(kernel_cwd)]
     for name in sorted(parameters):
         flag, text = _cli_value(parameters[name], kernel_cwd)

@@ -381,7 +381,12 @@ def test_code_is_folded_and_parameters_are_a_small_table(built):
     page = _soup(demo.site_dir / "alpha.html")
     folded = page.select("details.fod-code")
     assert folded and all(d.find("summary").get_text() == "Code" for d in folded)
-    assert not page.select("div.jp-Cell-inputWrapper:not(details div)")  # no unfolded code
+    assert not page.select("div.jp-CodeCell div.jp-Cell-inputWrapper:not(details div)")  # no unfolded code
+    assert page.find("h1").find_parent("details") is None, "titles, headings and prose stay visible"
+    assert page.find("h1").find("a", class_="anchor-link") is not None, "headings are linkable"
+    assert not page.select(".jp-InputPrompt, .jp-OutputPrompt") and "Out[" not in page.get_text()
+    parameters = page.select_one("details.fod-parameters")
+    assert parameters is not None and parameters.find("table") is not None, "the parameters table is folded"
     table = next(t for t in page.find_all("table") if "Parameter" in t.get_text())
     rows = {tr.find_all("td")[0].get_text(): tr.get_text(" ", strip=True) for tr in table.find_all("tr")[1:]}
     assert "7" in rows["n_points"] and "this page" in rows["n_points"]
@@ -398,10 +403,11 @@ def test_parameter_paths_and_progress_bars_for_a_reader():
         v4.new_code_cell("work()", outputs=[
             v4.new_output("display_data", data={"text/plain": "corrupting:   0%|          | 0/135",
                                                 "application/vnd.jupyter.widget-view+json": {"model_id": "x"}}),
-            v4.new_output("stream", name="stderr", text="evaluating: 10%\revaluating: 50%\revaluating: 100%\ndone\n")])])
+            v4.new_output("stream", name="stderr", text="evaluating: 10%\revaluating: 50%\revaluating: 100%\n"),
+            v4.new_output("stream", name="stdout", text="step 1\rstep 2\ndone\n")])])
     offline._drop_frozen_progress(nb)
     offline._parameters_as_table(nb)
     assert "`../shared/archive.tar.xz`" in nb.cells[0].source and "this page" in nb.cells[0].source
     assert str(PROJECT_ROOT) not in nb.cells[0].source and nb.cells[1].source == ""
     outputs = nb.cells[2].outputs
-    assert len(outputs) == 1 and outputs[0]["text"] == "evaluating: 100%\ndone\n"
+    assert len(outputs) == 1 and outputs[0]["text"] == "step 2\ndone\n", "stderr went to the terminal, not the page"

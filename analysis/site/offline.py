@@ -302,11 +302,7 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
             _fold(soup, marker.find_parent("div", class_="jp-Cell-inputWrapper"), PARAMETERS_TITLE, "fod-parameters")
     for prompt in soup.select(".jp-InputPrompt, .jp-OutputPrompt"):  # no In [n]: / Out[n]: on a report page
         prompt.decompose()
-    for table in soup.find_all("table"):  # a wide table scrolls inside its own frame, first column fixed
-        if table.find_parent(class_=SCROLL_FRAME) is None:
-            frame = soup.new_tag("div")
-            frame["class"] = SCROLL_FRAME
-            table.wrap(frame)
+    frame_tables(soup)
     for line in soup.select("div.fod-provenance[data-alt]"):  # every figure's alt text is its caption
         image = line.find_previous("img")
         if image is not None:
@@ -324,6 +320,15 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
         else:
             problems.append(f"{page.stem}: image {src!r} not found")
     return str(soup), problems
+
+
+def frame_tables(soup: BeautifulSoup) -> None:
+    """Every table in its own scroll frame: a wide table scrolls inside it, its first column fixed (SITE_CSS)."""
+    for table in soup.find_all("table"):
+        if table.find_parent(class_=SCROLL_FRAME) is None:
+            frame = soup.new_tag("div")
+            frame["class"] = SCROLL_FRAME
+            table.wrap(frame)
 
 
 def _fold(soup: BeautifulSoup, node: Any, label: str, css_class: str) -> None:
@@ -345,8 +350,10 @@ def _shell(title: str, body_html: str, navbar: str, footer: str) -> str:
 
 def markdown_page(title: str, markdown: str, navbar: str, footer: str, figures_present: set[str]) -> str:
     """A standalone HTML page from (Quarto-flavoured) markdown."""
-    return _shell(title, markdown2html_mistune(degrade_markdown(markdown, lambda fid: fid in figures_present)),
-                  navbar, footer)
+    body = BeautifulSoup(markdown2html_mistune(degrade_markdown(markdown, lambda fid: fid in figures_present)),
+                         "html.parser")
+    frame_tables(body)
+    return _shell(title, str(body), navbar, footer)
 
 
 def copy_figures(figures_dir: Path | None, site_root: Path) -> set[str]:

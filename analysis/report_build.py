@@ -17,6 +17,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from analysis.core.display import duration_text
 from analysis.core.notebook_params import NotebookParameterError, check_values
 from analysis.core.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
 from analysis.site.landing import landing_markdown, placeholder_markdown
@@ -321,12 +322,7 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
     return records
 
 
-def _duration(seconds: float) -> str:
-    """``4.2 s``, ``3 min 07 s``: what a newcomer reads at a glance."""
-    if seconds < 60:
-        return f"{seconds:.1f} s"
-    minutes, rest = divmod(int(round(seconds)), 60)
-    return f"{minutes} min {rest:02d} s"
+_duration = duration_text  # one definition (analysis.core.display)
 
 
 def page_line(number: int, total: int, record: dict[str, Any], seconds: float) -> str:
@@ -460,7 +456,25 @@ def main(argv: list[str] | None = None) -> int:
     if broken:
         print(f"Build FAILED: notebooks that raised: {failed or 'none'}; render problems: {len(record['render_problems'])}")
     print("\n".join(closing_lines(record, options.site_dir, time.monotonic() - started)))
+    print(reader_view_line(options.site_dir), flush=True)
     return 1 if broken else 0
+
+
+def reader_view_line(site_dir: Path) -> str:
+    """The closing line: every page's full-page screenshot (and reader-view problems) under <site>/screens/."""
+    from analysis.site.browser_check import find_chromium
+    from analysis.site.reader_check import SCREENS_DIR, check_reader_view
+    screens = site_dir / SCREENS_DIR
+    if find_chromium() is None:
+        return f"Screens: none (no Chromium on PATH; scripts/setup_env.sh installs it), would be {screens}/"
+    try:
+        reports = check_reader_view(site_dir)
+    except (OSError, RuntimeError, TimeoutError) as error:  # the site is built; a browser failure must not hide it
+        return f"Screens: not made ({type(error).__name__}: {error})"
+    bad = [r.page for r in reports if r.problems]
+    problems = (f"reader view: {len(bad)} page(s) with problems, see python -m analysis.site.browser_check "
+                f"--reader {shlex.quote(str(site_dir))}") if bad else "reader view: no problems"
+    return f"Screens: {screens}/ (one full-page screenshot per page; {problems})"
 
 
 if __name__ == "__main__":

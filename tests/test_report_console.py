@@ -44,13 +44,14 @@ def test_one_line_per_page_in_plan_order_with_status_and_time(console, capfd):
 
 def test_ends_with_where_the_site_is_and_how_to_open_it(console, capfd):
     demo, _, out, _ = _run(console, capfd, "--only", "alpha")
-    tail = out.strip().splitlines()[-4:]
+    tail = out.strip().splitlines()[-5:]
     index = demo.site_dir / "index.html"
     assert index.is_file()
     assert tail[0].startswith("4 pages (") and "cached" in tail[0] and "offline renderer" in tail[0]
     assert tail[1] == f"Site: {index}"
     assert tail[2] == f"Open it:  xdg-open {index}"
     assert tail[3].startswith(f"or serve it:  python -m http.server -d {demo.site_dir}")
+    assert tail[4].startswith("Screens: ") and str(demo.site_dir / "screens") in tail[4]
     assert PageStatus.CACHED.value in next(line for line in out.splitlines() if "] alpha" in line)
 
 

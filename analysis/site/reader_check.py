@@ -23,7 +23,8 @@ from analysis.site.browser_check import HeadlessChromium
 SCREENS_DIR = "screens"
 MIN_PROSE_WORDS = 30
 VIEWPORT = (1280, 900)  # a laptop browser window, CSS pixels
-MAX_SCREENSHOT_HEIGHT = 16000  # Chromium's largest capture; a longer page is cut there (and says so)
+SCREENSHOT_TILE = 8000  # px per capture (Chromium's limit for one capture is near 16k)
+MAX_SCREENSHOT_HEIGHT = 60000  # a longer page's screenshot is cut there (and the report says so)
 # Visible text that means raw Python output reached the page: label -> pattern.
 FORBIDDEN_TEXT = {
     "a pandas dtype line (`dtype:`)": re.compile(r"dtype:"),
@@ -76,6 +77,7 @@ class ReaderReport:
     first_block: str | None = None
     screenshot: Path | None = None
     problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # worth saying, not a reader problem
 
 
 def reader_problems(facts: dict[str, Any]) -> list[str]:
@@ -103,13 +105,23 @@ def reader_problems(facts: dict[str, Any]) -> list[str]:
 
 
 def _screenshot(browser: HeadlessChromium, session: str, height: int, target: Path) -> None:
+    """The whole page as one PNG, captured in tiles (Chromium caps one capture near 16k px) and stacked."""
+    import io
+
+    from PIL import Image
     width, _ = VIEWPORT
-    shot = browser.call("Page.captureScreenshot", {
-        "format": "png", "captureBeyondViewport": True,
-        "clip": {"x": 0, "y": 0, "width": width, "height": min(max(height, 1), MAX_SCREENSHOT_HEIGHT), "scale": 1}},
-        session=session)
+    height = min(max(height, 1), MAX_SCREENSHOT_HEIGHT)
+    page = Image.new("RGB", (width, height), "white")
+    for top in range(0, height, SCREENSHOT_TILE):
+        tile_height = min(SCREENSHOT_TILE, height - top)
+        shot = browser.call("Page.captureScreenshot", {
+            "format": "png", "captureBeyondViewport": True,
+            "clip": {"x": 0, "y": top, "width": width, "height": tile_height, "scale": 1}}, session=session)
+        page.paste(Image.open(io.BytesIO(base64.b64decode(shot["data"]))), (0, top))
     target.parent.mkdir(parents=True, exist_ok=True)
-    target.write_bytes(base64.b64decode(shot["data"]))
+    partial = target.with_name(f".{target.name}.tmp")
+    page.save(partial, format="PNG", optimize=True)
+    partial.replace(target)
 
 
 def site_pages(site: Path) -> list[Path]:
@@ -144,8 +156,8 @@ def check_reader_view(site_dir: str | Path, executable: str | None = None,
                 report.screenshot = site / SCREENS_DIR / f"{page.stem}.png"
                 _screenshot(browser, session, facts["height"], report.screenshot)
                 if facts["height"] > MAX_SCREENSHOT_HEIGHT:
-                    report.problems.append(f"page is {facts['height']} px tall: screenshot cut at "
-                                           f"{MAX_SCREENSHOT_HEIGHT} px")
+                    report.notes.append(f"page is {facts['height']} px tall: screenshot cut at "
+                                        f"{MAX_SCREENSHOT_HEIGHT} px")
             reports.append(report)
     return reports
 
@@ -153,6 +165,7 @@ def check_reader_view(site_dir: str | Path, executable: str | None = None,
 def summary_lines(reports: list[ReaderReport], site_dir: str | Path) -> list[str]:
     """What the check prints: one line per page with a problem, then the count and where the screenshots are."""
     lines = [f"  READER {r.page}: {problem}" for r in reports for problem in r.problems]
+    lines += [f"  note {r.page}: {note}" for r in reports for note in r.notes]
     bad = sum(1 for r in reports if r.problems)
     screens = Path(site_dir) / SCREENS_DIR
     lines.append(f"reader view: {len(reports)} page(s), {bad} with problems; screenshots: {screens}/")

@@ -472,8 +472,8 @@ def reader_view_line(site_dir: Path) -> str:
     except (OSError, RuntimeError, TimeoutError) as error:  # the site is built; a browser failure must not hide it
         return f"Screens: not made ({type(error).__name__}: {error})"
     bad = [r.page for r in reports if r.problems]
-    problems = (f"reader view: {len(bad)} page(s) with problems, see python -m analysis.site.browser_check "
-                f"--reader {shlex.quote(str(site_dir))}") if bad else "reader view: no problems"
+    problems = (f"reader view: {len(bad)} page(s) with problems, see python -m analysis.site.reader_check "
+                f"{shlex.quote(str(site_dir))}") if bad else "reader view: no problems"
     return f"Screens: {screens}/ (one full-page screenshot per page; {problems})"
 
 

@@ -62,7 +62,7 @@ def test_command_line_types_parameters_for_papermill():
     command = provenance.papermill_command("notebooks/demo.ipynb",
                                            {"seq": "05", "severity": 3, "enabled": True, "grid": [1, 2], "none": None})
     words = shlex.split(command)
-    assert words[:3] == [".venv/bin/python", "-m", "analysis.run_notebook"]
+    assert words[:3] == [".venv/bin/python", "-m", "analysis.site.run_notebook"]
     assert words[3].endswith("demo.ipynb") and words[4].endswith("demo.ipynb")
     assert not any(w.startswith("/") for w in words), "no absolute build paths"
     pairs = {tuple(words[i:i + 3]) for i in range(len(words) - 2)}
@@ -147,7 +147,7 @@ def test_sidecar_cell_is_the_code_cell_ordinal_and_command_regenerates(tmp_path)
 
     (tmp_path / "figs" / "fig-probe.json").unlink()
     # as written, from the project root, in a plain shell: no PATH to the venv, no absolute build paths
-    assert sidecar["command"].startswith(".venv/bin/python -m analysis.run_notebook ")
+    assert sidecar["command"].startswith(".venv/bin/python -m analysis.site.run_notebook ")
     env = {k: v for k, v in os.environ.items() if k != provenance.EXECUTED_NOTEBOOK_ENV}
     env["PATH"] = "/usr/bin:/bin"
     done = subprocess.run(sidecar["command"], shell=True, cwd=provenance.PROJECT_ROOT, env=env, capture_output=True,

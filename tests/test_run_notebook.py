@@ -1,4 +1,4 @@
-"""A page executed by hand (``python -m analysis.run_notebook``, papermill's CLI) runs its kernel like the build:
+"""A page executed by hand (``python -m analysis.site.run_notebook``, papermill's CLI) runs its kernel like the build:
 over IPC, so ipykernel prints no "running over TCP without encryption" warning; plain papermill does print it."""
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def _run(module, tmp_path):
 
 
 def test_direct_run_is_quiet_and_runs_the_page(tmp_path):
-    done, executed = _run("analysis.run_notebook", tmp_path)
+    done, executed = _run("analysis.site.run_notebook", tmp_path)
     assert done.returncode == 0, done.stderr
     assert TCP_WARNING not in done.stderr + done.stdout
     outputs = nbformat.read(executed, as_version=4).cells[-1].outputs
@@ -45,7 +45,7 @@ def test_plain_papermill_prints_the_warning_the_wrapper_avoids(tmp_path):
 
 
 def test_wrapper_exit_status_follows_papermill(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "analysis.run_notebook", str(tmp_path / "absent.ipynb"),
+    done = subprocess.run([sys.executable, "-m", "analysis.site.run_notebook", str(tmp_path / "absent.ipynb"),
                            str(tmp_path / "out.ipynb")], capture_output=True, text=True, timeout=120,
                           cwd=PROJECT_ROOT, env={**os.environ, "PYTHONPATH": str(PROJECT_ROOT)})
     assert done.returncode != 0 and "absent.ipynb" in done.stderr

@@ -61,7 +61,11 @@ def significant(value: float, digits: int = SIGNIFICANT_DIGITS) -> str:
     """``16.516186`` -> ``16.5``, ``0.791946`` -> ``0.792``, ``12345.6`` -> ``12,346``: what a reader can use."""
     if value == 0:
         return "0"
+    if not math.isfinite(value):
+        return str(value)
     magnitude = math.floor(math.log10(abs(value)))
+    if magnitude < -3:
+        return f"{value:.{digits - 1}e}"  # 2.84e-14: a difference at floating-point noise, not 0.0000000000000284
     if magnitude >= digits - 1:
         return f"{value:,.0f}"
     decimals = digits - 1 - magnitude
@@ -197,6 +201,8 @@ class ShownTable:
         body = "".join("<tr>" + "".join(
             f'<td class="fod-num">{html.escape(v)}</td>' if num else f"<td>{html.escape(v)}</td>"
             for v, num in zip(row, self.numeric)) + "</tr>" for row in self.rows)
+        if not self.rows:
+            body = f'<tr><td colspan="{max(len(self.labels), 1)}">none</td></tr>'
         caption = f"<caption>{html.escape(self.caption)}</caption>" if self.caption else ""
         return (f'<div class="{SCROLL_FRAME}"><table class="fod-table">{caption}<thead><tr>{head}</tr></thead>'
                 f"<tbody>{body}</tbody></table></div>")

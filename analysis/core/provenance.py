@@ -156,7 +156,7 @@ def page_stem(sidecar: Mapping[str, Any]) -> str:
     return Path(sidecar.get("executed_notebook") or sidecar.get("notebook") or "").stem
 
 
-PAPERMILL_MODULE = "analysis.run_notebook"  # papermill's CLI with the report build's kernel settings
+PAPERMILL_MODULE = "analysis.site.run_notebook"  # papermill's CLI with the report build's kernel settings
 
 
 def papermill_command(notebook: str | os.PathLike, parameters: Mapping[str, Any],
@@ -164,7 +164,7 @@ def papermill_command(notebook: str | os.PathLike, parameters: Mapping[str, Any]
     """The one papermill command line that re-executes ``notebook`` with ``parameters``.
 
     It runs as written from the project root in a plain shell: the project's interpreter by its relative
-    path, papermill through ``analysis.run_notebook`` (papermill's arguments, the build's quiet IPC kernel), paths
+    path, papermill through ``analysis.site.run_notebook`` (papermill's arguments, the build's quiet IPC kernel), paths
     relative to the project root, and path parameters relative to the kernel's folder (``--cwd``).
     """
     source = resolve_notebook(notebook)

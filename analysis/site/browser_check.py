@@ -210,16 +210,9 @@ def check_site(site_dir: str | Path, executable: str | None = None) -> tuple[lis
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m analysis.site.browser_check [--reader] [SITE]``: loads and links; --reader: the reader's view."""
+    """``python -m analysis.site.browser_check [SITE]`` (the reader's view: ``python -m analysis.site.reader_check``)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    reader = "--reader" in args
-    args = [a for a in args if a != "--reader"]
     site = Path(args[0]) if args else Path("_site")
-    if reader:
-        from analysis.site.reader_check import check_reader_view, summary_lines
-        reader_reports = check_reader_view(site)
-        print("\n".join(summary_lines(reader_reports, site)))
-        return 1 if any(r.problems for r in reader_reports) else 0
     reports, problems = check_site(site)
     print(f"checked {len(reports)} page(s) of {site} in headless Chromium")
     for problem in problems:

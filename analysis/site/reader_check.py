@@ -7,13 +7,14 @@ progress bar (``FORBIDDEN_TEXT``), a stderr output area is present, an image has
 the viewport outside a scroll frame. It saves one full-page screenshot per page under ``<site>/screens/`` so a
 person can page through the whole report in a minute.
 
-Run it on any built site: ``python -m analysis.site.browser_check --reader _site``.
+Run it on any built site: ``python -m analysis.site.reader_check _site`` (exit status 1 on a problem).
 """
 from __future__ import annotations
 
 import base64
 import json
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -170,3 +171,16 @@ def summary_lines(reports: list[ReaderReport], site_dir: str | Path) -> list[str
     screens = Path(site_dir) / SCREENS_DIR
     lines.append(f"reader view: {len(reports)} page(s), {bad} with problems; screenshots: {screens}/")
     return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m analysis.site.reader_check [SITE]``: every page of SITE (default _site) as a reader sees it."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    site = Path(args[0]) if args else Path("_site")
+    reports = check_reader_view(site)
+    print("\n".join(summary_lines(reports, site)))
+    return 1 if any(r.problems for r in reports) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

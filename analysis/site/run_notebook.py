@@ -1,4 +1,4 @@
-"""papermill's command line, with the kernel settings of the report build: ``python -m analysis.run_notebook``.
+"""papermill's command line, with the kernel settings of the report build: ``python -m analysis.site.run_notebook``.
 
 A direct ``papermill`` run starts its kernel over TCP on localhost, and ipykernel prints "Kernel is running over
 TCP without encryption" for it; papermill reads no Jupyter config file that could change that (its kernel manager
@@ -7,7 +7,7 @@ way ``analysis.report_build`` does (one definition, imported from there): over U
 kernel's shutdown log quiet and matplotlib's inline backend, so that a page executed by hand prints what a page of
 the build prints. Example (``-r`` keeps ``05`` a string)::
 
-    .venv/bin/python -m analysis.run_notebook notebooks/live_study.ipynb data/executed/live_study_mine.ipynb \\
+    .venv/bin/python -m analysis.site.run_notebook notebooks/live_study.ipynb data/executed/live_study_mine.ipynb \\
         --cwd notebooks -r sequence kitti_07_head160 -p n_frames 30
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ import os
 import sys
 from typing import Any, Callable
 
-PROG = "python -m analysis.run_notebook"
+PROG = "python -m analysis.site.run_notebook"
 
 
 def quiet_execute(execute: Callable[..., Any]) -> Callable[..., Any]:

@@ -40,7 +40,7 @@ def test_no_plain_index_but_a_meaningful_one_becomes_a_column():
     assert cells == {"Status": ["OK", "EMPTY"], "Count": ["106", "14"]}
     grouped = pd.DataFrame({"group": ["a", "a", "b"], "method": ["x", "y", "x"], "ape": [1.0, 2.0, 3.0]}) \
         .groupby(["group", "method"])[["ape"]].agg(["min", "max"])
-    assert list(_cells(display.show(grouped))) == ["Group", "Method", "APE min (m)", "APE max (m)"]
+    assert list(_cells(display.show(grouped))) == ["Group", "Method", "Min APE (m)", "Max APE (m)"]
 
 
 def test_no_repr_reaches_the_table():

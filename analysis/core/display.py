@@ -45,7 +45,7 @@ SUFFIX_UNITS: dict[str, tuple[str, Kind]] = {
 }
 # Tokens anywhere in the name. Dimensionless tokens win over metric tokens ("ape_ratio" is no length).
 DIMENSIONLESS_TOKENS = frozenset({"ratio", "rho", "scale", "drift", "absrel", "corr", "correlation", "delta1"})
-METRIC_TOKENS = frozenset({"ape", "rpe", "dape", "rmse"})
+METRIC_TOKENS = frozenset({"ape", "rpe", "dape", "rmse", "delta", "margin"})  # dAPE deltas and margins: metres
 FRACTION_TOKENS = frozenset({"rate", "share", "fraction", "coverage", "valid_share"})
 # How a word of a column name reads in its label.
 WORDS = {"ape": "APE", "rpe": "RPE", "rmse": "RMSE", "dape": "dAPE", "ci": "CI", "id": "ID", "gt": "GT",
@@ -85,7 +85,8 @@ def _tokens(name: str) -> list[str]:
     return [t for t in re.split(r"[_\s]+", name.strip().lower()) if t]
 
 
-def label_and_kind(name: Any, values: pd.Series, unit: str | Kind | None = None) -> tuple[str, Kind]:
+def label_and_kind(name: Any, values: pd.Series, unit: str | Kind | None = None,
+                   default: str | Kind | None = None) -> tuple[str, Kind]:
     """A column's label with its unit, and how its values are formatted."""
     text = str(name)
     if not pd.api.types.is_numeric_dtype(values) or pd.api.types.is_bool_dtype(values):
@@ -97,6 +98,8 @@ def label_and_kind(name: Any, values: pd.Series, unit: str | Kind | None = None)
     kind, suffix = _kind_from_tokens(tokens, values)
     if unit is not None:
         kind = Kind(unit)
+    elif default is not None and kind is Kind.NUMBER and not suffix:
+        kind = Kind(default)
     words = tokens[:-1] if suffix else tokens
     return _readable(text) if not suffix else _words(words), kind
 
@@ -125,7 +128,7 @@ def _kind_from_tokens(tokens: list[str], values: pd.Series) -> tuple[Kind, bool]
 
 def _words(tokens: list[str]) -> str:
     text = " ".join(word for word in (WORDS.get(token, token) for token in tokens) if word)
-    return text[:1].upper() + text[1:] if text and not text[0].isupper() else text
+    return text[:1].upper() + text[1:] if text[:1].isascii() and text[:1].islower() else text
 
 
 def _number(scale: float) -> Callable[[float], str]:
@@ -180,7 +183,8 @@ def as_frame(data: Any) -> pd.DataFrame:
         raise TypeError(f"show() takes a DataFrame, Series or mapping, not {type(data).__name__}")
     frame = data.copy()
     if isinstance(frame.columns, pd.MultiIndex):
-        frame.columns = [" ".join(str(level) for level in col if str(level)) for col in frame.columns]
+        # ("coverage", "median") -> "median coverage": the unit stays at the end of the name, where it is read
+        frame.columns = [" ".join(str(level) for level in reversed(col) if str(level)) for col in frame.columns]
     plain_index = isinstance(frame.index, pd.RangeIndex) and frame.index.name is None
     frame = frame.reset_index(drop=plain_index)
     frame.columns = [str(c) if str(c) != "index" else "" for c in frame.columns]
@@ -215,8 +219,13 @@ class ShownTable:
 
 
 def show(data: Any, *, units: Mapping[str, str | Kind] | None = None, labels: Mapping[str, str] | None = None,
-         caption: str = "", columns: Iterable[str] | None = None, max_rows: int | None = None) -> ShownTable:
-    """``data`` as a reader's table (see the module docstring); ``units`` and ``labels`` override the name's."""
+         caption: str = "", columns: Iterable[str] | None = None, max_rows: int | None = None,
+         values: str | Kind | None = None) -> ShownTable:
+    """``data`` as a reader's table (see the module docstring); ``units`` and ``labels`` override the name's.
+
+    ``values``: the kind of every numeric column whose name states no unit (a pivot whose columns are methods
+    and whose cells are APEs: ``values="length"``).
+    """
     frame = as_frame(data)
     if columns is not None:
         frame = frame[list(columns)]
@@ -226,14 +235,14 @@ def show(data: Any, *, units: Mapping[str, str | Kind] | None = None, labels: Ma
         caption = f"{caption} (first {max_rows} of {total} rows)".strip()
     shown_labels, columns_text, numeric = [], [], []
     for name in frame.columns:
-        values = frame[name]
-        label, kind = label_and_kind(name, values, (units or {}).get(name))
+        column = frame[name]
+        label, kind = label_and_kind(name, frame[name], (units or {}).get(name), values)
         if kind is Kind.TEXT:
-            columns_text.append([_cell_text(v) for v in values])
+            columns_text.append([_cell_text(v) for v in column])
             numeric.append(False)
         else:
-            formatter, unit = _formatter(kind, values)
-            columns_text.append([MISSING_TEXT if pd.isna(v) else formatter(float(v)) for v in values])
+            formatter, unit = _formatter(kind, column)
+            columns_text.append([MISSING_TEXT if pd.isna(v) else formatter(float(v)) for v in column])
             numeric.append(True)
             if unit and not UNIT_IN_NAME.search(label):
                 label = f"{label} ({unit})"

@@ -11,10 +11,14 @@ code, not this checkout's editable install, is what runs.
 
     python benchmarks/bench_report_build.py --reuse-venv            # cold + warm, default grid
     python benchmarks/bench_report_build.py --keep /tmp/fod_clone   # keep the clone to inspect the site
+
+Its result is also written to ``benchmarks/results/report_build.json`` (``--out``): docs quote measured numbers
+from that file, never from hand-typed prose.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
@@ -26,6 +30,20 @@ from pathlib import Path
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 COLD_GOAL_S = 20 * 60
 WARM_GOAL_S = 60
+RESULT = PROJECT_ROOT / "benchmarks" / "results" / "report_build.json"
+
+
+def head_commit() -> str:
+    done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=PROJECT_ROOT, capture_output=True, text=True)
+    return done.stdout.strip() or "unknown"
+
+
+def write_result(path: Path, result: dict) -> None:
+    """The measurement as JSON, written atomically (a partial file never replaces an earlier result)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.tmp")
+    partial.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    partial.replace(path)
 
 
 def clone(target: Path, reuse_venv: bool) -> None:
@@ -54,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reuse-venv", action="store_true", help="link this checkout's .venv into the clone")
     parser.add_argument("--keep", type=Path, help="clone here and keep it (default: a temporary folder)")
     parser.add_argument("--no-warm", action="store_true", help="measure the cold build only")
+    parser.add_argument("--out", type=Path, default=RESULT, help=f"result JSON (default {RESULT.relative_to(PROJECT_ROOT)})")
     parser.add_argument("build_args", nargs="*", help="passed to scripts/report.sh (e.g. -- --grid full)")
     args = parser.parse_args(argv)
     workdir = args.keep or Path(tempfile.mkdtemp(prefix="fod_bench_report_"))
@@ -65,17 +84,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fresh clone of {PROJECT_ROOT} HEAD at {target}; {nproc} cores; load average {os.getloadavg()[0]:.1f}",
           flush=True)
     lines = []
+    result = {"benchmark": "bench_report_build", "commit": head_commit(), "cores": nproc,
+              "load_average_at_start": round(os.getloadavg()[0], 2), "build_args": args.build_args,
+              "reuse_venv": args.reuse_venv}
     try:
         cold_s, cold_status = run_main_command(target, args.build_args)
         lines.append(verdict(f"cold (exit {cold_status})", cold_s, COLD_GOAL_S))
+        result.update(cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=COLD_GOAL_S)
         if not args.no_warm:
             warm_s, warm_status = run_main_command(target, args.build_args)
             lines.append(verdict(f"warm re-run, nothing changed (exit {warm_status})", warm_s, WARM_GOAL_S))
+            result.update(warm_s=round(warm_s, 1), warm_exit=warm_status, warm_goal_s=WARM_GOAL_S)
             lines.append(f"warm re-run against the cold build (its baseline, same run): {cold_s / max(warm_s, 1e-9):.0f}x faster")
     finally:
         if args.keep is None:
             shutil.rmtree(workdir, ignore_errors=True)
     print("\n".join(["", "main command (bash scripts/report.sh " + " ".join(args.build_args) + ")", *lines]))
+    write_result(args.out, result)
+    print(f"result: {args.out}")
     return 0
 
 

@@ -60,6 +60,10 @@ website:
             text: "Live study: TUM fr1_xyz head"
           - href: sweep.ipynb
             text: Tracker sweep
+      - text: Docs
+        menu:
+          - href: docs/reading_the_report.md
+            text: Reading the report
 
 format:
   html:

@@ -30,6 +30,7 @@ from analysis.site.plan import (
     Requirement,
     load_navbar,
     load_plan,
+    nav_documents,
     nav_sections,
     nav_titles,
 )
@@ -354,6 +355,15 @@ def site_pages(plan: ReportPlan, records: list[dict[str, Any]]) -> list[SitePage
                      markdown=None if r.get("executed") else placeholder_markdown(r["title"], r)) for r in records]
 
 
+def document_pages(navbar: Any, root: Path) -> list[SitePage]:
+    """The navbar's Markdown documents (docs/*.md) as site pages; one that does not exist says so."""
+    pages = []
+    for stem, title, path in nav_documents(navbar, root):
+        text = path.read_text(encoding="utf-8") if path.is_file() else f"# {title}\n\n`{path.name}` does not exist.\n"
+        pages.append(SitePage(stem=stem, title=title, markdown=text))
+    return pages
+
+
 def _command_line(argv: list[str] | None) -> str:
     return "python -m analysis.report_build " + " ".join(shlex.quote(a) for a in (argv or []))
 
@@ -382,6 +392,7 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
     findings = ledger_findings(options.figures_dir)
     title, markdown, qmd = landing_markdown(intro, records, sidecars, record, findings)
     pages = site_pages(plan, records)
+    documents = document_pages(navbar, options.quarto_config.parent)
     if renderer is Renderer.QUARTO:
         stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir,
                                      footer=f"Rendered by {renderer_label} · [build record (JSON)](build.json)")
@@ -398,7 +409,7 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
             title, markdown, qmd = landing_markdown(intro, records, sidecars, record, findings)
     if renderer is Renderer.OFFLINE:
         record["render_problems"] = render_offline(
-            options.site_dir, pages, landing_title=title, landing_markdown=markdown, site_title=site_title,
+            options.site_dir, pages + documents, landing_title=title, landing_markdown=markdown, site_title=site_title,
             navbar=navbar, figures_dir=options.figures_dir, renderer_label=renderer_label)
     atomic_write_json(options.site_dir / BUILD_RECORD, record)
     atomic_write_json(options.executed_dir / BUILD_RECORD, record)

@@ -122,3 +122,11 @@ def test_inputs_and_generation_findings():
     text = findings.generation_findings("seq", generation, check)
     assert text.startswith("3 corrupted folders (2 generated, 1 reused) of seq are on disk.")
     assert "3 of the 4 frames read back" in text and "3 of the 3 frames that can be recomputed alone" in text
+
+
+def test_numbers_findings_count_agreement_and_verdicts():
+    claims = pd.DataFrame({"holds_as_published": [True, True, False, None],
+                           "verdict": ["holds", "holds", "not reproduced: the archive contradicts it", "holds"]})
+    text = findings.numbers_findings(claims)
+    assert text.startswith("Of the 4 numbers the paper prints, 2 agree") and "1 do not; 1 cannot be decided" in text
+    assert "correction: holds 3; not reproduced: the archive contradicts it 1." in text

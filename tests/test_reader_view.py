@@ -28,7 +28,13 @@ website:
       - href: index.qmd
         text: Home
       - {href: study.ipynb, text: Study}
+      - text: Docs
+        menu:
+          - {href: docs/guide.md, text: Guide}
 """
+GUIDE = ("# Guide\n\nA documentation page in docs/, rendered by the site from its Markdown and linked from the navbar, "
+         "so that reference material lives beside the report and not in a long README that nobody reads.\n\n"
+         "| Option | Meaning |\n|---|---|\n| `--grid full` | the heavier grids |\n")
 PLAN_YML = "pages:\n  - notebook: study.ipynb\n    parameters: {n_runs: 6}\n"
 INTRO = ("# A small study\n\nThis generated page stands for a report page: its title first, then what it finds "
          "in a few generated sentences, then its key figure and the details below it, with the code folded away.")
@@ -70,6 +76,8 @@ def site(tmp_path_factory):
     (root / "_quarto.yml").write_text(QUARTO_YML)
     (root / "index.qmd").write_text("---\ntitle: Reader demo\n---\n\n" + " ".join(["Words of the landing page."] * 12))
     (notebooks / "report_plan.yml").write_text(PLAN_YML)
+    (root / "docs").mkdir()
+    (root / "docs" / "guide.md").write_text(GUIDE)
     nbformat.write(_study_notebook(), notebooks / "study.ipynb")
     options = report_build.BuildOptions(
         plan=notebooks / "report_plan.yml", quarto_config=root / "_quarto.yml", index=root / "index.qmd",
@@ -86,7 +94,9 @@ def site(tmp_path_factory):
 @needs_chromium
 def test_a_page_in_the_report_anatomy_passes_and_is_screenshotted(site):
     reports = {r.page: r for r in reader_check.check_reader_view(site, CHROMIUM)}
-    assert set(reports) == {"index.html", "study.html"}
+    assert set(reports) == {"index.html", "study.html", "guide.html"}
+    assert reports["guide.html"].problems == [] and reports["guide.html"].h1 == "Guide"
+    assert 'href="guide.html"' in (site / "study.html").read_text(), "the navbar links the docs page"
     study = reports["study.html"]
     assert study.problems == []
     assert study.h1 == "A small study" and study.first_block == "img" and study.prose_words >= 30

@@ -180,7 +180,9 @@ def test_project_plan_and_navbar_agree():
     page would be built but unreachable, or linked but never built)."""
     plan = load_plan(PROJECT_ROOT / "notebooks" / "report_plan.yml")
     _, navbar = load_navbar(PROJECT_ROOT / "_quarto.yml")
-    hrefs = [Path(h).name for h in nav_hrefs(navbar) if Path(h).name != "index.qmd"]
+    documents = [h for h in nav_hrefs(navbar) if h.endswith(".md")]  # docs pages: rendered, not executed
+    assert documents and all((PROJECT_ROOT / h).is_file() for h in documents), documents
+    hrefs = [Path(h).name for h in nav_hrefs(navbar) if Path(h).name != "index.qmd" and h not in documents]
     linked_twice = sorted({h for h in hrefs if hrefs.count(h) > 1})
     assert not linked_twice, f"_quarto.yml links these pages more than once: {linked_twice}"
     pages = {page.notebook for page in plan.pages}

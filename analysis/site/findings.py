@@ -120,7 +120,8 @@ def numbers_findings(claims: pd.DataFrame) -> str:
              f"archive at the paper's precision and {differ} do not" + (f"; {undecided} cannot be decided here."
                                                                          if undecided else "."))
     verdicts = claims["verdict"].value_counts()
-    second = f"After the audit's frame-index correction the verdicts are: {counted(verdicts, 'numbers')}."
+    second = "Their verdicts after the audit's frame-index correction: " + \
+        "; ".join(f"{verdict} {int(n)}" for verdict, n in verdicts.items()) + "."
     return f"{first} {second}"
 
 

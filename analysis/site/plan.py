@@ -191,3 +191,16 @@ def nav_sections(links: tuple[NavLink, ...]) -> dict[str, str]:
             if child.href:
                 sections[Path(child.href).stem] = link.text
     return sections
+
+
+DOCUMENT_SUFFIX = ".md"  # a navbar entry naming a Markdown file is a documentation page (docs/*.md)
+
+
+def nav_documents(links: tuple[NavLink, ...], root: Path) -> list[tuple[str, str, Path]]:
+    """(stem, title, file) of every navbar entry that names a Markdown document under ``root``, in order."""
+    found: list[tuple[str, str, Path]] = []
+    for link in links:
+        if link.href and Path(link.href).suffix == DOCUMENT_SUFFIX:
+            found.append((Path(link.href).stem, link.text, root / link.href))
+        found += nav_documents(link.children, root)
+    return found

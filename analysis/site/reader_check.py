@@ -60,7 +60,8 @@ READER_JS = r"""(() => {
   return JSON.stringify({
     h1: h1 ? h1.textContent.replace('¶', '').trim() : null, h1Visible: visible(h1),
     proseWords: words, firstBlock: first, text: document.body.innerText,
-    stderr: document.querySelectorAll('[data-mime-type="application/vnd.jupyter.stderr"]').length,
+    stderr: Array.from(document.querySelectorAll('[data-mime-type="application/vnd.jupyter.stderr"]')).filter(e => !e.closest('.fod-error')).length,
+    errors: document.querySelectorAll('.fod-error').length,
     noAlt: Array.from(document.images).filter(i => !(i.getAttribute('alt') || '').trim()).map(i => (i.getAttribute('src') || '').slice(0, 60)),
     overflowing: overflowing,
     height: Math.ceil(document.documentElement.scrollHeight)
@@ -99,6 +100,8 @@ def reader_problems(facts: dict[str, Any]) -> list[str]:
             problems.append(f"shows {label}: …{context}…")
     if facts.get("stderr"):
         problems.append(f"{facts['stderr']} stderr output area(s)")
+    if facts.get("errors"):
+        problems.append(f"the page failed: {facts['errors']} error traceback(s) shown")
     problems += [f"image {src!r} has no alt text" for src in facts.get("noAlt", [])]
     if facts.get("overflowing"):
         problems.append(f"{facts['overflowing']} table(s) overflow the viewport outside a scroll frame")

@@ -130,3 +130,10 @@ def test_numbers_findings_count_agreement_and_verdicts():
     text = findings.numbers_findings(claims)
     assert text.startswith("Of the 4 numbers the paper prints, 2 agree") and "1 do not; 1 cannot be decided" in text
     assert "correction: holds 3; not reproduced: the archive contradicts it 1." in text
+
+
+def test_compound_units_are_labels_not_lengths():
+    frame = pd.DataFrame({"beta_per_m": [0.02, 0.3], "fall_speed_m_s": [4.88, 5.6], "rain_rate_mm_h": [2, 50],
+                          "wind_angle_deg": [5, 17]})
+    assert _cells(display.show(frame)) == {"Beta (1/m)": ["0.02", "0.3"], "Fall speed (m/s)": ["4.88", "5.6"],
+                                           "Rain rate (mm/h)": ["2", "50"], "Wind angle (°)": ["5", "17"]}

@@ -40,9 +40,14 @@ class Kind(str, Enum):
 
 # Trailing name token -> (unit label, kind); the token is dropped from the label.
 SUFFIX_UNITS: dict[str, tuple[str, Kind]] = {
-    "m": ("m", Kind.LENGTH), "s": ("s", Kind.SECONDS), "pct": ("%", Kind.PERCENT), "mb": ("MB", Kind.NUMBER),
-    "bytes": ("bytes", Kind.COUNT), "px": ("px", Kind.NUMBER), "deg": ("°", Kind.NUMBER),
+    "m": ("m", Kind.LENGTH), "s": ("s", Kind.SECONDS), "pct": ("%", Kind.PERCENT), "bytes": ("bytes", Kind.COUNT),
 }
+# Trailing tokens of a unit that is no plain length or time: the numbers stay as they are, the label says the unit.
+COMPOUND_UNITS: dict[tuple[str, ...], str] = {
+    ("per", "m"): "1/m", ("per", "m3"): "1/m³", ("m", "s"): "m/s", ("mm", "h"): "mm/h", ("per", "s"): "1/s",
+}
+PLAIN_UNITS: dict[tuple[str, ...], str] = {("deg",): "°", ("px",): "px", ("mb",): "MB", ("m3",): "m³", ("e",): "e⁻",
+                                           ("hz",): "Hz", ("fps",): "frames/s"}
 # Tokens anywhere in the name. Dimensionless tokens win over metric tokens ("ape_ratio" is no length).
 DIMENSIONLESS_TOKENS = frozenset({"ratio", "rho", "scale", "drift", "absrel", "corr", "correlation", "delta1"})
 METRIC_TOKENS = frozenset({"ape", "rpe", "dape", "rmse", "delta", "margin"})  # dAPE deltas and margins: metres
@@ -95,6 +100,10 @@ def label_and_kind(name: Any, values: pd.Series, unit: str | Kind | None = None,
     if stated:
         return text, UNIT_LABEL_KIND.get(stated.group(1).strip(), Kind.NUMBER)
     tokens = _tokens(text)
+    for size, table in ((2, COMPOUND_UNITS), (1, PLAIN_UNITS)):  # "beta_per_m": 1/m, not "beta per" in metres
+        tail = tuple(tokens[-size:])
+        if len(tokens) > size and tail in table and unit is None:
+            return f"{_words(tokens[:-size])} ({table[tail]})", Kind.NUMBER
     kind, suffix = _kind_from_tokens(tokens, values)
     if unit is not None:
         kind = Kind(unit)

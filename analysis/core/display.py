@@ -210,7 +210,8 @@ class ShownTable:
     caption: str = ""
 
     def _repr_html_(self) -> str:
-        head = "".join(f"<th>{html.escape(label)}</th>" for label in self.labels)
+        head = "".join(f'<th class="fod-num">{html.escape(label)}</th>' if num else f"<th>{html.escape(label)}</th>"
+                       for label, num in zip(self.labels, self.numeric))
         body = "".join("<tr>" + "".join(
             f'<td class="fod-num">{html.escape(v)}</td>' if num else f"<td>{html.escape(v)}</td>"
             for v, num in zip(row, self.numeric)) + "</tr>" for row in self.rows)
@@ -221,6 +222,8 @@ class ShownTable:
                 f"<tbody>{body}</tbody></table></div>")
 
     def __repr__(self) -> str:
+        if not self.rows:
+            return " | ".join(self.labels) + "\n(no rows)"
         return pd.DataFrame(list(self.rows), columns=list(self.labels)).to_string(index=False)
 
     def to_frame(self) -> pd.DataFrame:

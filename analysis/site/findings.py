@@ -131,7 +131,7 @@ def samples_findings(pages: list[Mapping[str, Any]], comparison: pd.DataFrame | 
     ``pages`` are the page dicts ``analysis.live.corruption_samples`` draws (``missing``: tile -> reason).
     """
     missing = sum(len(page.get("missing") or {}) for page in pages)
-    shown = f"{len(pages)} sample figures are drawn from the sequences' frames, with {missing} tiles missing " \
+    shown = f"{len(pages)} sample figures are drawn, with {missing} tiles missing " \
             "(each says why)."
     if comparison is None or not len(comparison):
         return shown

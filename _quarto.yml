@@ -62,8 +62,24 @@ website:
             text: Tracker sweep
       - text: Docs
         menu:
+          - href: docs/report_contents.md
+            text: What the report contains
           - href: docs/reading_the_report.md
             text: Reading the report
+          - href: docs/running.md
+            text: "Running pages, inputs and outputs"
+          - href: docs/architecture.md
+            text: Architecture
+          - href: docs/corruptions.md
+            text: Corruptions and sequence formats
+          - href: docs/trackers.md
+            text: Trackers
+          - href: docs/live_study.md
+            text: The live study
+          - href: docs/faults.md
+            text: Faults and the verdict each gets
+          - href: docs/benchmarks.md
+            text: Benchmarks
 
 format:
   html:

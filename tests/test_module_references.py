@@ -32,7 +32,7 @@ def _resolves(dotted: str, root: Path = ROOT) -> bool:
 
 
 def _texts() -> dict[Path, str]:
-    files = [*ROOT.glob("*.md"), *ROOT.glob("*/README.md"), *ROOT.glob("*.yml"), *ROOT.glob("notebooks/*.yml"),
+    files = [*ROOT.glob("*.md"), *ROOT.glob("docs/*.md"), *ROOT.glob("*/README.md"), *ROOT.glob("*.yml"), *ROOT.glob("notebooks/*.yml"),
              *ROOT.glob("scripts/*.sh"), *ROOT.glob("notebooks/*.ipynb"),
              *(p for pkg in ("analysis", "runners", "tests", "benchmarks") for p in (ROOT / pkg).rglob("*.py"))]
     texts = {}

@@ -50,8 +50,8 @@ PLAIN_UNITS: dict[tuple[str, ...], str] = {("deg",): "°", ("px",): "px", ("mb",
                                            ("hz",): "Hz", ("fps",): "frames/s"}
 # Tokens anywhere in the name. Dimensionless tokens win over metric tokens ("ape_ratio" is no length).
 DIMENSIONLESS_TOKENS = frozenset({"ratio", "rho", "scale", "drift", "absrel", "corr", "correlation", "delta1"})
-METRIC_TOKENS = frozenset({"ape", "rpe", "dape", "rmse", "delta", "margin"})  # dAPE deltas and margins: metres
-FRACTION_TOKENS = frozenset({"rate", "share", "fraction", "coverage", "valid_share"})
+METRIC_TOKENS = frozenset({"ape", "rpe", "dape", "rmse", "margin"})  # margins between APEs: metres
+FRACTION_TOKENS = frozenset({"rate", "share", "fraction", "coverage", "valid_share", "1.25"})
 # How a word of a column name reads in its label.
 WORDS = {"ape": "APE", "rpe": "RPE", "rmse": "RMSE", "dape": "dAPE", "ci": "CI", "id": "ID", "gt": "GT",
          "sha256": "SHA-256", "orb": "ORB", "orbslam3": "ORB-SLAM3", "dpvo": "DPVO", "droid": "DROID-SLAM",
@@ -126,8 +126,8 @@ def _kind_from_tokens(tokens: list[str], values: pd.Series) -> tuple[Kind, bool]
         return Kind.PERCENT, False
     if set(tokens) & DIMENSIONLESS_TOKENS:
         return Kind.NUMBER, False
-    if set(tokens) & METRIC_TOKENS:
-        return Kind.LENGTH, False
+    if set(tokens) & METRIC_TOKENS or ("delta" in tokens and not any(t[:1].isdigit() for t in tokens)):
+        return Kind.LENGTH, False  # "delta" is dAPE; "delta_1.25" is the depth-accuracy threshold share
     if set(tokens) & FRACTION_TOKENS and len(finite) and finite.between(0, 1).all():
         return Kind.FRACTION, False
     if len(finite) and (finite == finite.round()).all():

@@ -210,8 +210,13 @@ def check_site(site_dir: str | Path, executable: str | None = None) -> tuple[lis
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m analysis.site.browser_check [SITE]`` (the reader's view: ``python -m analysis.site.reader_check``)."""
+    """``python -m analysis.site.browser_check [--reader] [SITE]``; ``--reader`` runs the reader's view instead
+    (``python -m analysis.site.reader_check SITE``, which builds on this module, so it is started by name)."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if "--reader" in args:
+        import subprocess
+        rest = [a for a in args if a != "--reader"]
+        return subprocess.run([sys.executable, "-m", "analysis.site.reader_check", *rest]).returncode
     site = Path(args[0]) if args else Path("_site")
     reports, problems = check_site(site)
     print(f"checked {len(reports)} page(s) of {site} in headless Chromium")

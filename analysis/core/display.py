@@ -196,7 +196,11 @@ def as_frame(data: Any) -> pd.DataFrame:
         frame.columns = [" ".join(str(level) for level in reversed(col) if str(level)) for col in frame.columns]
     plain_index = isinstance(frame.index, pd.RangeIndex) and frame.index.name is None
     frame = frame.reset_index(drop=plain_index)
-    frame.columns = [str(c) if str(c) != "index" else "" for c in frame.columns]
+    names: list[str] = []
+    for column in frame.columns:
+        name = str(column) if str(column) != "index" else ""
+        names.append(name if name not in names else f"{name} ({names.count(name) + 1})")  # one label, one column
+    frame.columns = names
     return frame
 
 

@@ -3,7 +3,8 @@
 ``check_site`` (``analysis.site.browser_check``) asks whether pages, images and links load; this asks whether a
 page reads as a report. Per page it fails when the page's h1 is not visible without a click, fewer than
 ``MIN_PROSE_WORDS`` words of prose come before the first table or figure, visible text shows a Python repr or a
-progress bar (``FORBIDDEN_TEXT``), a stderr output area is present, an image has no alt text, or a table overflows
+progress bar (``FORBIDDEN_TEXT``; text inside ``code`` elements, where a document may quote such a pattern, is
+not a page's output), a stderr output area is present, an image has no alt text, or a table overflows
 the viewport outside a scroll frame. It saves one full-page screenshot per page under ``<site>/screens/`` so a
 person can page through the whole report in a minute.
 
@@ -22,6 +23,7 @@ from typing import Any
 from analysis.site.browser_check import HeadlessChromium
 
 SCREENS_DIR = "screens"
+PAGE_TIMEOUT_S = 120.0  # a long page on a loaded 2-core machine can take a minute to load and capture
 MIN_PROSE_WORDS = 30
 VIEWPORT = (1280, 900)  # a laptop browser window, CSS pixels
 SCREENSHOT_TILE = 8000  # px per capture (Chromium's limit for one capture is near 16k)
@@ -49,6 +51,14 @@ READER_JS = r"""(() => {
     if (['P', 'LI', 'BLOCKQUOTE', 'DD'].includes(node.tagName) && !node.querySelector('p, li'))
       words += (node.innerText.match(/[A-Za-z0-9][^\s]*/g) || []).length;
   }
+  const shownText = () => {  // visible text outside inline/quoted code (where a doc may name a pattern)
+    const parts = [], tw = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
+    for (let n = tw.nextNode(); n; n = tw.nextNode()) {
+      const e = n.parentElement;
+      if (e && !e.closest('code, script, style') && visible(e)) parts.push(n.textContent);
+    }
+    return parts.join(' ');
+  };
   const vw = document.documentElement.clientWidth;
   const scrolls = e => ['auto', 'scroll', 'hidden'].includes(getComputedStyle(e).overflowX);
   const overflowing = Array.from(document.querySelectorAll('table')).filter(visible).filter(t => {
@@ -59,7 +69,7 @@ READER_JS = r"""(() => {
   }).length;
   return JSON.stringify({
     h1: h1 ? h1.textContent.replace('¶', '').trim() : null, h1Visible: visible(h1),
-    proseWords: words, firstBlock: first, text: document.body.innerText,
+    proseWords: words, firstBlock: first, text: shownText(),
     stderr: Array.from(document.querySelectorAll('[data-mime-type="application/vnd.jupyter.stderr"]')).filter(e => !e.closest('.fod-error')).length,
     errors: document.querySelectorAll('.fod-error').length,
     noAlt: Array.from(document.images).filter(i => !(i.getAttribute('alt') || '').trim()).map(i => (i.getAttribute('src') || '').slice(0, 60)),
@@ -134,13 +144,13 @@ def site_pages(site: Path) -> list[Path]:
 
 
 def check_reader_view(site_dir: str | Path, executable: str | None = None,
-                      screens: bool = True) -> list[ReaderReport]:
+                      screens: bool = True, timeout_s: float = PAGE_TIMEOUT_S) -> list[ReaderReport]:
     """Load every page of a built site at a laptop's width; one report per page (screenshots under screens/)."""
     site = Path(site_dir).resolve()
     if not (site / "index.html").is_file():
         return [ReaderReport(page="index.html", problems=[f"{site / 'index.html'} does not exist"])]
     reports = []
-    with HeadlessChromium(executable) as browser:
+    with HeadlessChromium(executable, timeout_s=timeout_s) as browser:
         session = browser.session
         width, height = VIEWPORT
         browser.call("Emulation.setDeviceMetricsOverride", {"width": width, "height": height,

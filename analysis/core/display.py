@@ -57,7 +57,7 @@ WORDS = {"ape": "APE", "rpe": "RPE", "rmse": "RMSE", "dape": "dAPE", "ci": "CI",
          "sha256": "SHA-256", "orb": "ORB", "orbslam3": "ORB-SLAM3", "dpvo": "DPVO", "droid": "DROID-SLAM",
          "kitti": "KITTI", "tum": "TUM", "rho": "ρ", "vo": "VO", "abs": "abs.", "diff": "difference",
          "n": "n", "max": "max", "min": "min", "sim3": "Sim(3)", "se3": "SE(3)", "absrel": "AbsRel", "rgb": "RGB",
-         "pct": ""}
+         "pct": "", "sparse-vo": "sparse_vo", "flow-vo": "flow_vo", "per-frame": "per-frame"}
 UNIT_IN_NAME = re.compile(r"\(([^)]*)\)\s*$")  # "APE (m)": the name already states its unit
 UNIT_LABEL_KIND = {"m": Kind.LENGTH, "s": Kind.SECONDS, "%": Kind.PERCENT, "cm": Kind.NUMBER}
 
@@ -86,8 +86,14 @@ def duration_text(seconds: float) -> str:
     return f"{minutes} min {rest:02d} s"
 
 
+IDENTIFIERS = ("sparse_vo", "flow_vo", "per_frame")  # names kept whole in a label (tracker and mode names)
+
+
 def _tokens(name: str) -> list[str]:
-    return [t for t in re.split(r"[_\s]+", name.strip().lower()) if t]
+    text = name.strip().lower()
+    for identifier in IDENTIFIERS:
+        text = text.replace(identifier, identifier.replace("_", "-"))
+    return [t for t in re.split(r"[_\s]+", text) if t]
 
 
 def label_and_kind(name: Any, values: pd.Series, unit: str | Kind | None = None,
@@ -128,7 +134,9 @@ def _kind_from_tokens(tokens: list[str], values: pd.Series) -> tuple[Kind, bool]
         return Kind.NUMBER, False
     if set(tokens) & METRIC_TOKENS or ("delta" in tokens and not any(t[:1].isdigit() for t in tokens)):
         return Kind.LENGTH, False  # "delta" is dAPE; "delta_1.25" is the depth-accuracy threshold share
-    if set(tokens) & FRACTION_TOKENS and len(finite) and finite.between(0, 1).all():
+    share_named = bool(set(tokens) & FRACTION_TOKENS) or ("valid" in tokens and "n" not in tokens
+                                                          and pd.api.types.is_float_dtype(values))
+    if share_named and len(finite) and finite.between(0, 1).all():
         return Kind.FRACTION, False
     if len(finite) and (finite == finite.round()).all():
         return Kind.COUNT, False
@@ -137,6 +145,8 @@ def _kind_from_tokens(tokens: list[str], values: pd.Series) -> tuple[Kind, bool]
 
 def _words(tokens: list[str]) -> str:
     text = " ".join(word for word in (WORDS.get(token, token) for token in tokens) if word)
+    if tokens and tokens[0].replace("-", "_") in IDENTIFIERS:
+        return text  # a tracker's name is written as the tracker is named
     return text[:1].upper() + text[1:] if text[:1].isascii() and text[:1].islower() else text
 
 

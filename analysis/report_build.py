@@ -355,6 +355,11 @@ def site_pages(plan: ReportPlan, records: list[dict[str, Any]]) -> list[SitePage
                      markdown=None if r.get("executed") else placeholder_markdown(r["title"], r)) for r in records]
 
 
+def document_files(navbar: Any, root: Path) -> dict[str, Path]:
+    """Navbar href -> file of every Markdown document the navbar names (Quarto renders them itself)."""
+    return {str(path.relative_to(root)): path for _, _, path in nav_documents(navbar, root)}
+
+
 def document_pages(navbar: Any, root: Path) -> list[SitePage]:
     """The navbar's Markdown documents (docs/*.md) as site pages; one that does not exist says so."""
     pages = []
@@ -395,7 +400,8 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
     documents = document_pages(navbar, options.quarto_config.parent)
     if renderer is Renderer.QUARTO:
         stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir,
-                                     footer=f"Rendered by {renderer_label} · [build record (JSON)](build.json)")
+                                     footer=f"Rendered by {renderer_label} · [build record (JSON)](build.json)",
+                                     documents=document_files(navbar, options.quarto_config.parent))
         atomic_write_json(stage / BUILD_RECORD, record)
         try:
             render_quarto(stage, options.site_dir)

@@ -413,3 +413,15 @@ def test_parameter_paths_and_progress_bars_for_a_reader():
     assert str(PROJECT_ROOT) not in nb.cells[0].source and nb.cells[1].source == ""
     outputs = nb.cells[2].outputs
     assert len(outputs) == 1 and outputs[0]["text"] == "step 2\ndone\n", "stderr went to the terminal, not the page"
+
+
+def test_quarto_staging_carries_the_docs_pages(tmp_path):
+    config = tmp_path / "_quarto.yml"
+    config.write_text("project:\n  type: website\nwebsite:\n  navbar:\n    left:\n      - href: docs/guide.md\n        text: Guide\n")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "guide.md").write_text("# Guide\n\nText.\n")
+    _, navbar = load_navbar(config)
+    stage = quarto_site.stage_quarto_project(tmp_path / "stage", config, [], "---\ntitle: T\n---\n", None,
+                                             documents=report_build.document_files(navbar, tmp_path))
+    assert (stage / "docs" / "guide.md").read_text() == "# Guide\n\nText.\n"
+    assert "docs/guide.md" in yaml.safe_load((stage / "_quarto.yml").read_text())["project"]["render"]

@@ -53,14 +53,18 @@ def choose_renderer(requested: Renderer | str) -> Renderer:
 
 
 def stage_quarto_project(stage_dir: Path, quarto_config: Path, pages: list[SitePage], landing_qmd: str,
-                         figures_dir: Path | None, footer: str = "") -> Path:
-    """Write a Quarto project in ``stage_dir``: config, index.qmd, placeholders and decorated executed notebooks."""
+                         figures_dir: Path | None, footer: str = "", documents: dict[str, Path] | None = None) -> Path:
+    """Write a Quarto project in ``stage_dir``: config, index.qmd, placeholders and decorated executed notebooks.
+
+    ``documents``: navbar href -> Markdown file (docs/*.md), copied to the same place so the navbar resolves.
+    """
     shutil.rmtree(stage_dir, ignore_errors=True)
     stage_dir.mkdir(parents=True)
     config = load_quarto_config(quarto_config)
     project = dict(config.get("project") or {})
     project["output-dir"] = STAGED_OUTPUT  # relative: Quarto joins it to the project folder; moved to site_dir after
-    project["render"] = ["index.qmd"] + [f"{page.stem}.{'ipynb' if page.executed_notebook else 'qmd'}" for page in pages]
+    project["render"] = ["index.qmd"] + [f"{page.stem}.{'ipynb' if page.executed_notebook else 'qmd'}" for page in pages] \
+        + sorted(documents or {})
     project["resources"] = [f"{SITE_FIGURES}/*", f"{SITE_EXECUTED}/*", "build.json"]
     config["project"] = project
     config["execute"] = {"enabled": False, "freeze": False}
@@ -70,6 +74,10 @@ def stage_quarto_project(stage_dir: Path, quarto_config: Path, pages: list[SiteP
         config["website"] = website
     (stage_dir / "_quarto.yml").write_text(yaml.safe_dump(config, sort_keys=False, allow_unicode=True), encoding="utf-8")
     (stage_dir / "index.qmd").write_text(landing_qmd, encoding="utf-8")
+    for href, source in (documents or {}).items():
+        (stage_dir / href).parent.mkdir(parents=True, exist_ok=True)
+        if source.is_file():
+            shutil.copyfile(source, stage_dir / href)
     figures_present = copy_figures(figures_dir, stage_dir)
     sidecars = load_sidecars(figures_dir) if figures_dir is not None and figures_dir.is_dir() else {}
     for page in pages:

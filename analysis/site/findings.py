@@ -10,20 +10,17 @@ from typing import Any, Iterable, Mapping
 
 import pandas as pd
 
+from analysis.archive.paper_figures import METHOD_LABEL
 from analysis.core.display import counted, run_summary, significant
-
-METHOD_NAMES = {"orb": "ORB-SLAM2", "dpvo": "DPVO", "droid": "DROID-SLAM", "orbslam3": "ORB-SLAM3",
-                "sparse_vo": "sparse_vo", "flow_vo": "flow_vo"}
-BRANCH_NAMES = {"clean": "clean", "image_space": "image-space", "geometry_aware": "geometry-aware",
-                "compound": "compound", "real": "real-condition"}
+from analysis.core.figure_style import BRANCH_LABEL
 
 
 def _method(name: Any) -> str:
-    return METHOD_NAMES.get(str(name), str(name))
+    return METHOD_LABEL.get(str(name), str(name))  # the live trackers go by their own names
 
 
 def _branch(name: Any) -> str:
-    return BRANCH_NAMES.get(str(name), str(name).replace("_", "-"))
+    return BRANCH_LABEL.get(str(name), str(name).replace("_", "-"))
 
 
 def _percent(value: float) -> str:

@@ -98,18 +98,24 @@ def footer_html(renderer_label: str, created: str) -> str:
             f'<a href="build.json">build record (JSON)</a></footer>')
 
 
+def figure_alt(sidecar: dict[str, Any] | None, page: SitePage, cell: int, figure_id: str | None) -> str:
+    """A figure's alt text: its caption, else its id, else where it was made."""
+    if figure_id is None:
+        return f"Figure made by {page.stem}.ipynb, cell {cell} (no caption was saved)"
+    return (sidecar or {}).get("caption") or figure_id
+
+
 def _provenance_links(sidecar: dict[str, Any] | None, page: SitePage, cell: int, figure_id: str | None) -> str:
     cell_link = f'<a href="{page.href}#cell-{cell}">{html.escape(page.stem)}.ipynb, cell {cell}</a>'
     executed = f'<a href="{SITE_EXECUTED}/{page.stem}.ipynb">executed notebook</a>'
+    alt = html.escape(figure_alt(sidecar, page, cell, figure_id), quote=True)
     if figure_id is None:
-        alt = html.escape(f"Figure made by {page.stem}.ipynb, cell {cell} (no caption was saved)", quote=True)
         return (f'<div class="fod-provenance" data-alt="{alt}">Made by {cell_link} ({executed}); '
                 f"no provenance sidecar was saved for this image.</div>")
     safe_id = html.escape(figure_id)
     caption = html.escape(sidecar.get("caption", "")) if sidecar else ""
     extra = (f' · <a href="{SITE_FIGURES}/{safe_id}.json">provenance (JSON)</a>'
              f' · <a href="{SITE_FIGURES}/{safe_id}.svg">SVG</a>') if sidecar else " · sidecar missing from figures/"
-    alt = html.escape((sidecar or {}).get("caption") or figure_id, quote=True)
     return (f'<div class="fod-provenance" id="{safe_id}" data-alt="{alt}"><strong>{safe_id}</strong>'
             f'{": " + caption if caption else ""} — made by {cell_link} ({executed}){extra}</div>')
 
@@ -187,6 +193,10 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
             tag = (output.get("metadata") or {}).get(PROVENANCE_METADATA_KEY) or {}
             figure_id = tag.get("id") or by_cell.get((page.stem, code_ordinal))
             links = _provenance_links(sidecars.get(figure_id) if figure_id else None, page, code_ordinal, figure_id)
+            alt = figure_alt(sidecars.get(figure_id) if figure_id else None, page, code_ordinal, figure_id)
+            for mime in IMAGE_MIME_TYPES:  # the template writes it (nbconvert would otherwise warn per image)
+                if mime in data:
+                    output.setdefault("metadata", {}).setdefault(mime, {})["alt"] = alt
             decorated.append(nbformat.v4.new_output("display_data", data={"text/html": links}))
         for table_id in tables_by_cell.get((page.stem, code_ordinal), []):
             decorated.append(nbformat.v4.new_output("display_data", data={

@@ -277,10 +277,23 @@ def show(data: Any, *, units: Mapping[str, str | Kind] | None = None, labels: Ma
     return ShownTable(tuple(shown_labels), tuple(tuple(r) for r in rows), tuple(numeric), caption)
 
 
-def markdown(text: str) -> Any:
-    """A generated sentence (or several) as Markdown output of a cell."""
-    from IPython.display import Markdown
-    return Markdown(text)
+@dataclass(frozen=True)
+class Prose:
+    """Generated sentences: the page renders their Markdown; their plain text (the executed notebook's
+    fallback, what papermill and tests read) is the sentences themselves, not an object repr."""
+
+    text: str
+
+    def _repr_markdown_(self) -> str:
+        return self.text
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+def markdown(text: str) -> Prose:
+    """A generated sentence (or several) as the Markdown output of a cell."""
+    return Prose(text)
 
 
 def counted(counts: Mapping[str, int] | pd.Series, noun: str = "runs") -> str:

@@ -288,7 +288,8 @@ def box1(view: View) -> Finding:
     per_seq = st.clean_per_sequence(view.table, view.metric)
     valid = [_valid(view, "clean", m) for m in ("orb", "dpvo", "droid")]
     spread = (per_seq.max() / per_seq.min()).round(1).to_dict() if len(per_seq) else {}
-    return Finding(f"clean valid {', '.join(_fraction(*x) for x in valid)}; max/min clean APE per method {spread}",
+    ratios = ", ".join(f"{method} {ratio}" for method, ratio in spread.items()) or "none"  # a sentence, not a dict repr
+    return Finding(f"clean valid {', '.join(_fraction(*x) for x in valid)}; max/min clean APE per method {ratios}",
                    all(v == n == 11 for v, n in valid) and bool(spread) and all(s > 10 for s in spread.values()),
                    "'vary strongly by route' read as: each method's worst clean APE is > 10x its best")
 

@@ -137,3 +137,7 @@ def test_compound_units_are_labels_not_lengths():
                           "wind_angle_deg": [5, 17]})
     assert _cells(display.show(frame)) == {"Beta (1/m)": ["0.02", "0.3"], "Fall speed (m/s)": ["4.88", "5.6"],
                                            "Rain rate (mm/h)": ["2", "50"], "Wind angle (°)": ["5", "17"]}
+
+
+def test_a_statistic_after_the_unit_keeps_the_unit():
+    assert list(_cells(display.show(pd.DataFrame({"time_span_s_min": [360.2]})))) == ["Time span min (s)"]

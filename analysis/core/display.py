@@ -52,6 +52,7 @@ PLAIN_UNITS: dict[tuple[str, ...], str] = {("deg",): "°", ("px",): "px", ("mb",
 DIMENSIONLESS_TOKENS = frozenset({"ratio", "rho", "scale", "drift", "absrel", "corr", "correlation", "delta1"})
 METRIC_TOKENS = frozenset({"ape", "rpe", "dape", "rmse", "margin"})  # margins between APEs: metres
 FRACTION_TOKENS = frozenset({"rate", "share", "fraction", "coverage", "valid_share", "1.25"})
+STATISTICS = frozenset({"min", "max", "mean", "median", "std", "sum", "p95"})  # may follow a unit: "dev_s_max"
 # How a word of a column name reads in its label.
 WORDS = {"ape": "APE", "rpe": "RPE", "rmse": "RMSE", "dape": "dAPE", "ci": "CI", "id": "ID", "gt": "GT",
          "sha256": "SHA-256", "orb": "ORB", "orbslam3": "ORB-SLAM3", "dpvo": "DPVO", "droid": "DROID-SLAM",
@@ -106,6 +107,8 @@ def label_and_kind(name: Any, values: pd.Series, unit: str | Kind | None = None,
     if stated:
         return text, UNIT_LABEL_KIND.get(stated.group(1).strip(), Kind.NUMBER)
     tokens = _tokens(text)
+    if len(tokens) > 2 and tokens[-1] in STATISTICS and tokens[-2] in SUFFIX_UNITS:
+        tokens = tokens[:-2] + [tokens[-1], tokens[-2]]  # "time_span_s_min" -> "time span min (s)"
     for size, table in ((2, COMPOUND_UNITS), (1, PLAIN_UNITS)):  # "beta_per_m": 1/m, not "beta per" in metres
         tail = tuple(tokens[-size:])
         if len(tokens) > size and tail in table and unit is None:

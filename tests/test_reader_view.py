@@ -148,3 +148,41 @@ def test_problems_from_page_facts_without_a_browser():
         "a page with no table or figure has nothing prose must precede"
     assert reader_check.reader_problems({**clean, "h1": None}) == ["no h1 title"]
     assert len(reader_check.reader_problems({**clean, "text": "Name: count\ndtype: int64"})) == 2
+
+
+@pytest.fixture(scope="module")
+def project_pages_site(tmp_path_factory):
+    """Two of the project's own pages, built by the report build into a temporary site: the inputs page (the
+    archive) and the tracker sweep (a shared sequence), each writing only under the temporary folder."""
+    from runners.config import PROJECT_ROOT, shared_dir
+    shared = shared_dir()
+    if shared is None or not (shared / "sequences").is_dir():
+        pytest.skip("needs ../shared (the archive and the sequences); set FOD_SHARED")
+    root = tmp_path_factory.mktemp("project_pages")
+    notebooks = root / "notebooks"
+    notebooks.mkdir()
+    for name in ("inputs.ipynb", "sweep.ipynb"):
+        shutil.copyfile(PROJECT_ROOT / "notebooks" / name, notebooks / name)
+    (notebooks / "report_plan.yml").write_text(
+        "pages:\n  - notebook: inputs.ipynb\n    requires: [archive]\n    parameters: {figures_dir: %s}\n"
+        "  - notebook: sweep.ipynb\n    requires: [sequences]\n    parameters: {runs_root: %s}\n"
+        % (root / "figures", root / "runs"))
+    (root / "_quarto.yml").write_text("website:\n  title: Project pages\n  navbar:\n    left:\n"
+                                      "      - {href: inputs.ipynb, text: Inputs}\n      - {href: sweep.ipynb, text: Sweep}\n")
+    (root / "index.qmd").write_text("---\ntitle: Project pages\n---\n\n" + "A landing page of the project's pages. " * 8)
+    options = report_build.BuildOptions(
+        plan=notebooks / "report_plan.yml", quarto_config=root / "_quarto.yml", index=root / "index.qmd",
+        executed_dir=root / "executed", figures_dir=root / "figures", site_dir=root / "_site",
+        stage_dir=root / "_build", renderer=Renderer.OFFLINE)
+    record = report_build.build(options)
+    assert {p["stem"]: p["status"] for p in record["pages"]} == {"inputs": "ok", "sweep": "ok"}, record["pages"]
+    return root / "_site"
+
+
+@needs_chromium
+@pytest.mark.slow
+def test_the_projects_own_pages_read_as_a_report(project_pages_site):
+    reports = {r.page: r for r in reader_check.check_reader_view(project_pages_site, CHROMIUM)}
+    assert {page: report.problems for page, report in reports.items()} == {
+        "index.html": [], "inputs.html": [], "sweep.html": []}
+    assert reports["inputs.html"].h1 == "Inputs: the authors' archive" and reports["inputs.html"].prose_words >= 30

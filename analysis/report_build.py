@@ -85,6 +85,7 @@ class BuildOptions:
     render_only: bool = False  # execute nothing; render the earlier executed copies
     execution_timeout_s: int | None = None
     grid: Grid = Grid.DEFAULT  # the plan's reduced default grids, or its full: overrides
+    screens: bool = True  # after rendering: the reader view in Chromium, one screenshot per page (main only)
 
 
 def available_inputs(options: BuildOptions) -> dict[Requirement, str | None]:
@@ -444,13 +445,15 @@ def parse_args(argv: list[str] | None) -> BuildOptions:
     parser.add_argument("--grid", choices=[g.value for g in Grid], default=Grid.DEFAULT.value,
                         help="default: the live pages on the plan's reduced grids (the newcomer's build); "
                              "full: each page's full: overrides from the plan (more seeds, severities, families)")
+    parser.add_argument("--no-screens", action="store_true",
+                        help="skip the reader view and the screenshots under <site>/screens/ after rendering")
     args = parser.parse_args(argv)
     return BuildOptions(plan=args.plan.resolve(), quarto_config=args.quarto_config.resolve(), index=args.index.resolve(),
                         executed_dir=args.executed_dir.resolve(), figures_dir=args.figures_dir.resolve(),
                         site_dir=args.site_dir.resolve(), renderer=Renderer(args.renderer), only=tuple(args.only),
                         archive=args.archive, kitti_poses=args.kitti_poses, sequences=args.sequences,
                         force=args.force, render_only=args.render_only, execution_timeout_s=args.execution_timeout,
-                        grid=Grid(args.grid))
+                        grid=Grid(args.grid), screens=not args.no_screens)
 
 
 def _interrupt_on_sigterm(signum: int, frame: Any) -> None:
@@ -473,7 +476,8 @@ def main(argv: list[str] | None = None) -> int:
     if broken:
         print(f"Build FAILED: notebooks that raised: {failed or 'none'}; render problems: {len(record['render_problems'])}")
     print("\n".join(closing_lines(record, options.site_dir, time.monotonic() - started)))
-    print(reader_view_line(options.site_dir), flush=True)
+    if options.screens:
+        print(reader_view_line(options.site_dir), flush=True)
     return 1 if broken else 0
 
 

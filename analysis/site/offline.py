@@ -49,8 +49,8 @@ h1:hover a.anchor-link,h2:hover a.anchor-link,h3:hover a.anchor-link{visibility:
 table{border-collapse:collapse}th,td{border:1px solid #ddd;padding:.2em .5em}
 .fod-scroll{overflow-x:auto;max-width:100%;margin:.5em 0}
 .fod-scroll th:first-child,.fod-scroll td:first-child{position:sticky;left:0;background:#fff;z-index:1}
-.fod-scroll td,.fod-scroll th{text-align:left}
-.fod-scroll td.fod-num,.fod-scroll th.fod-num{text-align:right;font-variant-numeric:tabular-nums}
+div.fod-scroll td,div.fod-scroll th{text-align:left}
+div.fod-scroll td.fod-num,div.fod-scroll th.fod-num{text-align:right;font-variant-numeric:tabular-nums}
 .fod-scroll th{background:#f3f5f8}
 details.fod-code>summary,details.fod-parameters>summary{cursor:pointer;color:#555;font-size:.85em;font-family:sans-serif}
 """

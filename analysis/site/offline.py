@@ -48,9 +48,10 @@ a.anchor-link{visibility:hidden;text-decoration:none;margin-left:.2em}
 h1:hover a.anchor-link,h2:hover a.anchor-link,h3:hover a.anchor-link{visibility:visible}
 table{border-collapse:collapse}th,td{border:1px solid #ddd;padding:.2em .5em}
 .fod-scroll{overflow-x:auto;max-width:100%;margin:.5em 0}
+/* doubled class: outranks JupyterLab's ":not(.jp-RenderedMarkdown).jp-RenderedHTMLCommon td" (right-aligns all) */
 .fod-scroll th:first-child,.fod-scroll td:first-child{position:sticky;left:0;background:#fff;z-index:1}
-div.fod-scroll td,div.fod-scroll th{text-align:left}
-div.fod-scroll td.fod-num,div.fod-scroll th.fod-num{text-align:right;font-variant-numeric:tabular-nums}
+div.fod-scroll.fod-scroll td,div.fod-scroll.fod-scroll th{text-align:left}
+div.fod-scroll.fod-scroll td.fod-num,div.fod-scroll.fod-scroll th.fod-num{text-align:right;font-variant-numeric:tabular-nums}
 .fod-scroll th{background:#f3f5f8}
 details.fod-code>summary,details.fod-parameters>summary{cursor:pointer;color:#555;font-size:.85em;font-family:sans-serif}
 """

@@ -18,6 +18,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from analysis.core.display import duration_text
 from analysis.core.notebook_params import NotebookParameterError, check_values
 from analysis.core.provenance import EXECUTED_NOTEBOOK_ENV, code_version, load_sidecars, page_stem
 from analysis.site.build_inputs import BuildInputs, needed_requirements, page_input_values, resolve_build_inputs
@@ -31,6 +32,7 @@ from analysis.site.plan import (
     Requirement,
     load_navbar,
     load_plan,
+    nav_documents,
     nav_sections,
     nav_titles,
 )
@@ -84,6 +86,7 @@ class BuildOptions:
     grid: Grid = Grid.DEFAULT  # the plan's reduced default grids, or its full: overrides
     corruption_samples: str | None = None
     offline: bool = False  # never fetch (also $FOD_OFFLINE=1): pages whose inputs are not here are skipped
+    screens: bool = True  # after rendering: the reader view in Chromium, one screenshot per page (main only)
 
 
 def available_inputs(options: BuildOptions) -> dict[Requirement, str | None]:
@@ -319,12 +322,7 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
     return records
 
 
-def _duration(seconds: float) -> str:
-    """``4.2 s``, ``3 min 07 s``: what a newcomer reads at a glance."""
-    if seconds < 60:
-        return f"{seconds:.1f} s"
-    minutes, rest = divmod(int(round(seconds)), 60)
-    return f"{minutes} min {rest:02d} s"
+_duration = duration_text  # one definition (analysis.core.display)
 
 
 def page_line(number: int, total: int, record: dict[str, Any], seconds: float) -> str:
@@ -366,6 +364,20 @@ def selected_pages(plan: ReportPlan, options: BuildOptions) -> list[PageSpec]:
     return [p for p in plan.pages if plan.notebook_path(p).is_file() and is_selected(p, options)]
 
 
+def document_files(navbar: Any, root: Path) -> dict[str, Path]:
+    """Navbar href -> file of every Markdown document the navbar names (Quarto renders them itself)."""
+    return {str(path.relative_to(root)): path for _, _, path in nav_documents(navbar, root)}
+
+
+def document_pages(navbar: Any, root: Path) -> list[SitePage]:
+    """The navbar's Markdown documents (docs/*.md) as site pages; one that does not exist says so."""
+    pages = []
+    for stem, title, path in nav_documents(navbar, root):
+        text = path.read_text(encoding="utf-8") if path.is_file() else f"# {title}\n\n`{path.name}` does not exist.\n"
+        pages.append(SitePage(stem=stem, title=title, markdown=text))
+    return pages
+
+
 def _command_line(argv: list[str] | None) -> str:
     return "python -m analysis.report_build " + " ".join(shlex.quote(a) for a in (argv or []))
 
@@ -395,9 +407,11 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
     findings = ledger_findings(options.figures_dir)
     title, markdown, qmd = landing_markdown(intro, records, sidecars, record, findings)
     pages = site_pages(plan, records)
+    documents = document_pages(navbar, options.quarto_config.parent)
     if renderer is Renderer.QUARTO:
         stage = stage_quarto_project(options.stage_dir, options.quarto_config, pages, qmd, options.figures_dir,
-                                     footer=f"Rendered by {renderer_label} · [build record (JSON)](build.json)")
+                                     footer=f"Rendered by {renderer_label} · [build record (JSON)](build.json)",
+                                     documents=document_files(navbar, options.quarto_config.parent))
         atomic_write_json(stage / BUILD_RECORD, record)
         try:
             render_quarto(stage, options.site_dir)
@@ -411,7 +425,7 @@ def build(options: BuildOptions, argv: list[str] | None = None) -> dict[str, Any
             title, markdown, qmd = landing_markdown(intro, records, sidecars, record, findings)
     if renderer is Renderer.OFFLINE:
         record["render_problems"] = render_offline(
-            options.site_dir, pages, landing_title=title, landing_markdown=markdown, site_title=site_title,
+            options.site_dir, pages + documents, landing_title=title, landing_markdown=markdown, site_title=site_title,
             navbar=navbar, figures_dir=options.figures_dir, renderer_label=renderer_label)
     atomic_write_json(options.site_dir / BUILD_RECORD, record)
     atomic_write_json(options.executed_dir / BUILD_RECORD, record)
@@ -443,13 +457,16 @@ def parse_args(argv: list[str] | None) -> BuildOptions:
     parser.add_argument("--grid", choices=[g.value for g in Grid], default=Grid.DEFAULT.value,
                         help="default: the live pages on the plan's reduced grids (the newcomer's build); "
                              "full: each page's full: overrides from the plan (more seeds, severities, families)")
+    parser.add_argument("--no-screens", action="store_true",
+                        help="skip the reader view and the screenshots under <site>/screens/ after rendering")
     args = parser.parse_args(argv)
     return BuildOptions(plan=args.plan.resolve(), quarto_config=args.quarto_config.resolve(), index=args.index.resolve(),
                         executed_dir=args.executed_dir.resolve(), figures_dir=args.figures_dir.resolve(),
                         site_dir=args.site_dir.resolve(), renderer=Renderer(args.renderer), only=tuple(args.only),
                         archive=args.archive, kitti_poses=args.kitti_poses, sequences=args.sequences,
                         force=args.force, render_only=args.render_only, execution_timeout_s=args.execution_timeout,
-                        grid=Grid(args.grid), offline=args.offline, corruption_samples=args.corruption_samples)
+                        grid=Grid(args.grid), offline=args.offline, corruption_samples=args.corruption_samples,
+                        screens=not args.no_screens)
 
 
 def _interrupt_on_sigterm(signum: int, frame: Any) -> None:
@@ -472,7 +489,26 @@ def main(argv: list[str] | None = None) -> int:
     if broken:
         print(f"Build FAILED: notebooks that raised: {failed or 'none'}; render problems: {len(record['render_problems'])}")
     print("\n".join(closing_lines(record, options.site_dir, time.monotonic() - started)))
+    if options.screens:
+        print(reader_view_line(options.site_dir), flush=True)
     return 1 if broken else 0
+
+
+def reader_view_line(site_dir: Path) -> str:
+    """The closing line: every page's full-page screenshot (and reader-view problems) under <site>/screens/."""
+    from analysis.site.browser_check import find_chromium
+    from analysis.site.reader_check import SCREENS_DIR, check_reader_view
+    screens = site_dir / SCREENS_DIR
+    if find_chromium() is None:
+        return f"Screens: none (no Chromium on PATH; scripts/setup_env.sh installs it), would be {screens}/"
+    try:
+        reports = check_reader_view(site_dir)
+    except (OSError, RuntimeError, TimeoutError) as error:  # the site is built; a browser failure must not hide it
+        return f"Screens: not made ({type(error).__name__}: {error})"
+    bad = [r.page for r in reports if r.problems]
+    problems = (f"reader view: {len(bad)} page(s) with problems, see python -m analysis.site.reader_check "
+                f"{shlex.quote(str(site_dir))}") if bad else "reader view: no problems"
+    return f"Screens: {screens}/ (one full-page screenshot per page; {problems})"
 
 
 if __name__ == "__main__":

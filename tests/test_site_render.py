@@ -180,7 +180,9 @@ def test_project_plan_and_navbar_agree():
     page would be built but unreachable, or linked but never built)."""
     plan = load_plan(PROJECT_ROOT / "notebooks" / "report_plan.yml")
     _, navbar = load_navbar(PROJECT_ROOT / "_quarto.yml")
-    hrefs = [Path(h).name for h in nav_hrefs(navbar) if Path(h).name != "index.qmd"]
+    documents = [h for h in nav_hrefs(navbar) if h.endswith(".md")]  # docs pages: rendered, not executed
+    assert documents and all((PROJECT_ROOT / h).is_file() for h in documents), documents
+    hrefs = [Path(h).name for h in nav_hrefs(navbar) if Path(h).name != "index.qmd" and h not in documents]
     linked_twice = sorted({h for h in hrefs if hrefs.count(h) > 1})
     assert not linked_twice, f"_quarto.yml links these pages more than once: {linked_twice}"
     pages = {page.notebook for page in plan.pages}
@@ -381,7 +383,12 @@ def test_code_is_folded_and_parameters_are_a_small_table(built):
     page = _soup(demo.site_dir / "alpha.html")
     folded = page.select("details.fod-code")
     assert folded and all(d.find("summary").get_text() == "Code" for d in folded)
-    assert not page.select("div.jp-Cell-inputWrapper:not(details div)")  # no unfolded code
+    assert not page.select("div.jp-CodeCell div.jp-Cell-inputWrapper:not(details div)")  # no unfolded code
+    assert page.find("h1").find_parent("details") is None, "titles, headings and prose stay visible"
+    assert page.find("h1").find("a", class_="anchor-link") is not None, "headings are linkable"
+    assert not page.select(".jp-InputPrompt, .jp-OutputPrompt") and "Out[" not in page.get_text()
+    parameters = page.select_one("details.fod-parameters")
+    assert parameters is not None and parameters.find("table") is not None, "the parameters table is folded"
     table = next(t for t in page.find_all("table") if "Parameter" in t.get_text())
     rows = {tr.find_all("td")[0].get_text(): tr.get_text(" ", strip=True) for tr in table.find_all("tr")[1:]}
     assert "7" in rows["n_points"] and "this page" in rows["n_points"]
@@ -398,10 +405,23 @@ def test_parameter_paths_and_progress_bars_for_a_reader():
         v4.new_code_cell("work()", outputs=[
             v4.new_output("display_data", data={"text/plain": "corrupting:   0%|          | 0/135",
                                                 "application/vnd.jupyter.widget-view+json": {"model_id": "x"}}),
-            v4.new_output("stream", name="stderr", text="evaluating: 10%\revaluating: 50%\revaluating: 100%\ndone\n")])])
+            v4.new_output("stream", name="stderr", text="evaluating: 10%\revaluating: 50%\revaluating: 100%\n"),
+            v4.new_output("stream", name="stdout", text="step 1\rstep 2\ndone\n")])])
     offline._drop_frozen_progress(nb)
     offline._parameters_as_table(nb)
     assert "`../shared/archive.tar.xz`" in nb.cells[0].source and "this page" in nb.cells[0].source
     assert str(PROJECT_ROOT) not in nb.cells[0].source and nb.cells[1].source == ""
     outputs = nb.cells[2].outputs
-    assert len(outputs) == 1 and outputs[0]["text"] == "evaluating: 100%\ndone\n"
+    assert len(outputs) == 1 and outputs[0]["text"] == "step 2\ndone\n", "stderr went to the terminal, not the page"
+
+
+def test_quarto_staging_carries_the_docs_pages(tmp_path):
+    config = tmp_path / "_quarto.yml"
+    config.write_text("project:\n  type: website\nwebsite:\n  navbar:\n    left:\n      - href: docs/guide.md\n        text: Guide\n")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "guide.md").write_text("# Guide\n\nText.\n")
+    _, navbar = load_navbar(config)
+    stage = quarto_site.stage_quarto_project(tmp_path / "stage", config, [], "---\ntitle: T\n---\n", None,
+                                             documents=report_build.document_files(navbar, tmp_path))
+    assert (stage / "docs" / "guide.md").read_text() == "# Guide\n\nText.\n"
+    assert "docs/guide.md" in yaml.safe_load((stage / "_quarto.yml").read_text())["project"]["render"]

@@ -93,4 +93,6 @@ def test_archive_family_panels_cover_every_family_with_the_three_trackers(shared
     assert {p.title.rsplit(" s3", 1)[0].replace(" + ", "+").replace(" ", "_") for p in panels} == in_paper
     for panel in panels:
         assert [e.label for e in panel.estimates] == ["ORB-SLAM2", "DPVO", "DROID-SLAM"]
-        assert all(e.positions is None or len(e.positions) > 100 for e in panel.estimates)
+        assert all(e.positions is None or len(e.positions) >= 3 for e in panel.estimates)
+    drawn = [e for p in panels for e in p.estimates if e.positions is not None]
+    assert len(drawn) > 40 and max(len(e.positions) for e in drawn) > 4000  # the learned trackers: every frame

@@ -25,6 +25,7 @@ SITE_FIGURES = "figures"
 SITE_EXECUTED = "executed"
 SITE_ASSETS = "assets"
 FIGURE_SUFFIXES = {".png", ".svg", ".json", ".csv"}
+SCROLL_FRAME = "fod-scroll"  # a table's own horizontal scroll frame (analysis.core.display writes tables in one)
 
 SITE_CSS = """
 .fod-navbar{position:sticky;top:0;z-index:10;background:#1f3a5f;color:#fff;padding:.4em 1em;font-family:sans-serif;
@@ -46,6 +47,13 @@ SITE_CSS = """
 a.anchor-link{visibility:hidden;text-decoration:none;margin-left:.2em}
 h1:hover a.anchor-link,h2:hover a.anchor-link,h3:hover a.anchor-link{visibility:visible}
 table{border-collapse:collapse}th,td{border:1px solid #ddd;padding:.2em .5em}
+.fod-scroll{overflow-x:auto;max-width:100%;margin:.5em 0}
+/* doubled class: outranks JupyterLab's ":not(.jp-RenderedMarkdown).jp-RenderedHTMLCommon td" (right-aligns all) */
+.fod-scroll th:first-child,.fod-scroll td:first-child{position:sticky;left:0;background:#fff;z-index:1}
+div.fod-scroll.fod-scroll td,div.fod-scroll.fod-scroll th{text-align:left}
+div.fod-scroll.fod-scroll td.fod-num,div.fod-scroll.fod-scroll th.fod-num{text-align:right;font-variant-numeric:tabular-nums}
+.fod-scroll th{background:#f3f5f8}
+details.fod-code>summary,details.fod-parameters>summary{cursor:pointer;color:#555;font-size:.85em;font-family:sans-serif}
 """
 
 
@@ -91,18 +99,24 @@ def footer_html(renderer_label: str, created: str) -> str:
             f'<a href="build.json">build record (JSON)</a></footer>')
 
 
+def figure_alt(sidecar: dict[str, Any] | None, page: SitePage, cell: int, figure_id: str | None) -> str:
+    """A figure's alt text: its caption, else its id, else where it was made."""
+    if figure_id is None:
+        return f"Figure made by {page.stem}.ipynb, cell {cell} (no caption was saved)"
+    return (sidecar or {}).get("caption") or figure_id
+
+
 def _provenance_links(sidecar: dict[str, Any] | None, page: SitePage, cell: int, figure_id: str | None) -> str:
     cell_link = f'<a href="{page.href}#cell-{cell}">{html.escape(page.stem)}.ipynb, cell {cell}</a>'
     executed = f'<a href="{SITE_EXECUTED}/{page.stem}.ipynb">executed notebook</a>'
+    alt = html.escape(figure_alt(sidecar, page, cell, figure_id), quote=True)
     if figure_id is None:
-        alt = html.escape(f"Figure made by {page.stem}.ipynb, cell {cell} (no caption was saved)", quote=True)
         return (f'<div class="fod-provenance" data-alt="{alt}">Made by {cell_link} ({executed}); '
                 f"no provenance sidecar was saved for this image.</div>")
     safe_id = html.escape(figure_id)
     caption = html.escape(sidecar.get("caption", "")) if sidecar else ""
     extra = (f' · <a href="{SITE_FIGURES}/{safe_id}.json">provenance (JSON)</a>'
              f' · <a href="{SITE_FIGURES}/{safe_id}.svg">SVG</a>') if sidecar else " · sidecar missing from figures/"
-    alt = html.escape((sidecar or {}).get("caption") or figure_id, quote=True)
     return (f'<div class="fod-provenance" id="{safe_id}" data-alt="{alt}"><strong>{safe_id}</strong>'
             f'{": " + caption if caption else ""} — made by {cell_link} ({executed}){extra}</div>')
 
@@ -180,6 +194,10 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
             tag = (output.get("metadata") or {}).get(PROVENANCE_METADATA_KEY) or {}
             figure_id = tag.get("id") or by_cell.get((page.stem, code_ordinal))
             links = _provenance_links(sidecars.get(figure_id) if figure_id else None, page, code_ordinal, figure_id)
+            alt = figure_alt(sidecars.get(figure_id) if figure_id else None, page, code_ordinal, figure_id)
+            for mime in IMAGE_MIME_TYPES:  # the template writes it (nbconvert would otherwise warn per image)
+                if mime in data:
+                    output.setdefault("metadata", {}).setdefault(mime, {})["alt"] = alt
             decorated.append(nbformat.v4.new_output("display_data", data={"text/html": links}))
         for table_id in tables_by_cell.get((page.stem, code_ordinal), []):
             decorated.append(nbformat.v4.new_output("display_data", data={
@@ -189,17 +207,21 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
 
 
 PARAMETERS_TABLE_KEY = "fod_parameters_table"
+PARAMETERS_TITLE = "Parameters of this page"
 PARAMETER_TAGS = ("parameters", "injected-parameters")
 
 
 def _drop_frozen_progress(nb: nbformat.NotebookNode) -> None:
-    """Progress bars as they ended: a widget's text form is its first state (0 %), so drop it; a text bar
-    rewritten with carriage returns keeps its last state."""
+    """No progress on a page: a widget's text form is its first state (0 %), so drop it; stderr (progress bars,
+    warnings) went to the build's terminal live, so drop it; a stdout line rewritten with carriage returns keeps
+    its last state."""
     for cell in nb.cells:
         kept = []
         for output in cell.get("outputs", []):
             if "application/vnd.jupyter.widget-view+json" in output.get("data", {}):
                 continue
+            if output.get("output_type") == "stream" and output.get("name") == "stderr":
+                continue  # progress bars and warnings reached the build's terminal while the page ran
             if output.get("output_type") == "stream" and "\r" in output.get("text", ""):
                 output["text"] = "\n".join(line.rsplit("\r", 1)[-1] for line in output["text"].split("\n"))
             kept.append(output)
@@ -214,7 +236,15 @@ def _shown_value(value: Any) -> str:
     from runners.config import PROJECT_ROOT
     if isinstance(value, str) and os.path.isabs(value):
         return os.path.relpath(value, PROJECT_ROOT)
-    return repr(value) if not isinstance(value, str) else (value or '""')
+    if isinstance(value, str):
+        return value or '""'
+    if not isinstance(value, (dict, list, tuple)):
+        return repr(value)
+    import json
+    try:
+        return json.dumps(value)  # {"width": 192}: a container in JSON, no Python dict repr on a page
+    except TypeError:
+        return str(value)
 
 
 def _assignments(source: str) -> dict[str, Any]:
@@ -255,7 +285,7 @@ def _parameters_as_table(nb: nbformat.NotebookNode) -> None:
     for name in list(defaults) + [n for n in given if n not in defaults]:
         value = given.get(name, defaults.get(name))
         rows.append(f"| `{name}` | `{_shown_value(value)}` | {'this page' if name in given else 'default'} |")
-    first.source = "**Parameters of this page**\n\n" + "\n".join(rows)
+    first.source = f"**{PARAMETERS_TITLE}**\n\n" + "\n".join(rows)
 
 
 def _copy_asset(source: Path, site_root: Path) -> str:
@@ -277,13 +307,14 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
             anchor = soup.new_tag("a", id=f"cell-{ordinal}")
             anchor["class"] = "fod-cell-anchor"
             node.insert_before(anchor)
-    for wrapper in soup.select("div.jp-Cell-inputWrapper"):  # code folded by default, one click away
-        details = soup.new_tag("details")
-        details["class"] = "fod-code"
-        summary = soup.new_tag("summary")
-        summary.string = "Code"
-        wrapper.wrap(details)
-        details.insert(0, summary)
+    for wrapper in soup.select("div.jp-CodeCell div.jp-Cell-inputWrapper"):  # code (only code) folded, one click away
+        _fold(soup, wrapper, "Code", "fod-code")
+    for marker in soup.select("div.jp-MarkdownCell strong"):  # the parameters table: details, folded
+        if marker.get_text() == PARAMETERS_TITLE:
+            _fold(soup, marker.find_parent("div", class_="jp-Cell-inputWrapper"), PARAMETERS_TITLE, "fod-parameters")
+    for prompt in soup.select(".jp-InputPrompt, .jp-OutputPrompt"):  # no In [n]: / Out[n]: on a report page
+        prompt.decompose()
+    frame_tables(soup)
     for line in soup.select("div.fod-provenance[data-alt]"):  # every figure's alt text is its caption
         image = line.find_previous("img")
         if image is not None:
@@ -303,6 +334,26 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
     return str(soup), problems
 
 
+def frame_tables(soup: BeautifulSoup) -> None:
+    """Every table in its own scroll frame: a wide table scrolls inside it, its first column fixed (SITE_CSS)."""
+    for table in soup.find_all("table"):
+        if table.find_parent(class_=SCROLL_FRAME) is None:
+            frame = soup.new_tag("div")
+            frame["class"] = SCROLL_FRAME
+            table.wrap(frame)
+
+
+def _fold(soup: BeautifulSoup, node: Any, label: str, css_class: str) -> None:
+    if node is None:
+        return
+    details = soup.new_tag("details")
+    details["class"] = css_class
+    summary = soup.new_tag("summary")
+    summary.string = label
+    node.wrap(details)
+    details.insert(0, summary)
+
+
 def _shell(title: str, body_html: str, navbar: str, footer: str) -> str:
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><meta name="viewport" '
             f'content="width=device-width, initial-scale=1.0"><title>{html.escape(title)}</title>'
@@ -311,8 +362,10 @@ def _shell(title: str, body_html: str, navbar: str, footer: str) -> str:
 
 def markdown_page(title: str, markdown: str, navbar: str, footer: str, figures_present: set[str]) -> str:
     """A standalone HTML page from (Quarto-flavoured) markdown."""
-    return _shell(title, markdown2html_mistune(degrade_markdown(markdown, lambda fid: fid in figures_present)),
-                  navbar, footer)
+    body = BeautifulSoup(markdown2html_mistune(degrade_markdown(markdown, lambda fid: fid in figures_present)),
+                         "html.parser")
+    frame_tables(body)
+    return _shell(title, str(body), navbar, footer)
 
 
 def copy_figures(figures_dir: Path | None, site_root: Path) -> set[str]:

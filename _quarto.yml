@@ -66,6 +66,8 @@ website:
         menu:
           - href: docs/report_contents.md
             text: What the report contains
+          - href: docs/verdicts.md
+            text: "Failure, drift or no information: the verdict"
           - href: docs/reading_the_report.md
             text: Reading the report
           - href: docs/running.md
@@ -80,6 +82,12 @@ website:
             text: The live study
           - href: docs/faults.md
             text: Faults and the verdict each gets
+          - href: docs/inputs.md
+            text: "Inputs: where they come from, what is verified"
+          - href: docs/inputs_and_faults.md
+            text: "Input formats, strict checks and run identity"
+          - href: docs/trust_signals.md
+            text: "Trackers' health signals and what they predict"
           - href: docs/benchmarks.md
             text: Benchmarks
 

@@ -1,10 +1,11 @@
 """The null quantiles of the shared sequences, measured: what estimates without information about the route score.
 
-Usage: ``.venv/bin/python benchmarks/null_quantiles.py [--draws 200] [--out docs/data/null_quantiles.md]``.
+Usage: ``.venv/bin/python benchmarks/null_quantiles.py [--draws 200] [--doc docs/verdicts.md]``.
 For every sequence the project evaluates against (KITTI 00-10 from the official poses; the shared KITTI 07 and
 TUM fr1_xyz heads at the live pages' default lengths and whole; the procedural courtyard at the default
 page's size) it computes the null over the whole ground truth (``analysis.core.null_model``, the verdict's
-reference) and writes a Markdown table that ``docs/verdicts.md`` points to. Nothing in that table is typed.
+reference) and writes the Markdown table into ``docs/verdicts.md`` between its ``null-quantiles`` markers.
+Nothing in that table is typed.
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from analysis.core.null_model import null_quantile_table  # noqa: E402
 from analysis.live.live_records import ground_truth_of  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 
+START_MARKER, END_MARKER = "<!-- null-quantiles:start", "<!-- null-quantiles:end -->"
 LIVE_HEADS = {"kitti_07_head160": (30, 160), "tum_fr1_xyz_head90": (30, 90)}
 
 
@@ -62,7 +64,7 @@ def markdown_table(table: pd.DataFrame) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--draws", type=int, default=200)
-    parser.add_argument("--out", type=Path, default=Path("docs/data/null_quantiles.md"))
+    parser.add_argument("--doc", type=Path, default=Path("docs/verdicts.md"))
     args = parser.parse_args()
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as work:
@@ -72,13 +74,17 @@ def main() -> None:
                    "straight_line", "time_reversed"]].rename(columns={
         "poses": "poses", "q01": "1st pct", "q05": "5th pct", "q50": "median", "shuffled_steps_q01": "shuffled 1st pct",
         "random_walk_q01": "random walk 1st pct", "straight_line": "straight line", "time_reversed": "time reversed"})
-    text = (f"<!-- written by benchmarks/null_quantiles.py --draws {args.draws}; do not edit -->\n\n"
+    text = (f"<!-- null-quantiles:start (written by benchmarks/null_quantiles.py --draws {args.draws}; do not edit) -->\n\n"
             + markdown_table(shown)
-            + f"\n\n{args.draws} draws per random family, seed 0; computed in {elapsed:.0f} s.\n")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text, encoding="utf-8")
+            + f"\n\n{args.draws} draws per random family, seed 0; computed in {elapsed:.0f} s.\n\n"
+            + END_MARKER)
+    doc = args.doc.read_text(encoding="utf-8")
+    start, end = doc.find(START_MARKER), doc.find(END_MARKER)
+    if start < 0 or end < start:
+        raise SystemExit(f"{args.doc}: no {START_MARKER!r} ... {END_MARKER!r} block to write the table into")
+    args.doc.write_text(doc[:start] + text + doc[end + len(END_MARKER):], encoding="utf-8")
     print(text)
-    print(f"wrote {args.out}")
+    print(f"wrote the table into {args.doc}")
 
 
 if __name__ == "__main__":

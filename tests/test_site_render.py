@@ -425,3 +425,14 @@ def test_quarto_staging_carries_the_docs_pages(tmp_path):
                                              documents=report_build.document_files(navbar, tmp_path))
     assert (stage / "docs" / "guide.md").read_text() == "# Guide\n\nText.\n"
     assert "docs/guide.md" in yaml.safe_load((stage / "_quarto.yml").read_text())["project"]["render"]
+
+
+def test_notebook_links_point_to_pages_and_headings_answer_to_lower_case_slugs():
+    from analysis.site import offline
+    soup = BeautifulSoup('<h2 id="Every-claim">Every claim</h2><a href="paper_ledger.ipynb">ledger</a>'
+                         '<a href="paper_ledger.ipynb#Summary">s</a><a href="executed/x.ipynb">raw</a>'
+                         '<a href="#every-claim">down</a>', "html.parser")
+    offline.link_pages_and_headings(soup)
+    assert [a["href"] for a in soup.find_all("a", href=True)] == [
+        "paper_ledger.html", "paper_ledger.html#Summary", "executed/x.ipynb", "#every-claim"]
+    assert soup.find(id="every-claim") is not None and soup.find(id="Every-claim") is not None

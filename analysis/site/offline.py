@@ -315,6 +315,7 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
     for prompt in soup.select(".jp-InputPrompt, .jp-OutputPrompt"):  # no In [n]: / Out[n]: on a report page
         prompt.decompose()
     frame_tables(soup)
+    link_pages_and_headings(soup)
     for line in soup.select("div.fod-provenance[data-alt]"):  # every figure's alt text is its caption
         image = line.find_previous("img")
         if image is not None:
@@ -332,6 +333,24 @@ def finish_html(text: str, page: SitePage, ordinals: dict[str, int], site_root: 
         else:
             problems.append(f"{page.stem}: image {src!r} not found")
     return str(soup), problems
+
+
+def link_pages_and_headings(soup: BeautifulSoup) -> None:
+    """A markdown link to a notebook (``x.ipynb``) points to its page; a heading also answers to its lower-case
+    slug (``#every-claim`` for nbconvert's ``Every-claim``), the form Quarto and GitHub give headings."""
+    for link in soup.find_all("a", href=True):
+        href = link["href"]
+        path, _, fragment = href.partition("#")
+        if path.endswith(".ipynb") and "/" not in path and ":" not in path:
+            link["href"] = page_href(path) + (f"#{fragment}" if fragment else "")
+    taken = {node["id"] for node in soup.find_all(id=True)}
+    for heading in soup.find_all(["h1", "h2", "h3", "h4", "h5", "h6"], id=True):
+        slug = heading["id"].lower()
+        if slug not in taken:
+            alias = soup.new_tag("a", id=slug)
+            alias["class"] = "fod-heading-alias"
+            heading.insert(0, alias)
+            taken.add(slug)
 
 
 def frame_tables(soup: BeautifulSoup) -> None:

@@ -94,9 +94,9 @@ def site(tmp_path_factory):
 @needs_chromium
 def test_a_page_in_the_report_anatomy_passes_and_is_screenshotted(site):
     reports = {r.page: r for r in reader_check.check_reader_view(site, CHROMIUM)}
-    assert set(reports) == {"index.html", "study.html", "guide.html"}
-    assert reports["guide.html"].problems == [] and reports["guide.html"].h1 == "Guide"
-    assert 'href="guide.html"' in (site / "study.html").read_text(), "the navbar links the docs page"
+    assert set(reports) == {"index.html", "study.html", "docs-guide.html"}
+    assert reports["docs-guide.html"].problems == [] and reports["docs-guide.html"].h1 == "Guide"
+    assert 'href="docs-guide.html"' in (site / "study.html").read_text(), "the navbar links the docs page"
     study = reports["study.html"]
     assert study.problems == []
     assert study.h1 == "A small study" and study.first_block == "img" and study.prose_words >= 30

@@ -436,3 +436,12 @@ def test_notebook_links_point_to_pages_and_headings_answer_to_lower_case_slugs()
     assert [a["href"] for a in soup.find_all("a", href=True)] == [
         "paper_ledger.html", "paper_ledger.html#Summary", "executed/x.ipynb", "#every-claim"]
     assert soup.find(id="every-claim") is not None and soup.find(id="Every-claim") is not None
+
+
+def test_a_document_never_takes_the_name_of_the_notebook_page_it_documents():
+    """docs/live_study.md once rendered as live_study.html, over the live study's own page."""
+    from analysis.site.offline import page_href
+    from analysis.site.plan import document_stem
+
+    assert page_href("live_study.ipynb") == "live_study.html"
+    assert page_href("docs/live_study.md") == document_stem("docs/live_study.md") + ".html" == "docs-live_study.html"

@@ -16,7 +16,7 @@ from nbconvert import HTMLExporter
 from nbconvert.filters.markdown_mistune import markdown2html_mistune
 
 from analysis.core.provenance import PROVENANCE_METADATA_KEY, load_sidecars, page_stem
-from analysis.site.plan import NavLink
+from analysis.site.plan import DOCUMENT_SUFFIX, NavLink, document_stem
 from analysis.site.quarto_compat import degrade_markdown
 
 TEMPLATES_DIR = Path(__file__).resolve().parent / "templates"
@@ -73,9 +73,12 @@ class SitePage:
 
 
 def page_href(href: str) -> str:
-    """Site-relative HTML file for a navbar href (``x.ipynb``/``x.qmd`` -> ``x.html``)."""
+    """Site-relative HTML file for a navbar href (``x.ipynb``/``x.qmd`` -> ``x.html``; a document
+    ``docs/x.md`` -> ``docs-x.html``, ``analysis.site.plan.document_stem``)."""
     path = Path(href)
-    return path.with_suffix(".html").name if path.suffix in {".ipynb", ".qmd", ".md"} else href
+    if path.suffix == DOCUMENT_SUFFIX:
+        return f"{document_stem(href)}.html"
+    return path.with_suffix(".html").name if path.suffix in {".ipynb", ".qmd"} else href
 
 
 def navbar_html(title: str, links: Iterable[NavLink], rendered: set[str]) -> str:

@@ -200,11 +200,17 @@ def nav_sections(links: tuple[NavLink, ...]) -> dict[str, str]:
 DOCUMENT_SUFFIX = ".md"  # a navbar entry naming a Markdown file is a documentation page (docs/*.md)
 
 
+def document_stem(href: str) -> str:
+    """A documentation page's site name: its path without suffix, folders joined by '-' (``docs/live_study.md`` ->
+    ``docs-live_study``), so a document never takes the name of the notebook page it documents."""
+    return "-".join(Path(href).with_suffix("").parts)
+
+
 def nav_documents(links: tuple[NavLink, ...], root: Path) -> list[tuple[str, str, Path]]:
     """(stem, title, file) of every navbar entry that names a Markdown document under ``root``, in order."""
     found: list[tuple[str, str, Path]] = []
     for link in links:
         if link.href and Path(link.href).suffix == DOCUMENT_SUFFIX:
-            found.append((Path(link.href).stem, link.text, root / link.href))
+            found.append((document_stem(link.href), link.text, root / link.href))
         found += nav_documents(link.children, root)
     return found

@@ -445,3 +445,21 @@ def test_a_document_never_takes_the_name_of_the_notebook_page_it_documents():
 
     assert page_href("live_study.ipynb") == "live_study.html"
     assert page_href("docs/live_study.md") == document_stem("docs/live_study.md") + ".html" == "docs-live_study.html"
+
+
+def test_a_cell_ending_in_save_figure_shows_the_figure_not_the_sidecar_line(tmp_path):
+    """The sidecar's one-line form helps in a notebook; on a page the figure and its provenance links say it."""
+    import pandas as pd
+    from IPython.lib.pretty import pretty
+
+    from analysis.core import provenance
+    from analysis.site import offline
+
+    sidecar = provenance.save_table(pd.DataFrame({"a": [1]}), "tbl-line", notebook="n.ipynb", parameters={},
+                                    inputs=[], out_dir=tmp_path)
+    v4 = nbformat.v4
+    nb = v4.new_notebook(cells=[v4.new_code_cell("save_table(...)", outputs=[
+        v4.new_output("execute_result", data={"text/plain": pretty(sidecar)}, execution_count=1),
+        v4.new_output("execute_result", data={"text/plain": "<figure of speech>"}, execution_count=2)])])
+    offline._drop_frozen_progress(nb)
+    assert [o["data"]["text/plain"] for o in nb.cells[0].outputs] == ["<figure of speech>"]

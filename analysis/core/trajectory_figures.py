@@ -86,7 +86,7 @@ def draw_panel(ax: plt.Axes, panel: Panel, mode: evo_plot.PlotMode) -> None:
     if missing:
         ax.text(0.02, 0.02, "\n".join(missing), transform=ax.transAxes, fontsize=7, va="bottom",
                 bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
-    ax.set_title(panel.title + (f"\n{panel.subtitle}" if panel.subtitle else ""), fontsize=9)
+    ax.set_title(panel.title + (f"\n{panel.subtitle}" if panel.subtitle else ""), fontsize=8)
     ax.set_aspect("equal", adjustable="datalim")
     ax.tick_params(labelsize=7)
     ax.xaxis.label.set_size(8)

@@ -40,11 +40,11 @@ def _label(run: pd.Series) -> str:
 
 def _panel(run: pd.Series | None, gt: LiveGroundTruth, title: str, tracker: str) -> Panel:
     if run is None:
-        return Panel(title, gt.data[:, 1:4], (Estimate(tracker, None, "tab:gray", "no run"),))
+        return Panel(title, gt.data[:, 1:4], (Estimate(tracker, None, "tab:gray", "no valid run"),))
     verdict = run.get(VERDICT_COLUMN)
     color = VERDICT_COLOR.get(verdict, "tab:blue") if isinstance(verdict, str) else "tab:blue"
     ratio = run.get("ape_ratio", np.nan)
-    subtitle = _label(run) + (f", APE ratio {ratio:.2f} ({verdict})" if np.isfinite(ratio) else f" ({run['status']})")
+    subtitle = _label(run) + (f"\nAPE ratio {ratio:.2f}, {verdict}" if np.isfinite(ratio) else f"\n{run['status']}")
     return Panel(title, gt.data[:, 1:4], (Estimate(tracker, run_positions(run, gt), color, str(run["status"])),),
                  subtitle)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import html
+import re
 import shutil
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -209,9 +210,17 @@ def decorate_notebook(nb: nbformat.NotebookNode, page: SitePage, sidecars: dict[
     return nb, ordinals
 
 
+SAVED_LINE = re.compile(r"<(figure|table) [a-z0-9-]+ saved: .*; provenance [a-z0-9-]+\.json>")
 PARAMETERS_TABLE_KEY = "fod_parameters_table"
 PARAMETERS_TITLE = "Parameters of this page"
 PARAMETER_TAGS = ("parameters", "injected-parameters")
+
+
+def _is_saved_line(output: Any) -> bool:
+    """The one-line form of a provenance sidecar (``analysis.core.provenance.Sidecar``) and nothing else."""
+    data = output.get("data", {}) if output.get("output_type") == "execute_result" else {}
+    text = "".join(data.get("text/plain", ""))
+    return set(data) == {"text/plain"} and SAVED_LINE.fullmatch(text.strip()) is not None
 
 
 def _drop_frozen_progress(nb: nbformat.NotebookNode) -> None:
@@ -225,6 +234,8 @@ def _drop_frozen_progress(nb: nbformat.NotebookNode) -> None:
                 continue
             if output.get("output_type") == "stream" and output.get("name") == "stderr":
                 continue  # progress bars and warnings reached the build's terminal while the page ran
+            if _is_saved_line(output):
+                continue  # a cell ending in save_figure/save_table: the artifact and its provenance links are shown
             if output.get("output_type") == "stream" and "\r" in output.get("text", ""):
                 output["text"] = "\n".join(line.rsplit("\r", 1)[-1] for line in output["text"].split("\n"))
             kept.append(output)

@@ -463,3 +463,13 @@ def test_a_cell_ending_in_save_figure_shows_the_figure_not_the_sidecar_line(tmp_
         v4.new_output("execute_result", data={"text/plain": "<figure of speech>"}, execution_count=2)])])
     offline._drop_frozen_progress(nb)
     assert [o["data"]["text/plain"] for o in nb.cells[0].outputs] == ["<figure of speech>"]
+
+
+def test_a_document_and_a_notebook_of_one_name_keep_their_own_titles():
+    from analysis.site.plan import NavLink, nav_sections, nav_titles
+
+    links = (NavLink("Live", children=(NavLink("Live study: procedural", "live_study.ipynb"),)),
+             NavLink("Docs", children=(NavLink("The live study", "docs/live_study.md"),)))
+    assert nav_titles(links)["live_study"] == "Live study: procedural"
+    assert nav_titles(links)["docs-live_study"] == "The live study"
+    assert nav_sections(links) == {"live_study": "Live", "docs-live_study": "Docs"}

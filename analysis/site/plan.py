@@ -177,26 +177,6 @@ def nav_hrefs(links: tuple[NavLink, ...]) -> list[str]:
     return found
 
 
-def nav_titles(links: tuple[NavLink, ...]) -> dict[str, str]:
-    """Navbar text keyed by href stem (page titles for the landing page)."""
-    titles: dict[str, str] = {}
-    for link in links:
-        if link.href:
-            titles[Path(link.href).stem] = link.text
-        titles.update(nav_titles(link.children))
-    return titles
-
-
-def nav_sections(links: tuple[NavLink, ...]) -> dict[str, str]:
-    """Navbar section name keyed by href stem."""
-    sections: dict[str, str] = {}
-    for link in links:
-        for child in link.children:
-            if child.href:
-                sections[Path(child.href).stem] = link.text
-    return sections
-
-
 DOCUMENT_SUFFIX = ".md"  # a navbar entry naming a Markdown file is a documentation page (docs/*.md)
 
 
@@ -204,6 +184,31 @@ def document_stem(href: str) -> str:
     """A documentation page's site name: its path without suffix, folders joined by '-' (``docs/live_study.md`` ->
     ``docs-live_study``), so a document never takes the name of the notebook page it documents."""
     return "-".join(Path(href).with_suffix("").parts)
+
+
+def page_stem(href: str) -> str:
+    """The site name of a navbar href: a notebook's stem, a document's ``document_stem`` (never the same)."""
+    return document_stem(href) if Path(href).suffix == DOCUMENT_SUFFIX else Path(href).stem
+
+
+def nav_titles(links: tuple[NavLink, ...]) -> dict[str, str]:
+    """Navbar text keyed by page stem (page titles for the landing page)."""
+    titles: dict[str, str] = {}
+    for link in links:
+        if link.href:
+            titles[page_stem(link.href)] = link.text
+        titles.update(nav_titles(link.children))
+    return titles
+
+
+def nav_sections(links: tuple[NavLink, ...]) -> dict[str, str]:
+    """Navbar section name keyed by page stem."""
+    sections: dict[str, str] = {}
+    for link in links:
+        for child in link.children:
+            if child.href:
+                sections[page_stem(child.href)] = link.text
+    return sections
 
 
 def nav_documents(links: tuple[NavLink, ...], root: Path) -> list[tuple[str, str, Path]]:

@@ -130,7 +130,8 @@ def test_a_documented_format_is_tracked_and_evaluated(shared, tmp_path, case):
         assert np.isfinite(sequence.read_depth(0)).any()
     key = RunKey("seq", "none", 0, "flow_vo", 0)
     record = run_tracker(root, TrackerSpec("flow_vo", "embedded", {"threads": 1}), key, tmp_path / "runs",
-                         limits=RunLimits(timeout_s=300), warm=True)  # a fork of this process: no interpreter start
+                         limits=RunLimits(timeout_s=300))  # a fresh interpreter: a fork of the test process
+    # would copy the locks of whatever threads earlier tests left running in it (tqdm's monitor, pools) and hang
     assert record.status is RunnerStatus.OK, record.message
     if sequence.groundtruth_path is None:
         assert "gtFalse" in case

@@ -102,16 +102,20 @@ def test_the_real_orbslam3_writes_plausible_ratios_on_clean_and_noisy_frames(seq
     failure = probe_import(sys.executable)
     if failure is not None:
         pytest.skip(f"needs pyorbslam3 and its Debian libraries ({failure})")
-    from runners.trackers.orbslam3 import main
+    import subprocess
+
     from runners.trackers.orbslam3_vocabulary import built_vocabulary
 
     tables = {}
     for name in ("clean", "corrupted"):
         out = tmp_path / name
-        code = main(["--sequence", str(sequences[name]), "--out", str(out), "--config",
-                     '{"ini_th_fast": 10, "min_th_fast": 5}', "--vocabulary",
-                     str(built_vocabulary("shared").path)])
-        assert code == 0
+        # Its own process, as the runner starts every run: ORB-SLAM3 keeps per-process static state (a frame's
+        # image bounds are computed once), so a later in-process System on another camera would not initialise.
+        done = subprocess.run([sys.executable, "-m", "runners.trackers.orbslam3", "--sequence", str(sequences[name]),
+                               "--out", str(out), "--config", '{"ini_th_fast": 10, "min_th_fast": 5}',
+                               "--vocabulary", str(built_vocabulary("shared").path)],
+                              capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-2000:]
         tables[name] = read_health(out / STATE_FILE)
     for table in tables.values():
         assert table[list(RATIOS[:2])].notna().all().all()

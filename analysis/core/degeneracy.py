@@ -64,8 +64,8 @@ class VerdictThresholds:
 
     ``null_quantile`` 0.01: a run is informative only when at most 1 % of the shuffled no-information draws of
     its route score as well (with 200 draws: at most 2), i.e. its ratio is below the null's 1st percentile,
-    and it also beats every deterministic trivial estimate. Measured on KITTI: the 1st percentile is 0.80
-    on 00 and 0.28 on 07, 0.03 on the straight 04, so no fixed ratio could stand in for it.
+    and it also beats every deterministic trivial estimate. Measured on KITTI (benchmarks/null_quantiles.py): the 1st
+    percentile is 0.76 on 00, 0.28 on 07 and 0.03 on the straight 04, so no fixed ratio could stand in for it.
     ``drift_ape_ratio`` 0.2: an informative run that still leaves a fifth of the no-information error (4 % of
     the route's spatial variance unexplained) is drifted: on KITTI 00-10 ORB-SLAM2's clean runs score 0.007-0.17
     where it tracks, the learned trackers' clean KITTI 00 runs 0.60-0.63 with the route's shape visibly kept.

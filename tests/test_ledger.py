@@ -162,3 +162,11 @@ def test_landing_page_names_the_trackers_that_ran_from_the_sidecars():
     text = trackers_markdown(sidecars)
     assert "`live_study_kitti07`: flow_vo, orbslam3" in text and "paper_figures" not in text
     assert trackers_markdown({}) == "- Trackers: no live page in this build\n"
+
+
+def test_without_the_papers_source_the_page_lists_no_input_it_did_not_read(tmp_path, monkeypatch):
+    """A clone without ../shared has no failure_or_drift.tex: the ledger page once crashed on a None input."""
+    from analysis.archive import ledger
+
+    monkeypatch.setenv("FOD_SHARED", str(tmp_path))  # an existing folder without paper/
+    assert ledger.tex_path() is None and ledger.tex_inputs() == []

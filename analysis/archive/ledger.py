@@ -39,6 +39,13 @@ def tex_path() -> Path | None:
     return path if path is not None and path.is_file() else None
 
 
+def tex_inputs() -> list[Path]:
+    """The paper's source as a page input when it is here; none when it is not (the ledger then says each claim's
+    line was not located, and its sidecar lists no source it did not read)."""
+    path = tex_path()
+    return [path] if path is not None else []
+
+
 def quote_pattern(quote: str) -> re.Pattern[str]:
     """The quote as a regex that allows any whitespace (line breaks included) between its words."""
     return re.compile(r"\s+".join(re.escape(word) for word in quote.split()))

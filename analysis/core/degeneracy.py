@@ -123,9 +123,11 @@ def _sim3_scale(gt_sync, est_sync, ids: np.ndarray) -> float:
 
 
 def path_length(positions: np.ndarray) -> float:
-    """Distance travelled along ``positions`` (m)."""
+    """Distance travelled along ``positions`` (m): evo's arc length."""
+    from evo.core.geometry import arc_len
+
     positions = np.asarray(positions, dtype=float)
-    return float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1))) if len(positions) > 1 else 0.0
+    return float(arc_len(positions)) if len(positions) > 1 else 0.0
 
 
 def degeneracy_metrics(gt_sync, est_sync) -> dict[str, float]:

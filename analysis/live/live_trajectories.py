@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from analysis.core.degeneracy import VERDICT_COLUMN
+from analysis.core.degeneracy import INFORMATIVE, VALID_VERDICTS, VERDICT_COLUMN
 from analysis.core.null_model import null_models
 from analysis.core.trajectory_figures import VERDICT_COLOR, Estimate, Panel, aligned_by_time, small_multiples
 from analysis.core.verdict_figures import figure_null, verdict_exemplars
@@ -83,8 +83,8 @@ def null_findings(table: pd.DataFrame, gt: LiveGroundTruth) -> str:
     model = null_models({gt.sequence: gt.data}).get(gt.sequence)
     if model is None:
         return f"{gt.sequence}: too few ground-truth poses for a null."
-    valid = table[table[VERDICT_COLUMN].isin(("tracked", "drifted", "degenerate"))]
-    informative = int(valid[VERDICT_COLUMN].isin(("tracked", "drifted")).sum())
+    valid = table[table[VERDICT_COLUMN].isin(VALID_VERDICTS)]
+    informative = int(valid[VERDICT_COLUMN].isin(INFORMATIVE).sum())
     return (f"On this sequence ({model.n_poses} ground-truth poses), estimates without information about the route "
             f"reach an APE ratio of {model.quantile(0.01):.3f} at their 1st percentile (straight line "
             f"{model.trivial.get('straight_line', np.nan):.3f}, route backwards "

@@ -68,11 +68,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-frames", type=int, default=None, help="use only the first N frames")
     parser.add_argument("--no-baseline", action="store_true", help="skip the scipy least_squares baseline")
     parser.add_argument("--json", default=None, help="also write the rows to this JSON file")
-    parser.add_argument("--code-baseline", action="store_true",
-                        help="instead: each tracker's CPU frames/s on the current code vs the pre-speed-up code "
-                             "(benchmarks/tracker_baseline.py, commit b162e50) in this run, on the shared sequences and "
-                             "the live study's procedural courtyard (192x144, 60 frames); checks the outputs are equal")
-    parser.add_argument("--repeats", type=int, default=3, help="--code-baseline: alternating rounds, best kept")
     parser.add_argument("--seeds", type=int, nargs="+", default=None,
                         help="instead: APE of each tracker under these seeds (seeded RANSAC) against the unseeded "
                              "baseline (OpenCV's fixed draws, seeded_ransac=false), measured in this run")
@@ -83,8 +78,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("no sequences folder: pass --sequences or set FOD_SHARED / FOD_SEQUENCES")
     if args.seeds:
         return seed_comparison(root, args.seeds, args.max_frames)
-    if args.code_baseline:
-        return code_comparison(root, args.max_frames, args.repeats)
     rows = []
     for name in SEQUENCES:
         sequence = load_sequence(root / name)
@@ -136,50 +129,6 @@ def _courtyard(folder: Path) -> list:
              for family, severity in CORRUPTED]
     generate_variants(clean, specs, progress=False)
     return [load_sequence(clean)] + [load_sequence(spec.out_dir) for spec in specs]
-
-
-def _timed_outputs(factory, config, sequence) -> tuple[float, str]:
-    """(CPU seconds of the frame loop, the bytes the CLI would write for trajectory and states)."""
-    from runners.trackers.trajectory_writer import state_csv_text, tum_text
-
-    cpu0 = time.process_time()
-    records, _ = run_tracker(factory, config, sequence, seed=0)
-    return time.process_time() - cpu0, tum_text(records) + state_csv_text(records)
-
-
-def code_comparison(root: Path, max_frames: int | None, repeats: int) -> int:
-    """CPU frames/s of each tracker, current code vs the pre-speed-up code (tracker_baseline.pre_speedup_code),
-    alternating ``repeats`` times on the same machine (best of each kept); the outputs must be byte-identical."""
-    import tempfile
-
-    from tracker_baseline import pre_speedup_code
-
-    identical = True
-    with tempfile.TemporaryDirectory(prefix="bench-trackers-") as scratch:
-        sequences = _courtyard(Path(scratch) / "courtyard") + [load_sequence(root / n) for n in SEQUENCES]
-        totals = {"before": 0.0, "after": 0.0}
-        print(f"{'tracker':<12}{'sequence':<22}{'frames':>7}{'before fps':>12}{'after fps':>11}{'ratio':>8}  same bytes")
-        for sequence in sequences:
-            sequence = sequence.head(max_frames) if max_frames else sequence
-            for label, factory, config_cls in (("sparse_vo", SparseVO, SparseVOConfig), ("flow_vo", FlowVO, FlowVOConfig)):
-                best = {"before": float("inf"), "after": float("inf")}
-                outputs = set()
-                for _ in range(repeats):
-                    with pre_speedup_code():
-                        cpu, text = _timed_outputs(factory, config_cls(), sequence)
-                    best["before"], outputs = min(best["before"], cpu), outputs | {text}
-                    cpu, text = _timed_outputs(factory, config_cls(), sequence)
-                    best["after"], outputs = min(best["after"], cpu), outputs | {text}
-                n = len(sequence)
-                identical &= len(outputs) == 1
-                if sequence.root.parent.name == "courtyard":
-                    totals = {side: totals[side] + best[side] for side in totals}
-                print(f"{label:<12}{sequence.root.name[:21]:<22}{n:>7}{n / best['before']:>12.1f}{n / best['after']:>11.1f}"
-                      f"{best['before'] / best['after']:>7.2f}x  {len(outputs) == 1}", flush=True)
-    print(f"courtyard, clean and {len(CORRUPTED)} variants, both trackers: {totals['before']:.1f} CPU s before, "
-          f"{totals['after']:.1f} after: {totals['before'] / totals['after']:.2f}x")
-    print("frames/s on process CPU time (one cv2/BLAS thread), best of the rounds; frame decoding included")
-    return 0 if identical else 1
 
 
 def seed_comparison(root: Path, seeds: list[int], max_frames: int | None) -> int:

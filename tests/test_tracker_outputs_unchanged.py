@@ -10,7 +10,12 @@ Issue 26 (runners.trackers 0.3.0) appended the health ratio columns (``runners.t
 ``health.BASE`` columns (each line cut after its sixth field) still hash to the digests of commit b162e50, and the
 whole file (with the ratio columns) to ``EXPECTED_WITH_RATIOS``, produced by ``output_digests`` at issue 26.
 
-How the digests were obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
+Issue 25 (runners.trackers 0.4.0) changed flow_vo on purpose (MAGSAC++, a 9 px Lucas-Kanade window, corners
+found on a halved copy of wide frames; re-validated by ``benchmarks/bench_tracker_versions.py``): its digests here are
+the 0.4.0 outputs, produced by ``output_digests`` at issue 25 (the old ones are in git history). sparse_vo did not
+change: its digests are still those of commit b162e50.
+
+How the digests were first obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
 the issue-15 speed-ups: KD-tree per frame, 64-bit popcount, vectorised ratio filter, BA loop invariants), i.e.
 ``git archive b162e50 runners | tar -x -C /tmp/orig`` and
 ``PYTHONPATH=/tmp/orig python -c "import sys; sys.path.insert(0, 'tests'); import test_tracker_outputs_unchanged as t;
@@ -37,20 +42,21 @@ MAINS = {"sparse_vo": sparse_vo_main, "flow_vo": flow_vo_main}
 CASES = (("scene", "sparse_vo", 0), ("scene", "sparse_vo", 5), ("scene", "flow_vo", 0), ("scene", "flow_vo", 5),
          ("noise_gap", "sparse_vo", 0), ("noise_gap", "flow_vo", 0))
 
-# (sequence, tracker, seed) -> (sha256 of trajectory.tum, sha256 of tracking_state.csv), from commit b162e50
+# (sequence, tracker, seed) -> (sha256 of trajectory.tum, sha256 of tracking_state.csv's BASE columns): sparse_vo from
+# commit b162e50, flow_vo from 0.4.0 (issue 25)
 EXPECTED = {
     ('noise_gap', 'flow_vo', 0): (
-        "002d90d9f641ab7c724b3d9b7a8ef5e7c2858a47615cb05ac4a9eabc6e5cd33b",
-        "3eb372da12388378e41b7bec4c4a8632334f8d72bec5068dfe1eaba74203514c"),
+        "47731acd0160a02236731b2e043dde5cc9eaff42aef200538f6c3e14b7a79c16",
+        "16dd2ea47d12844a6f8532e1354b8e3cae5a137da2a6fab10f8db11f726a0104"),
     ('noise_gap', 'sparse_vo', 0): (
         "02afde21cc4b5ec0465ff14e7ca38f705d3db70e63e4ca71377498f7d45439e1",
         "fe905a65c304ec30338df8a8294710ceb61138433d72733b94029fa01197de36"),
     ('scene', 'flow_vo', 0): (
-        "548062b228672f7f23e10e7d039da63e346ce899e090a3411237803751f145db",
-        "3fec287b8909a5ae11475dc9dd7ee8485ed46da27f9f4f11549400cc7acf1d1d"),
+        "4a402fd78ce8ca4fd890dd2235360f0ae55137d0fa0a68500ec81d71dc9ed83d",
+        "0140cbab8b97a09b6c8e95f7108c68f2b11a5cf15534cac1a9c7ba604da568f4"),
     ('scene', 'flow_vo', 5): (
-        "224dcc4737f796f35380c67ba774c4f3f90cf77ed06590aa73118e95a0efa746",
-        "dd12efa59ecd1bc15472a9d94ea55e20aa011fe4b7c5f6fa2edc00f71a69f917"),
+        "0047d025ea649ef81ec2f8decc9044203d3ec811d95dfcfcc5608f7d49090186",
+        "6201085d7dce3f2623e91828e61057e56103d4042ca34a2b87c05924b2d632dd"),
     ('scene', 'sparse_vo', 0): (
         "c88c029286703eb2df3f35267e70f2d61347b3877df6fa7c43e92881a60c8bdc",
         "6d92b65d39675683fa50d4efd9bf75d7d058d5c62d7348ad2b0c96a0ba82597f"),
@@ -62,13 +68,13 @@ EXPECTED = {
 # (sequence, tracker, seed) -> sha256 of the whole tracking_state.csv with the ratio columns (issue 26)
 EXPECTED_WITH_RATIOS: dict = {
     ('noise_gap', 'flow_vo', 0):
-        "17957971c8baa52bdbdcac9c9698095335dd7e7ab6dc2fb6e6f8a1e93e23de97",
+        "f432e5662547fe1bf652118abf2064864c3d183a1b0626d5e1f38131d40c9dfb",
     ('noise_gap', 'sparse_vo', 0):
         "a203cdca454040a781aad74fdc31b6d972eb09fa82bc1c75a7e8e724516aff7c",
     ('scene', 'flow_vo', 0):
-        "6df9cfadd7a34a4382739ee560056ec915ebfdbf89e0fb2abc3d50faf92afc95",
+        "9fb34edee17bdb39b53285d582efb562ce47edd3f949c1add15966ea9940b646",
     ('scene', 'flow_vo', 5):
-        "7a19785ca6d32f2612c66a304fd51b796ad15dd14314342bcf898d161ba52fba",
+        "5c63e34f0d1b5651d01e7ad06651bcf631bb85d0b3447d65acd23681dc4d9960",
     ('scene', 'sparse_vo', 0):
         "78b8044169e6ed82e7870fe656a7426a03e3696de40d808306344bc575d0e567",
     ('scene', 'sparse_vo', 5):
@@ -121,25 +127,3 @@ def test_tracker_outputs_are_byte_identical_to_the_pinned_digests(sequences, tmp
     digests = run_case(sequences, tmp_path, *case)
     assert digests[:2] == EXPECTED[case]
     assert digests[2] == EXPECTED_WITH_RATIOS[case]
-
-
-@pytest.mark.parametrize("case", [("noise_gap", "sparse_vo", 0), ("scene", "flow_vo", 5)],
-                         ids=["noise_gap-sparse_vo-0", "scene-flow_vo-5"])
-def test_the_benchmarks_pre_speedup_code_writes_the_same_bytes_and_is_restored(sequences, tmp_path, case):
-    """benchmarks/tracker_baseline.py (bench_trackers --code-baseline's "before") is the old code: inside its
-    block the trackers still write the pinned bytes, and after it the current functions are back."""
-    import importlib.util
-
-    import runners.trackers.bundle_adjustment as ba
-    import runners.trackers.features as features
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "tracker_baseline.py"
-    spec = importlib.util.spec_from_file_location("tracker_baseline", path)
-    baseline = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(baseline)
-    current = (features.match_by_projection, ba._solve_schur_lm)
-    with baseline.pre_speedup_code():
-        assert features.match_by_projection is baseline.match_by_projection
-        digests = run_case(sequences, tmp_path, *case)
-        assert digests[:2] == EXPECTED[case] and digests[2] == EXPECTED_WITH_RATIOS[case]
-    assert (features.match_by_projection, ba._solve_schur_lm) == current

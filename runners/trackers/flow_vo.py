@@ -7,9 +7,16 @@ import cv2
 import numpy as np
 
 from runners.trackers import TrackingState
-from runners.trackers.geometry import PinholeCamera, invert_pose, make_pose, transform_points, triangulate
+from runners.trackers.geometry import (
+    PinholeCamera,
+    essential_motion,
+    invert_pose,
+    make_pose,
+    transform_points,
+    triangulate,
+)
 from runners.trackers.health import ratio
-from runners.trackers.seeded import find_essential, frame_rng
+from runners.trackers.seeded import EssentialMethod, find_essential, frame_rng
 from runners.trackers.trajectory_writer import FrameRecord
 
 
@@ -21,12 +28,15 @@ class FlowVOConfig:
     corner_quality: float = 0.005
     corner_min_distance: int = 8
     redetect_below: int = 800
-    lk_window: int = 21
+    detect_max_width: int = 640  # 0.4.0: corners are detected on the frame halved until at most this wide
+    lk_window: int = 9  # 0.4.0: was 21; Lucas-Kanade's cost grows with the window's area
     lk_levels: int = 3
+    lk_iterations: int = 10  # 0.4.0: was 20
     forward_backward_max_px: float = 1.0
     min_flow_px: float = 1.0
-    ransac_threshold_px: float = 1.0
+    ransac_threshold_px: float = 0.5  # 0.4.0: was 1.0 (MAGSAC++'s bound on the residual scale)
     ransac_max_iterations: int = 300
+    essential_method: str = EssentialMethod.USAC_MAGSAC.value  # 0.4.0: was RANSAC (runners.trackers.seeded)
     min_inliers: int = 40
     min_inlier_ratio: float = 0.3
     min_scale_tracks: int = 15
@@ -138,7 +148,7 @@ class FlowVO:
         if len(self._tracks) == 0:
             return np.zeros(0, dtype=bool)
         params = dict(winSize=(c.lk_window, c.lk_window), maxLevel=c.lk_levels,
-                      criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+                      criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.lk_iterations, 0.03))
         forward, status, _ = cv2.calcOpticalFlowPyrLK(self._previous_gray, gray, self._tracks, None, **params)
         inside = (forward[..., 0] >= 0) & (forward[..., 0] < self.camera.width) \
             & (forward[..., 1] >= 0) & (forward[..., 1] < self.camera.height)
@@ -165,15 +175,31 @@ class FlowVO:
         self._ref_depth = depth if depth is not None else np.full(len(self._tracks), np.nan)
         if len(self._tracks) >= c.redetect_below:
             return
-        mask = _exclusion_mask(gray.shape, self._tracks.reshape(-1, 2), c.corner_min_distance)
-        corners = cv2.goodFeaturesToTrack(gray, c.max_corners - len(self._tracks), c.corner_quality,
-                                          c.corner_min_distance, mask=mask)
+        corners = self._detect(gray, c.max_corners - len(self._tracks))
         if corners is None:
             return
-        corners = corners.astype(np.float32).reshape(-1, 1, 2)
         self._tracks = np.concatenate([self._tracks.reshape(-1, 1, 2), corners]).astype(np.float32)
         self._ref_pixels = np.concatenate([self._ref_pixels, self.camera.undistort_points(corners.reshape(-1, 2))])
         self._ref_depth = np.concatenate([self._ref_depth, np.full(len(corners), np.nan)])
+
+    def _detect(self, gray: np.ndarray, n_corners: int) -> np.ndarray | None:
+        """New Shi-Tomasi corners away from the live tracks, as (N,1,2) full-resolution float32 pixels.
+
+        On frames wider than ``detect_max_width`` the corners are found on a ``cv2.pyrDown`` copy (halved until it
+        fits) and scaled back: the minimum-eigenvalue map costs the same per pixel whatever is asked of it, a
+        quarter of the frame's pixels finds the same corners at the detection scale, and Lucas-Kanade tracks each
+        from its patch at full resolution. On the KITTI head (1226 px wide) detection was a quarter of the
+        tracker's time (0.4.0)."""
+        c = self.config
+        factor, small = 1, gray
+        while small.shape[1] > c.detect_max_width:
+            small, factor = cv2.pyrDown(small), factor * 2
+        mask = _exclusion_mask(small.shape, self._tracks.reshape(-1, 2) / factor, max(1, c.corner_min_distance // factor))
+        corners = cv2.goodFeaturesToTrack(small, n_corners, c.corner_quality, max(1, c.corner_min_distance // factor),
+                                          mask=mask)
+        if corners is None:
+            return None
+        return ((corners.astype(np.float32) + 0.5) * factor - 0.5).reshape(-1, 1, 2)
 
     # ------------------------------------------------------------------ geometry
     def _estimate(self, index: int, alive: np.ndarray) -> tuple[np.ndarray | None, TrackingState, int, np.ndarray | None]:
@@ -189,19 +215,22 @@ class FlowVO:
         self._candidates = len(current)
         try:
             E, mask = find_essential(self._rng, self._ref_pixels, current, K, 0.999, c.ransac_threshold_px,
-                                     c.ransac_max_iterations)
+                                     c.ransac_max_iterations, c.essential_method)
             if E is None or E.shape != (3, 3):
                 return None, TrackingState.MOTION_MODEL, 0, None
-            n_good, R, t, mask, _ = cv2.recoverPose(E, self._ref_pixels, current, K, distanceThresh=1e7, mask=mask)
+            R, t = essential_motion(E, self.camera, self._ref_pixels, current, mask.ravel() > 0)
         except cv2.error:  # degenerate correspondences: no geometry from this pair
             return None, TrackingState.MOTION_MODEL, 0, None
-        inlier = mask.ravel() > 0
-        if n_good < c.min_inliers or n_good < c.min_inlier_ratio * len(current):
-            return None, TrackingState.MOTION_MODEL, int(n_good), None
-        relative_unit = make_pose(R, t.ravel())
+        relative_unit = make_pose(R, t)
         points = triangulate(np.eye(4), relative_unit, self.camera, self._ref_pixels, current)
         depth_ref_unit = points[:, 2]
         depth_cur_unit = transform_points(relative_unit, points)[:, 2]
+        # recoverPose's mask: RANSAC inliers in front of both cameras, nearer than its distanceThresh (1e7)
+        inlier = (mask.ravel() > 0) & (depth_ref_unit > 0) & (depth_cur_unit > 0) & (depth_ref_unit < 1e7) \
+            & (depth_cur_unit < 1e7)
+        n_good = int(inlier.sum())
+        if n_good < c.min_inliers or n_good < c.min_inlier_ratio * len(current):
+            return None, TrackingState.MOTION_MODEL, n_good, None
         rays_ref = points / (np.linalg.norm(points, axis=1, keepdims=True) + 1e-12)
         rays_cur = points - (-R.T @ t.ravel())
         rays_cur /= (np.linalg.norm(rays_cur, axis=1, keepdims=True) + 1e-12)

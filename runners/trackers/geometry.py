@@ -91,3 +91,26 @@ def parallax_degrees(center_a: np.ndarray, center_b: np.ndarray, points: np.ndar
 
 def camera_center(pose: np.ndarray) -> np.ndarray:
     return -pose[:3, :3].T @ pose[:3, 3]
+
+
+def essential_motion(E: np.ndarray, camera: PinholeCamera, pixels_a: np.ndarray, pixels_b: np.ndarray,
+                     inlier: np.ndarray, n_check: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """The relative motion (R, unit t) of ``E``'s four decompositions that puts the most of (up to ``n_check``
+    evenly spread) inliers in front of both cameras.
+
+    Why not ``cv2.recoverPose``: it triangulates every correspondence under all four candidates, while the caller
+    triangulates every correspondence under the chosen one anyway (for depths and parallax); the cheirality vote
+    needs only a sample. On the KITTI 07 head recoverPose was a sixth of flow_vo's time after its flow was made
+    cheaper."""
+    R1, R2, t = cv2.decomposeEssentialMat(E)
+    index = np.flatnonzero(inlier)
+    if len(index) > n_check:
+        index = index[np.linspace(0, len(index) - 1, n_check).astype(np.int64)]
+    best, best_front = (R1, t.ravel()), -1
+    for rotation, translation in ((R1, t), (R1, -t), (R2, t), (R2, -t)):
+        motion = make_pose(rotation, translation.ravel())
+        points = triangulate(np.eye(4), motion, camera, pixels_a[index], pixels_b[index])
+        front = int(np.sum((points[:, 2] > 0) & (transform_points(motion, points)[:, 2] > 0)))
+        if front > best_front:
+            best, best_front = (rotation, translation.ravel()), front
+    return best

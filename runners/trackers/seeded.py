@@ -10,8 +10,25 @@ estimate (and so the trajectory) changes with the seed exactly as far as RANSAC'
 """
 from __future__ import annotations
 
+from enum import Enum
+
 import cv2
 import numpy as np
+
+
+class EssentialMethod(str, Enum):
+    """The robust estimator of ``find_essential`` (values are config strings; ``ESSENTIAL_FLAGS`` maps them).
+
+    ``usac_magsac``: OpenCV's USAC with MAGSAC++ scoring and local optimisation. It scores a model by the
+    likelihood of every residual instead of an inlier count at one threshold and refines it on its support, so
+    the seed moves the estimate much less: on the KITTI 07 head flow_vo's APE over 5 seeds spread 0.19-1.14 m
+    with plain RANSAC and 0.37-0.39 m with MAGSAC++ (benchmarks/bench_tracker_versions.py)."""
+
+    RANSAC = "ransac"
+    USAC_MAGSAC = "usac_magsac"
+
+
+ESSENTIAL_FLAGS = {EssentialMethod.RANSAC: cv2.RANSAC, EssentialMethod.USAC_MAGSAC: cv2.USAC_MAGSAC}
 
 
 def frame_rng(seed: int, frame_index: int) -> np.random.Generator:
@@ -29,10 +46,12 @@ def _order(rng: np.random.Generator | None, n: int) -> tuple[np.ndarray, np.ndar
 
 
 def find_essential(rng: np.random.Generator | None, p_ref: np.ndarray, p_cur: np.ndarray, K: np.ndarray, prob: float,
-                   threshold: float, max_iters: int | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """``cv2.findEssentialMat`` (RANSAC) on a seeded order of the pairs; the inlier mask in the callers' order."""
+                   threshold: float, max_iters: int | None = None,
+                   method: EssentialMethod | str = EssentialMethod.RANSAC) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``cv2.findEssentialMat`` (``method``) on a seeded order of the pairs; the inlier mask in the callers' order."""
     perm, inverse = _order(rng, len(p_ref))
-    args = (p_ref[perm], p_cur[perm], K, cv2.RANSAC, prob, threshold) + ((max_iters,) if max_iters else ())
+    flag = ESSENTIAL_FLAGS[EssentialMethod(method)]
+    args = (p_ref[perm], p_cur[perm], K, flag, prob, threshold) + ((max_iters,) if max_iters else ())
     E, mask = cv2.findEssentialMat(*args)
     return E, None if mask is None else mask[inverse]
 

@@ -1,0 +1,214 @@
+"""The embedded trackers of this checkout against a baseline version from git, measured in the same run.
+
+Issue 25 allowed the trackers to change, versioned and re-validated: each must be at least ``SPEEDUP_GOAL`` times
+faster per CPU second with an APE median over the seeds at most ``APE_BOUND`` above the baseline's on every
+sequence, and keep its explicit-failure behaviour on the noise gap. This script is the evidence. It extracts the
+baseline's ``runners`` package (``git archive BASELINE_COMMIT runners``), then runs ``benchmarks/tracker_probe.py``
+once with each code tree first on ``PYTHONPATH``, on the same sequences and seeds, alternating baseline and current
+per sequence so both see the same machine load. Every APE is computed here, with the current evaluation
+(``analysis.core.evaluate.evaluate_pair``: evo, 0.01 s association, Sim(3), translation RMSE), for both versions.
+
+Sequences: the shared KITTI 07 and TUM fr1_xyz heads (where present), the live study's procedural courtyard
+(192x144, 60 frames, scene seed 0) the trackers were tuned on, and one they were not tuned on (640x480, 80 frames,
+scene seed 7); the failure behaviour on the courtyard with noise frames in the middle
+(``runners.trackers.failure_inputs``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(PROJECT_ROOT))
+
+from analysis.core.evaluate import evaluate_pair  # noqa: E402
+from runners.atomic_io import atomic_write_json  # noqa: E402
+from runners.config import resolve_inputs  # noqa: E402
+from runners.errors import ProjectError  # noqa: E402
+from runners.sequence_io import load_sequence  # noqa: E402
+from runners.synthetic_scene import SceneConfig, write_sequence  # noqa: E402
+from runners.trackers import TRACKERS_VERSION, TrackerName, TrackingState  # noqa: E402
+from runners.trackers.failure_inputs import write_sequence_with_failure_tail  # noqa: E402
+from runners.trajectory_io import TrajectoryFormatError, read_tum_trajectory  # noqa: E402
+
+BASELINE_COMMIT = "bcf7db95838e0b28eb3bff67d6ce2e5ce7629ee8"  # runners.trackers 0.3.0, before issue 25
+SPEEDUP_GOAL = 3.0
+APE_BOUND = 0.10  # the new APE median may exceed the baseline's by at most 10 %
+SHARED = ("kitti_07_head160", "tum_fr1_xyz_head90")
+SCENES = {"courtyard_192x144_s0": SceneConfig(width=192, height=144, n_frames=60, seed=0),
+          "courtyard_640x480_s7 (untuned)": SceneConfig(width=640, height=480, n_frames=80, seed=7)}
+NOISE_GAP = dict(n_real=20, n_failure=10, n_resume=20)
+# the explicit-failure behaviour each tracker must keep on the noise gap: states that must appear
+FAILURE_STATES = {TrackerName.SPARSE_VO.value: (TrackingState.LOST.value, TrackingState.RELOC.value),
+                  TrackerName.FLOW_VO.value: (TrackingState.MOTION_MODEL.value,)}
+RESULT = PROJECT_ROOT / "benchmarks" / "results" / "tracker_versions.json"
+
+
+class BaselineError(ProjectError, RuntimeError):
+    """The baseline trackers cannot be extracted (not a git checkout, or the commit is missing)."""
+
+
+@dataclass
+class Row:
+    tracker: str
+    sequence: str
+    code: str            # baseline | current
+    version: str
+    n_frames: int
+    fps_cpu: float       # frames per CPU second of the tracker (median over seeds; frames decoded beforehand)
+    fps_cpu_with_decode: float
+    ape_median_m: float  # over the seeds; NaN seeds (fewer than 3 poses) are left out and counted
+    n_seeds: int
+    n_without_estimate: int
+    states: str          # union of the states seen (the noise gap's failure check)
+
+
+def extract_baseline(commit: str, into: Path) -> Path:
+    """``runners`` of ``commit`` under ``into`` (the only package the trackers import)."""
+    archive = subprocess.run(["git", "-C", str(PROJECT_ROOT), "archive", commit, "runners"], capture_output=True)
+    if archive.returncode != 0:
+        raise BaselineError(f"git archive {commit} runners in {PROJECT_ROOT} failed: "
+                            f"{archive.stderr.decode(errors='replace').strip()} (the benchmark needs a git clone "
+                            f"with the project's history)")
+    into.mkdir(parents=True, exist_ok=True)
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
+    return into
+
+
+def probe(code_root: Path, tracker: str, sequence: Path, seeds: list[int], out: Path) -> dict:
+    """Run the probe with ``code_root``'s runners; its times.json."""
+    env = dict(os.environ, PYTHONPATH=str(code_root), MPLBACKEND="Agg")
+    command = [sys.executable, str(PROJECT_ROOT / "benchmarks" / "tracker_probe.py"), "--tracker", tracker,
+               "--sequence", str(sequence), "--out", str(out), "--seeds", *map(str, seeds)]
+    subprocess.run(command, env=env, check=True, cwd=str(code_root))
+    return json.loads((out / "times.json").read_text(encoding="utf-8"))
+
+
+def ape(sequence, run_dir: Path) -> float:
+    try:
+        trajectory = read_tum_trajectory(run_dir / "trajectory.tum", min_poses=3)
+    except TrajectoryFormatError:  # no (or too few) poses: the run has no estimate, left out of the median
+        return float("nan")
+    return float(evaluate_pair(sequence.groundtruth(), trajectory, max_diff=0.01)["ape_rmse"])
+
+
+def states_seen(run_dirs: list[Path]) -> str:
+    seen: set[str] = set()
+    for run_dir in run_dirs:
+        seen |= set(pd.read_csv(run_dir / "tracking_state.csv")["state"].astype(str))
+    return "+".join(sorted(seen))
+
+
+def measure(code: str, root: Path, tracker: str, name: str, folder: Path, seeds: list[int], scratch: Path) -> Row:
+    out = scratch / code / tracker / name.replace(" ", "_")
+    times = probe(root, tracker, folder, seeds, out)
+    sequence = load_sequence(folder)
+    runs = [out / f"seed={s}" for s in seeds]
+    apes = np.array([ape(sequence, r) for r in runs])
+    cpu = float(np.median(list(times["seeds"].values())))
+    n = times["n_frames"]
+    return Row(tracker, name, code, times["version"], n, n / cpu, n / (cpu + times["decode_cpu_s"]),
+               float(np.nanmedian(apes)) if np.isfinite(apes).any() else float("nan"), len(seeds),
+               int(np.isnan(apes).sum()), states_seen(runs))
+
+
+def sequences(scratch: Path, sequences_dir: str | None) -> dict[str, Path]:
+    root = resolve_inputs(sequences=sequences_dir).sequences
+    found = {n: root / n for n in SHARED if root is not None and (root / n).is_dir()}
+    for name, config in SCENES.items():
+        found[name] = write_sequence(scratch / "scenes" / name.split()[0], config, progress=False)
+    found["noise_gap"] = write_sequence_with_failure_tail(found["courtyard_192x144_s0"], scratch / "noise_gap",
+                                                          **NOISE_GAP)
+    return found
+
+
+def summary(rows: list[Row]) -> pd.DataFrame:
+    table = pd.DataFrame([asdict(r) for r in rows])
+    wide = table.pivot_table(index=["tracker", "sequence"], columns="code",
+                             values=["fps_cpu", "fps_cpu_with_decode", "ape_median_m"], aggfunc="first")
+    out = pd.DataFrame({"fps_baseline": wide["fps_cpu"]["baseline"], "fps_current": wide["fps_cpu"]["current"]})
+    out["speedup"] = out["fps_current"] / out["fps_baseline"]
+    out["speedup_with_decode"] = wide["fps_cpu_with_decode"]["current"] / wide["fps_cpu_with_decode"]["baseline"]
+    out["ape_baseline_m"] = wide["ape_median_m"]["baseline"]
+    out["ape_current_m"] = wide["ape_median_m"]["current"]
+    out["ape_change_pct"] = 100.0 * (out["ape_current_m"] / out["ape_baseline_m"] - 1.0)
+    out["ape_within_bound"] = out["ape_change_pct"] <= 100.0 * APE_BOUND
+    states = table.pivot_table(index=["tracker", "sequence"], columns="code", values="states", aggfunc="first")
+    out["states_baseline"], out["states_current"] = states["baseline"], states["current"]
+    return out.reset_index()
+
+
+def fastest(rows: list[Row]) -> list[Row]:
+    """One row per (tracker, sequence, code): the round with the most frames per CPU second."""
+    best: dict[tuple[str, str, str], Row] = {}
+    for row in rows:
+        key = (row.tracker, row.sequence, row.code)
+        if key not in best or row.fps_cpu > best[key].fps_cpu:
+            best[key] = row
+    return list(best.values())
+
+
+def failure_kept(table: pd.DataFrame) -> dict[str, bool]:
+    gap = table[table["sequence"] == "noise_gap"]
+    return {t: all(s in str(states).split("+") for s in FAILURE_STATES[t])
+            for t, states in zip(gap["tracker"], gap["states_current"])}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--baseline", default=BASELINE_COMMIT, help="git commit of the baseline trackers")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per sequence (default 5)")
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="baseline and current measured this many times in turn per sequence; the fastest kept "
+                             "(outputs are deterministic, so only the time differs between rounds)")
+    parser.add_argument("--trackers", nargs="+", default=[t.value for t in TrackerName])
+    parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
+    parser.add_argument("--out", default=str(RESULT), help="JSON result file")
+    args = parser.parse_args(argv)
+    seeds = list(range(args.seeds))
+    with tempfile.TemporaryDirectory(prefix="fod-tracker-versions-") as tmp:
+        scratch = Path(tmp)
+        codes = {"baseline": extract_baseline(args.baseline, scratch / "baseline_code"), "current": PROJECT_ROOT}
+        inputs = sequences(scratch, args.sequences)
+        rows = []
+        for tracker in args.trackers:
+            for name, folder in inputs.items():
+                for _round, (code, root) in zip(range(args.rounds * 2), list(codes.items()) * args.rounds):
+                    r = measure(code, root, tracker, name, folder, seeds, scratch)
+                    rows.append(r)
+                    print(f"{tracker:9s} {name:32s} {code:8s} {r.version:6s} {r.fps_cpu:7.1f} frames/CPU s  "
+                          f"APE median {r.ape_median_m:.4f} m  states {r.states}", flush=True)
+    rows = fastest(rows)
+    table = summary(rows)
+    kept = failure_kept(table)
+    measured = table[table["sequence"] != "noise_gap"]
+    print()
+    print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    print()
+    for tracker in args.trackers:
+        mine = measured[measured["tracker"] == tracker]
+        print(f"{tracker}: speed-up {mine['speedup'].min():.2f}x to {mine['speedup'].max():.2f}x per CPU second "
+              f"(goal {SPEEDUP_GOAL:.0f}x: {'met' if (mine['speedup'] >= SPEEDUP_GOAL).all() else 'NOT met'}); "
+              f"APE within +{100 * APE_BOUND:.0f} % on {int(mine['ape_within_bound'].sum())}/{len(mine)} "
+              f"sequences; explicit-failure states on the noise gap kept: {kept.get(tracker)}")
+    result = {"baseline_commit": args.baseline, "current_version": TRACKERS_VERSION, "seeds": seeds,
+              "speedup_goal": SPEEDUP_GOAL, "ape_bound": APE_BOUND, "machine": platform.platform(),
+              "cpu_count": os.cpu_count(), "rows": [asdict(r) for r in rows],
+              "summary": json.loads(table.to_json(orient="records")), "failure_states_kept": kept}
+    atomic_write_json(Path(args.out), result)
+    print(f"written: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,62 @@
+"""Run one embedded tracker over one sequence for several seeds and write its outputs and CPU times.
+
+Run by ``benchmarks/bench_tracker_versions.py`` once with the current ``runners`` and once with a baseline version's
+``runners`` (extracted from git) first on ``PYTHONPATH``: this file only uses what every tracker version has
+(``load_sequence``, ``camera_from_sequence``, the tracker classes and ``write_tracker_outputs``), so the same probe
+measures both. Frames are decoded before the clock starts: the CPU seconds are the tracker's own (decoding is
+timed separately, once), which is what a faster tracker changes.
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--tracker", required=True, help="module name under runners.trackers (sparse_vo, flow_vo)")
+    parser.add_argument("--sequence", required=True)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--out", required=True, help="folder: seed=<s>/ tracker outputs and times.json")
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    from runners.sequence_io import load_sequence
+    from runners.trackers import TRACKERS_VERSION
+    from runners.trackers.tracker_cli import camera_from_sequence
+    from runners.trackers.trajectory_writer import write_tracker_outputs
+
+    module = importlib.import_module(f"runners.trackers.{args.tracker}")
+    tracker_cls = next(getattr(module, n) for n in dir(module)
+                       if getattr(getattr(module, n), "name", None) == args.tracker)
+    config_cls = next(getattr(module, n) for n in dir(module) if n.endswith("VOConfig"))
+    sequence = load_sequence(args.sequence)
+    decode_started = time.process_time()
+    frames = [sequence.read_frame(i, "gray") for i in range(len(sequence))]
+    decode_cpu = time.process_time() - decode_started
+    out = Path(args.out)
+    times = {"version": TRACKERS_VERSION, "n_frames": len(frames), "decode_cpu_s": decode_cpu, "seeds": {}}
+    for seed in args.seeds:
+        started = time.process_time()
+        tracker = tracker_cls(camera_from_sequence(sequence), config_cls(), seed)
+        for index, frame in enumerate(frames):
+            tracker.process(index, float(sequence.timestamps[index]), frame)
+        records = tracker.records()
+        times["seeds"][str(seed)] = time.process_time() - started
+        write_tracker_outputs(out / f"seed={seed}", records, {"name": args.tracker, "seed": seed,
+                                                              "version": TRACKERS_VERSION})
+    (out / "times.json").write_text(json.dumps(times, indent=1), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

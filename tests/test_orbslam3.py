@@ -74,6 +74,7 @@ def test_cli_tracks_tum_head_with_orbslam3_states_and_keyframes(shared, vocabula
     assert info["vocabulary"]["training"]["training_frames"][0]["sequence"] == TUM
     assert info["orb"]["n_features"] == 1000 and info["maps"]["n_maps"] >= 1
     assert info["cpu_time_s"] > info["vocabulary_load_s"] * 0.5  # its threads' CPU, the vocabulary load included
+    assert 0 < info["vocabulary_load_cpu_s"] < info["cpu_time_s"] and info["shutdown_s"] >= 0  # issue 25's split
     assert "Camera1.k3" in (out / "settings.yaml").read_text()
 
 
@@ -227,3 +228,23 @@ def test_a_warm_sweep_that_builds_the_vocabulary_in_its_worker_does_not_hang_the
     assert list((tmp_path / "cache" / "orb_vocabulary").glob("*/ORBvoc_built.txt")), "the sweep built no vocabulary"
     assert len(statuses) == 2 and set(statuses.values()) <= {"OK", "EMPTY"}, statuses  # both ran to their end
     assert "native threads appeared" not in done.stderr  # the worker kept forking: its OpenCV never started a pool
+
+
+def test_the_wheels_system_reads_the_text_vocabulary_only(orbslam3_available):
+    """Why the vocabulary is loaded per run (docs/trackers.md, per-run overhead): pyorbslam3 0.1.1's System has one
+    vocabulary loader, DBoW2's ``loadFromTextFile`` (called through the PLT in ``System::System``), no binary loader
+    and no constructor taking a loaded vocabulary. A wheel that gains either fails here: then revisit issue 25."""
+    import importlib.util
+    import shutil
+
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("needs binutils' nm to list the wheel's symbols")
+    folder = Path(importlib.util.find_spec("pyorbslam3").submodule_search_locations[0])
+    core = next(folder.glob("_core*.so"))
+    symbols = subprocess.run([nm, "-D", "-C", str(core)], capture_output=True, text=True, check=True).stdout
+    member = "TemplatedVocabulary<cv::Mat, DBoW2::FORB>::"
+    loaders = {line.split(member, 1)[1].split("(")[0] for line in symbols.splitlines() if member + "load" in line}
+    assert loaders == {"loadFromTextFile", "load"}, loaders   # load(cv::FileStorage): DBoW2's YAML, never called
+    constructors = [line for line in symbols.splitlines() if " T ORB_SLAM3::System::System(" in line]
+    assert constructors and all("TemplatedVocabulary" not in line for line in constructors)

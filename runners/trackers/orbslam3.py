@@ -158,8 +158,9 @@ def track_sequence(sequence, vocabulary: Path, settings: Path, progress: bool = 
     pos = import_pyorbslam3()
     times = np.asarray(sequence.timestamps, dtype=np.float64)
     started, cpu_started = time.perf_counter(), time.process_time()
+    # System construction: measured all but ~3 ms of it is DBoW2's loadFromTextFile (docs/trackers.md, per-run overhead)
     slam = pos.Slam(str(vocabulary), str(settings), pos.Sensor.MONOCULAR, use_viewer=False)
-    loaded = time.perf_counter()
+    loaded, cpu_loaded = time.perf_counter(), time.process_time()
     states, poses, points, map_ids, keypoints = [], [], [], [], []
     keyframes = KeyframeCollector(times)
     counter = MapCounter()
@@ -180,12 +181,14 @@ def track_sequence(sequence, vocabulary: Path, settings: Path, progress: bool = 
             keypoints.append(len(slam.tracked_keypoints()))  # every keypoint of the frame (mvKeysUn)
         tracked_end = time.perf_counter()
         slam.shutdown()
+        shut_down = time.perf_counter()
         cpu = time.process_time() - cpu_started  # every ORB-SLAM3 thread, the vocabulary load included
         if counter.in_map:
             keyframes.save(slam, counter.current)
         return {"states": states, "poses": poses, "points": points, "map_ids": map_ids, "keypoints": keypoints,
-                "keyframes": keyframes.rows(), "load_s": loaded - started, "track_s": tracked_end - loaded,
-                "cpu_s": cpu}
+                "keyframes": keyframes.rows(), "load_s": loaded - started, "load_cpu_s": cpu_loaded - cpu_started,
+                "track_s": tracked_end - loaded,
+                "shutdown_s": shut_down - tracked_end, "cpu_s": cpu}
     finally:
         keyframes.close()
 
@@ -247,8 +250,9 @@ def run_orbslam3(sequence, out: Path, config: Orbslam3Config, vocabulary_path: s
             "sequence": str(sequence.root), "n_frames": n, "n_poses": sum(p is not None for p in run["poses"]),
             "n_keyframes": len(run["keyframes"]), "state_counts": state_counts(records),
             "orbslam3_state_counts": {s.value: run["states"].count(s) for s in OrbState if s in run["states"]},
-            "maps": summary.as_dict(), "vocabulary_load_s": run["load_s"], "wall_time_s": run["track_s"],
-            "cpu_time_s": run["cpu_s"],
+            "maps": summary.as_dict(), "vocabulary_load_s": run["load_s"],
+            "vocabulary_load_cpu_s": run["load_cpu_s"], "wall_time_s": run["track_s"],
+            "shutdown_s": run["shutdown_s"], "cpu_time_s": run["cpu_s"],
             "frames_per_second": n / run["track_s"] if run["track_s"] > 0 else None,
             "deterministic": False, "seed_applied": False}
 

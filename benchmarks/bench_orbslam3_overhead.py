@@ -103,7 +103,9 @@ def first_ok_frame(out: Path) -> float:
 
 def one_run(launcher: str, name: str, sequence_dir: Path, n_frames: int, vocabulary: dict, repeat: int,
             work: Path, gt=None) -> dict:
-    out = work / f"{name}_{n_frames}_{launcher}_{vocabulary['vocabulary'].replace(' ', '').replace(',', '_')}_{repeat}"
+    evaluated = "_evaluated" if gt is not None else ""
+    out = work / (f"{name}_{n_frames}_{launcher}_{vocabulary['vocabulary'].replace(' ', '').replace(',', '_')}_"
+                  f"{repeat}{evaluated}")
     out.mkdir(parents=True)
     wall, cpu, code = launch(launcher, _command(sequence_dir, out, n_frames, vocabulary["path"]), out)
     if code != 0:

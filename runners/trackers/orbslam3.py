@@ -158,7 +158,7 @@ def track_sequence(sequence, vocabulary: Path, settings: Path, progress: bool = 
     pos = import_pyorbslam3()
     times = np.asarray(sequence.timestamps, dtype=np.float64)
     started, cpu_started = time.perf_counter(), time.process_time()
-    # System construction: measured all but ~3 ms of it is DBoW2's loadFromTextFile (docs/trackers.md, per-run overhead)
+    # System construction: measured all but a few ms of it is DBoW2's loadFromTextFile (docs/trackers.md, per-run overhead)
     slam = pos.Slam(str(vocabulary), str(settings), pos.Sensor.MONOCULAR, use_viewer=False)
     loaded, cpu_loaded = time.perf_counter(), time.process_time()
     states, poses, points, map_ids, keypoints = [], [], [], [], []

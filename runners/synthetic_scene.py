@@ -8,8 +8,11 @@ Scene
 
 Motion
     The camera starts at the origin looking along +z (camera convention: x right, y down, z forward,
-    floor 1.5 m below the camera) and drives forward at ``speed_mps`` while its heading turns smoothly
-    by ``yaw_total_deg`` (smoothstep profile), with a small vertical bob and pitch/roll sway.
+    floor 1.5 m below the camera) and drives at ``speed_mps`` along its heading, with a small vertical bob
+    and pitch/roll sway. The heading follows the ``route`` (``Route``): ``drive`` (the default) turns smoothly
+    by ``yaw_total_deg`` (smoothstep profile); ``figure_eight`` turns one full circle one way, then one
+    full circle the other way, so the camera passes its start at mid-sequence and again at the end, looking
+    the way it started (a route that turns both ways and revisits, long enough for drift to show).
 
 Rendering
     Vectorised ray casting against axis-aligned rectangles (numpy): rays are normalised to unit camera
@@ -27,7 +30,9 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
+from enum import Enum
 from pathlib import Path
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -43,6 +48,13 @@ CEILING_HEIGHT_M = 4.5
 TILE_SIZE_PX = 512
 RGB_CSV_HEADER = "ts_rgb_0 (ns),path_rgb_0,ts_depth_0 (ns),path_depth_0"
 GROUNDTRUTH_CSV_HEADER = "ts (ns),tx (m),ty (m),tz (m),qx,qy,qz,qw"
+
+
+class Route(str, Enum):
+    """How the heading turns along the sequence; values are the config strings (``SceneConfig.route``)."""
+
+    DRIVE = "drive"                 # forward, one smooth turn of yaw_total_deg (the scene's original route)
+    FIGURE_EIGHT = "figure_eight"   # a full circle one way, then one the other way: back through the start twice
 
 
 @dataclass(frozen=True)
@@ -62,8 +74,10 @@ class SceneConfig:
     supersample: int = 2
     depth_factor: float = 1000.0
     seed: int = 0
+    route: str = Route.DRIVE.value
 
     def __post_init__(self) -> None:
+        Route(self.route)  # an unknown route: ValueError naming it
         if self.width < 16 or self.height < 16:
             raise ValueError(f"SceneConfig: image must be at least 16x16, got {self.width}x{self.height}")
         if self.n_frames < 2:
@@ -80,6 +94,15 @@ class SceneConfig:
     def timestamps(self) -> np.ndarray:
         """Frame timestamps in seconds, starting at 0."""
         return np.arange(self.n_frames, dtype=np.float64) / self.fps
+
+    def record(self) -> dict[str, Any]:
+        """The config as ``scene.json`` records it: fields added after a sequence format was first written
+        (``route``) are recorded only when they differ from their default, so a sequence written before
+        still matches its config (``is_complete``) and is never re-rendered or refused."""
+        data = asdict(self)
+        if data["route"] == Route.DRIVE.value:
+            del data["route"]
+        return data
 
 
 @dataclass(frozen=True)
@@ -108,12 +131,29 @@ def _yaw_profile(s: np.ndarray, yaw_total: float) -> np.ndarray:
     return yaw_total * (3 * s**2 - 2 * s**3)
 
 
+def _drive_yaw(s: np.ndarray, config: SceneConfig) -> np.ndarray:
+    return _yaw_profile(s, np.deg2rad(config.yaw_total_deg))
+
+
+def _figure_eight_yaw(s: np.ndarray, config: SceneConfig) -> np.ndarray:
+    """Constant turn rate: +360 deg over the first half, back to 0 over the second (two tangent circles)."""
+    return 2 * np.pi * (1.0 - np.abs(2.0 * s - 1.0))
+
+
+# Heading (rad) as a function of the sequence's progress s in [0, 1], per route.
+ROUTE_YAW: dict[Route, Callable[[np.ndarray, SceneConfig], np.ndarray]] = {
+    Route.DRIVE: _drive_yaw,
+    Route.FIGURE_EIGHT: _figure_eight_yaw,
+}
+
+
 def camera_poses(config: SceneConfig) -> np.ndarray:
     """Camera-to-world poses (N, 4, 4) at the frame timestamps."""
     times = config.timestamps()
     duration = max(times[-1], 1e-9)
+    yaw_of = ROUTE_YAW[Route(config.route)]
     fine = np.linspace(0.0, times[-1], (config.n_frames - 1) * 50 + 1)
-    yaw_fine = _yaw_profile(fine / duration, np.deg2rad(config.yaw_total_deg))
+    yaw_fine = yaw_of(fine / duration, config)
     heading = np.stack([np.sin(yaw_fine), np.zeros_like(yaw_fine), np.cos(yaw_fine)], axis=1)
     step = np.diff(fine)[:, None] * 0.5 * (heading[1:] + heading[:-1]) * config.speed_mps
     position_fine = np.vstack([np.zeros((1, 3)), np.cumsum(step, axis=0)])
@@ -122,7 +162,7 @@ def camera_poses(config: SceneConfig) -> np.ndarray:
     for i, t in enumerate(times):
         position = np.array([np.interp(t, fine, position_fine[:, k]) for k in range(3)])
         position[1] += config.bob_amplitude_m * np.sin(2 * np.pi * 0.9 * t)
-        yaw = _yaw_profile(np.array(t / duration), np.deg2rad(config.yaw_total_deg))
+        yaw = yaw_of(np.array(t / duration), config)
         pitch = sway * np.sin(2 * np.pi * 0.45 * t + 0.3)
         roll = sway * np.sin(2 * np.pi * 0.35 * t + 1.1)
         rotation = Rotation.from_euler("YXZ", [float(yaw), pitch, roll]).as_matrix()
@@ -396,7 +436,7 @@ def is_complete(out_dir: Path, config: SceneConfig) -> bool:
         recorded = json.loads(marker.read_text())
     except (OSError, json.JSONDecodeError):
         return False
-    return recorded.get("generator") == GENERATOR_VERSION and recorded.get("config") == asdict(config)
+    return recorded.get("generator") == GENERATOR_VERSION and recorded.get("config") == config.record()
 
 
 def write_sequence(out_dir: str | Path, config: SceneConfig = SceneConfig(), *, progress: bool = True) -> Path:
@@ -431,6 +471,6 @@ def write_sequence(out_dir: str | Path, config: SceneConfig = SceneConfig(), *, 
     gt_lines = [f"{r[0]}," + ",".join(f"{x:.9f}" for x in r[1:]) for r in groundtruth_rows(config)]
     atomic_write_text(out / "groundtruth.csv", GROUNDTRUTH_CSV_HEADER + "\n" + "\n".join(gt_lines) + "\n")
     atomic_write_text(out / "calibration.yaml", calibration_yaml_text(config))
-    atomic_write_json(marker, {"generator": GENERATOR_VERSION, "config": asdict(config),
+    atomic_write_json(marker, {"generator": GENERATOR_VERSION, "config": config.record(),
                                "sequence_name": out.name, "n_surfaces": len(scene.surfaces)})
     return out

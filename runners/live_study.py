@@ -167,10 +167,16 @@ class LivePlan:
 
     @property
     def study_id(self) -> str:
-        """Folder name: the sequence plus what changes its frames (resolution, length, scene seed)."""
+        """Folder name: the sequence plus what changes its frames (resolution, length, scene seed, then every
+        other scene field that differs from its default, e.g. ``_route-figure_eight_n_boxes-40``: a study on
+        the default scene keeps the folder name it always had)."""
         if self.sequence == LiveSequence.SYNTHETIC.value:
             c = self.scene_config()
-            return f"{self.sequence}__{c.width}x{c.height}_f{c.n_frames}_seed{c.seed}"
+            defaults = SceneConfig().record()
+            named = ("width", "height", "n_frames", "seed")
+            extra = "".join(f"_{k}-{v}" for k, v in sorted(c.record().items())
+                            if k not in named and v != defaults.get(k))
+            return f"{self.sequence}__{c.width}x{c.height}_f{c.n_frames}_seed{c.seed}{extra}"
         return f"{self.sequence}__f{self.n_frames}" if self.n_frames else f"{self.sequence}__all"
 
     def conditions(self) -> list[Condition]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Iterable
+from typing import Any, Iterable, Mapping
 
 import matplotlib
 
@@ -33,6 +33,7 @@ from analysis.live.bootstrap import (  # noqa: E402
 )
 from analysis.live.repeats import distinct_runs, distinct_seeds, mark_identical_repeats, repeat_summary  # noqa: E402
 from analysis.live.time_coverage import coverage_summary  # noqa: E402
+from runners.synthetic_scene import Route  # noqa: E402
 from runners.vocabulary import SYNTHETIC_BRANCHES, Branch  # noqa: E402
 
 CORRUPTED = tuple(b.value for b in SYNTHETIC_BRANCHES)
@@ -45,12 +46,15 @@ SEQUENCE_TAGS = {"synthetic_courtyard": "synthetic", "kitti_07_head160": "kitti0
 _SLOTS = (Method.DPVO.value, Method.DROID.value)
 
 
-def figure_tag(sequence: str) -> str:
-    """Short [a-z0-9] tag of a sequence for figure / table ids (``fig-live-<tag>-...``)."""
+def figure_tag(sequence: str, scene: Mapping[str, Any] | None = None) -> str:
+    """Short [a-z0-9] tag of a sequence for figure / table ids (``fig-live-<tag>-...``); a synthetic scene on a
+    route other than the default adds the route (``syntheticfigureeight``), so the long page and the default
+    page, both on the procedural courtyard, never write each other's figures."""
     tag = SEQUENCE_TAGS.get(sequence) or "".join(ch for ch in sequence.lower() if ch.isalnum())
     if not tag:
         raise ValueError(f"sequence {sequence!r} gives an empty figure tag")
-    return tag
+    route = (scene or {}).get("route", Route.DRIVE.value)
+    return tag if Route(route) is Route.DRIVE else tag + "".join(ch for ch in route if ch.isalnum())
 
 
 def _to_slots(table: pd.DataFrame, method_a: str, method_b: str) -> pd.DataFrame:

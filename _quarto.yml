@@ -60,6 +60,8 @@ website:
             text: "Live study: TUM fr1_xyz head"
           - href: live_trust.ipynb
             text: "Live study: can a tracker tell when to distrust itself?"
+          - href: live_study_long.ipynb
+            text: "Live study: long enough to drift (600-frame figure-eight)"
           - href: sweep.ipynb
             text: Tracker sweep
       - text: Docs

@@ -302,7 +302,10 @@ def run_plan(plan: ReportPlan, options: BuildOptions, titles: dict[str, str], se
         if not notebook.is_file():
             record.update(status=PageStatus.NOT_PRESENT.value, reason=f"{notebook.name} not present in {plan.notebooks_dir}")
         elif not is_selected(page, options):
-            record.update(status=PageStatus.NOT_SELECTED.value, reason=_earlier_run(options, page),
+            reason = _earlier_run(options, page)
+            if not page.runs_in(options.grid):
+                reason = f"{_other_grid(page)}; {reason}"
+            record.update(status=PageStatus.NOT_SELECTED.value, reason=reason,
                           executed=str(earlier) if earlier.is_file() else None)
         elif missing:
             record.update(status=PageStatus.SKIPPED.value, reason="; ".join(f"{m} not available: {problems[m]}" if m in problems
@@ -355,8 +358,16 @@ def site_pages(plan: ReportPlan, records: list[dict[str, Any]]) -> list[SitePage
 
 
 def is_selected(page: PageSpec, options: BuildOptions) -> bool:
-    """Whether this build executes ``page`` (no --render-only; --only names it, or no --only)."""
-    return not options.render_only and (not options.only or page.stem in options.only or page.notebook in options.only)
+    """Whether this build executes ``page`` (no --render-only; its grids include this build's; --only names it,
+    or no --only)."""
+    return not options.render_only and page.runs_in(options.grid) and (
+        not options.only or page.stem in options.only or page.notebook in options.only)
+
+
+def _other_grid(page: PageSpec) -> str:
+    """Why a page of another grid is not executed, and how to run it."""
+    flags = " or ".join(f"--grid {g.value}" for g in page.grids)
+    return f"runs only with {flags}"
 
 
 def selected_pages(plan: ReportPlan, options: BuildOptions) -> list[PageSpec]:

@@ -98,3 +98,16 @@ pages:
     requires: []
     parameters: {studies: [{sequence: synthetic_courtyard, scene: {width: 192, height: 144, n_frames: 40, seed: 0}}, {sequence: kitti_07_head160, n_frames: 30}, {sequence: tum_fr1_xyz_head90, n_frames: 30}]}
     full: {studies: [{sequence: synthetic_courtyard, scene: {width: 192, height: 144, n_frames: 60, seed: 0}}, {sequence: kitti_07_head160, n_frames: 40}, {sequence: tum_fr1_xyz_head90, n_frames: 40}]}
+  # Issue 25, "long enough to drift": the same live-study notebook on a 600-frame figure-eight through the courtyard
+  # (turns both ways, passes its start twice) at 320x240 with 40 boxes, the resolution and scene on which ORB-SLAM3
+  # initialises and tracks the clean route (at 192x144 it loses fog; docs/live_study.md has the measurements); clean,
+  # the three rho pairs and gaussian noise at severity 3, 2 seeds, ORB-SLAM3 and flow_vo on every condition. Its page
+  # adds drift against distance travelled. Cold, it takes longer than the default build can spend (measured in
+  # docs/live_study.md): grids [full] runs it only with --grid full.
+  - notebook: live_study_long.ipynb
+    source: live_study.ipynb
+    requires: []
+    grids: [full]
+    parameters: {scene: {width: 320, height: 240, n_frames: 600, seed: 0, route: figure_eight, n_boxes: 40},
+                 trackers: [orbslam3, flow_vo], seeds: [0, 1], severities: [3], tracker_families: {},
+                 families: [[geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast], [image_space, gaussian_noise]]}

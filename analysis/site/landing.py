@@ -10,7 +10,7 @@ from analysis.site.quarto_compat import strip_front_matter
 PLACEHOLDER_TEXT = {
     PageStatus.SKIPPED: "This page was not built: {reason}.",
     PageStatus.NOT_PRESENT: "This page's notebook `{notebook}` does not exist yet in this checkout.",
-    PageStatus.NOT_SELECTED: "This page was not selected for this build (`--only`) and has no earlier executed copy.",
+    PageStatus.NOT_SELECTED: "This page was not selected for this build (`--only`, or a page of another grid: `--grid full`) and has no earlier executed copy.",
 }
 
 

@@ -39,7 +39,7 @@ class PageStatus(str, enum.Enum):
     FAILED = "failed"            # execution raised; the executed copy shows the error
     SKIPPED = "skipped"          # a required input was not available
     NOT_PRESENT = "not present"  # the notebook file does not exist (yet)
-    NOT_SELECTED = "not selected"  # excluded by --only
+    NOT_SELECTED = "not selected"  # excluded by --only, or a page of another grid (PageSpec.grids)
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,12 @@ class PageSpec:
     requires: tuple[Requirement, ...] = ()
     source: str | None = None  # the notebook file executed for this page, when one notebook serves several pages
     full: dict[str, Any] = field(default_factory=dict)  # parameter overrides of the full grid (Grid.FULL)
+    grids: tuple["Grid", ...] = tuple(Grid)  # the grids that execute this page (a page too slow for the default
+    #                                          build lists only full; other builds list it as not selected)
+
+    def runs_in(self, grid: "Grid") -> bool:
+        """Whether a build of ``grid`` executes this page."""
+        return Grid(grid) in self.grids
 
     @property
     def stem(self) -> str:
@@ -105,7 +111,7 @@ def load_plan(path: str | Path) -> ReportPlan:
         if notebook in seen:
             raise _fail(plan_path, f"notebook {notebook!r} is listed twice")
         seen.add(notebook)
-        unknown = set(entry) - {"notebook", "parameters", "requires", "source", "full"}
+        unknown = set(entry) - {"notebook", "parameters", "requires", "source", "full", "grids"}
         if unknown:
             raise _fail(plan_path, f"page {notebook}: unknown keys {sorted(unknown)}")
         parameters = entry.get("parameters") or {}
@@ -119,8 +125,12 @@ def load_plan(path: str | Path) -> ReportPlan:
         source = entry.get("source")
         if source is not None and (not isinstance(source, str) or not source.endswith(".ipynb") or "/" in source):
             raise _fail(plan_path, f"page {notebook}: source {source!r} must be a .ipynb file name in the plan's folder")
+        try:
+            grids = tuple(Grid(g) for g in entry.get("grids") or [g.value for g in Grid])
+        except ValueError as error:
+            raise _fail(plan_path, f"page {notebook}: {error}; known grids: {[g.value for g in Grid]}") from error
         pages.append(PageSpec(notebook=notebook, parameters=parameters, requires=requires, source=source,
-                              full=full))
+                              full=full, grids=grids))
     return ReportPlan(path=plan_path, notebooks_dir=plan_path.parent, pages=tuple(pages))
 
 

@@ -151,3 +151,52 @@ def test_project_loader_reads_the_sequence(small_sequence):
     groundtruth = sequence.groundtruth()
     assert np.allclose(groundtruth.positions_xyz, camera_poses(SMALL)[:, :3, 3], atol=1e-8)
     assert np.allclose(groundtruth.poses_se3, camera_poses(SMALL), atol=1e-7)
+
+
+# The long page's scene (notebooks/report_plan.yml, live_study_long): 600 frames on the figure-eight, 40 boxes.
+LONG = SceneConfig(width=320, height=240, n_frames=600, route="figure_eight", n_boxes=40, seed=0)
+
+
+def test_default_route_is_unchanged_and_not_recorded():
+    """The route option leaves the default drive byte-identical (pinned before it existed) and scene.json of a
+    default sequence as it was, so existing sequences still count as complete and existing pins hold."""
+    import hashlib
+
+    assert hashlib.sha256(camera_poses(SceneConfig()).tobytes()).hexdigest().startswith("6f757b466a1529b4")
+    assert "route" not in SceneConfig().record() and LONG.record()["route"] == "figure_eight"
+    with pytest.raises(ValueError, match="no_such_route"):
+        SceneConfig(route="no_such_route")
+
+
+def test_long_route_turns_both_ways_and_revisits_its_start():
+    poses = camera_poses(LONG)
+    xz = poses[:, [0, 2], 3]
+    steps = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    assert steps.sum() == pytest.approx(LONG.speed_mps * (LONG.n_frames - 1) / LONG.fps, rel=0.02)
+    heading = np.unwrap(np.arctan2(poses[:, 0, 2], poses[:, 2, 2]))   # yaw of the optical axis in the x-z plane
+    turn = np.diff(heading)
+    assert np.degrees(turn[turn > 0].sum()) > 300 and np.degrees(-turn[turn < 0].sum()) > 300  # both ways
+    start_gap = np.linalg.norm(xz - xz[0], axis=1)
+    far = np.flatnonzero(start_gap > 5.0)
+    assert far.size and far[0] < 100                                     # it leaves the start ...
+    back = np.flatnonzero((start_gap < 0.3) & (np.arange(len(xz)) > far[0]))
+    assert back.size and back.min() < LONG.n_frames * 0.6 and back.max() == LONG.n_frames - 1  # ... passes it twice
+    forward_end = poses[-1, :3, 2]
+    assert forward_end @ poses[0, :3, 2] > 0.99                          # looking the way it started
+    assert np.ptp(xz[:, 0]) > 20 and np.ptp(xz[:, 1]) > 10               # not a straight line
+
+
+def test_long_route_frames_keep_texture_at_every_distance_it_takes():
+    """A sample of frames along the route, at a quarter of the page's resolution and without supersampling (the
+    texture only gets finer at the page's): each frame holds corners a FAST detector finds across the image, the
+    far walls included."""
+    small = SceneConfig(**{**LONG.__dict__, "width": 160, "height": 120, "supersample": 1})
+    scene, poses = build_scene(small), camera_poses(small)
+    detector = cv2.FastFeatureDetector_create(threshold=10)
+    for index in range(0, small.n_frames, 75):
+        rgb, depth = render_frame(scene, poses[index], small)
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        points = np.array([k.pt for k in detector.detect(gray)])
+        assert len(points) > 150, (index, len(points))
+        far = depth[points[:, 1].astype(int), points[:, 0].astype(int)] > 8.0
+        assert far.sum() > 20, (index, int(far.sum()), float(depth.max()))  # corners on what is far away too

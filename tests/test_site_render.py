@@ -473,3 +473,30 @@ def test_a_document_and_a_notebook_of_one_name_keep_their_own_titles():
     assert nav_titles(links)["live_study"] == "Live study: procedural"
     assert nav_titles(links)["docs-live_study"] == "The live study"
     assert nav_sections(links) == {"live_study": "Live", "docs-live_study": "Docs"}
+
+
+def test_a_page_of_the_full_grid_only_is_listed_not_run_by_the_default_build_and_its_inputs_are_not_fetched(tmp_path):
+    from analysis.site.plan import Grid
+
+    (tmp_path / "a.ipynb").write_text("{}")
+    plan_file = tmp_path / "plan.yml"
+    plan_file.write_text("pages:\n  - notebook: a.ipynb\n    requires: [tum_fr1_xyz_head90]\n    grids: [full]\n")
+    page = load_plan(plan_file).pages[0]
+    assert page.runs_in(Grid.FULL) and not page.runs_in(Grid.DEFAULT)
+    options = report_build.BuildOptions(plan=plan_file, executed_dir=tmp_path / "executed", offline=True)
+    assert report_build.selected_pages(load_plan(plan_file), options) == []
+    assert report_build.selected_pages(load_plan(plan_file), replace(options, grid=Grid.FULL)) == [page]
+    record = report_build.run_plan(load_plan(plan_file), options, {}, {})[0]
+    assert record["status"] == PageStatus.NOT_SELECTED.value
+    assert record["reason"].startswith("runs only with --grid full")
+    plan_file.write_text("pages:\n  - notebook: a.ipynb\n    grids: [fast]\n")
+    with pytest.raises(ValueError, match="known grids"):
+        load_plan(plan_file)
+
+
+def test_the_long_live_page_runs_only_in_the_full_grid():
+    from analysis.site.plan import Grid
+
+    pages = {page.stem: page for page in load_plan(PROJECT_ROOT / "notebooks" / "report_plan.yml").pages}
+    assert pages["live_study_long"].grids == (Grid.FULL,)
+    assert pages["live_study"].grids == tuple(Grid)

@@ -16,6 +16,8 @@ them (its per-frame trajectory, every map), so a map change after a loss shows a
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
@@ -196,3 +198,35 @@ def drift_findings(summary: pd.DataFrame, gt: LiveGroundTruth) -> str:
         sentences.append(f"**{tracker}**: " + "; ".join(parts) + tail +
                          f"; {len(runs) - len(measured)} of {len(runs)} runs absent (no evaluable trajectory).")
     return " ".join(sentences[:1]) + "\n\n" + "\n\n".join(f"- {s}" for s in sentences[1:])
+
+
+def drift_ids(tag: str) -> dict[str, str]:
+    """Figure and table ids of the drift section of one sequence's live page."""
+    return {"drift": f"fig-live-{tag}-drift", "tbl_drift": f"tbl-live-{tag}-drift"}
+
+
+@dataclass(frozen=True)
+class DriftSection:
+    """What the live page shows about drift: per-run curves and summary, medians, the finding and the figure
+    (``figure`` None, and the finding says why, on a sequence too short for drift to mean anything)."""
+
+    curves: pd.DataFrame
+    summary: pd.DataFrame
+    medians: pd.DataFrame
+    findings: str
+    figure: Figure | None
+
+
+def drift_section(table: pd.DataFrame, gt: LiveGroundTruth, min_poses: int = MIN_DRIFT_POSES,
+                  convention: EvaluationConvention = DEFAULT_CONVENTION) -> DriftSection:
+    """The drift section of a live page; on a sequence with fewer than ``min_poses`` ground-truth poses it is not
+    drawn (the gate is the data, so any long sequence gets it, whatever its name)."""
+    if not drift_applies(gt, min_poses):
+        empty = pd.DataFrame(columns=list(SUMMARY_COLUMNS))
+        return DriftSection(pd.DataFrame(columns=list(CURVE_COLUMNS)), empty, per_tracker_condition(empty),
+                            f"Not drawn: {gt.sequence} has {len(gt.data)} ground-truth poses here, fewer than the "
+                            f"{min_poses} a drift picture needs (the long live page draws it).", None)
+    curves = drift_curves(table, gt, convention)
+    summary = drift_summary(table, curves)
+    return DriftSection(curves, summary, per_tracker_condition(summary), drift_findings(summary, gt),
+                        figure_drift(curves, summary, gt))

@@ -32,16 +32,16 @@ from runners.vocabulary import CLEAN_CONDITION
 
 ALIGN_SHARE = 0.1        # the Sim(3) is fitted on the first 10 % of the distance a run covered
 MIN_ALIGN_POSES = 10     # ... and on at least this many poses (a Sim(3) needs three non-collinear ones)
-MIN_DRIFT_POSES = 300    # a sequence with fewer ground-truth poses is too short for a drift picture
+MIN_DRIFT_FRAMES = 300   # a sequence of fewer frames is too short for a drift picture (the heads: 30-160)
 RUN_COLUMNS = ("run_id", "method", "branch", "condition", "severity", "seed")
 CURVE_COLUMNS = (*RUN_COLUMNS, "distance_m", "error_m", "in_alignment")
 SUMMARY_COLUMNS = (*RUN_COLUMNS, "status", "drift", "start_m", "end_m", "tracked_m", "end_error_m", "drift_pct")
 NO_TRAJECTORY = "no evaluable trajectory"
 
 
-def drift_applies(gt: LiveGroundTruth, min_poses: int = MIN_DRIFT_POSES) -> bool:
-    """Whether the sequence is long enough for the drift picture (decided by its ground truth, not its name)."""
-    return len(gt.data) >= min_poses
+def drift_applies(gt: LiveGroundTruth, min_frames: int = MIN_DRIFT_FRAMES) -> bool:
+    """Whether the sequence is long enough for the drift picture (decided by its frames, not its name)."""
+    return len(gt.frame_times) >= min_frames
 
 
 def route_distances(gt: np.ndarray) -> np.ndarray:
@@ -217,15 +217,15 @@ class DriftSection:
     figure: Figure | None
 
 
-def drift_section(table: pd.DataFrame, gt: LiveGroundTruth, min_poses: int = MIN_DRIFT_POSES,
+def drift_section(table: pd.DataFrame, gt: LiveGroundTruth, min_frames: int = MIN_DRIFT_FRAMES,
                   convention: EvaluationConvention = DEFAULT_CONVENTION) -> DriftSection:
-    """The drift section of a live page; on a sequence with fewer than ``min_poses`` ground-truth poses it is not
-    drawn (the gate is the data, so any long sequence gets it, whatever its name)."""
-    if not drift_applies(gt, min_poses):
+    """The drift section of a live page; on a sequence of fewer than ``min_frames`` frames it is not drawn (the
+    gate is the data, so any long sequence gets it, whatever its name)."""
+    if not drift_applies(gt, min_frames):
         empty = pd.DataFrame(columns=list(SUMMARY_COLUMNS))
         return DriftSection(pd.DataFrame(columns=list(CURVE_COLUMNS)), empty, per_tracker_condition(empty),
-                            f"Not drawn: {gt.sequence} has {len(gt.data)} ground-truth poses here, fewer than the "
-                            f"{min_poses} a drift picture needs (the long live page draws it).", None)
+                            f"Not drawn: {len(gt.frame_times)} frames of {gt.sequence} were tracked here, fewer "
+                            f"than the {min_frames} a drift picture needs (the long live page draws it).", None)
     curves = drift_curves(table, gt, convention)
     summary = drift_summary(table, curves)
     return DriftSection(curves, summary, per_tracker_condition(summary), drift_findings(summary, gt),

@@ -62,6 +62,8 @@ website:
             text: "Live study: can a tracker tell when to distrust itself?"
           - href: live_study_long.ipynb
             text: "Live study: long enough to drift (600-frame figure-eight)"
+          - href: live_study_tum_whole.ipynb
+            text: "Live study: long enough to drift (TUM fr1_xyz whole)"
           - href: sweep.ipynb
             text: Tracker sweep
       - text: Docs

@@ -2,8 +2,10 @@
 # notebook:   file in this folder; one that does not exist yet is listed as "not present".
 # parameters: papermill parameters (literals) for this page.
 # requires:   inputs that must be available, else the page is skipped with the reason: the catalogue's inputs
-#             (runners/inputs.py: archive, kitti_poses, tum_fr1_xyz_head90, kitti_07_head160, corruption_samples;
+#             (runners/inputs.py: archive, kitti_poses, tum_fr1_xyz_head90, tum_fr1_xyz, kitti_07_head160, corruption_samples;
 #             found locally, else fetched and verified), shared (../shared), sequences (any sequences folder).
+# grids:      the grids that execute the page (default: both); [full]: only `--grid full` runs it, the default build
+#             lists it as not selected, with why, and fetches nothing for it.
 # full:       parameter overrides of the heavier grid (`python -m analysis.report_build --grid full`, or
 #             `bash scripts/report.sh --grid full`): the default build runs the live pages (and the generation
 #             pages, the audit's sensitivity grid) on reduced grids that still draw every figure, sized so a
@@ -110,4 +112,13 @@ pages:
     grids: [full]
     parameters: {scene: {width: 320, height: 240, n_frames: 600, seed: 0, route: figure_eight, n_boxes: 40},
                  trackers: [orbslam3, flow_vo], seeds: [0, 1], severities: [3], tracker_families: {},
+                 families: [[geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast], [image_space, gaussian_noise]]}
+  # The same long-drift grid on TUM fr1_xyz whole (798 frames; the input catalogue's tum_fr1_xyz, fetched from the public
+  # TUM .tgz or a user's copy): skipped with the reason where it is not available. ORB-SLAM's own FAST thresholds.
+  - notebook: live_study_tum_whole.ipynb
+    source: live_study.ipynb
+    requires: [tum_fr1_xyz]
+    grids: [full]
+    parameters: {sequence: tum_fr1_xyz, n_frames: 0, tracker_config: {}, trackers: [orbslam3, flow_vo], seeds: [0, 1],
+                 severities: [3], tracker_families: {},
                  families: [[geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast], [image_space, gaussian_noise]]}

@@ -243,31 +243,51 @@ def _head_lists(rgb: bytes, depth: bytes, frames: int) -> tuple[bytes, bytes]:
     return b"".join(rgb_head + rgb_rows[:frames]), b"".join(depth_head + kept)
 
 
-def _tgz_head_input(name: str, cache: Path, timeout: float, progress: bool) -> Path:
-    """Download the .tgz, read it once as a stream, and write only the catalogued files of the head."""
+def _catalogued_member(name: str):
+    """The head: only the members the catalogue pins (member name -> path in the input's folder)."""
+    wanted = {e.origin: e.path for e in inputs.files(name) if not e.origin.startswith("http")}
+    return wanted.get
+
+
+def _top_folder_member(name: str):
+    """The whole sequence: every file of the archive's top folder, at its path below it."""
+    top = inputs.TUM_TOP + "/"
+    return lambda member: member[len(top):] if member.startswith(top) and len(member) > len(top) else None
+
+
+# Which members of the .tgz an input takes, per fetch kind (member name -> path in its folder, or None: skipped).
+TGZ_MEMBERS: dict[inputs.Fetch, Callable[[str], Callable[[str], str | None]]] = {
+    inputs.Fetch.TGZ_HEAD: _catalogued_member, inputs.Fetch.TGZ_WHOLE: _top_folder_member}
+
+
+def _tgz_input(name: str, cache: Path, timeout: float, progress: bool) -> Path:
+    """Download the .tgz, read it once as a stream, write the members the input takes (``TGZ_MEMBERS``; the head
+    trims the frame lists to its frames), fetch the camera files, verify, install."""
     spec = inputs.CATALOGUE[name]
     url = inputs.mirrored(spec.sources[0].url)
     container = download(url, cache / "downloads" / Path(spec.sources[0].url).name, timeout=timeout,
                          progress=progress, desc=name)
     entries = inputs.files(name)
-    wanted = {e.origin: e.path for e in entries if not e.origin.startswith("http")}
+    take = TGZ_MEMBERS[spec.fetch](name)
+    head = spec.fetch is inputs.Fetch.TGZ_HEAD
     lists: dict[str, bytes] = {}
     staging = _staging(cache, spec)
     try:
         try:
             with tarfile.open(container, "r|gz") as stream:
                 for member in stream:
-                    if member.isfile() and member.name in wanted:
-                        data = stream.extractfile(member).read()
-                        rel = wanted[member.name]
-                        if rel in ("rgb.txt", "depth.txt"):
-                            lists[rel] = data
-                        else:
-                            atomic_write_bytes(staging / rel, data, durable=False)
+                    rel = take(member.name) if member.isfile() else None
+                    if rel is None:
+                        continue
+                    data = stream.extractfile(member).read()
+                    if head and rel in inputs.TUM_LISTS:
+                        lists[rel] = data
+                    else:
+                        atomic_write_bytes(staging / rel, data, durable=False)
         except (tarfile.TarError, EOFError, OSError) as error:
             container.unlink(missing_ok=True)
             raise FetchError(f"{name}: {url} is not a readable .tgz ({error}); deleted, run again") from error
-        if set(lists) == {"rgb.txt", "depth.txt"}:
+        if set(lists) == set(inputs.TUM_LISTS):
             rgb, depth = _head_lists(lists["rgb.txt"], lists["depth.txt"], inputs.TUM_HEAD_FRAMES)
             atomic_write_bytes(staging / "rgb.txt", rgb, durable=False)
             atomic_write_bytes(staging / "depth.txt", depth, durable=False)
@@ -278,7 +298,7 @@ def _tgz_head_input(name: str, cache: Path, timeout: float, progress: bool) -> P
         final = _install(name, staging, cache)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    container.unlink(missing_ok=True)  # 448 MB: the verified head is what is kept
+    container.unlink(missing_ok=True)  # 448 MB: the verified folder is what is kept
     return final
 
 
@@ -288,7 +308,7 @@ def _not_fetchable(name: str, cache: Path, timeout: float, progress: bool) -> Pa
 
 FETCHERS: dict[inputs.Fetch, Callable[[str, Path, float, bool], Path]] = {
     inputs.Fetch.RAW_FILES: _raw_input, inputs.Fetch.ZIP_MEMBERS: _zip_input,
-    inputs.Fetch.TGZ_HEAD: _tgz_head_input, inputs.Fetch.NONE: _not_fetchable}
+    inputs.Fetch.TGZ_HEAD: _tgz_input, inputs.Fetch.TGZ_WHOLE: _tgz_input, inputs.Fetch.NONE: _not_fetchable}
 
 
 def announce(name: str) -> str:

@@ -42,7 +42,11 @@ RAW_URL = "https://raw.githubusercontent.com/{repo}/{commit}/{path}"
 KITTI_POSES_ZIP = "https://s3.eu-central-1.amazonaws.com/avg-kitti/data_odometry_poses.zip"
 TUM_FR1_XYZ_TGZ = "https://cvg.cit.tum.de/rgbd/dataset/freiburg1/rgbd_dataset_freiburg1_xyz.tgz"
 TUM_TOP = "rgbd_dataset_freiburg1_xyz"
+TUM_HEAD = "tum_fr1_xyz_head90"
 TUM_HEAD_FRAMES = 90
+TUM_WHOLE = "tum_fr1_xyz"        # the whole sequence (the long live page on real frames)
+TUM_WHOLE_FRAMES = 798           # RGB frames of fr1_xyz (rgb.txt)
+TUM_LISTS = ("rgb.txt", "depth.txt")  # the frame lists: trimmed to the head in the head, whole in the whole
 # The ORB-SLAM2 camera files the shared TUM head carries (the TUM folder has none): head path -> repository path.
 TUM_INTRINSICS = {"intrinsics_from_ORB_SLAM2/Monocular_TUM1.yaml": "Examples/Monocular/TUM1.yaml",
                   "intrinsics_from_ORB_SLAM2/RGB-D_TUM1.yaml": "Examples/RGB-D/TUM1.yaml",
@@ -55,6 +59,7 @@ class Fetch(str, enum.Enum):
     RAW_FILES = "raw files"   # one HTTP GET per file (GitHub raw URLs at a pinned commit)
     ZIP_MEMBERS = "zip"       # one zip; the listed members are extracted
     TGZ_HEAD = "tgz"          # one .tgz, read as a stream; only the sequence head the pages use is extracted
+    TGZ_WHOLE = "tgz whole"   # the same .tgz, every file of its top folder extracted
     NONE = "none"             # no public source small enough: the user provides a folder
 
 
@@ -131,7 +136,7 @@ CATALOGUE: dict[str, InputSpec] = {spec.name: spec for spec in (
                  "parsed poses (row count and every float64 value, pose_digest) against the pinned copy's",
         env="kitti_poses", shared_path="kitti_odometry_poses", cache_path="kitti_odometry_poses"),
     InputSpec(
-        name="tum_fr1_xyz_head90", title="TUM RGB-D fr1_xyz, first 90 RGB frames", fetch=Fetch.TGZ_HEAD,
+        name=TUM_HEAD, title="TUM RGB-D fr1_xyz, first 90 RGB frames", fetch=Fetch.TGZ_HEAD,
         sources=(Source(TUM_FR1_XYZ_TGZ, f"tgz (one top folder {TUM_TOP}/)", 448_204_271),
                  *(Source(_raw(ORB_SLAM2_REPO, ORB_SLAM2_COMMIT, p), "raw file", None, "a few kB")
                    for p in TUM_INTRINSICS.values())),
@@ -140,6 +145,20 @@ CATALOGUE: dict[str, InputSpec] = {spec.name: spec for spec in (
               "files as intrinsics_from_ORB_SLAM2/",
         verified="every file of the head laid out (frames, trimmed lists, ground truth, camera files): size and sha256",
         env="sequences", shared_path="sequences/tum_fr1_xyz_head90", cache_path="sequences/tum_fr1_xyz_head90",
+        under_sequences=True),
+    InputSpec(
+        name=TUM_WHOLE, title=f"TUM RGB-D fr1_xyz, the whole sequence ({TUM_WHOLE_FRAMES} RGB frames)",
+        fetch=Fetch.TGZ_WHOLE,
+        sources=(Source(TUM_FR1_XYZ_TGZ, f"tgz (one top folder {TUM_TOP}/)", 448_204_271),
+                 *(Source(_raw(ORB_SLAM2_REPO, ORB_SLAM2_COMMIT, p), "raw file", None, "a few kB")
+                   for p in TUM_INTRINSICS.values())),
+        takes=f"every file of {TUM_TOP}/ (rgb/, depth/, rgb.txt, depth.txt, groundtruth.txt, accelerometer.txt); "
+              "ORB-SLAM2's TUM1 camera files as intrinsics_from_ORB_SLAM2/",
+        verified=f"every file the head pins, size and sha256 (its {TUM_HEAD_FRAMES} frames and their depth, the ground "
+                 "truth, the accelerometer and camera files); rgb.txt and depth.txt: their first rows against the "
+                 f"head's pinned lists, {TUM_WHOLE_FRAMES} RGB frames listed, every listed file present (the frames "
+                 "after the head are not pinned until a maintainer pins them from a copy with --write-manifest)",
+        env="sequences", shared_path=f"sequences/{TUM_WHOLE}", cache_path=f"sequences/{TUM_WHOLE}",
         under_sequences=True),
     InputSpec(
         name="corruption_samples", title="the paper's corruption samples (KITTI 00 frame 0)", fetch=Fetch.RAW_FILES,
@@ -188,8 +207,16 @@ def files(name: str) -> tuple[FileEntry, ...]:
                                _raw(ARCHIVE_REPO, ARCHIVE_COMMIT, r["path"])) for r in _read_tsv(ARCHIVE_MANIFEST))
     if spec.fetch is Fetch.NONE:
         return ()
-    return tuple(FileEntry(r["path"], int(r["bytes"]), r["sha256"], r["origin"], r.get("values_sha256") or "")
-                 for r in _read_tsv(INPUT_MANIFEST) if r["input"] == name)
+    pinned = tuple(FileEntry(r["path"], int(r["bytes"]), r["sha256"], r["origin"], r.get("values_sha256") or "")
+                   for r in _read_tsv(INPUT_MANIFEST) if r["input"] == name)
+    if pinned or name not in PINNED_BY:
+        return pinned
+    return tuple(e for e in files(PINNED_BY[name]) if e.path not in TUM_LISTS)
+
+
+# An input without pins of its own is verified by the files another input pins that it holds unchanged: the whole
+# TUM sequence by the head's frames, ground truth and camera files (not the head's trimmed lists: ``LIST_CHECKS``).
+PINNED_BY = {TUM_WHOLE: TUM_HEAD}
 
 
 @dataclass(frozen=True)
@@ -200,8 +227,11 @@ class Mismatch:
     path: str
     expected: str
     found: str
+    problem: str = ""  # a check that is not one file's sha256 (a frame list's rows or length), in words
 
     def message(self) -> str:
+        if self.problem:
+            return f"{self.input}: {self.path}: {self.problem}"
         return (f"{self.input}: {self.path}: sha256 expected {self.expected}, found {self.found}"
                 if self.found else f"{self.input}: {self.path}: missing (expected sha256 {self.expected})")
 
@@ -221,9 +251,43 @@ def check_bytes(name: str, entry: FileEntry, data: bytes) -> tuple[bool, str]:
     return False, found
 
 
-def verify_folder(name: str, root: Path) -> list[Mismatch]:
-    """Check every catalogued file of ``name`` under ``root``; the list of files that are missing or differ."""
+def _whole_tum_lists(name: str, root: Path) -> list[Mismatch]:
+    """The whole sequence's frame lists: each begins with the bytes of the head's pinned list (the head keeps the
+    comment lines and the first rows, so it is a byte prefix), rgb.txt lists every frame, every listed file is
+    present."""
     problems = []
+    head = {e.path: e for e in files(PINNED_BY[name])}
+    for list_name in TUM_LISTS:
+        path, pinned = root / list_name, head[list_name]
+        if not path.is_file():
+            problems.append(Mismatch(name, list_name, pinned.sha256, ""))
+            continue
+        data = path.read_bytes()
+        prefix = hashlib.sha256(data[:pinned.bytes]).hexdigest()
+        if prefix != pinned.sha256:
+            problems.append(Mismatch(name, list_name, pinned.sha256, prefix, problem=(
+                f"its first {pinned.bytes} bytes differ from the head's pinned {list_name} (sha256 expected "
+                f"{pinned.sha256}, found {prefix})")))
+        rows = [line.split() for line in data.decode("utf-8", "replace").splitlines()
+                if line.strip() and not line.startswith("#")]
+        if list_name == "rgb.txt" and len(rows) != TUM_WHOLE_FRAMES:
+            problems.append(Mismatch(name, list_name, "", "", problem=f"lists {len(rows)} frames, expected "
+                                                                      f"{TUM_WHOLE_FRAMES}"))
+        absent = [row[1] for row in rows if len(row) < 2 or not (root / row[1]).is_file()]
+        if absent:
+            problems.append(Mismatch(name, absent[0], "", "", problem=f"listed in {list_name} but missing "
+                                                                      f"({len(absent)} listed file(s) missing)"))
+    return problems
+
+
+# Checks beyond the pinned files, per input (an input whose files are not all pinned).
+LIST_CHECKS = {TUM_WHOLE: _whole_tum_lists}
+
+
+def verify_folder(name: str, root: Path) -> list[Mismatch]:
+    """Check every catalogued file of ``name`` under ``root`` (and its ``LIST_CHECKS``); the list of files that
+    are missing or differ."""
+    problems = list(LIST_CHECKS[name](name, root)) if name in LIST_CHECKS else []
     for entry in files(name):
         target = root / entry.path
         if not target.is_file():

@@ -219,8 +219,8 @@ def measure(shared: Path) -> list[str]:
         with MirrorServer(root) as server:
             os.environ[inputs.MIRROR_ENV] = server.url
             for name, spec in inputs.CATALOGUE.items():
-                if spec.fetch is inputs.Fetch.NONE:
-                    continue
+                if spec.fetch is inputs.Fetch.NONE or name in inputs.PINNED_BY:
+                    continue  # the mirror's .tgz holds the head and one frame more, not the whole sequence
                 served = len(server.requests)
                 path, seconds = timed(fetch_input, name, Path(folder) / "cache", progress=False)
                 size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())

@@ -22,10 +22,11 @@ CATALOGUED: dict[Requirement, tuple[str, str]] = {
     Requirement.ARCHIVE: ("archive", "archive"),
     Requirement.KITTI_POSES: ("kitti_poses", "kitti_poses"),
     Requirement.TUM_FR1_XYZ: ("tum_fr1_xyz_head90", "sequences"),
+    Requirement.TUM_FR1_XYZ_WHOLE: ("tum_fr1_xyz", "sequences"),
     Requirement.KITTI_07: ("kitti_07_head160", "sequences"),
     Requirement.CORRUPTION_SAMPLES: ("corruption_samples", "corruption_samples"),
 }
-SEQUENCE_INPUTS = (Requirement.TUM_FR1_XYZ, Requirement.KITTI_07)
+SEQUENCE_INPUTS = (Requirement.TUM_FR1_XYZ, Requirement.KITTI_07, Requirement.TUM_FR1_XYZ_WHOLE)
 LINKED_SEQUENCES = "sequences-linked"  # <cache>/<this>/<name> -> each sequence, when they live in different folders
 
 

@@ -18,6 +18,7 @@ class Requirement(str, enum.Enum):
     SEQUENCES = "sequences"
     # inputs of the catalogue (runners/inputs.py): found locally, else fetched from their public source
     TUM_FR1_XYZ = "tum_fr1_xyz_head90"
+    TUM_FR1_XYZ_WHOLE = "tum_fr1_xyz"  # the whole sequence (798 frames; only the full grid's page needs it)
     KITTI_07 = "kitti_07_head160"
     CORRUPTION_SAMPLES = "corruption_samples"
 

@@ -227,3 +227,52 @@ def test_a_warm_sweep_that_builds_the_vocabulary_in_its_worker_does_not_hang_the
     assert list((tmp_path / "cache" / "orb_vocabulary").glob("*/ORBvoc_built.txt")), "the sweep built no vocabulary"
     assert len(statuses) == 2 and set(statuses.values()) <= {"OK", "EMPTY"}, statuses  # both ran to their end
     assert "native threads appeared" not in done.stderr  # the worker kept forking: its OpenCV never started a pool
+
+
+def _long_scene_head(folder: Path, n_frames: int) -> Path:
+    """The first ``n_frames`` frames of the long page's scene (notebooks/report_plan.yml, live_study_long) in
+    VSLAM-LAB layout, rendered here: the 600-frame figure-eight at 320x240 with 40 boxes, cut to its head (a
+    shorter SceneConfig would be a different, tighter route)."""
+    import cv2
+
+    from runners.synthetic_scene import (
+        GROUNDTRUTH_CSV_HEADER,
+        SceneConfig,
+        build_scene,
+        calibration_yaml_text,
+        camera_poses,
+        groundtruth_rows,
+        render_frame,
+    )
+
+    config = SceneConfig(width=320, height=240, n_frames=600, route="figure_eight", n_boxes=40, seed=0)
+    scene, poses = build_scene(config), camera_poses(config)
+    rows = groundtruth_rows(config)[:n_frames]
+    (folder / "rgb_0").mkdir(parents=True)
+    for i in range(n_frames):
+        rgb, _ = render_frame(scene, poses[i], config)
+        cv2.imwrite(str(folder / "rgb_0" / f"{i:06d}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    (folder / "rgb.csv").write_text("ts_rgb_0 (ns),path_rgb_0\n" + "".join(  # RGB only: no depth rendered
+        f"{r[0]},rgb_0/{i:06d}.png\n" for i, r in enumerate(rows)))
+    (folder / "groundtruth.csv").write_text(GROUNDTRUTH_CSV_HEADER + "\n" + "".join(
+        f"{r[0]}," + ",".join(f"{x:.9f}" for x in r[1:]) + "\n" for r in rows))
+    (folder / "calibration.yaml").write_text(calibration_yaml_text(config))
+    return folder
+
+
+def test_orbslam3_initialises_and_tracks_the_clean_long_scene_at_its_resolution(shared, vocabulary, tmp_path):
+    """The long page's resolution was chosen so that ORB-SLAM3 tracks its clean route (measured: initialised at
+    frame 1, 149 of 150 frames in one map, twice; at 192x144 the fog variant kept only 29 frames). Its own
+    interpreter: ORB-SLAM3's per-process static state must not leak into or out of this run."""
+    sequence = _long_scene_head(tmp_path / "long_head", 150)
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "runners.trackers.orbslam3", "--sequence", str(sequence), "--out",
+                           str(out), "--vocabulary", str(vocabulary.path), "--threads", "1",
+                           "--config", json.dumps({"ini_th_fast": 10, "min_th_fast": 5})],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT,
+                          env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, done.stderr[-3000:]
+    states = pd.read_csv(out / "tracking_state.csv")
+    ok = states.index[states["orbslam3_state"] == "OK"]
+    assert len(ok) and ok.min() <= 30, f"initialised at frame {ok.min() if len(ok) else None}"
+    assert len(ok) >= 120, f"{len(ok)} of 150 frames tracked"

@@ -78,9 +78,10 @@ def test_summary_keeps_absent_runs_absent_and_measures_the_rest(route, tmp_path)
     summary = drift_summary(table, curves).set_index("run_id")
     assert list(summary.index) == ["ok", "failed", "gone"]                 # every run keeps its row
     assert summary.loc["ok", "drift_pct"] == pytest.approx(100 * SLOPE, rel=1e-3)
+    assert summary.loc["ok", "peak_error_m"] == pytest.approx(summary.loc["ok", "end_error_m"])  # it only grows
     for absent in ("failed", "gone"):
         assert summary.loc[absent, "drift"] == NO_TRAJECTORY
-        assert summary.loc[absent, ["tracked_m", "end_error_m", "drift_pct"]].isna().all()  # never imputed
+        assert summary.loc[absent, ["tracked_m", "end_error_m", "peak_error_m", "drift_pct"]].isna().all()  # never imputed
     medians = per_tracker_condition(drift_summary(table, curves)).set_index("method")
     assert medians.loc["orbslam3", "runs measured"] == "0 of 1" and np.isnan(medians.loc["orbslam3", "drift_pct"])
     text = drift_findings(drift_summary(table, curves), gt)

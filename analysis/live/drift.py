@@ -6,7 +6,9 @@ drifts steadily and one that is uniformly noisy can score the same. Here the Sim
 the run covered (from its first associated pose, at least ``MIN_ALIGN_POSES``): the estimate's frame and
 monocular scale are fixed where it started, so the error at every later pose is what accumulated since, and its
 growth with distance is visible (the picture KITTI's benchmark and odometry papers draw; drift is a function of
-distance, not of frames or time). Distance is evo's arc length (``PoseTrajectory3D.distances``) of the whole
+distance, not of frames or time). On a route that comes back (the figure-eight) a heading error makes the
+error rise and fall again as the route passes its start, so the summary gives the error at the end, its peak
+and its least-squares growth per metre after the alignment part. Distance is evo's arc length (``PoseTrajectory3D.distances``) of the whole
 ground truth from the sequence's first pose, so the curves of runs that started late begin where they started.
 
 Association is the run table's (nearest time within the convention's tolerance). A run without an evaluable
@@ -35,7 +37,8 @@ MIN_ALIGN_POSES = 10     # ... and on at least this many poses (a Sim(3) needs t
 MIN_DRIFT_FRAMES = 300   # a sequence of fewer frames is too short for a drift picture (the heads: 30-160)
 RUN_COLUMNS = ("run_id", "method", "branch", "condition", "severity", "seed")
 CURVE_COLUMNS = (*RUN_COLUMNS, "distance_m", "error_m", "in_alignment")
-SUMMARY_COLUMNS = (*RUN_COLUMNS, "status", "drift", "start_m", "end_m", "tracked_m", "end_error_m", "drift_pct")
+SUMMARY_COLUMNS = (*RUN_COLUMNS, "status", "drift", "start_m", "end_m", "tracked_m", "end_error_m", "peak_error_m",
+                   "drift_pct")
 NO_TRAJECTORY = "no evaluable trajectory"
 
 
@@ -119,14 +122,15 @@ def drift_summary(table: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
         rows.append(row | {"drift": "measured", "start_m": curve["distance_m"].iloc[0],
                            "end_m": curve["distance_m"].iloc[-1],
                            "tracked_m": curve["distance_m"].iloc[-1] - curve["distance_m"].iloc[0],
-                           "end_error_m": curve["error_m"].iloc[-1], "drift_pct": 100.0 * _slope(curve)})
+                           "end_error_m": curve["error_m"].iloc[-1], "peak_error_m": curve["error_m"].max(),
+                           "drift_pct": 100.0 * _slope(curve)})
     return pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
 
 
 def per_tracker_condition(summary: pd.DataFrame) -> pd.DataFrame:
     """Median over seeds per tracker and condition, with how many runs were measured out of how many ran."""
     grouped = summary.groupby(["method", "condition"], sort=True)
-    out = grouped[["tracked_m", "end_error_m", "drift_pct"]].median()
+    out = grouped[["tracked_m", "end_error_m", "peak_error_m", "drift_pct"]].median()
     out["runs measured"] = grouped["drift"].apply(lambda s: f"{int((s != NO_TRAJECTORY).sum())} of {len(s)}")
     return out.reset_index()
 
@@ -143,7 +147,8 @@ def figure_drift(curves: pd.DataFrame, summary: pd.DataFrame, gt: LiveGroundTrut
     trackers = sorted(set(summary["method"].astype(str)))
     colours = dict(zip(trackers, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
     nrows = max(1, int(np.ceil(len(conditions) / ncols)))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols, 2.8 * nrows), squeeze=False, sharex=True)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols, 2.8 * nrows), squeeze=False, sharex=True,
+                             layout="constrained")
     route_m = float(route_distances(gt.data)[-1])
     for ax, condition in zip(axes.ravel(), conditions):
         notes = []
@@ -172,7 +177,6 @@ def figure_drift(curves: pd.DataFrame, summary: pd.DataFrame, gt: LiveGroundTrut
         ax.set_xlabel("distance travelled [m]")
     fig.suptitle(f"{gt.sequence}: error against distance travelled ({route_m:.0f} m route), Sim(3) fitted on the "
                  f"first {ALIGN_SHARE:.0%} of each run (dotted)", fontsize=10)
-    fig.tight_layout()
     return fig
 
 
@@ -189,9 +193,9 @@ def drift_findings(summary: pd.DataFrame, gt: LiveGroundTruth) -> str:
             if part.empty:
                 parts.append(f"no {label} run measured")
                 continue
-            parts.append(f"{label} {part['end_error_m'].median():.2f} m at the end after "
-                         f"{part['tracked_m'].median():.0f} m tracked, growing {part['drift_pct'].median():.1f} % "
-                         f"of distance (median of {len(part)} runs)")
+            parts.append(f"{label} {part['end_error_m'].median():.2f} m at the end (peak "
+                         f"{part['peak_error_m'].median():.2f} m) after {part['tracked_m'].median():.0f} m tracked, "
+                         f"growing {part['drift_pct'].median():.1f} % of distance (median of {len(part)} runs)")
         worst = measured.loc[measured["drift_pct"].idxmax()] if measured["drift_pct"].notna().any() else None
         tail = f"; fastest growth: {worst['condition']} seed {worst['seed']}, {worst['drift_pct']:.1f} %" \
             if worst is not None else ""

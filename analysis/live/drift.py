@@ -14,7 +14,8 @@ ground truth from the sequence's first pose, so the curves of runs that started 
 Association is the run table's (nearest time within the convention's tolerance). A run without an evaluable
 trajectory (failed, never initialised, unassociable) has no curve: it is absent from the curves, its summary row
 says why and carries no numbers, and nothing is imputed. ORB-SLAM3 runs are drawn as the run table evaluated
-them (its per-frame trajectory, every map), so a map change after a loss shows as a jump.
+them: its longest map only (the adapter's committed trajectory; maps are never aligned together), so a run that
+lost tracking and started a new map shows the stretch of that map, from where it began.
 """
 from __future__ import annotations
 

@@ -24,7 +24,7 @@ from runners.trackers.trajectory_writer import FrameRecord
 class FlowVOConfig:
     """Parameters of the flow VO (all overridable from ``--config JSON``)."""
 
-    max_corners: int = 1500
+    max_corners: int = 1000  # 0.4.0: was 1500 (Lucas-Kanade's cost grows with the tracks)
     corner_quality: float = 0.005
     corner_min_distance: int = 8
     redetect_below: int = 800

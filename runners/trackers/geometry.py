@@ -100,17 +100,27 @@ def essential_motion(E: np.ndarray, camera: PinholeCamera, pixels_a: np.ndarray,
 
     Why not ``cv2.recoverPose``: it triangulates every correspondence under all four candidates, while the caller
     triangulates every correspondence under the chosen one anyway (for depths and parallax); the cheirality vote
-    needs only a sample. On the KITTI 07 head recoverPose was a sixth of flow_vo's time after its flow was made
-    cheaper."""
+    needs only a sample, and only the signs of the two depths, which the two-ray least squares gives in closed
+    form (``_ray_depths``). On the KITTI 07 head recoverPose was a sixth of flow_vo's time after its flow was
+    made cheaper (0.4.0)."""
     R1, R2, t = cv2.decomposeEssentialMat(E)
     index = np.flatnonzero(inlier)
     if len(index) > n_check:
         index = index[np.linspace(0, len(index) - 1, n_check).astype(np.int64)]
-    best, best_front = (R1, t.ravel()), -1
-    for rotation, translation in ((R1, t), (R1, -t), (R2, t), (R2, -t)):
-        motion = make_pose(rotation, translation.ravel())
-        points = triangulate(np.eye(4), motion, camera, pixels_a[index], pixels_b[index])
-        front = int(np.sum((points[:, 2] > 0) & (transform_points(motion, points)[:, 2] > 0)))
-        if front > best_front:
-            best, best_front = (rotation, translation.ravel()), front
-    return best
+    K_inv = np.linalg.inv(camera.K)
+    rays_a = np.c_[pixels_a[index], np.ones(len(index))] @ K_inv.T
+    rays_b = np.c_[pixels_b[index], np.ones(len(index))] @ K_inv.T
+    candidates = ((R1, t.ravel()), (R1, -t.ravel()), (R2, t.ravel()), (R2, -t.ravel()))
+    in_front = [int(np.sum(np.all(_ray_depths(R, tr, rays_a, rays_b) > 0, axis=1))) for R, tr in candidates]
+    return candidates[int(np.argmax(in_front))]
+
+
+def _ray_depths(R: np.ndarray, t: np.ndarray, rays_a: np.ndarray, rays_b: np.ndarray) -> np.ndarray:
+    """(N,2) depths (d_a, d_b) minimising |d_b rays_b - (d_a R rays_a + t)|: where each point lies on its two rays
+    (z = 1 rays, so these are the depths in each camera)."""
+    u = rays_a @ R.T
+    uu, vv, uv = np.sum(u * u, axis=1), np.sum(rays_b * rays_b, axis=1), np.sum(u * rays_b, axis=1)
+    ut, vt = u @ t, rays_b @ t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = uu * vv - uv ** 2
+        return np.stack([(uv * vt - ut * vv) / det, (uu * vt - uv * ut) / det], axis=1)

@@ -35,6 +35,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from doc_tables import markdown_table, write_between  # noqa: E402  (benchmarks/, the script's own folder)
 
 from runners.atomic_io import atomic_write_json  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
@@ -219,20 +220,6 @@ def vocabulary_table(rows: pd.DataFrame, facts: list[dict]) -> pd.DataFrame:
     return table
 
 
-def markdown_table(table: pd.DataFrame) -> str:
-    cells = [[f"{v:.2f}" if isinstance(v, float) else str(v) for v in row] for row in table.itertuples(index=False)]
-    lines = ["| " + " | ".join(table.columns) + " |", "|" + "---|" * len(table.columns)]
-    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in cells])
-
-
-def write_doc(doc: Path, text: str) -> None:
-    content = doc.read_text(encoding="utf-8")
-    start, end = content.find(START_MARKER), content.find(END_MARKER)
-    if start < 0 or end < start:
-        raise SystemExit(f"{doc}: no {START_MARKER!r} ... {END_MARKER!r} block to write the table into")
-    doc.write_text(content[:start] + text + content[end + len(END_MARKER):], encoding="utf-8")
-
-
 def doc_block(overhead: pd.DataFrame, vocab: pd.DataFrame | None, facts: list[dict], command: str) -> str:
     default = next(f for f in facts if f["vocabulary"] == DEFAULT_VOCABULARY)
     shown = overhead.rename(columns={"n_frames": "frames", "total_wall_s": "run wall s", "total_cpu_s": "run CPU s",
@@ -243,10 +230,10 @@ def doc_block(overhead: pd.DataFrame, vocab: pd.DataFrame | None, facts: list[di
     text = (f"{START_MARKER} (written by benchmarks/bench_orbslam3_overhead.py{command}; do not edit) -->\n\n"
             f"Default built vocabulary ({default['name']}): {default['n_nodes']} nodes, {default['n_words']} words, "
             f"{default['size_mb']:.1f} MB of text. Medians over the repeats; host {platform.node()} "
-            f"({os.cpu_count()} cores, shared).\n\n" + markdown_table(shown) + "\n")
+            f"({os.cpu_count()} cores, shared).\n\n" + markdown_table(shown, decimals=2) + "\n")
     if vocab is not None:
         text += ("\nSmaller built vocabularies on the full heads (fresh interpreter; APE of the longest map, "
-                 "per frame):\n\n" + markdown_table(vocab) + "\n")
+                 "per frame):\n\n" + markdown_table(vocab, decimals=2) + "\n")
     return text + "\n" + END_MARKER
 
 
@@ -314,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {args.json}")
     if args.doc:
         flags = " ".join(a for a in (argv if argv is not None else sys.argv[1:]) if a != "--doc" and a != str(args.doc))
-        write_doc(args.doc, doc_block(overhead, vocab, facts, f" {flags}" if flags else ""))
+        write_between(args.doc, START_MARKER, END_MARKER, doc_block(overhead, vocab, facts, f" {flags}" if flags else ""))
         print(f"wrote the tables into {args.doc}")
     return 0
 

@@ -1,6 +1,6 @@
 """The main command as a newcomer meets it: a fresh clone, `bash scripts/report.sh` cold, then again warm.
 
-Why a benchmark and not a test: the goal (cold <= 20 min on 2 cores with the default site complete, a warm
+Why a benchmark and not a test: the goal (cold <= 15 min on 2 cores with the default site complete, a warm
 re-run with nothing changed <= 1 min) is a wall-clock property of the whole build on a given machine. This
 script clones the committed HEAD (uncommitted changes are not measured: commit first), runs the main command
 twice in the clone and prints each page's line as the build prints it, both totals and the goals they are
@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-COLD_GOAL_S = 20 * 60
+COLD_GOAL_S = 15 * 60  # issue 25: the live pages on the whole shared heads, cold, within 15 min
 WARM_GOAL_S = 60
 RESULT = PROJECT_ROOT / "benchmarks" / "results" / "report_build.json"
 

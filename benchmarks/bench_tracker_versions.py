@@ -31,6 +31,8 @@ import pandas as pd
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(PROJECT_ROOT))
 
+from doc_tables import markdown_table, write_between  # noqa: E402  (benchmarks/, the script's own folder)
+
 from analysis.core.evaluate import evaluate_pair  # noqa: E402
 from runners.atomic_io import atomic_write_json  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
@@ -52,6 +54,10 @@ NOISE_GAP = dict(n_real=20, n_failure=10, n_resume=20)
 FAILURE_STATES = {TrackerName.SPARSE_VO.value: (TrackingState.LOST.value, TrackingState.RELOC.value),
                   TrackerName.FLOW_VO.value: (TrackingState.MOTION_MODEL.value,)}
 RESULT = PROJECT_ROOT / "benchmarks" / "results" / "tracker_versions.json"
+START_MARKER, END_MARKER = "<!-- tracker-versions:start", "<!-- tracker-versions:end -->"
+DOC_COLUMNS = {"tracker": "tracker", "sequence": "sequence", "fps_baseline": "0.3.0 frames/CPU s",
+               "fps_current": "now frames/CPU s", "speedup": "speed-up", "ape_baseline_m": "0.3.0 APE median m",
+               "ape_current_m": "now APE median m", "ape_change_pct": "APE change %", "states_current": "states now"}
 
 
 class BaselineError(ProjectError, RuntimeError):
@@ -164,6 +170,18 @@ def failure_kept(table: pd.DataFrame) -> dict[str, bool]:
             for t, states in zip(gap["tracker"], gap["states_current"])}
 
 
+def doc_block(result: dict) -> str:
+    """The result's summary as the docs' table, with where it came from."""
+    table = pd.DataFrame(result["summary"])[list(DOC_COLUMNS)].rename(columns=DOC_COLUMNS)
+    return (f"{START_MARKER} (written by benchmarks/bench_tracker_versions.py --doc from "
+            f"benchmarks/results/tracker_versions.json; do not edit) -->\n\n" + markdown_table(table, decimals=3)
+            + f"\n\nBaseline: commit {result['baseline_commit'][:10]} (runners.trackers 0.3.0); now: "
+            f"{result['current_version']}; seeds {result['seeds']}; {result['cpu_count']} cores, {result['machine']}. "
+            f"Frames per CPU second of the tracker alone (frames decoded first), the faster of "
+            f"{result.get('rounds', 1)} alternating rounds; APE: evo, Sim(3), median over the seeds. "
+            f"Explicit-failure states kept on the noise gap: {result['failure_states_kept']}.\n\n" + END_MARKER)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--baseline", default=BASELINE_COMMIT, help="git commit of the baseline trackers")
@@ -174,7 +192,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trackers", nargs="+", default=[t.value for t in TrackerName])
     parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
     parser.add_argument("--out", default=str(RESULT), help="JSON result file")
+    parser.add_argument("--doc", type=Path, default=None, help="write the summary into this doc's markers")
+    parser.add_argument("--doc-only", action="store_true", help="only write --doc from the existing --out result")
     args = parser.parse_args(argv)
+    if args.doc_only:
+        write_between(args.doc, START_MARKER, END_MARKER, doc_block(json.loads(Path(args.out).read_text())))
+        return 0
     seeds = list(range(args.seeds))
     with tempfile.TemporaryDirectory(prefix="fod-tracker-versions-") as tmp:
         scratch = Path(tmp)
@@ -203,10 +226,13 @@ def main(argv: list[str] | None = None) -> int:
               f"sequences; explicit-failure states on the noise gap kept: {kept.get(tracker)}")
     result = {"baseline_commit": args.baseline, "current_version": TRACKERS_VERSION, "seeds": seeds,
               "speedup_goal": SPEEDUP_GOAL, "ape_bound": APE_BOUND, "machine": platform.platform(),
-              "cpu_count": os.cpu_count(), "rows": [asdict(r) for r in rows],
+              "cpu_count": os.cpu_count(), "rounds": args.rounds, "rows": [asdict(r) for r in rows],
               "summary": json.loads(table.to_json(orient="records")), "failure_states_kept": kept}
     atomic_write_json(Path(args.out), result)
     print(f"written: {args.out}")
+    if args.doc:
+        write_between(args.doc, START_MARKER, END_MARKER, doc_block(result))
+        print(f"wrote the table into {args.doc}")
     return 0
 
 

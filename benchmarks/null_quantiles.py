@@ -19,6 +19,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from doc_tables import markdown_table, write_between  # noqa: E402  (benchmarks/, the script's own folder)
 
 from analysis.archive.ground_truth import kitti_poses_to_tum, read_kitti_poses  # noqa: E402
 from analysis.core.null_model import null_quantile_table  # noqa: E402
@@ -54,13 +55,6 @@ def shared_ground_truths(work: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def markdown_table(table: pd.DataFrame) -> str:
-    """A pipe table (ratios to 3 decimals), without a dependency on ``tabulate``."""
-    cells = [[f"{v:.3f}" if isinstance(v, float) else str(v) for v in row] for row in table.itertuples(index=False)]
-    lines = ["| " + " | ".join(table.columns) + " |", "|" + "---|" * len(table.columns)]
-    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in cells])
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--draws", type=int, default=200)
@@ -78,11 +72,7 @@ def main() -> None:
             + markdown_table(shown)
             + f"\n\n{args.draws} draws per random family, seed 0; computed in {elapsed:.0f} s.\n\n"
             + END_MARKER)
-    doc = args.doc.read_text(encoding="utf-8")
-    start, end = doc.find(START_MARKER), doc.find(END_MARKER)
-    if start < 0 or end < start:
-        raise SystemExit(f"{args.doc}: no {START_MARKER!r} ... {END_MARKER!r} block to write the table into")
-    args.doc.write_text(doc[:start] + text + doc[end + len(END_MARKER):], encoding="utf-8")
+    write_between(args.doc, START_MARKER, END_MARKER, text)
     print(text)
     print(f"wrote the table into {args.doc}")
 

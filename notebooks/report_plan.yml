@@ -78,28 +78,30 @@ pages:
     requires: []
     parameters: {coherent_mode: evolving, seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
     full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
-  # The same live-study notebook on the shared real sequences: by default 30-frame heads, severities 1/3/5, 2 seeds,
-  # the 8 families of the three rho pairs plus gaussian_noise and motion_blur; --grid full: 40-frame heads, all 23
-  # families, 3 seeds. The whole study: n_frames 0 and severities [1, 2, 3, 4, 5].
+  # The same live-study notebook on the shared real sequences, whole (KITTI 07: 160 frames, TUM fr1_xyz: 90; issue 25):
+  # severities 1/3/5, 2 seeds, clean plus the three rho pairs and gaussian_noise, ORB-SLAM3 (the real explicit-failure
+  # system) and flow_vo (silent drift) on every family. sparse_vo, the embedded explicit-failure VO, runs here only in
+  # --grid full (with all 23 families and 3 seeds): on these frames it is the slowest tracker (about 20 frames per CPU
+  # second at 1226x370 and 640x480, benchmarks/bench_tracker_versions.py) and ORB-SLAM3 now plays its part.
   # The real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
   - notebook: live_study_kitti07.ipynb
     source: live_study.ipynb
     requires: [kitti_07_head160]
-    parameters: {sequence: kitti_07_head160, n_frames: 30, tracker_config: {}, seeds: [0, 1],
-                 tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]}, families: [[image_space, gaussian_noise], [image_space, motion_blur], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
-    full: {n_frames: 40, families: paper, seeds: [0, 1, 2], tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}}
+    parameters: {sequence: kitti_07_head160, n_frames: 0, tracker_config: {}, seeds: [0, 1], trackers: [orbslam3, flow_vo],
+                 tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
+    full: {families: paper, seeds: [0, 1, 2], trackers: [orbslam3, flow_vo, sparse_vo]}
   - notebook: live_study_tum.ipynb
     source: live_study.ipynb
     requires: [tum_fr1_xyz_head90]
-    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 30, tracker_config: {}, seeds: [0, 1],
-                 tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]}, families: [[image_space, gaussian_noise], [image_space, motion_blur], [geometry_aware, fog], [geometry_aware, rain], [geometry_aware, low_light], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
-    full: {n_frames: 40, families: paper, seeds: [0, 1, 2], tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}}
+    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 0, tracker_config: {}, seeds: [0, 1], trackers: [orbslam3, flow_vo],
+                 tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
+    full: {families: paper, seeds: [0, 1, 2], trackers: [orbslam3, flow_vo, sparse_vo]}
   # Issue 26: the trackers' health signals tested against their measured local error, on the run records the three
   # live study pages above wrote (nothing is tracked here; a study whose run table is absent is listed as missing).
   - notebook: live_trust.ipynb
     requires: []
-    parameters: {studies: [{sequence: synthetic_courtyard, scene: {width: 192, height: 144, n_frames: 40, seed: 0}}, {sequence: kitti_07_head160, n_frames: 30}, {sequence: tum_fr1_xyz_head90, n_frames: 30}]}
-    full: {studies: [{sequence: synthetic_courtyard, scene: {width: 192, height: 144, n_frames: 60, seed: 0}}, {sequence: kitti_07_head160, n_frames: 40}, {sequence: tum_fr1_xyz_head90, n_frames: 40}]}
+    parameters: {studies: [{sequence: synthetic_courtyard, scene: {width: 192, height: 144, n_frames: 40, seed: 0}}, {sequence: kitti_07_head160, n_frames: 0}, {sequence: tum_fr1_xyz_head90, n_frames: 0}]}
+    full: {studies: [{sequence: synthetic_courtyard, scene: {width: 192, height: 144, n_frames: 60, seed: 0}}, {sequence: kitti_07_head160, n_frames: 0}, {sequence: tum_fr1_xyz_head90, n_frames: 0}]}
   # Issue 25, "long enough to drift": the same live-study notebook on a 600-frame figure-eight through the courtyard
   # (turns both ways, passes its start twice) at 320x240 with 40 boxes, the resolution and scene on which ORB-SLAM3
   # initialises and tracks the clean route (at 192x144 it loses fog; docs/live_study.md has the measurements); clean,

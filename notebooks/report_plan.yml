@@ -78,24 +78,26 @@ pages:
     requires: []
     parameters: {coherent_mode: evolving, seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
     full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
-  # The same live-study notebook on the shared real sequences, whole (KITTI 07: 160 frames, TUM fr1_xyz: 90; issue 25):
-  # severities 1/3/5, 2 seeds, clean plus the three rho pairs and gaussian_noise, ORB-SLAM3 (the real explicit-failure
-  # system) and flow_vo (silent drift) on every family. sparse_vo, the embedded explicit-failure VO, runs here only in
-  # --grid full (with all 23 families and 3 seeds): on these frames it is the slowest tracker (about 20 frames per CPU
-  # second at 1226x370 and 640x480, benchmarks/bench_tracker_versions.py) and ORB-SLAM3 now plays its part.
+  # The same live-study notebook on the shared real sequences, whole (KITTI 07: 160 frames, about 90 m; TUM fr1_xyz: 90;
+  # issue 25), on the long page's grid: clean, the three rho pairs and gaussian_noise at severity 3, 2 seeds,
+  # ORB-SLAM3 (the real explicit-failure system) and flow_vo (silent drift) on every family. Severity 3 only: with
+  # severities 1/3/5 the KITTI page alone took about 9.5 min cold on 2 cores (measured on a fresh clone; ORB-SLAM3
+  # about 8 s a run, flow_vo 3 s, and the geometry-aware corruptions of 160 frames at 1226x370), so the rho curves
+  # across severities are left to --grid full (all 23 families, severities 1/3/5, 3 seeds, and sparse_vo: on these
+  # frames the slowest tracker, about 20 frames per CPU second, benchmarks/results/tracker_versions.json).
   # The real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
   - notebook: live_study_kitti07.ipynb
     source: live_study.ipynb
     requires: [kitti_07_head160]
     parameters: {sequence: kitti_07_head160, n_frames: 0, tracker_config: {}, seeds: [0, 1], trackers: [orbslam3, flow_vo],
-                 tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
-    full: {families: paper, seeds: [0, 1, 2], trackers: [orbslam3, flow_vo, sparse_vo]}
+                 severities: [3], tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
+    full: {families: paper, severities: [1, 3, 5], seeds: [0, 1, 2], trackers: [orbslam3, flow_vo, sparse_vo]}
   - notebook: live_study_tum.ipynb
     source: live_study.ipynb
     requires: [tum_fr1_xyz_head90]
     parameters: {sequence: tum_fr1_xyz_head90, n_frames: 0, tracker_config: {}, seeds: [0, 1], trackers: [orbslam3, flow_vo],
-                 tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
-    full: {families: paper, seeds: [0, 1, 2], trackers: [orbslam3, flow_vo, sparse_vo]}
+                 severities: [3], tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
+    full: {families: paper, severities: [1, 3, 5], seeds: [0, 1, 2], trackers: [orbslam3, flow_vo, sparse_vo]}
   # Issue 26: the trackers' health signals tested against their measured local error, on the run records the three
   # live study pages above wrote (nothing is tracked here; a study whose run table is absent is listed as missing).
   - notebook: live_trust.ipynb

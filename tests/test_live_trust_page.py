@@ -98,14 +98,22 @@ def test_the_numbers_are_recomputed_from_the_run_files_with_evo(executed):
     rpe.process_data((gt_w, est_w))
     assert run.set_index("frame").loc[t, "local_error"] == pytest.approx(rpe.get_statistic(metrics.StatisticsType.rmse))
     assert run["local_error"].iloc[-HORIZON:].isna().all()
-    cell = frames[(frames["method"] == "flow_vo") & (frames["branch"] != "clean")].dropna(
-        subset=["worst", "inlier_ratio"])
-    positive, negative = cell[cell["worst"] == 1], cell[cell["worst"] == 0]
-    assert len(positive) and len(negative)
-    u = mannwhitneyu(-positive["inlier_ratio"], -negative["inlier_ratio"]).statistic
-    row = data.aurocs.set_index(["sequence", "method", "branch", "event", "signal"]).loc[
-        ("synthetic_courtyard", "flow_vo", "corrupted", "worst", "inlier_ratio")]
-    assert row["auroc"] == pytest.approx(u / (len(positive) * len(negative)))
+    # the first tracker whose corrupted frames hold both classes (which one does depends on how far the tracker's
+    # corrupted error exceeds its own clean 90th percentile: flow_vo 0.4.0's clean runs are so accurate that every
+    # corrupted frame of this tiny study can be an event)
+    checked = 0
+    for method in ("flow_vo", "sparse_vo"):
+        cell = frames[(frames["method"] == method) & (frames["branch"] != "clean")].dropna(
+            subset=["worst", "inlier_ratio"])
+        positive, negative = cell[cell["worst"] == 1], cell[cell["worst"] == 0]
+        if not (len(positive) and len(negative)):
+            continue
+        u = mannwhitneyu(-positive["inlier_ratio"], -negative["inlier_ratio"]).statistic
+        row = data.aurocs.set_index(["sequence", "method", "branch", "event", "signal"]).loc[
+            ("synthetic_courtyard", method, "corrupted", "worst", "inlier_ratio")]
+        assert row["auroc"] == pytest.approx(u / (len(positive) * len(negative)))
+        checked += 1
+    assert checked, "no tracker's corrupted frames hold both events and non-events: nothing to recompute"
 
 
 def test_a_study_that_was_never_run_is_listed_as_missing(executed):

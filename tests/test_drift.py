@@ -98,3 +98,27 @@ def test_an_estimate_that_never_overlaps_the_ground_truth_has_no_curve(route):
     late = route.copy()
     late[:, 0] += 1000.0
     assert run_drift(route, late) is None
+
+
+def test_an_estimate_without_drift_on_a_route_that_starts_straight_shows_no_growth():
+    """30 m straight, a quarter turn, 30 m straight: the estimate is the truth in another frame and scale with 1 cm
+    noise, so whatever it shows as error is the alignment's. Aligned on the straight first 10 % alone, the roll about
+    the road is free and the noise sets it, swinging the second leg off by metres; the alignment must grow until the
+    route turns."""
+    from analysis.live.drift import well_posed_count
+
+    rng = np.random.default_rng(0)
+    leg = np.linspace(0.0, 30.0, 150)
+    arc = np.linspace(0.0, np.pi / 2, 40)
+    xyz = np.concatenate([np.c_[leg, np.zeros(150), np.zeros(150)],
+                          np.c_[30 + 8 * np.sin(arc), 8 - 8 * np.cos(arc), np.zeros(40)],
+                          np.c_[np.full(150, 38.0), 8 + leg, np.zeros(150)]])
+    times = np.arange(len(xyz)) / 10.0
+    gt = np.column_stack([times, xyz, np.tile([0.0, 0.0, 0.0, 1.0], (len(xyz), 1))])
+    est = gt.copy()
+    rotation = Rotation.from_rotvec([0.3, -0.2, 1.0])
+    est[:, 1:4] = 0.5 * rotation.apply(xyz + rng.normal(0, 0.01, xyz.shape)) + np.array([1.0, 2.0, 3.0])
+    assert well_posed_count(xyz, 10) > 150                      # the straight start alone is not enough
+    curve = run_drift(gt, est)
+    assert curve is not None
+    assert curve["error_m"].max() < 0.1, curve["error_m"].max()

@@ -35,6 +35,7 @@ from runners.vocabulary import CLEAN_CONDITION
 
 ALIGN_SHARE = 0.1        # the Sim(3) is fitted on the first 10 % of the distance a run covered
 MIN_ALIGN_POSES = 10     # ... and on at least this many poses (a Sim(3) needs three non-collinear ones)
+MIN_ALIGN_SPREAD = 0.1   # ... extended until the ground truth there spans two directions (2nd / 1st singular value)
 MIN_DRIFT_FRAMES = 300   # a sequence of fewer frames is too short for a drift picture (the heads: 30-160)
 RUN_COLUMNS = ("run_id", "method", "branch", "condition", "severity", "seed")
 CURVE_COLUMNS = (*RUN_COLUMNS, "distance_m", "error_m", "in_alignment")
@@ -67,6 +68,7 @@ def run_drift(gt: np.ndarray, est: np.ndarray, convention: EvaluationConvention 
     n_align = max(int(np.searchsorted(covered, align_share * covered[-1], side="right")), min_align_poses)
     if gt_sync.num_poses < max(min_align_poses, 3) or n_align > gt_sync.num_poses:
         return None
+    n_align = well_posed_count(gt_sync.positions_xyz, n_align)
     try:
         scale = est_sync.align(gt_sync, correct_scale=True, n=n_align)[2]
     except (GeometryException, np.linalg.LinAlgError):
@@ -75,6 +77,21 @@ def run_drift(gt: np.ndarray, est: np.ndarray, convention: EvaluationConvention 
     if not np.isfinite(scale) or scale <= 0 or not np.all(np.isfinite(error)):
         return None
     return pd.DataFrame({"distance_m": distance, "error_m": error, "in_alignment": np.arange(len(error)) < n_align})
+
+
+def well_posed_count(positions: np.ndarray, n_start: int, min_spread: float = MIN_ALIGN_SPREAD) -> int:
+    """The fewest leading poses, at least ``n_start``, whose positions span two directions (the second singular
+    value of the centred positions at least ``min_spread`` of the first), else all of them.
+
+    Why: on collinear positions a Sim(3) cannot fix the roll about the line, so an estimate aligned on a straight
+    start swings about it wherever the route turns later, and that swing would be read as drift. Measured on the
+    KITTI 07 head (its first 10 %, 9 m, is straight): ORB-SLAM3's clean runs ended 12.6 m off after 90 m when aligned
+    there, against a whole-route APE of 0.32 m. A route that never turns is aligned whole (no growth is shown)."""
+    for n in range(n_start, len(positions) + 1):
+        singular = np.linalg.svd(positions[:n] - positions[:n].mean(axis=0), compute_uv=False)
+        if singular[0] > 0 and singular[1] >= min_spread * singular[0]:
+            return n
+    return len(positions)
 
 
 def _estimate(run: pd.Series) -> np.ndarray | None:

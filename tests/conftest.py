@@ -47,3 +47,18 @@ def shared():
     if path is None:
         pytest.skip(SKIP_NO_SHARED)
     return path
+
+
+@pytest.fixture
+def no_shared(tmp_path, monkeypatch):
+    """A clone with no ../shared: every input location unset, a fresh cache, short fetch timeouts; returns the
+    cache (the fetch tests' machine without the shared folder)."""
+    from runners.fetch import TIMEOUT_ENV
+
+    for key in ("archive", "kitti_poses", "sequences", "corruption_samples", "offline", "mirror"):
+        monkeypatch.delenv(ENV_VARS[key], raising=False)
+    (tmp_path / "empty-shared").mkdir()
+    monkeypatch.setenv(ENV_VARS["shared"], str(tmp_path / "empty-shared"))
+    monkeypatch.setenv(ENV_VARS["cache"], str(tmp_path / "cache"))
+    monkeypatch.setenv(TIMEOUT_ENV, "10")
+    return tmp_path / "cache"

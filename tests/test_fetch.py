@@ -34,18 +34,6 @@ def mirror_root(shared, tmp_path_factory):
     return build_mirror(tmp_path_factory.mktemp("mirror"), shared)
 
 
-@pytest.fixture
-def no_shared(tmp_path, monkeypatch):
-    """A clone with no ../shared: every input location unset, a fresh cache; returns the cache."""
-    for key in ("archive", "kitti_poses", "sequences", "corruption_samples", "offline", "mirror"):
-        monkeypatch.delenv(ENV_VARS[key], raising=False)
-    (tmp_path / "empty-shared").mkdir()
-    monkeypatch.setenv(ENV_VARS["shared"], str(tmp_path / "empty-shared"))
-    monkeypatch.setenv(ENV_VARS["cache"], str(tmp_path / "cache"))
-    monkeypatch.setenv(TIMEOUT_ENV, "10")
-    return tmp_path / "cache"
-
-
 def test_cold_fetch_verifies_and_caches_every_small_input(mirror_root, no_shared, monkeypatch, shared, capfd):
     with MirrorServer(mirror_root) as server:
         monkeypatch.setenv(inputs.MIRROR_ENV, server.url)

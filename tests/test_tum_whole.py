@@ -14,8 +14,8 @@ from analysis import report_build
 from analysis.site.build_inputs import CATALOGUED, resolve_build_inputs
 from analysis.site.plan import Grid, PageStatus, Requirement, load_plan
 from runners import inputs
-from runners.config import ENV_VARS, PROJECT_ROOT, resolve_input
-from runners.fetch import FETCHERS, TIMEOUT_ENV, VerificationError, fetch_input
+from runners.config import PROJECT_ROOT, resolve_input
+from runners.fetch import FETCHERS, VerificationError, fetch_input
 from tests.loopback_mirror import MirrorServer, mirror_path
 
 WHOLE, HEAD = inputs.TUM_WHOLE, inputs.TUM_HEAD
@@ -66,17 +66,6 @@ def _mirror(root, shared, n_frames: int):
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes((shared / "sequences" / HEAD / rel).read_bytes())
     return root
-
-
-@pytest.fixture
-def no_shared(tmp_path, monkeypatch):
-    for key in ("archive", "kitti_poses", "sequences", "corruption_samples", "offline", "mirror"):
-        monkeypatch.delenv(ENV_VARS[key], raising=False)
-    (tmp_path / "empty-shared").mkdir()
-    monkeypatch.setenv(ENV_VARS["shared"], str(tmp_path / "empty-shared"))
-    monkeypatch.setenv(ENV_VARS["cache"], str(tmp_path / "cache"))
-    monkeypatch.setenv(TIMEOUT_ENV, "10")
-    return tmp_path / "cache"
 
 
 def test_the_whole_sequence_is_fetched_with_every_frame_and_a_short_one_is_refused(shared, no_shared, monkeypatch,

@@ -74,6 +74,7 @@ class Row:
     fps_cpu: float       # frames per CPU second of the tracker (median over seeds; frames decoded beforehand)
     fps_cpu_with_decode: float
     ape_median_m: float  # over the seeds; NaN seeds (fewer than 3 poses) are left out and counted
+    apes_m: list         # each seed's APE (NaN: no estimate), the spread the seed causes
     n_seeds: int
     n_without_estimate: int
     states: str          # union of the states seen (the noise gap's failure check)
@@ -124,7 +125,7 @@ def measure(code: str, root: Path, tracker: str, name: str, folder: Path, seeds:
     cpu = float(np.median(list(times["seeds"].values())))
     n = times["n_frames"]
     return Row(tracker, name, code, times["version"], n, n / cpu, n / (cpu + times["decode_cpu_s"]),
-               float(np.nanmedian(apes)) if np.isfinite(apes).any() else float("nan"), len(seeds),
+               float(np.nanmedian(apes)) if np.isfinite(apes).any() else float("nan"), apes.tolist(), len(seeds),
                int(np.isnan(apes).sum()), states_seen(runs))
 
 
@@ -206,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = []
         for tracker in args.trackers:
             for name, folder in inputs.items():
-                for _round, (code, root) in zip(range(args.rounds * 2), list(codes.items()) * args.rounds):
+                for code, root in list(codes.items()) * args.rounds:  # baseline, current, baseline, ...
                     r = measure(code, root, tracker, name, folder, seeds, scratch)
                     rows.append(r)
                     print(f"{tracker:9s} {name:32s} {code:8s} {r.version:6s} {r.fps_cpu:7.1f} frames/CPU s  "

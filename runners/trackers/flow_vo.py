@@ -235,7 +235,7 @@ class FlowVO:
         rays_cur = points - (-R.T @ t.ravel())
         rays_cur /= (np.linalg.norm(rays_cur, axis=1, keepdims=True) + 1e-12)
         parallax = np.degrees(np.arccos(np.clip(np.sum(rays_ref * rays_cur, axis=1), -1, 1)))
-        valid = inlier & (depth_ref_unit > 0) & (depth_cur_unit > 0) & (parallax > c.min_parallax_deg)
+        valid = inlier & (parallax > c.min_parallax_deg)  # inlier: in front of both cameras already
         prior = self._prior_scale(index)
         common = valid & np.isfinite(self._ref_depth) & (self._ref_depth > 0)
         if common.sum() >= c.min_scale_tracks:

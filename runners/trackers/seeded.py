@@ -22,7 +22,8 @@ class EssentialMethod(str, Enum):
     ``usac_magsac``: OpenCV's USAC with MAGSAC++ scoring and local optimisation. It scores a model by the
     likelihood of every residual instead of an inlier count at one threshold and refines it on its support, so
     the seed moves the estimate much less: on the KITTI 07 head flow_vo's APE over 5 seeds spread 0.19-1.14 m
-    with plain RANSAC and 0.37-0.39 m with MAGSAC++ (benchmarks/bench_tracker_versions.py)."""
+    with plain RANSAC and 0.38-0.41 m with 0.4.0 (measured during issue 25;
+    ``benchmarks/bench_tracker_versions.py`` records each seed's APE)."""
 
     RANSAC = "ransac"
     USAC_MAGSAC = "usac_magsac"

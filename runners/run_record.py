@@ -7,6 +7,7 @@ import platform
 import shutil
 import socket
 import sys
+import threading
 import uuid
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
@@ -31,6 +32,12 @@ STDERR_FILE = "stderr.txt"
 TRACKER_OUTPUT_DIR = "tracker_output"
 _TEMP_MARK = ".tmp-"
 _OLD_MARK = ".old-"
+
+# Held while a run is committed, and taken for good by a pool worker that is dying (``worker_pool``): once the
+# worker has started killing its trackers because its sweep is gone, the run whose tracker it just killed must
+# not be committed as that tracker's crash by the worker's main thread, racing the exit. Re-entrant, so the
+# SIGTERM handler (which runs on the main thread, possibly inside a commit) can take it too.
+COMMIT_LOCK = threading.RLock()
 
 
 class TimestampSource(str, Enum):
@@ -203,7 +210,11 @@ def commit_run(staging: Path, final_dir: str | Path, record: RunRecord, replace:
     False: a run is recorded exactly once even if two workers raced on it. With ``replace`` the old record is
     moved aside first, so the final path always holds either a complete record or nothing.
     """
-    final_dir = Path(final_dir)
+    with COMMIT_LOCK:
+        return _commit_locked(staging, Path(final_dir), record, replace)
+
+
+def _commit_locked(staging: Path, final_dir: Path, record: RunRecord, replace: bool) -> bool:
     record.files = {
         path.relative_to(staging).as_posix(): sha256_file(path)
         for path in sorted(staging.rglob("*")) if path.is_file() and path.name != RUN_RECORD_FILE

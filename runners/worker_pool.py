@@ -31,6 +31,7 @@ from typing import Any, Callable, Iterator
 import psutil
 
 from runners.process_runner import kill_active_processes
+from runners.run_record import COMMIT_LOCK
 
 _PR_SET_PDEATHSIG = 1
 _POLL_S = 0.25
@@ -38,6 +39,10 @@ _STOP_GRACE_S = 5.0
 
 
 def _exit_now(code: int = 1) -> None:
+    """Kill this worker's trackers and exit, never letting a run whose tracker was just killed be committed:
+    the commit lock is taken first (and never released), so a commit already under way finishes, and none
+    starts after."""
+    COMMIT_LOCK.acquire()
     kill_active_processes()
     os._exit(code)
 

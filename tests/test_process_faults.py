@@ -111,6 +111,48 @@ def test_a_killed_or_interrupted_local_sweep_leaves_no_process_and_starts_no_run
         _kill_all([sweep.pid, *pids])
 
 
+DYING_WORKER = r'''
+import sys, threading, time
+from pathlib import Path
+import runners.process_runner as process_runner
+import runners.worker_pool as worker_pool
+from runners.adapters import RunLimits, TrackerSpec
+from runners.adapters.runner import run_tracker
+from runners.run_paths import RunKey
+
+seq, script, log, root = sys.argv[1:5]
+
+def kill_then_linger():  # the dying worker is slow to exit: its main thread sees the tracker die well before
+    process_runner.kill_active_processes()
+    time.sleep(1.5)
+
+def die_once_started():  # what the watchdog does when the sweep is gone
+    while not (Path(log).is_file() and Path(log).read_text().strip()):
+        time.sleep(0.02)
+    worker_pool._exit_now(3)
+
+worker_pool.kill_active_processes = kill_then_linger
+threading.Thread(target=die_once_started, daemon=True).start()
+spec = TrackerSpec("fake", "embedded", {"script": script, "config": {"mode": "hang", "invocation_log": log}})
+run_tracker(Path(seq), spec, RunKey("a", tracker="fake"), Path(root), limits=RunLimits(timeout_s=60))
+print("the killed run was recorded")
+'''
+
+
+@pytest.mark.timeout(120)
+def test_a_worker_dying_with_its_sweep_never_records_the_run_it_killed(tmp_path):
+    """The race behind a CI failure: the watchdog thread kills the tracker, and the worker's main thread, seeing
+    its tracker end by SIGKILL, committed that run as the tracker's crash before the exit came."""
+    seq = write_kitti_sequence(tmp_path / "a", n_frames=4)
+    script = write_script(tmp_path / "fake.py", EMBEDDED_FAKE)
+    (tmp_path / "dying.py").write_text(DYING_WORKER)
+    done = subprocess.run([sys.executable, str(tmp_path / "dying.py"), str(seq), str(script),
+                           str(tmp_path / "log.txt"), str(tmp_path / "runs")], capture_output=True, text=True,
+                          timeout=90, start_new_session=True)
+    assert done.returncode == 3, done.stdout + done.stderr
+    assert not list((tmp_path / "runs").rglob("run.json"))
+
+
 GENERATION = r'''
 import sys
 from runners.corruptions.generate import VariantSpec, generate_variants

@@ -20,7 +20,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -31,6 +33,8 @@ PROJECT_ROOT = Path(__file__).resolve().parents[1]
 COLD_GOAL_S = 15 * 60  # issue 25: the live pages on the whole shared heads, cold, within 15 min
 WARM_GOAL_S = 60
 RESULT = PROJECT_ROOT / "benchmarks" / "results" / "report_build.json"
+PAGE_LINE = re.compile(r"^\[\s*\d+/\d+\] ")  # the build's line per finished page
+STOP_GRACE_S = 30.0
 
 
 def head_commit() -> str:
@@ -53,13 +57,47 @@ def clone(target: Path, reuse_venv: bool) -> None:
         (target / ".venv").symlink_to(PROJECT_ROOT / ".venv")
 
 
-def run_main_command(root: Path, extra: list[str]) -> tuple[float, int]:
-    """Seconds and exit status of ``bash scripts/report.sh`` in ``root``; its output streams through."""
+def _end_build(process: subprocess.Popen) -> None:
+    """Stop a build still running (this benchmark was interrupted): SIGTERM first, so that the build shuts its
+    kernels and their workers down, then SIGKILL to its whole process group after a grace."""
+    if process.poll() is not None:
+        return
+    os.killpg(process.pid, signal.SIGTERM)
+    try:
+        process.wait(STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        pass
+    try:
+        os.killpg(process.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    process.wait()
+
+
+def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str]]:
+    """Seconds, exit status and page lines of ``bash scripts/report.sh`` in ``root``; its output streams
+    through. The build runs in its own session and never outlives this process (interrupted or killed by
+    SIGTERM, the build is stopped first)."""
     shared = os.environ.get("FOD_SHARED") or str(PROJECT_ROOT.parent / "shared")
     env = {**os.environ, "PYTHONPATH": str(root), "FOD_SHARED": shared}
     started = time.monotonic()
-    status = subprocess.run(["bash", "scripts/report.sh", *extra], cwd=root, env=env).returncode
-    return time.monotonic() - started, status
+    process = subprocess.Popen(["bash", "scripts/report.sh", *extra], cwd=root, env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True)
+    pages: list[str] = []
+    try:
+        for line in process.stdout:
+            sys.stdout.write(line)
+            sys.stdout.flush()
+            if PAGE_LINE.match(line):
+                pages.append(line.rstrip())
+        status = process.wait()
+    finally:
+        _end_build(process)
+    return time.monotonic() - started, status, pages
+
+
+def _exit_on_sigterm(signum: int, frame) -> None:
+    raise SystemExit(128 + signum)  # unwinds through run_main_command's clean-up
 
 
 def verdict(label: str, seconds: float, goal_s: float) -> str:
@@ -75,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=RESULT, help=f"result JSON (default {RESULT.relative_to(PROJECT_ROOT)})")
     parser.add_argument("build_args", nargs="*", help="passed to scripts/report.sh (e.g. -- --grid full)")
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     workdir = args.keep or Path(tempfile.mkdtemp(prefix="fod_bench_report_"))
     target = workdir / "clone" if args.keep is None else workdir
     if target.exists():
@@ -88,11 +127,11 @@ def main(argv: list[str] | None = None) -> int:
               "load_average_at_start": round(os.getloadavg()[0], 2), "build_args": args.build_args,
               "reuse_venv": args.reuse_venv}
     try:
-        cold_s, cold_status = run_main_command(target, args.build_args)
+        cold_s, cold_status, cold_pages = run_main_command(target, args.build_args)
         lines.append(verdict(f"cold (exit {cold_status})", cold_s, COLD_GOAL_S))
-        result.update(cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=COLD_GOAL_S)
+        result.update(cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=COLD_GOAL_S, cold_pages=cold_pages)
         if not args.no_warm:
-            warm_s, warm_status = run_main_command(target, args.build_args)
+            warm_s, warm_status, _ = run_main_command(target, args.build_args)
             lines.append(verdict(f"warm re-run, nothing changed (exit {warm_status})", warm_s, WARM_GOAL_S))
             result.update(warm_s=round(warm_s, 1), warm_exit=warm_status, warm_goal_s=WARM_GOAL_S)
             lines.append(f"warm re-run against the cold build (its baseline, same run): {cold_s / max(warm_s, 1e-9):.0f}x faster")

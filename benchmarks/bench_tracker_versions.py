@@ -180,7 +180,14 @@ def doc_block(result: dict) -> str:
             f"{result['current_version']}; seeds {result['seeds']}; {result['cpu_count']} cores, {result['machine']}. "
             f"Frames per CPU second of the tracker alone (frames decoded first), the faster of "
             f"{result.get('rounds', 1)} alternating rounds; APE: evo, Sim(3), median over the seeds. "
-            f"Explicit-failure states kept on the noise gap: {result['failure_states_kept']}.\n\n" + END_MARKER)
+            f"Explicit-failure states kept on the noise gap: {_kept_text(result['failure_states_kept'])}.\n\n"
+            + END_MARKER)
+
+
+def _kept_text(kept: dict[str, bool]) -> str:
+    """``flow_vo`` yes, ``sparse_vo`` yes: a reader's sentence, not a Python dict."""
+    return ", ".join(f"`{tracker}` ({', '.join(FAILURE_STATES[tracker])}) {'yes' if ok else 'NO'}"
+                     for tracker, ok in sorted(kept.items()))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -69,15 +69,18 @@ pages:
     parameters: {seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]},
                  families: [[image_space, gaussian_noise], [image_space, shot_noise], [image_space, impulse_noise], [image_space, motion_blur], [image_space, snow], [image_space, frost], [geometry_aware, iso_noise], [geometry_aware, low_light], [geometry_aware, near_focus], [geometry_aware, far_focus], [geometry_aware, rain], [geometry_aware, fog], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
     full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}, families: paper}
+  # The coherence pages' default grid leaves severity 5 to --grid full: at 192x144 sparse_vo fails most severity-5
+  # settings, so only 4 of a page's 24 paired settings were at severity 5 (fresh-clone build of 2026-12-20), for
+  # a third of its tracker time.
   - notebook: live_coherence.ipynb
     requires: []
-    parameters: {seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
-    full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
+    parameters: {seeds: [0, 1], severities: [1, 3], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
+    full: {seeds: [0, 1, 2], severities: [1, 3, 5], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
   - notebook: live_coherence_evolving.ipynb
     source: live_coherence.ipynb
     requires: []
-    parameters: {coherent_mode: evolving, seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
-    full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
+    parameters: {coherent_mode: evolving, seeds: [0, 1], severities: [1, 3], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
+    full: {seeds: [0, 1, 2], severities: [1, 3, 5], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
   # The same live-study notebook on the shared real sequences, whole (KITTI 07: 160 frames, about 90 m; TUM fr1_xyz: 90;
   # issue 25), on the long page's grid: clean, the three rho pairs and gaussian_noise at severity 3, 2 seeds,
   # ORB-SLAM3 (the real explicit-failure system) and flow_vo (silent drift) on every family. Severity 3 only: with

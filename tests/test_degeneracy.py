@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from test_live_records import SEQ, _commit, _similar_copy  # noqa: F401 (the live-record fixtures' helpers)
 
 from analysis.core import null_model
+from analysis.core.convention import convention_from
 from analysis.core.degeneracy import (
     DEGENERACY_COLUMNS,
     RunVerdict,
@@ -153,6 +154,22 @@ def test_the_null_is_seeded_and_cached_by_the_ground_truth(tmp_path):
     assert null_model.null_model("s", other, n_draws=20, cache_root=tmp_path).fingerprint != first.fingerprint
     assert len(list(tmp_path.iterdir())) == 2
     assert compute_null("s", gt, n_draws=20, seed=1).draws != first.draws
+
+
+def test_a_null_is_shared_across_tolerances_only_while_the_ground_truths_stamps_make_it_so(tmp_path):
+    """The null's estimates carry the ground truth's own stamps: with increasing stamps every tolerance pairs
+    each with itself, so a null computed at 0.01 s is the one at 0.05 s (read back, not recomputed); with a
+    repeated stamp the tolerance can change the pairs, and it stays in the key."""
+    gt = tum_rows(drive(60))
+    tight = null_model.null_model("s", gt, n_draws=20, cache_root=tmp_path)
+    loose = null_model.null_model("s", gt, {"max_diff": 0.05}, n_draws=20, cache_root=tmp_path)
+    assert loose == tight and len(list(tmp_path.iterdir())) == 1
+    assert compute_null("s", gt, convention_from(max_diff=0.05), n_draws=20) == tight
+    repeated = gt.copy()
+    repeated[1, 0] = repeated[0, 0]
+    null_model.null_model("r", repeated, n_draws=20, cache_root=tmp_path)
+    null_model.null_model("r", repeated, {"max_diff": 0.05}, n_draws=20, cache_root=tmp_path)
+    assert len(list(tmp_path.glob("r--*"))) == 2
 
 
 def test_shuffled_steps_keep_the_routes_own_step_lengths():

@@ -155,10 +155,39 @@ def test_records_are_cached_and_invalidated_by_content(tmp_path, truths, monkeyp
     next(cache_root.glob("g__m__run1--*.json")).write_text("{ half")
     calls = []
     real = evaluate._evaluate_task
-    monkeypatch.setattr(evaluate, "_evaluate_task", lambda t, c: calls.append(t.run_id) or real(t, c))
+    monkeypatch.setattr(evaluate, "_evaluate_task", lambda t, c, *memo: calls.append(t.run_id) or real(t, c, *memo))
     third = evaluate_runs([changed, *tasks[1:]], arrays, workers=1, cache_root=cache_root, progress=False)
     assert sorted(calls) == ["g/m/run0", "g/m/run1"]
     assert third["g/m/run0"]["metrics"] == first["g/m/run0"]["metrics"]
+
+
+def test_another_tolerance_that_pairs_the_same_poses_reuses_the_result_and_one_that_does_not_recomputes(
+        tmp_path, truths, monkeypatch):
+    """The audit's sensitivity grid evaluates the archive again under each tolerance: a run whose association
+    is unchanged is read back (the tolerance is not part of what decides its metrics), a run whose association
+    changes is evaluated again, never served the other tolerance's numbers."""
+    gt = truths["00"]
+    tasks = _tasks(tmp_path, truths)[:2]
+    shifted = gt.data[::3].copy()
+    shifted[:, 0] += 0.03  # 30 ms late: unpaired at 0.01 s, paired at 0.05 s
+    shifted[:, 1:4] *= 0.5
+    path = tmp_path / "late.txt"
+    np.savetxt(path, shifted, fmt="%.9f")
+    tasks.append(EvalTask("g/m/late", str(path), sha256_file(path), "00", gt.fingerprint))
+    arrays, cache_root = {"00": gt.data}, tmp_path / "evaluation"
+    tight = evaluate_runs(tasks, arrays, workers=1, cache_root=cache_root, progress=False)
+    computed = []
+    real = evaluate.evaluate_associated
+    monkeypatch.setattr(evaluate, "evaluate_associated", lambda *a: computed.append(1) or real(*a))
+    loose = evaluate_runs(tasks, arrays, workers=1, cache_root=cache_root, progress=False,
+                          convention={"max_diff": 0.05})
+    assert len(computed) == 1  # only the late run's association changed
+    for task in tasks[:2]:
+        assert loose[task.run_id]["metrics"] == tight[task.run_id]["metrics"]
+        assert loose[task.run_id]["convention"]["max_diff"] == 0.05 and loose[task.run_id]["key"] != tight[task.run_id]["key"]
+    assert tight["g/m/late"]["outcome"] == "UNASSOCIABLE" and loose["g/m/late"]["outcome"] == "OK"
+    fresh = evaluate_runs(tasks, arrays, workers=1, cache=False, progress=False, convention={"max_diff": 0.05})
+    assert {k: v["metrics"] for k, v in fresh.items()} == {k: v["metrics"] for k, v in loose.items()}
 
 
 def test_process_pool_matches_inline(tmp_path, truths):

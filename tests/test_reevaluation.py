@@ -107,3 +107,24 @@ def test_index_pairs_equal_evos():
     for n, delta, all_pairs in ((10, 1, False), (10, 3, False), (10, 3, True), (4541, 1, False), (5, 7, True)):
         expected = np.array(filters.filter_pairs_by_index(list(range(n)), delta, all_pairs)).reshape(-1, 2)
         np.testing.assert_array_equal(reevaluation.pairs_by_index(n, delta, all_pairs).reshape(-1, 2), expected)
+
+
+def test_another_tolerance_that_pairs_the_same_poses_reads_the_record_back(archive, rows, kitti00, tmp_path,
+                                                                           monkeypatch):
+    """The sensitivity grid re-evaluates every run under each tolerance: a run whose time association does not
+    change is read back, one whose association changes is recomputed, and both equal an uncached evaluation."""
+    tight = reevaluation.reevaluate_table(rows, archive, {"00": kitti00}, cache_root=tmp_path, progress=False)
+    computed = []
+    real = reevaluation.reevaluate_arrays
+    monkeypatch.setattr(reevaluation, "reevaluate_arrays", lambda *a: computed.append(1) or real(*a))
+    for max_diff in (0.011, 0.5):
+        convention = convention_from(max_diff=max_diff)
+        computed.clear()
+        cached = reevaluation.reevaluate_table(rows, archive, {"00": kitti00}, cache_root=tmp_path, progress=False,
+                                               convention=convention)
+        fresh = reevaluation.reevaluate_table(rows, archive, {"00": kitti00}, cache=False, progress=False,
+                                              convention=convention)
+        pd.testing.assert_frame_equal(cached, fresh)
+        changed = (cached["time_n_assoc"] != tight["time_n_assoc"]).sum()
+        assert len(computed) == len(rows) + changed  # the uncached pass computes all; the cached one the changed
+    assert changed > 0  # at 0.5 s the association widens, and those runs were recomputed

@@ -46,6 +46,8 @@ from runners.trajectory_io import TrajectoryFormatError, overflowing_row, read_t
 from runners.worker_pool import inheriting_context, worker_pool
 
 SCHEMA = "failure-or-drift/audit-reevaluation/4"  # 4: path length and local drift per association
+MEMO_SCHEMA = "failure-or-drift/audit-reevaluation-by-association/1"
+MEMO_DIR = "by_association"  # under the audit cache: results keyed by the time association's pairs
 MIN_ASSOCIATED = 3
 RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pairs
 
@@ -288,17 +290,43 @@ def reevaluate_arrays(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray, gt_
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(gts: dict[str, np.ndarray], convention: dict, rpe_delta_m: float) -> None:
+def _init_worker(gts: dict[str, np.ndarray], convention: dict, rpe_delta_m: float,
+                 memo: tuple[str, str] | None = None) -> None:
     _WORKER.clear()
     _WORKER.update(gts={k: (v, se3_from_tum(v)) for k, v in gts.items()}, convention=convention_from(convention),
-                   rpe_delta_m=rpe_delta_m)
+                   rpe_delta_m=rpe_delta_m, memo=memo)
 
 
-def _evaluate_one(seq: str, est_path: str, frames_path: str) -> dict[str, Any]:
+def association_key(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray, convention: EvaluationConvention,
+                    rpe_delta_m: float, version: str) -> str:
+    """The key of a record by what decides it. The tolerance enters only through the pairs it makes (the
+    frame-index half never uses it): under another tolerance that pairs the same poses, the record is the same.
+    With no pair at all the tolerance stays in the key (the record's message names it)."""
+    gt_ids, est_ids = _time_pairs(gt[:, 0], est[:, 0], convention.max_diff)
+    rest = {name: value for name, value in convention.as_dict().items() if name != "max_diff"}
+    return record_cache.content_key({
+        "est": sha256_bytes(np.ascontiguousarray(est).tobytes()), "gt": sha256_bytes(np.ascontiguousarray(gt).tobytes()),
+        "frames": sha256_bytes(pd.util.hash_pandas_object(frames, index=True).values.tobytes()),
+        "pairs": sha256_bytes(gt_ids.tobytes() + est_ids.tobytes()) if len(gt_ids) else {"none": convention.max_diff},
+        "convention": rest, "rpe_delta_m": float(rpe_delta_m), "code": version})
+
+
+def _evaluate_one(seq: str, est_path: str, frames_path: str, run_id: str = "run") -> dict[str, Any]:
     gt, gt_se3 = _WORKER["gts"][seq]
+    convention, rpe_delta_m = _WORKER["convention"], _WORKER["rpe_delta_m"]
     try:
-        return reevaluate_arrays(read_tum_array(est_path), read_frame_index(frames_path), gt, gt_se3,
-                                 _WORKER["convention"], _WORKER["rpe_delta_m"])
+        est, frames = read_tum_array(est_path), read_frame_index(frames_path)
+        if _WORKER.get("memo") is None:
+            return reevaluate_arrays(est, frames, gt, gt_se3, convention, rpe_delta_m)
+        folder, version = _WORKER["memo"]
+        key = association_key(est, frames, gt, convention, rpe_delta_m, version)
+        path = record_cache.record_file(folder, run_id, key)
+        stored = record_cache.read_record(path, key, MEMO_SCHEMA)
+        if stored is not None:
+            return stored["result"]
+        result = reevaluate_arrays(est, frames, gt, gt_se3, convention, rpe_delta_m)
+        record_cache.write_record(path, {"schema": MEMO_SCHEMA, "key": key, "result": result})
+        return result
     except (TrajectoryFormatError, ValueError) as exc:
         return {"error": f"{est_path}: {exc}"}
 
@@ -357,7 +385,8 @@ def _compute(todo: list, gts: dict[str, np.ndarray], convention: EvaluationConve
     if not todo:
         return
     needed = {item[1] for item in todo}
-    initargs = ({k: v for k, v in gts.items() if k in needed}, convention.as_dict(), float(rpe_delta_m))
+    memo = (str(Path(todo[0][5]).parent / MEMO_DIR), code_version()) if cache else None
+    initargs = ({k: v for k, v in gts.items() if k in needed}, convention.as_dict(), float(rpe_delta_m), memo)
     bar = tqdm(total=len(todo), desc="re-evaluating by frame index", unit="run", disable=not progress)
 
     def finish(item: tuple, result: dict) -> None:
@@ -373,11 +402,11 @@ def _compute(todo: list, gts: dict[str, np.ndarray], convention: EvaluationConve
         if workers <= 1 or len(todo) <= 1:
             _init_worker(*initargs)
             for item in todo:
-                finish(item, _evaluate_one(item[1], item[2], item[3]))
+                finish(item, _evaluate_one(item[1], item[2], item[3], item[0]))
         else:
             todo = sorted(todo, key=lambda item: -os.path.getsize(item[2]))  # heaviest first
             with worker_pool(workers, mp_context=inheriting_context(), initializer=_init_worker, initargs=initargs) as pool:
-                futures = {pool.submit(_evaluate_one, item[1], item[2], item[3]): item for item in todo}
+                futures = {pool.submit(_evaluate_one, item[1], item[2], item[3], item[0]): item for item in todo}
                 for future in as_completed(futures):
                     finish(futures[future], future.result())
     finally:

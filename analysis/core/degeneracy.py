@@ -26,7 +26,6 @@ verdict: missing stays missing.
 """
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Callable
@@ -106,17 +105,18 @@ def no_information_ape(gt_positions: np.ndarray) -> float:
 
 
 def _sim3_scale(gt_sync, est_sync, ids: np.ndarray) -> float:
-    """Sim(3) scale aligning the estimate's poses ``ids`` onto the ground truth's (evo Umeyama), NaN if undefined."""
-    from evo.core.geometry import GeometryException
+    """Sim(3) scale aligning the estimate's poses ``ids`` onto the ground truth's, NaN if undefined.
+
+    evo's Umeyama on the positions, which is what ``PoseTrajectory3D.align(correct_scale=True)`` fits: only the
+    scale is kept, so the trajectories are neither copied nor transformed (on a 4500-pose KITTI run that copy
+    and transform were most of the cost)."""
+    from evo.core.geometry import GeometryException, umeyama_alignment
 
     if len(ids) < MIN_POSES_PER_THIRD:
         return float("nan")
-    est_part, gt_part = copy.deepcopy(est_sync), copy.deepcopy(gt_sync)
-    est_part.reduce_to_ids(ids)
-    gt_part.reduce_to_ids(ids)
     try:
         with np.errstate(all="ignore"):
-            _, _, scale = est_part.align(gt_part, correct_scale=True)
+            _, _, scale = umeyama_alignment(est_sync.positions_xyz[ids].T, gt_sync.positions_xyz[ids].T, True)
     except (GeometryException, np.linalg.LinAlgError, ValueError):
         return float("nan")
     return float(scale) if np.isfinite(scale) and scale > 0 else float("nan")

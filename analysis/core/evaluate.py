@@ -27,7 +27,7 @@ from analysis.core.convention import (
 )
 from analysis.core.degeneracy import DEGENERACY_COLUMNS, ape_ratio, degeneracy_metrics, local_drift_pct
 from analysis.core.table_status import RunStatus
-from runners.atomic_io import atomic_write_json
+from runners.atomic_io import atomic_write_json, sha256_bytes
 from runners.code_version import source_code_version
 from runners.config import cache_dir
 from runners.progress import tqdm
@@ -41,6 +41,8 @@ from runners.trajectory_io import (
 from runners.worker_pool import inheriting_context, worker_pool
 
 RECORD_SCHEMA = "failure-or-drift/evaluation/1"
+MEMO_SCHEMA = "failure-or-drift/evaluation-by-association/1"
+MEMO_DIR = "by_association"  # under the evaluation cache: results keyed by the poses an association paired
 # The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.core.convention).
 ARCHIVE_CONVENTION: dict[str, Any] = DEFAULT_CONVENTION.as_dict()
 # paths under the project root: the modules whose source decides a record
@@ -68,16 +70,36 @@ def evaluate_pair(gt: PoseTrajectory3D, est: PoseTrajectory3D, *, max_diff: floa
         alignment = Alignment.SIM3 if correct_scale else Alignment.SE3
     convention = convention_from(max_diff=max_diff, alignment=alignment, rpe_delta=rpe_delta, rpe_unit=rpe_unit,
                                  rpe_all_pairs=rpe_all_pairs)
-    out: dict[str, Any] = {"n_gt": int(gt.num_poses), "n_est": int(est.num_poses), "n_assoc": 0,
-                           "coverage": 0.0, "t_first": float("nan"), "t_last": float("nan"),
-                           "time_span_s": float("nan"), "ape_rmse": float("nan"), "rpe_rmse": float("nan"),
-                           "scale": float("nan"), "associable": False, "error": None,
-                           **dict.fromkeys(DEGENERACY_COLUMNS, float("nan"))}
+    associated = associate(gt, est, max_diff)
+    return evaluate_associated(gt, est, associated, convention) if isinstance(associated, tuple) else associated
+
+
+def _empty_result(gt: PoseTrajectory3D, est: PoseTrajectory3D) -> dict[str, Any]:
+    return {"n_gt": int(gt.num_poses), "n_est": int(est.num_poses), "n_assoc": 0,
+            "coverage": 0.0, "t_first": float("nan"), "t_last": float("nan"),
+            "time_span_s": float("nan"), "ape_rmse": float("nan"), "rpe_rmse": float("nan"),
+            "scale": float("nan"), "associable": False, "error": None,
+            **dict.fromkeys(DEGENERACY_COLUMNS, float("nan"))}
+
+
+def associate(gt: PoseTrajectory3D, est: PoseTrajectory3D,
+              max_diff: float) -> tuple[PoseTrajectory3D, PoseTrajectory3D] | dict[str, Any]:
+    """evo's nearest-time association (copies), or the unassociable result saying why."""
     try:
-        gt_sync, est_sync = sync.associate_trajectories(gt, est, max_diff=max_diff)
+        return sync.associate_trajectories(gt, est, max_diff=max_diff)
     except sync.SyncException as exc:
+        out = _empty_result(gt, est)
         out["error"] = f"no pose associates with ground truth within {max_diff} s ({exc})"
         return out
+
+
+def evaluate_associated(gt: PoseTrajectory3D, est: PoseTrajectory3D,
+                        associated: tuple[PoseTrajectory3D, PoseTrajectory3D],
+                        convention: EvaluationConvention) -> dict[str, Any]:
+    """``evaluate_pair``'s result from an association already made: a function of the associated poses and
+    the convention's alignment and RPE, never of the tolerance that found them (see ``association_key``)."""
+    out = _empty_result(gt, est)
+    gt_sync, est_sync = associated
     n = int(gt_sync.num_poses)
     out.update(n_assoc=n, coverage=n / gt.num_poses if gt.num_poses else float("nan"),
                t_first=float(gt_sync.timestamps[0]), t_last=float(gt_sync.timestamps[-1]),
@@ -152,9 +174,24 @@ def _init_worker(gt_arrays: dict[str, np.ndarray]) -> None:
         _WORKER_GT[key] = traj
 
 
-def _evaluate_task(task: EvalTask, convention: dict) -> dict:
+def association_key(task: EvalTask, associated: tuple[PoseTrajectory3D, PoseTrajectory3D], convention: dict,
+                    version: str) -> str:
+    """The key of a result by what decides it: the associated poses themselves (stamps, positions and
+    orientations of both sides), the estimate and ground truth they came from, the alignment and RPE, the code.
+    The tolerance is left out on purpose: another tolerance that pairs the same poses (most runs of the audit's
+    sensitivity grid, whose tolerances differ by tens of milliseconds on 10 Hz stamps) gets the same result."""
+    arrays = [part for traj in associated
+              for part in (traj.timestamps, traj.positions_xyz, traj.orientations_quat_wxyz)]
+    pairs = sha256_bytes(b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in arrays))
+    rest = {name: value for name, value in convention.items() if name != "max_diff"}
+    return record_cache.content_key({"est": task.est_sha256, "gt": task.gt_fingerprint, "pairs": pairs,
+                                     "convention": rest, "code": version})
+
+
+def _evaluate_task(task: EvalTask, convention: dict, memo: tuple[Path, str] | None = None) -> dict:
     """Load, validate and evaluate one run (runs in a worker); every problem becomes the record's outcome, a
-    run-table status value (``analysis.core.table_status.RunStatus``: OK, EMPTY, MALFORMED, INPUT_MISSING, UNASSOCIABLE)."""
+    run-table status value (``analysis.core.table_status.RunStatus``: OK, EMPTY, MALFORMED, INPUT_MISSING, UNASSOCIABLE).
+    ``memo`` (folder, code version): reuse the result of an earlier evaluation that paired the same poses."""
     try:
         est = trajectory_from_array(read_tum_array(task.est_path), name=task.run_id)
     except EmptyTrajectoryError as exc:
@@ -163,11 +200,32 @@ def _evaluate_task(task: EvalTask, convention: dict) -> dict:
         return {"outcome": RunStatus.MALFORMED.value, "message": str(exc)}
     except FileNotFoundError as exc:
         return {"outcome": RunStatus.INPUT_MISSING.value, "message": str(exc)}
-    result = evaluate_pair(_WORKER_GT[task.gt_key], est, **convention)
+    gt = _WORKER_GT[task.gt_key]
+    associated = associate(gt, est, convention["max_diff"])
+    if not isinstance(associated, tuple):
+        result = associated
+    else:
+        result = _memoised(task, gt, est, associated, convention, memo)
     if not result["associable"]:
         return {"outcome": RunStatus.UNASSOCIABLE.value, "message": f"{task.est_path}: {result['error']}",
                 "metrics": result}
     return {"outcome": RunStatus.OK.value, "message": "", "metrics": result}
+
+
+def _memoised(task: EvalTask, gt: PoseTrajectory3D, est: PoseTrajectory3D,
+              associated: tuple[PoseTrajectory3D, PoseTrajectory3D], convention: dict,
+              memo: tuple[Path, str] | None) -> dict:
+    if memo is None:
+        return evaluate_associated(gt, est, associated, convention_from(convention))
+    folder, version = memo
+    key = association_key(task, associated, convention, version)
+    path = record_cache.record_file(folder, task.run_id, key)
+    stored = record_cache.read_record(path, key, MEMO_SCHEMA)
+    if stored is not None:
+        return stored["metrics"]
+    result = evaluate_associated(gt, est, associated, convention_from(convention))
+    record_cache.write_record(path, {"schema": MEMO_SCHEMA, "key": key, "run_id": task.run_id, "metrics": result})
+    return result
 
 
 def _make_record(task: EvalTask, key: str, version: str, convention: dict, body: dict) -> dict:
@@ -180,7 +238,8 @@ def _make_record(task: EvalTask, key: str, version: str, convention: dict, body:
 
 def _evaluate_and_store(task: EvalTask, key: str, path: Path, version: str, convention: dict, cache: bool) -> dict:
     """Evaluate one task and (``cache``) write its record atomically, in the worker: writes overlap compute."""
-    record = _make_record(task, key, version, convention, _evaluate_task(task, convention))
+    memo = (path.parent / MEMO_DIR, version) if cache else None
+    record = _make_record(task, key, version, convention, _evaluate_task(task, convention, memo))
     if cache:
         atomic_write_json(path, record)
     return record

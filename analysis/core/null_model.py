@@ -26,7 +26,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -41,6 +41,7 @@ from runners.config import cache_dir
 NULL_SCHEMA = "failure-or-drift/null-model/1"
 DEFAULT_DRAWS = 200
 DEFAULT_SEED = 0
+NULL_WORKERS = 2  # processes computing a table's missing nulls (the build's 2 cores)
 SPAN_STEPS = 200  # spans are quantised to 1/200 of the sequence: runs over the same stretch share one null
 MIN_NULL_POSES = 6
 REPORTED_QUANTILES: tuple[float, ...] = (0.01, 0.05, 0.5)
@@ -212,6 +213,16 @@ def null_cache_dir() -> Path:
     return cache_dir() / "null_models"
 
 
+def _deciding_convention(convention: EvaluationConvention, gt: np.ndarray) -> dict[str, Any]:
+    """The convention's values a null depends on. Its estimates are stamped with the ground truth's own times,
+    so when those are strictly increasing every tolerance pairs each stamp with itself: the tolerance is then
+    left out, and the audit's sensitivity grid (one evaluation per tolerance) reuses the nulls."""
+    parts = convention.as_dict()
+    if len(gt) > 1 and bool(np.all(np.diff(gt[:, 0]) > 0)):
+        parts.pop("max_diff")
+    return parts
+
+
 def null_model(sequence: str, gt: np.ndarray, convention: EvaluationConvention | Mapping | None = None, *,
                n_draws: int = DEFAULT_DRAWS, seed: int = DEFAULT_SEED, cache: bool = True,
                cache_root: str | Path | None = None) -> NullModel:
@@ -219,8 +230,8 @@ def null_model(sequence: str, gt: np.ndarray, convention: EvaluationConvention |
     convention = convention_from(convention)
     gt = np.asarray(gt, dtype=float)
     digest = sha256_bytes(np.ascontiguousarray(gt).tobytes())
-    key = record_cache.content_key({"gt": digest, "convention": convention.as_dict(), "draws": n_draws,
-                                    "seed": seed, "code": code_version()})
+    key = record_cache.content_key({"gt": digest, "convention": _deciding_convention(convention, gt),
+                                    "draws": n_draws, "seed": seed, "code": code_version()})
     path = record_cache.record_file(Path(cache_root) if cache_root else null_cache_dir(), f"{sequence}", key)
     cached = record_cache.read_record(path, key, NULL_SCHEMA) if cache else None
     if cached is not None:
@@ -254,34 +265,38 @@ def attach_nulls(table: pd.DataFrame, gt_arrays: Mapping[str, np.ndarray],
         out[name] = np.nan
     if out.empty or "ape_ratio" not in out:
         return out
-    models: dict[tuple[str, int, int], NullModel] = {}
+    spans: dict[object, tuple[str, int, int]] = {}
     for index, row in out.iterrows():
         gt = gt_arrays.get(str(row["sequence"]))
         if gt is None or not np.isfinite(row["ape_ratio"]):
             continue
         span = span_rows(gt, float(row["t_first"]), float(row["t_last"]))
-        if span is None:
-            continue
-        key = (str(row["sequence"]), *span)
-        if key not in models:
-            models[key] = null_model(str(row["sequence"]), gt[span[0]:span[1]], convention, n_draws=n_draws,
-                                     seed=seed, cache=cache, cache_root=cache_root)
+        if span is not None:
+            spans[index] = (str(row["sequence"]), *span)
+    models = _models(sorted(set(spans.values())), gt_arrays, convention, n_draws, seed, cache, cache_root)
+    for index, key in spans.items():
         model = models[key]
         out.loc[index, list(NULL_COLUMNS)] = [model.quantile(0.01), model.quantile(0.05), model.quantile(0.5),
-                                              model.trivial_min, model.share_at_or_below(float(row["ape_ratio"])),
+                                              model.trivial_min, model.share_at_or_below(float(out.at[index, "ape_ratio"])),
                                               model.n_draws]
     return out
 
 
-def null_models(gt_arrays: Mapping[str, np.ndarray], convention: EvaluationConvention | Mapping | None = None,
-                **kwargs) -> dict[str, NullModel]:
-    """Each sequence's null over its whole ground truth (what the figures and the null table show)."""
-    return {seq: null_model(seq, gt, convention, **kwargs) for seq, gt in gt_arrays.items()
-            if gt is not None and len(gt) >= MIN_NULL_POSES}
+def _one_model(key: tuple[str, int, int], gt: np.ndarray, convention, n_draws: int, seed: int, cache: bool,
+               cache_root) -> tuple[tuple[str, int, int], NullModel]:
+    return key, null_model(key[0], gt, convention, n_draws=n_draws, seed=seed, cache=cache, cache_root=cache_root)
 
 
-def null_quantile_table(gt_arrays: Mapping[str, np.ndarray], convention: EvaluationConvention | Mapping | None = None,
-                        **kwargs) -> pd.DataFrame:
-    """One row per sequence: its whole ground truth's null quantiles and deterministic estimates' ratios."""
-    return pd.DataFrame([{"sequence": seq, "poses": model.n_poses, **model.summary()}
-                         for seq, model in null_models(gt_arrays, convention, **kwargs).items()])
+def _models(keys: list[tuple[str, int, int]], gt_arrays: Mapping[str, np.ndarray], convention, n_draws: int,
+            seed: int, cache: bool, cache_root) -> dict[tuple[str, int, int], NullModel]:
+    """The null of every (sequence, span): each is seconds of single-threaded draws on a KITTI route and they
+    are independent, so a cold archive table computes them two at a time (cached ones are only read)."""
+    jobs = [(key, gt_arrays[key[0]][key[1]:key[2]]) for key in keys]
+    if len(jobs) < 2:
+        return dict(_one_model(key, gt, convention, n_draws, seed, cache, cache_root) for key, gt in jobs)
+    from concurrent.futures import as_completed
+
+    from runners.worker_pool import inheriting_context, worker_pool
+    with worker_pool(min(NULL_WORKERS, len(jobs)), mp_context=inheriting_context()) as pool:
+        futures = [pool.submit(_one_model, key, gt, convention, n_draws, seed, cache, cache_root) for key, gt in jobs]
+        return dict(future.result() for future in as_completed(futures))

@@ -21,6 +21,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import shutil
 import signal
 import subprocess
@@ -74,10 +75,17 @@ def _end_build(process: subprocess.Popen) -> None:
     process.wait()
 
 
-def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str]]:
-    """Seconds, exit status and page lines of ``bash scripts/report.sh`` in ``root``; its output streams
-    through. The build runs in its own session and never outlives this process (interrupted or killed by
-    SIGTERM, the build is stopped first)."""
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str], float]:
+    """Seconds, exit status, page lines and CPU seconds of ``bash scripts/report.sh`` in ``root``; its output
+    streams through. The build runs in its own session and never outlives this process (interrupted or killed
+    by SIGTERM, the build is stopped first). The CPU seconds are those of every descendant that was waited for
+    (kernels, pool workers, trackers): against wall time x cores they say how much of the machine the build used."""
+    cpu_before = _children_cpu_s()
     shared = os.environ.get("FOD_SHARED") or str(PROJECT_ROOT.parent / "shared")
     env = {**os.environ, "PYTHONPATH": str(root), "FOD_SHARED": shared}
     started = time.monotonic()
@@ -93,7 +101,7 @@ def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str
         status = process.wait()
     finally:
         _end_build(process)
-    return time.monotonic() - started, status, pages
+    return time.monotonic() - started, status, pages, _children_cpu_s() - cpu_before
 
 
 def _exit_on_sigterm(signum: int, frame) -> None:
@@ -127,11 +135,14 @@ def main(argv: list[str] | None = None) -> int:
               "load_average_at_start": round(os.getloadavg()[0], 2), "build_args": args.build_args,
               "reuse_venv": args.reuse_venv}
     try:
-        cold_s, cold_status, cold_pages = run_main_command(target, args.build_args)
+        cold_s, cold_status, cold_pages, cold_cpu_s = run_main_command(target, args.build_args)
         lines.append(verdict(f"cold (exit {cold_status})", cold_s, COLD_GOAL_S))
-        result.update(cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=COLD_GOAL_S, cold_pages=cold_pages)
+        utilisation = cold_cpu_s / max(cold_s * (nproc or 1), 1e-9)
+        lines.append(f"cold build CPU: {cold_cpu_s / 60:.1f} CPU min, {utilisation:.0%} of {nproc} cores over its wall time")
+        result.update(cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=COLD_GOAL_S, cold_pages=cold_pages,
+                      cold_cpu_s=round(cold_cpu_s, 1), cold_cpu_utilisation=round(utilisation, 3))
         if not args.no_warm:
-            warm_s, warm_status, _ = run_main_command(target, args.build_args)
+            warm_s, warm_status, _, _ = run_main_command(target, args.build_args)
             lines.append(verdict(f"warm re-run, nothing changed (exit {warm_status})", warm_s, WARM_GOAL_S))
             result.update(warm_s=round(warm_s, 1), warm_exit=warm_status, warm_goal_s=WARM_GOAL_S)
             lines.append(f"warm re-run against the cold build (its baseline, same run): {cold_s / max(warm_s, 1e-9):.0f}x faster")

@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import psutil
+
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 COLD_GOAL_S = 15 * 60  # issue 25: the live pages on the whole shared heads, cold, within 15 min
 WARM_GOAL_S = 60
@@ -80,12 +82,21 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+def _machine_busy_s() -> tuple[float, float]:
+    """(busy, total) CPU seconds of the whole machine so far (/proc/stat): the build's share where nothing else runs.
+    Why beside the children's rusage: processes whose parent never waits for them (a pool's forkserver and its
+    workers, reparented when their kernel exits) are missing from that."""
+    times = psutil.cpu_times()
+    total = sum(times)
+    return total - times.idle - getattr(times, "iowait", 0.0), total
+
+
 def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str], float]:
     """Seconds, exit status, page lines and CPU seconds of ``bash scripts/report.sh`` in ``root``; its output
     streams through. The build runs in its own session and never outlives this process (interrupted or killed
     by SIGTERM, the build is stopped first). The CPU seconds are those of every descendant that was waited for
     (kernels, pool workers, trackers): against wall time x cores they say how much of the machine the build used."""
-    cpu_before = _children_cpu_s()
+    cpu_before, machine_before = _children_cpu_s(), _machine_busy_s()
     shared = os.environ.get("FOD_SHARED") or str(PROJECT_ROOT.parent / "shared")
     env = {**os.environ, "PYTHONPATH": str(root), "FOD_SHARED": shared}
     started = time.monotonic()
@@ -101,7 +112,11 @@ def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str
         status = process.wait()
     finally:
         _end_build(process)
-    return time.monotonic() - started, status, pages, _children_cpu_s() - cpu_before
+    busy, total = (after - before for after, before in zip(_machine_busy_s(), machine_before))
+    print(f"machine busy {busy / max(total, 1e-9):.0%} of its CPU time during this build "
+          f"({busy / 60:.1f} of {total / 60:.1f} CPU min); the build's waited-for processes: "
+          f"{(_children_cpu_s() - cpu_before) / 60:.1f} CPU min", flush=True)
+    return time.monotonic() - started, status, pages, busy
 
 
 def _exit_on_sigterm(signum: int, frame) -> None:
@@ -138,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
         cold_s, cold_status, cold_pages, cold_cpu_s = run_main_command(target, args.build_args)
         lines.append(verdict(f"cold (exit {cold_status})", cold_s, COLD_GOAL_S))
         utilisation = cold_cpu_s / max(cold_s * (nproc or 1), 1e-9)
-        lines.append(f"cold build CPU: {cold_cpu_s / 60:.1f} CPU min, {utilisation:.0%} of {nproc} cores over its wall time")
+        lines.append(f"cold build: machine busy {cold_cpu_s / 60:.1f} CPU min, {utilisation:.0%} of {nproc} cores over "
+                     f"its wall time (nothing else should run while it is measured)")
         result.update(cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=COLD_GOAL_S, cold_pages=cold_pages,
                       cold_cpu_s=round(cold_cpu_s, 1), cold_cpu_utilisation=round(utilisation, 3))
         if not args.no_warm:

@@ -300,3 +300,17 @@ def _models(keys: list[tuple[str, int, int]], gt_arrays: Mapping[str, np.ndarray
     with worker_pool(min(NULL_WORKERS, len(jobs)), mp_context=inheriting_context()) as pool:
         futures = [pool.submit(_one_model, key, gt, convention, n_draws, seed, cache, cache_root) for key, gt in jobs]
         return dict(future.result() for future in as_completed(futures))
+
+
+def null_models(gt_arrays: Mapping[str, np.ndarray], convention: EvaluationConvention | Mapping | None = None,
+                **kwargs) -> dict[str, NullModel]:
+    """Each sequence's null over its whole ground truth (what the figures and the null table show)."""
+    return {seq: null_model(seq, gt, convention, **kwargs) for seq, gt in gt_arrays.items()
+            if gt is not None and len(gt) >= MIN_NULL_POSES}
+
+
+def null_quantile_table(gt_arrays: Mapping[str, np.ndarray], convention: EvaluationConvention | Mapping | None = None,
+                        **kwargs) -> pd.DataFrame:
+    """One row per sequence: its whole ground truth's null quantiles and deterministic estimates' ratios."""
+    return pd.DataFrame([{"sequence": seq, "poses": model.n_poses, **model.summary()}
+                         for seq, model in null_models(gt_arrays, convention, **kwargs).items()])

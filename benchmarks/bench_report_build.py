@@ -82,21 +82,23 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _machine_busy_s() -> tuple[float, float]:
-    """(busy, total) CPU seconds of the whole machine so far (/proc/stat): the build's share where nothing else runs.
-    Why beside the children's rusage: processes whose parent never waits for them (a pool's forkserver and its
-    workers, reparented when their kernel exits) are missing from that."""
+def _machine_cpu_s() -> tuple[float, float, float]:
+    """(busy, stolen, total) CPU seconds of the whole machine so far (/proc/stat): the build's share where nothing
+    else runs. Why beside the children's rusage: processes whose parent never waits for them (a pool's forkserver
+    and its workers, reparented when their kernel exits) are missing from that. Stolen time (a virtual machine's
+    CPU given to others) is neither busy nor idle: it says how much slower this measurement ran than the cores."""
     times = psutil.cpu_times()
-    total = sum(times)
-    return total - times.idle - getattr(times, "iowait", 0.0), total
+    stolen = getattr(times, "steal", 0.0)
+    total = sum(times) - getattr(times, "guest", 0.0) - getattr(times, "guest_nice", 0.0)  # guest is in user
+    return total - times.idle - getattr(times, "iowait", 0.0) - stolen, stolen, total
 
 
-def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str], float]:
+def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str], tuple[float, float]]:
     """Seconds, exit status, page lines and CPU seconds of ``bash scripts/report.sh`` in ``root``; its output
     streams through. The build runs in its own session and never outlives this process (interrupted or killed
     by SIGTERM, the build is stopped first). The CPU seconds are those of every descendant that was waited for
     (kernels, pool workers, trackers): against wall time x cores they say how much of the machine the build used."""
-    cpu_before, machine_before = _children_cpu_s(), _machine_busy_s()
+    cpu_before, machine_before = _children_cpu_s(), _machine_cpu_s()
     shared = os.environ.get("FOD_SHARED") or str(PROJECT_ROOT.parent / "shared")
     env = {**os.environ, "PYTHONPATH": str(root), "FOD_SHARED": shared}
     started = time.monotonic()
@@ -112,11 +114,11 @@ def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str
         status = process.wait()
     finally:
         _end_build(process)
-    busy, total = (after - before for after, before in zip(_machine_busy_s(), machine_before))
-    print(f"machine busy {busy / max(total, 1e-9):.0%} of its CPU time during this build "
-          f"({busy / 60:.1f} of {total / 60:.1f} CPU min); the build's waited-for processes: "
-          f"{(_children_cpu_s() - cpu_before) / 60:.1f} CPU min", flush=True)
-    return time.monotonic() - started, status, pages, busy
+    busy, stolen, total = (after - before for after, before in zip(_machine_cpu_s(), machine_before))
+    print(f"machine busy {busy / max(total, 1e-9):.0%} of its CPU time during this build ({busy / 60:.1f} of "
+          f"{total / 60:.1f} CPU min), stolen by the hypervisor {stolen / max(total, 1e-9):.0%}; the build's "
+          f"waited-for processes: {(_children_cpu_s() - cpu_before) / 60:.1f} CPU min", flush=True)
+    return time.monotonic() - started, status, pages, (busy, stolen / max(total, 1e-9))
 
 
 def _exit_on_sigterm(signum: int, frame) -> None:
@@ -150,13 +152,15 @@ def main(argv: list[str] | None = None) -> int:
               "load_average_at_start": round(os.getloadavg()[0], 2), "build_args": args.build_args,
               "reuse_venv": args.reuse_venv}
     try:
-        cold_s, cold_status, cold_pages, cold_cpu_s = run_main_command(target, args.build_args)
+        cold_s, cold_status, cold_pages, (cold_cpu_s, cold_stolen) = run_main_command(target, args.build_args)
         lines.append(verdict(f"cold (exit {cold_status})", cold_s, COLD_GOAL_S))
         utilisation = cold_cpu_s / max(cold_s * (nproc or 1), 1e-9)
         lines.append(f"cold build: machine busy {cold_cpu_s / 60:.1f} CPU min, {utilisation:.0%} of {nproc} cores over "
-                     f"its wall time (nothing else should run while it is measured)")
+                     f"its wall time, {cold_stolen:.0%} of the CPU time stolen by the hypervisor (nothing else should "
+                     f"run while it is measured)")
         result.update(cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=COLD_GOAL_S, cold_pages=cold_pages,
-                      cold_cpu_s=round(cold_cpu_s, 1), cold_cpu_utilisation=round(utilisation, 3))
+                      cold_cpu_s=round(cold_cpu_s, 1), cold_cpu_utilisation=round(utilisation, 3),
+                      cold_cpu_stolen_share=round(cold_stolen, 3))
         if not args.no_warm:
             warm_s, warm_status, _, _ = run_main_command(target, args.build_args)
             lines.append(verdict(f"warm re-run, nothing changed (exit {warm_status})", warm_s, WARM_GOAL_S))

@@ -9,7 +9,7 @@
 # full:       parameter overrides of the heavier grid (`python -m analysis.report_build --grid full`, or
 #             `bash scripts/report.sh --grid full`): the default build runs the live pages (and the generation
 #             pages, the audit's sensitivity grid) on reduced grids that still draw every figure, sized so a
-#             newcomer's first build finishes in about 22 minutes (measured: benchmarks/results/report_build.json); full restores each notebook's own defaults
+#             newcomer's first build finishes in 22-29 minutes (measured: benchmarks/results/report_build.json); full restores each notebook's own defaults
 #             (3 seeds, all 23 families, the 60-frame scene, 20-frame generation pages, the whole sensitivity grid).
 # Build-level values (archive, kitti_poses, sequences) are injected into a notebook only when its
 # parameters cell declares a parameter of that name and the build was given / found a location.
@@ -29,8 +29,9 @@ pages:
   - notebook: paper_numbers.ipynb
     requires: [archive, kitti_poses]
     parameters: {}
-  # The convention-sensitivity grid re-evaluates the whole archive once per extra convention (about 3 min each
-  # cold on 2 cores): the default build varies the association tolerance only, --grid full the alignment too.
+  # The convention-sensitivity grid re-evaluates the whole archive once per extra convention: the default build varies
+  # the association tolerance only (runs another tolerance pairs the same way are read back: benchmarks/bench_sensitivity.py),
+  # --grid full the alignment too (another alignment changes every result: each run is recomputed).
   - notebook: paper_audit.ipynb
     requires: [archive, kitti_poses]
     parameters: {sensitivity_max_diffs: [0.01, 0.05], sensitivity_alignments: [sim3]}
@@ -59,7 +60,7 @@ pages:
     requires: [kitti_07_head160]
     parameters: {}
   # The live pages. The default build runs reduced grids that still draw every figure, sized so that a newcomer's
-  # first build stays within about 22 minutes on 2 cores (issue 25's goal was 15: not met); --grid full runs the heavier ones (the notebooks' own
+  # first build stays within 22-29 minutes on 2 cores (issue 25's goal was 15: not met); --grid full runs the heavier ones (the notebooks' own
   # defaults: all 23 families, 3 seeds, the 60-frame scene, ORB-SLAM3 on 8 families). Default procedural pages:
   # the 40-frame scene, 2 seeds, 15 families (the coherence pages' 14, so their per-frame runs are the study's,
   # plus brightness+contrast for the third rho pair); ORB-SLAM3 (tracker orbslam3) on clean, gaussian_noise and

@@ -47,7 +47,6 @@ from runners.worker_pool import inheriting_context, worker_pool
 
 SCHEMA = "failure-or-drift/audit-reevaluation/4"  # 4: path length and local drift per association
 MEMO_SCHEMA = "failure-or-drift/audit-reevaluation-by-association/1"
-MEMO_DIR = "by_association"  # under the audit cache: results keyed by the time association's pairs
 MIN_ASSOCIATED = 3
 RPE_PATH_REL_TOL = 0.1  # evo's default relative tolerance for distance-based pairs
 
@@ -303,12 +302,11 @@ def association_key(est: np.ndarray, frames: pd.DataFrame, gt: np.ndarray, conve
     frame-index half never uses it): under another tolerance that pairs the same poses, the record is the same.
     With no pair at all the tolerance stays in the key (the record's message names it)."""
     gt_ids, est_ids = _time_pairs(gt[:, 0], est[:, 0], convention.max_diff)
-    rest = {name: value for name, value in convention.as_dict().items() if name != "max_diff"}
     return record_cache.content_key({
         "est": sha256_bytes(np.ascontiguousarray(est).tobytes()), "gt": sha256_bytes(np.ascontiguousarray(gt).tobytes()),
         "frames": sha256_bytes(pd.util.hash_pandas_object(frames, index=True).values.tobytes()),
         "pairs": sha256_bytes(gt_ids.tobytes() + est_ids.tobytes()) if len(gt_ids) else {"none": convention.max_diff},
-        "convention": rest, "rpe_delta_m": float(rpe_delta_m), "code": version})
+        "convention": convention.without_tolerance(), "rpe_delta_m": float(rpe_delta_m), "code": version})
 
 
 def _evaluate_one(seq: str, est_path: str, frames_path: str, run_id: str = "run") -> dict[str, Any]:
@@ -385,7 +383,7 @@ def _compute(todo: list, gts: dict[str, np.ndarray], convention: EvaluationConve
     if not todo:
         return
     needed = {item[1] for item in todo}
-    memo = (str(Path(todo[0][5]).parent / MEMO_DIR), code_version()) if cache else None
+    memo = (str(Path(todo[0][5]).parent / record_cache.ASSOCIATION_MEMO_DIR), code_version()) if cache else None
     initargs = ({k: v for k, v in gts.items() if k in needed}, convention.as_dict(), float(rpe_delta_m), memo)
     bar = tqdm(total=len(todo), desc="re-evaluating by frame index", unit="run", disable=not progress)
 

@@ -88,6 +88,11 @@ class EvaluationConvention:
         out.update(alignment=self.alignment.value, rpe_unit=self.rpe_unit.value)
         return out
 
+    def without_tolerance(self) -> dict[str, Any]:
+        """``as_dict`` less the association tolerance: the key of a result that depends on the tolerance only
+        through the pairs it makes (those are keyed themselves)."""
+        return {name: value for name, value in self.as_dict().items() if name != "max_diff"}
+
     @property
     def evo_delta(self) -> float | int:
         """The delta as evo wants it (an int for frames)."""

@@ -42,7 +42,6 @@ from runners.worker_pool import inheriting_context, worker_pool
 
 RECORD_SCHEMA = "failure-or-drift/evaluation/1"
 MEMO_SCHEMA = "failure-or-drift/evaluation-by-association/1"
-MEMO_DIR = "by_association"  # under the evaluation cache: results keyed by the poses an association paired
 # The convention that reproduces the archived Results_Consolidated/*/summary.csv values (analysis.core.convention).
 ARCHIVE_CONVENTION: dict[str, Any] = DEFAULT_CONVENTION.as_dict()
 # paths under the project root: the modules whose source decides a record
@@ -183,9 +182,8 @@ def association_key(task: EvalTask, associated: tuple[PoseTrajectory3D, PoseTraj
     arrays = [part for traj in associated
               for part in (traj.timestamps, traj.positions_xyz, traj.orientations_quat_wxyz)]
     pairs = sha256_bytes(b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in arrays))
-    rest = {name: value for name, value in convention.items() if name != "max_diff"}
     return record_cache.content_key({"est": task.est_sha256, "gt": task.gt_fingerprint, "pairs": pairs,
-                                     "convention": rest, "code": version})
+                                     "convention": convention_from(convention).without_tolerance(), "code": version})
 
 
 def _evaluate_task(task: EvalTask, convention: dict, memo: tuple[Path, str] | None = None) -> dict:
@@ -238,7 +236,7 @@ def _make_record(task: EvalTask, key: str, version: str, convention: dict, body:
 
 def _evaluate_and_store(task: EvalTask, key: str, path: Path, version: str, convention: dict, cache: bool) -> dict:
     """Evaluate one task and (``cache``) write its record atomically, in the worker: writes overlap compute."""
-    memo = (path.parent / MEMO_DIR, version) if cache else None
+    memo = (path.parent / record_cache.ASSOCIATION_MEMO_DIR, version) if cache else None
     record = _make_record(task, key, version, convention, _evaluate_task(task, convention, memo))
     if cache:
         atomic_write_json(path, record)

@@ -217,10 +217,9 @@ def _deciding_convention(convention: EvaluationConvention, gt: np.ndarray) -> di
     """The convention's values a null depends on. Its estimates are stamped with the ground truth's own times,
     so when those are strictly increasing every tolerance pairs each stamp with itself: the tolerance is then
     left out, and the audit's sensitivity grid (one evaluation per tolerance) reuses the nulls."""
-    parts = convention.as_dict()
     if len(gt) > 1 and bool(np.all(np.diff(gt[:, 0]) > 0)):
-        parts.pop("max_diff")
-    return parts
+        return convention.without_tolerance()
+    return convention.as_dict()
 
 
 def null_model(sequence: str, gt: np.ndarray, convention: EvaluationConvention | Mapping | None = None, *,

@@ -13,6 +13,7 @@ from typing import Any, Mapping
 
 from runners.atomic_io import atomic_write_json, sha256_bytes
 
+ASSOCIATION_MEMO_DIR = "by_association"  # beside a cache's records: results keyed by the poses an association paired
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.+-]+")
 
 

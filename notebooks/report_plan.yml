@@ -34,8 +34,8 @@ pages:
   # --grid full the alignment too (another alignment changes every result: each run is recomputed).
   - notebook: paper_audit.ipynb
     requires: [archive, kitti_poses]
-    parameters: {sensitivity_max_diffs: [0.01, 0.05], sensitivity_alignments: [sim3]}
-    full: {sensitivity_alignments: [sim3, se3]}
+    parameters: {sensitivity_max_diffs: [0.01], sensitivity_alignments: [sim3]}
+    full: {sensitivity_max_diffs: [0.01, 0.05], sensitivity_alignments: [sim3, se3]}
   # Every claim of the paper, checked as published and after the audit's correction (issue 12).
   - notebook: paper_ledger.ipynb
     requires: [archive, kitti_poses]
@@ -49,12 +49,12 @@ pages:
   # Corrupted copies of the first 10 (--grid full: 20) frames of each shared sequence (the paper's 23 families, severities 1/3/5).
   - notebook: corrupt_sequence.ipynb
     requires: [kitti_07_head160]
-    parameters: {n_frames: 10}
+    parameters: {n_frames: 5}
     full: {n_frames: 20}
   - notebook: corrupt_sequence_tum.ipynb
     source: corrupt_sequence.ipynb
     requires: [tum_fr1_xyz_head90]
-    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 10}
+    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 5}
     full: {n_frames: 20}
   - notebook: sweep.ipynb
     requires: [kitti_07_head160]
@@ -67,7 +67,7 @@ pages:
   # the fog / fog+contrast pair (tracker_families).
   - notebook: live_study.ipynb
     requires: []
-    parameters: {seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 40, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]},
+    parameters: {seeds: [0], scene: {width: 192, height: 144, n_frames: 40, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]},
                  families: [[image_space, gaussian_noise], [image_space, shot_noise], [image_space, impulse_noise], [image_space, motion_blur], [image_space, snow], [image_space, frost], [geometry_aware, iso_noise], [geometry_aware, low_light], [geometry_aware, near_focus], [geometry_aware, far_focus], [geometry_aware, rain], [geometry_aware, fog], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
     full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}, families: paper}
   # The coherence pages' default grid leaves severity 5 to --grid full: at 192x144 sparse_vo fails most severity-5
@@ -75,13 +75,13 @@ pages:
   # a third of its tracker time.
   - notebook: live_coherence.ipynb
     requires: []
-    parameters: {seeds: [0, 1], severities: [1, 3], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
-    full: {seeds: [0, 1, 2], severities: [1, 3, 5], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
+    parameters: {seeds: [0], severities: [1, 3], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
+    full: {seeds: [0, 1], severities: [1, 3, 5], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
   - notebook: live_coherence_evolving.ipynb
     source: live_coherence.ipynb
     requires: []
-    parameters: {coherent_mode: evolving, seeds: [0, 1], severities: [1, 3], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
-    full: {seeds: [0, 1, 2], severities: [1, 3, 5], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
+    grids: [full]
+    parameters: {coherent_mode: evolving, seeds: [0, 1], severities: [1, 3, 5], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
   # The same live-study notebook on the shared real sequences, whole (KITTI 07: 160 frames, about 90 m; TUM fr1_xyz: 90;
   # issue 25), on the long page's grid: clean, the three rho pairs and gaussian_noise at severity 3, 2 seeds,
   # ORB-SLAM3 (the real explicit-failure system) and flow_vo (silent drift) on every family. Severity 3 only: with
@@ -93,15 +93,15 @@ pages:
   - notebook: live_study_kitti07.ipynb
     source: live_study.ipynb
     requires: [kitti_07_head160]
-    parameters: {sequence: kitti_07_head160, n_frames: 0, tracker_config: {}, seeds: [0, 1], trackers: [orbslam3, flow_vo],
+    parameters: {sequence: kitti_07_head160, n_frames: 0, tracker_config: {}, seeds: [0], trackers: [orbslam3, flow_vo],
                  severities: [3], tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
-    full: {families: paper, severities: [1, 3, 5], seeds: [0, 1, 2], trackers: [orbslam3, flow_vo, sparse_vo]}
+    full: {severities: [1, 3, 5]}
   - notebook: live_study_tum.ipynb
     source: live_study.ipynb
     requires: [tum_fr1_xyz_head90]
-    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 0, tracker_config: {}, seeds: [0, 1], trackers: [orbslam3, flow_vo],
+    parameters: {sequence: tum_fr1_xyz_head90, n_frames: 0, tracker_config: {}, seeds: [0], trackers: [orbslam3, flow_vo],
                  severities: [3], tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
-    full: {families: paper, severities: [1, 3, 5], seeds: [0, 1, 2], trackers: [orbslam3, flow_vo, sparse_vo]}
+    full: {severities: [1, 3, 5]}
   # Issue 26: the trackers' health signals tested against their measured local error, on the run records the three
   # live study pages above wrote (nothing is tracked here; a study whose run table is absent is listed as missing).
   - notebook: live_trust.ipynb

@@ -191,3 +191,28 @@ def test_coherence_pages_of_two_modes_have_distinct_ids():
     assert all(FIGURE_ID_PATTERN.match(v) or TABLE_ID_PATTERN.match(v) for v in evolving.values())
     with pytest.raises(ValueError):
         coherence_ids("synthetic_courtyard", "sometimes")
+
+
+def test_a_setting_with_one_seed_has_no_interval_rather_than_a_zero_width_one():
+    """One seed resampled is that seed every time: a [x, x] interval would read as certainty. The point estimates
+    stay; every interval that rests on such a cell is missing (NaN), and a branch's win counts too."""
+    one = {("geometry_aware", "fog", s, m): [v + s] for s in (1, 3, 5) for m, v in (("sparse_vo", 3.0), ("flow_vo", 1.0))}
+    one.update({("compound", "fog+contrast", s, m): [v + 2 * s] for s in (1, 3, 5)
+                for m, v in (("sparse_vo", 3.0), ("flow_vo", 1.0))})
+    boot = resample_cells(_table(one), METHODS, n_boot=100)
+    delta = delta_intervals(boot, *METHODS)
+    assert (delta["delta"] == 2.0).all() and delta["delta_ci_low"].isna().all() and delta["delta_ci_high"].isna().all()
+    wins = win_count_intervals(boot, *METHODS).set_index("branch")
+    assert wins.loc["geometry_aware", "wins_b"] == 3 and np.isnan(wins.loc["geometry_aware", "wins_b_ci_low"])
+    rho = rho_intervals(boot, {"fog": "fog+contrast"}).set_index("method")
+    assert rho.loc["sparse_vo", "rho"] == pytest.approx(1.0) and np.isnan(rho.loc["sparse_vo", "rho_ci_low"])
+
+
+def test_a_branch_with_one_single_seed_setting_among_repeated_ones_has_no_win_interval():
+    """Resampling the other settings only would understate the branch's uncertainty."""
+    table = _table({("image_space", "fog", 1, "sparse_vo"): [3.0, 2.0], ("image_space", "fog", 1, "flow_vo"): [1.0, 1.5],
+                    ("image_space", "snow", 1, "sparse_vo"): [3.0], ("image_space", "snow", 1, "flow_vo"): [1.0]})
+    boot = resample_cells(table, METHODS, n_boot=100)
+    delta = delta_intervals(boot, *METHODS).set_index("condition")
+    assert np.isfinite(delta.loc["fog", "delta_ci_low"]) and np.isnan(delta.loc["snow", "delta_ci_low"])
+    assert np.isnan(win_count_intervals(boot, *METHODS).iloc[0]["wins_b_ci_low"])

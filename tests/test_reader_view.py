@@ -110,6 +110,27 @@ def test_a_page_in_the_report_anatomy_passes_and_is_screenshotted(site):
     assert "Out[" not in page.get_text() and "In [" not in page.get_text()
 
 
+@needs_chromium
+def test_a_page_taller_than_one_capture_is_stacked_whole(site, tmp_path):
+    """A page over SCREENSHOT_TILE px is captured in tiles: the screenshot must be the page's height, with the
+    last tile's content at its bottom (a lost or misplaced tile leaves white there)."""
+    from PIL import Image
+
+    copy = tmp_path / "tall"
+    shutil.copytree(site, copy)
+    tall = reader_check.SCREENSHOT_TILE + 1500
+    (copy / "tall.html").write_text(
+        "<html><body style='margin:0'><main><h1>Tall</h1><p>" + "Prose of a tall page. " * 20 + "</p>"
+        f"<div style='height:{tall - 400}px;background:#fff'></div>"
+        "<div style='height:300px;background:rgb(200,0,0)'></div></main></body></html>", encoding="utf-8")
+    report = next(r for r in reader_check.check_reader_view(copy, CHROMIUM) if r.page == "tall.html")
+    with Image.open(report.screenshot) as image:
+        assert image.width == reader_check.VIEWPORT[0] and image.height >= tall
+        red = [y for y in range(reader_check.SCREENSHOT_TILE, image.height, 50)
+               if image.convert("RGB").getpixel((10, y)) == (200, 0, 0)]
+    assert red, "the second tile's red block is in the stacked screenshot"
+
+
 def _broken(site, tmp_path, old: str, new: str) -> list[str]:
     copy = tmp_path / "site"
     shutil.copytree(site, copy)

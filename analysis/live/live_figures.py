@@ -25,6 +25,7 @@ from analysis.archive import statistics as st  # noqa: E402
 from analysis.archive.archive_layout import Method  # noqa: E402
 from analysis.core.figure_style import BRANCH_LABEL, jitter  # noqa: E402
 from analysis.live.bootstrap import (  # noqa: E402
+    MIN_SEEDS_FOR_INTERVAL,
     delta_intervals,
     resample_cells,
     rho_intervals,
@@ -138,6 +139,11 @@ def live_page_data(table: pd.DataFrame, method_a: str, method_b: str, *, n_boot:
         method_a=method_a, method_b=method_b)
 
 
+# What a finding says where the seed bootstrap has nothing to resample (analysis.live.bootstrap).
+NO_INTERVAL = (f"no interval: fewer than {MIN_SEEDS_FOR_INTERVAL} distinct seeds in a setting; "
+               "`--grid full` repeats each setting")
+
+
 def findings_markdown(data: LivePageData) -> str:
     """The page's key numbers as markdown bullet points (every number taken from ``data``)."""
     a, b = data.method_a, data.method_b
@@ -150,14 +156,16 @@ def findings_markdown(data: LivePageData) -> str:
         lines.append(f"- {BRANCH_LABEL.get(row.branch, row.branch)}, {row.method}: valid in "
                      f"{row.n_valid} of {row.n_attempts} attempts ({row.rate:.0%})")
     for row in data.wins_ci[data.wins_ci["n_paired"] > 0].itertuples():
+        interval = (f"95% seed-bootstrap interval of {b}'s wins: {row.wins_b_ci_low:.0f}-{row.wins_b_ci_high:.0f}"
+                    if np.isfinite(row.wins_b_ci_low) else NO_INTERVAL)
         lines.append(f"- {BRANCH_LABEL.get(row.branch, row.branch)}: {a} lower APE in {row.wins_a} and {b} in "
-                     f"{row.wins_b} of {row.n_paired} paired settings (95% seed-bootstrap interval of {b}'s wins: "
-                     f"{row.wins_b_ci_low:.0f}-{row.wins_b_ci_high:.0f})")
+                     f"{row.wins_b} of {row.n_paired} paired settings ({interval})")
     for row in data.rho_ci.itertuples():
         if np.isfinite(row.rho):
+            interval = (f"interval {row.rho_ci_low:.2f} to {row.rho_ci_high:.2f}" if np.isfinite(row.rho_ci_low)
+                        else NO_INTERVAL)
             lines.append(f"- {row.method}: Spearman rho({row.geometry_condition}, {row.compound_condition}) = "
-                         f"{row.rho:.2f} over {row.n_severities} severities (interval {row.rho_ci_low:.2f} to "
-                         f"{row.rho_ci_high:.2f})")
+                         f"{row.rho:.2f} over {row.n_severities} severities ({interval})")
     return "\n".join(lines) if lines else "- no run records yet"
 
 
@@ -217,7 +225,9 @@ def figure_selection(data: LivePageData) -> Figure:
     ax.axhline(0, color="k", lw=0.8)
     ax.set(xticks=range(len(branches)), xticklabels=labels, ylabel=f"dAPE = APE({a}) - APE({b}) [m]",
            xlim=(-0.6, max(len(branches), 1) - 0.4),
-           title=f"dAPE > 0 favours {b}; bars: 95% seed-bootstrap intervals")
+           title=f"dAPE > 0 favours {b}; " + ("bars: 95% seed-bootstrap intervals"
+                                             if data.delta_ci["delta_ci_low"].notna().any()
+                                             else f"no intervals (fewer than {MIN_SEEDS_FOR_INTERVAL} seeds)"))
     fig.tight_layout()
     return fig
 
@@ -272,7 +282,8 @@ def coherence_comparison(per_frame: LivePageData, coherent: LivePageData) -> pd.
     columns = keys + ["delta", "delta_ci_low", "delta_ci_high"]
     both = coherent.table[keys].drop_duplicates().astype({"severity": "Int64"})
     for label, data in (("per_frame", per_frame), ("coherent", coherent)):
-        deltas = data.delta_ci[columns].astype({"severity": "Int64"})
+        # An empty table (no paired setting) has float key columns: cast them, so it merges as "nothing paired".
+        deltas = data.delta_ci[columns].astype({"branch": str, "condition": str, "severity": "Int64"})
         both = both.merge(deltas.rename(columns={c: f"{c}_{label}" for c in columns[3:]}), on=keys, how="left")
     for label, data in (("per_frame", per_frame), ("coherent", coherent)):
         rates = (data.table.assign(valid_bool=data.table["valid"].astype("boolean").fillna(False).astype(bool))

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.site.browser_check import HeadlessChromium
+from runners.atomic_io import atomic_write_bytes
 
 SCREENS_DIR = "screens"
 PAGE_TIMEOUT_S = 120.0  # a long page on a loaded 2-core machine can take a minute to load and capture
@@ -119,23 +120,35 @@ def reader_problems(facts: dict[str, Any]) -> list[str]:
 
 
 def _screenshot(browser: HeadlessChromium, session: str, height: int, target: Path) -> None:
-    """The whole page as one PNG, captured in tiles (Chromium caps one capture near 16k px) and stacked."""
+    """The whole page as one PNG, captured in tiles (Chromium caps one capture near 16k px) and stacked.
+
+    Why no ``optimize=True``: on a report's tall pages it made the PNG encoder most of the reader view's time
+    (5x zlib's default level, for files about 2 % smaller); the pixels are the same either way. A page that fits
+    one tile is Chromium's PNG as it came.
+    """
     import io
 
     from PIL import Image
     width, _ = VIEWPORT
     height = min(max(height, 1), MAX_SCREENSHOT_HEIGHT)
-    page = Image.new("RGB", (width, height), "white")
+    tiles = []
     for top in range(0, height, SCREENSHOT_TILE):
         tile_height = min(SCREENSHOT_TILE, height - top)
         shot = browser.call("Page.captureScreenshot", {
             "format": "png", "captureBeyondViewport": True,
             "clip": {"x": 0, "y": top, "width": width, "height": tile_height, "scale": 1}}, session=session)
-        page.paste(Image.open(io.BytesIO(base64.b64decode(shot["data"]))), (0, top))
+        tiles.append((top, base64.b64decode(shot["data"])))
+    if len(tiles) == 1:
+        data = tiles[0][1]
+    else:
+        page = Image.new("RGB", (width, height), "white")
+        for top, png in tiles:
+            page.paste(Image.open(io.BytesIO(png)), (0, top))
+        buffer = io.BytesIO()
+        page.save(buffer, format="PNG")
+        data = buffer.getvalue()
     target.parent.mkdir(parents=True, exist_ok=True)
-    partial = target.with_name(f".{target.name}.tmp")
-    page.save(partial, format="PNG", optimize=True)
-    partial.replace(target)
+    atomic_write_bytes(target, data, durable=False)
 
 
 def site_pages(site: Path) -> list[Path]:

@@ -46,12 +46,13 @@ PROJECT_ROOT = Path(__file__).resolve().parent.parent
 RESULT = PROJECT_ROOT / "benchmarks" / "results" / "orbslam3_overhead.json"
 DOC = PROJECT_ROOT / "docs" / "trackers.md"
 START_MARKER, END_MARKER = "<!-- orbslam3-overhead:start", "<!-- orbslam3-overhead:end -->"
+VOCAB_START, VOCAB_END = "<!-- orbslam3-vocabulary:start", "<!-- orbslam3-vocabulary:end -->"
 TUM, KITTI = "tum_fr1_xyz_head90", "kitti_07_head160"
 LENGTHS = (30, 90, 160)
 DEFAULT_VOCABULARY = "10x6"
 VOCABULARIES = {  # name -> the builder's parameters (training set: both shared heads, as the default)
-    DEFAULT_VOCABULARY: VocabularyParams(),
-    "10x6, 60k descriptors": VocabularyParams(max_descriptors=60_000),
+    DEFAULT_VOCABULARY: VocabularyParams(),  # 60k training descriptors at most
+    "10x6, 300k descriptors (before)": VocabularyParams(max_descriptors=300_000),  # the default until issue 25
     "8x6": VocabularyParams(k=8),
     "6x6": VocabularyParams(k=6),
     "10x5": VocabularyParams(levels=5),
@@ -231,10 +232,17 @@ def doc_block(overhead: pd.DataFrame, vocab: pd.DataFrame | None, facts: list[di
             f"Default built vocabulary ({default['name']}): {default['n_nodes']} nodes, {default['n_words']} words, "
             f"{default['size_mb']:.1f} MB of text. Medians over the repeats; host {platform.node()} "
             f"({os.cpu_count()} cores, shared).\n\n" + markdown_table(shown, decimals=2) + "\n")
-    if vocab is not None:
-        text += ("\nSmaller built vocabularies on the full heads (fresh interpreter; APE of the longest map, "
-                 "per frame):\n\n" + markdown_table(vocab, decimals=2) + "\n")
     return text + "\n" + END_MARKER
+
+
+def vocabulary_block(vocab: pd.DataFrame, facts: list[dict], command: str) -> str:
+    """The built vocabularies compared on the full heads, with their build time (the doc's second block)."""
+    built = {f["vocabulary"]: f["build_seconds"] for f in facts}
+    shown = vocab.assign(build_s=vocab["vocabulary"].map(built))
+    return (f"{VOCAB_START} (written by benchmarks/bench_orbslam3_overhead.py{command}; do not edit) -->\n\n"
+            f"Built vocabularies on the full heads (fresh interpreter; APE of the longest map; medians over the "
+            f"repeats; build_s: the cached build's time, on {os.cpu_count()} cores):\n\n"
+            + markdown_table(shown, decimals=2) + "\n\n" + VOCAB_END)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -243,6 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--lengths", default=",".join(map(str, LENGTHS)), help="run lengths (capped at the head's)")
     parser.add_argument("--vocabularies", action="store_true", help="also run the smaller built vocabularies")
+    parser.add_argument("--vocabulary", action="append", default=[], choices=list(VOCABULARIES),
+                        help="compare only these vocabularies (repeatable; implies --vocabularies)")
+    parser.add_argument("--no-overhead", action="store_true", help="skip the per-length overhead runs")
     parser.add_argument("--reuse", type=int, default=0, help="runs of one reused System per head (0: none)")
     parser.add_argument("--json", type=Path, default=RESULT)
     parser.add_argument("--doc", type=Path, default=None, help="write the tables into this doc's markers")
@@ -257,7 +268,10 @@ def main(argv: list[str] | None = None) -> int:
     # This process becomes a warm worker as the live pipeline's first: its OpenCV stays on one thread (reading the
     # training frames below would otherwise start OpenCV's pool, and a fork after that hangs: runners.fork_safety).
     preload(("runners.trackers.tracker_cli",))
-    names = {f: p for f, p in VOCABULARIES.items() if args.vocabularies or f == DEFAULT_VOCABULARY}
+    args.vocabularies = args.vocabularies or bool(args.vocabulary)
+    wanted = [DEFAULT_VOCABULARY, *args.vocabulary] if args.vocabulary else \
+        [f for f in VOCABULARIES if args.vocabularies or f == DEFAULT_VOCABULARY]
+    names = {f: VOCABULARIES[f] for f in dict.fromkeys(wanted)}
     facts = [vocabulary_facts(name, params) for name, params in names.items()]
     for fact in facts:
         print(f"vocabulary {fact['vocabulary']}: {fact['n_nodes']} nodes, {fact['n_words']} words, "
@@ -270,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_orbslam3_overhead_") as tmp:
         work = Path(tmp)
         for repeat in range(args.repeats):
-            for name, n in cells:
+            for name, n in cells if not args.no_overhead else ():
                 for launcher in LAUNCHERS:
                     row = one_run(launcher, name, root / name, n, facts[0], repeat, work)
                     overhead_rows.append(row)
@@ -286,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"{row['ape_cm']:.2f} cm", flush=True)
         for name in (TUM, KITTI) if args.reuse else ():
             reuse += reuse_rows(name, root / name, facts[0], args.reuse, gts[name], work)
-    overhead = overhead_table(pd.DataFrame(overhead_rows))
+    overhead = overhead_table(pd.DataFrame(overhead_rows)) if overhead_rows else pd.DataFrame()
     vocab = vocabulary_table(pd.DataFrame(vocab_rows), facts) if vocab_rows else None
     with pd.option_context("display.width", 250, "display.max_columns", 30):
         print(f"\nhost {platform.node()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; medians")
@@ -301,7 +315,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {args.json}")
     if args.doc:
         flags = " ".join(a for a in (argv if argv is not None else sys.argv[1:]) if a != "--doc" and a != str(args.doc))
-        write_between(args.doc, START_MARKER, END_MARKER, doc_block(overhead, vocab, facts, f" {flags}" if flags else ""))
+        command = f" {flags}" if flags else ""
+        if overhead_rows:
+            write_between(args.doc, START_MARKER, END_MARKER, doc_block(overhead, vocab, facts, command))
+        if vocab is not None:
+            write_between(args.doc, VOCAB_START, VOCAB_END, vocabulary_block(vocab, facts, command))
         print(f"wrote the tables into {args.doc}")
     return 0
 

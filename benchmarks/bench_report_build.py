@@ -12,8 +12,10 @@ code, not this checkout's editable install, is what runs.
     python benchmarks/bench_report_build.py --reuse-venv            # cold + warm, default grid
     python benchmarks/bench_report_build.py --keep /tmp/fod_clone   # keep the clone to inspect the site
 
-Its result is also written to ``benchmarks/results/report_build.json`` (``--out``): docs quote measured numbers
-from that file, never from hand-typed prose.
+    python benchmarks/bench_report_build.py --reuse-venv --no-warm -- --grid full   # the full grid, goal 60 min
+
+Its result is also written to ``benchmarks/results/report_build.json`` (``report_build_full.json`` for
+``--grid full``; ``--out``): docs quote measured numbers from that file, never from hand-typed prose.
 """
 from __future__ import annotations
 
@@ -33,9 +35,11 @@ from pathlib import Path
 import psutil
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-COLD_GOAL_S = 15 * 60  # issue 25: the live pages on the whole shared heads, cold, within 15 min
+# Issue 25: the default build (the live pages on the whole shared heads) within 15 min cold, --grid full within 60.
+COLD_GOAL_S = {"default": 15 * 60, "full": 60 * 60}
 WARM_GOAL_S = 60
-RESULT = PROJECT_ROOT / "benchmarks" / "results" / "report_build.json"
+RESULTS = PROJECT_ROOT / "benchmarks" / "results"
+RESULT = {"default": RESULTS / "report_build.json", "full": RESULTS / "report_build_full.json"}
 PAGE_LINE = re.compile(r"^\[\s*\d+/\d+\] ")  # the build's line per finished page
 STOP_GRACE_S = 30.0
 
@@ -121,6 +125,16 @@ def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str
     return time.monotonic() - started, status, pages, (busy, stolen / max(total, 1e-9))
 
 
+def build_grid(build_args: list[str]) -> str:
+    """The grid the build arguments select (``--grid full`` / ``--grid=full``), which sets the goal."""
+    for i, arg in enumerate(build_args):
+        if arg == "--grid" and i + 1 < len(build_args):
+            return build_args[i + 1]
+        if arg.startswith("--grid="):
+            return arg.split("=", 1)[1]
+    return "default"
+
+
 def _exit_on_sigterm(signum: int, frame) -> None:
     raise SystemExit(128 + signum)  # unwinds through run_main_command's clean-up
 
@@ -135,9 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reuse-venv", action="store_true", help="link this checkout's .venv into the clone")
     parser.add_argument("--keep", type=Path, help="clone here and keep it (default: a temporary folder)")
     parser.add_argument("--no-warm", action="store_true", help="measure the cold build only")
-    parser.add_argument("--out", type=Path, default=RESULT, help=f"result JSON (default {RESULT.relative_to(PROJECT_ROOT)})")
+    parser.add_argument("--out", type=Path, help="result JSON (default benchmarks/results/report_build.json, "
+                                                 "report_build_full.json with --grid full)")
     parser.add_argument("build_args", nargs="*", help="passed to scripts/report.sh (e.g. -- --grid full)")
     args = parser.parse_args(argv)
+    grid = build_grid(args.build_args)
+    goal_s, args.out = COLD_GOAL_S[grid], args.out or RESULT[grid]
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
     workdir = args.keep or Path(tempfile.mkdtemp(prefix="fod_bench_report_"))
     target = workdir / "clone" if args.keep is None else workdir
@@ -153,12 +170,12 @@ def main(argv: list[str] | None = None) -> int:
               "reuse_venv": args.reuse_venv}
     try:
         cold_s, cold_status, cold_pages, (cold_cpu_s, cold_stolen) = run_main_command(target, args.build_args)
-        lines.append(verdict(f"cold (exit {cold_status})", cold_s, COLD_GOAL_S))
+        lines.append(verdict(f"cold, {grid} grid (exit {cold_status})", cold_s, goal_s))
         utilisation = cold_cpu_s / max(cold_s * (nproc or 1), 1e-9)
         lines.append(f"cold build: machine busy {cold_cpu_s / 60:.1f} CPU min, {utilisation:.0%} of {nproc} cores over "
                      f"its wall time, {cold_stolen:.0%} of the CPU time stolen by the hypervisor (nothing else should "
                      f"run while it is measured)")
-        result.update(cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=COLD_GOAL_S, cold_pages=cold_pages,
+        result.update(grid=grid, cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=goal_s, cold_pages=cold_pages,
                       cold_cpu_s=round(cold_cpu_s, 1), cold_cpu_utilisation=round(utilisation, 3),
                       cold_cpu_stolen_share=round(cold_stolen, 3))
         if not args.no_warm:

@@ -69,7 +69,7 @@ pages:
     requires: []
     parameters: {seeds: [0], scene: {width: 192, height: 144, n_frames: 40, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]},
                  families: [[image_space, gaussian_noise], [image_space, shot_noise], [image_space, impulse_noise], [image_space, motion_blur], [image_space, snow], [image_space, frost], [geometry_aware, iso_noise], [geometry_aware, low_light], [geometry_aware, near_focus], [geometry_aware, far_focus], [geometry_aware, rain], [geometry_aware, fog], [compound, brightness+contrast], [compound, fog+contrast], [compound, rain+contrast]]}
-    full: {seeds: [0, 1, 2], scene: {width: 192, height: 144, n_frames: 60, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}, families: paper}
+    full: {seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 60, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}, families: paper}
   # The coherence pages' default grid leaves severity 5 to --grid full: at 192x144 sparse_vo fails most severity-5
   # settings, so only 4 of a page's 24 paired settings were at severity 5 (fresh-clone build of 2026-12-20), for
   # a third of its tracker time.

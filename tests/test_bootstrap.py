@@ -216,3 +216,37 @@ def test_a_branch_with_one_single_seed_setting_among_repeated_ones_has_no_win_in
     delta = delta_intervals(boot, *METHODS).set_index("condition")
     assert np.isfinite(delta.loc["fog", "delta_ci_low"]) and np.isnan(delta.loc["snow", "delta_ci_low"])
     assert np.isnan(win_count_intervals(boot, *METHODS).iloc[0]["wins_b_ci_low"])
+
+
+def test_coherence_comparison_with_no_paired_setting_under_one_mode_keeps_the_other():
+    """Every coherent run failed (nothing paired): the page compares against nothing, it does not crash on the empty
+    table's untyped key columns (pandas refuses to merge float keys with strings)."""
+    from dataclasses import replace
+
+    from analysis.live.live_figures import coherence_comparison
+
+    values = {("image_space", "snow", s, m): [v * s, v * s + 1] for s in (1, 3) for m, v in (("sparse_vo", 3.0), ("flow_vo", 1.0))}
+    failed = {key: [None, None] for key in values}
+    tables = {name: _table(v) for name, v in (("per_frame", values), ("coherent", failed))}
+    data = {}
+    for name, table in tables.items():
+        boot = resample_cells(table, METHODS, n_boot=20)
+        data[name] = _page_data(table, delta_intervals(boot, *METHODS))
+    assert data["coherent"].delta_ci.empty
+    comparison = coherence_comparison(data["per_frame"], data["coherent"])
+    assert len(comparison) == 2 and comparison["delta_per_frame"].notna().all()
+    assert comparison["delta_coherent"].isna().all() and not comparison["winner_changes"].any()
+    assert (comparison["valid_sparse_vo_coherent"] == 0).all()
+    nothing = tables["per_frame"].iloc[0:0].astype({"branch": float, "condition": float, "severity": float})
+    empty = coherence_comparison(data["per_frame"], _page_data(nothing, data["coherent"].delta_ci))
+    assert empty.empty, "no coherent run at all: nothing to compare, and no crash"
+
+
+def _page_data(table: pd.DataFrame, delta_ci: pd.DataFrame):
+    """A LivePageData holding what coherence_comparison reads (the run table and the dAPE intervals)."""
+    from analysis.live.live_figures import LivePageData
+
+    empty = pd.DataFrame()
+    return LivePageData(table=table, aggregated=empty, rates=empty, conditional=empty, paired=empty, wins=empty,
+                        rho=empty, delta_ci=delta_ci, wins_ci=empty, rho_ci=empty, coverage=empty,
+                        method_a=METHODS[0], method_b=METHODS[1])

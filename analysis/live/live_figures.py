@@ -280,16 +280,17 @@ def coherence_comparison(per_frame: LivePageData, coherent: LivePageData) -> pd.
     keys = ["branch", "condition", "severity"]
     a, b = per_frame.method_a, per_frame.method_b
     columns = keys + ["delta", "delta_ci_low", "delta_ci_high"]
-    both = coherent.table[keys].drop_duplicates().astype({"severity": "Int64"})
+    # An empty table (no run, no paired setting) can come with float key columns: one key type for every merge.
+    key_types = {"branch": str, "condition": str, "severity": "Int64"}
+    both = coherent.table[keys].drop_duplicates().astype(key_types)
     for label, data in (("per_frame", per_frame), ("coherent", coherent)):
-        # An empty table (no paired setting) has float key columns: cast them, so it merges as "nothing paired".
-        deltas = data.delta_ci[columns].astype({"branch": str, "condition": str, "severity": "Int64"})
+        deltas = data.delta_ci[columns].astype(key_types)
         both = both.merge(deltas.rename(columns={c: f"{c}_{label}" for c in columns[3:]}), on=keys, how="left")
     for label, data in (("per_frame", per_frame), ("coherent", coherent)):
         rates = (data.table.assign(valid_bool=data.table["valid"].astype("boolean").fillna(False).astype(bool))
                  .groupby(keys + ["method"], observed=True)["valid_bool"].mean().unstack("method"))
         rates = rates.reindex(columns=[a, b]).rename(columns={a: f"valid_{a}_{label}", b: f"valid_{b}_{label}"})
-        rates = rates.reset_index().astype({"severity": "Int64"})
+        rates = rates.reset_index().astype(key_types)
         both = both.merge(rates, on=keys, how="left")
     sign = lambda v: np.sign(v).where(v.notna())  # noqa: E731
     both["winner_changes"] = (sign(both["delta_per_frame"]) != sign(both["delta_coherent"])) \

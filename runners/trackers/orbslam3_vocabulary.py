@@ -184,7 +184,8 @@ def _official_vocabulary(path: Path, source: str) -> ResolvedVocabulary:
 
 
 def _built_name(info: dict) -> str:
-    return f"built:{info['training_set']}:{info['params']['k']}x{info['params']['levels']}"
+    params = info["params"]
+    return f"built:{info['training_set']}:{params['k']}x{params['levels']}:{params['max_descriptors'] // 1000}k"
 
 
 def resolve_vocabulary(path: str | Path | None = None, *, training: str | None = None, download: bool = False,

@@ -9,8 +9,10 @@
 # full:       parameter overrides of the heavier grid (`python -m analysis.report_build --grid full`, or
 #             `bash scripts/report.sh --grid full`): the default build runs the live pages (and the generation
 #             pages, the audit's sensitivity grid) on reduced grids that still draw every figure, sized so a
-#             newcomer's first build finishes in 22-29 minutes (measured: benchmarks/results/report_build.json); full restores each notebook's own defaults
-#             (3 seeds, all 23 families, the 60-frame scene, 20-frame generation pages, the whole sensitivity grid).
+#             newcomer's first build finishes within 15 minutes on 2 cores (measured: benchmarks/results/report_build.json):
+#             one seed per live setting. full repeats every setting (2 seeds), runs all 23 families and the 60-frame
+#             scene on the procedural pages, severities 1/3/5 on the shared heads, the evolving-coherence and long pages,
+#             20-frame generation pages and the whole sensitivity grid, within 60 minutes (benchmarks/results/report_build_full.json).
 # Build-level values (archive, kitti_poses, sequences) are injected into a notebook only when its
 # parameters cell declares a parameter of that name and the build was given / found a location.
 pages:
@@ -29,9 +31,9 @@ pages:
   - notebook: paper_numbers.ipynb
     requires: [archive, kitti_poses]
     parameters: {}
-  # The convention-sensitivity grid re-evaluates the whole archive once per extra convention: the default build varies
-  # the association tolerance only (runs another tolerance pairs the same way are read back: benchmarks/bench_sensitivity.py),
-  # --grid full the alignment too (another alignment changes every result: each run is recomputed).
+  # The convention-sensitivity grid re-evaluates the whole archive once per extra convention: the default build shows the
+  # page's own convention (time vs frame-index association; about 75 s less cold), --grid full adds a second tolerance (runs
+  # it pairs the same way are read back: benchmarks/bench_sensitivity.py) and the SE(3) alignment (every run recomputed).
   - notebook: paper_audit.ipynb
     requires: [archive, kitti_poses]
     parameters: {sensitivity_max_diffs: [0.01], sensitivity_alignments: [sim3]}
@@ -46,7 +48,7 @@ pages:
   - notebook: corruption_parameters.ipynb
     requires: [kitti_07_head160, tum_fr1_xyz_head90, corruption_samples]
     parameters: {}
-  # Corrupted copies of the first 10 (--grid full: 20) frames of each shared sequence (the paper's 23 families, severities 1/3/5).
+  # Corrupted copies of the first 5 (--grid full: 20) frames of each shared sequence (the paper's 23 families, severities 1/3/5).
   - notebook: corrupt_sequence.ipynb
     requires: [kitti_07_head160]
     parameters: {n_frames: 5}
@@ -59,12 +61,12 @@ pages:
   - notebook: sweep.ipynb
     requires: [kitti_07_head160]
     parameters: {}
-  # The live pages. The default build runs reduced grids that still draw every figure, sized so that a newcomer's
-  # first build stays within 22-29 minutes on 2 cores (issue 25's goal was 15: not met); --grid full runs the heavier ones (the notebooks' own
-  # defaults: all 23 families, 3 seeds, the 60-frame scene, ORB-SLAM3 on 8 families). Default procedural pages:
-  # the 40-frame scene, 2 seeds, 15 families (the coherence pages' 14, so their per-frame runs are the study's,
-  # plus brightness+contrast for the third rho pair); ORB-SLAM3 (tracker orbslam3) on clean, gaussian_noise and
-  # the fog / fog+contrast pair (tracker_families).
+  # The live pages. The default build runs each setting once (seeds: [0]): every figure is drawn, the seed-bootstrap
+  # intervals are absent (a single seed has none, and the pages say so), and a newcomer's first build stays within
+  # 15 minutes on 2 cores. --grid full repeats each setting (2 seeds) and runs the heavier grids (all 23 families,
+  # the 60-frame scene, ORB-SLAM3 on 8 families). Default procedural pages: the 40-frame scene, 15 families (the
+  # coherence pages' 14, so their per-frame runs are the study's, plus brightness+contrast for the third rho pair);
+  # ORB-SLAM3 (tracker orbslam3) on clean, gaussian_noise and the fog / fog+contrast pair (tracker_families).
   - notebook: live_study.ipynb
     requires: []
     parameters: {seeds: [0], scene: {width: 192, height: 144, n_frames: 40, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, fog, fog+contrast]},
@@ -72,7 +74,7 @@ pages:
     full: {seeds: [0, 1], scene: {width: 192, height: 144, n_frames: 60, seed: 0}, tracker_families: {orbslam3: [gaussian_noise, motion_blur, fog, low_light, rain, brightness+contrast, fog+contrast, rain+contrast]}, families: paper}
   # The coherence pages' default grid leaves severity 5 to --grid full: at 192x144 sparse_vo fails most severity-5
   # settings, so only 4 of a page's 24 paired settings were at severity 5 (fresh-clone build of 2026-12-20), for
-  # a third of its tracker time.
+  # a third of its tracker time. The evolving mode's page runs only with --grid full (about 40 s of the default build).
   - notebook: live_coherence.ipynb
     requires: []
     parameters: {seeds: [0], severities: [1, 3], scene: {width: 192, height: 144, n_frames: 40, seed: 0}}
@@ -83,12 +85,13 @@ pages:
     grids: [full]
     parameters: {coherent_mode: evolving, seeds: [0, 1], severities: [1, 3, 5], scene: {width: 192, height: 144, n_frames: 60, seed: 0}}
   # The same live-study notebook on the shared real sequences, whole (KITTI 07: 160 frames, about 90 m; TUM fr1_xyz: 90;
-  # issue 25), on the long page's grid: clean, the three rho pairs and gaussian_noise at severity 3, 2 seeds,
+  # issue 25), on the long page's grid: clean, the three rho pairs and gaussian_noise at severity 3, one seed,
   # ORB-SLAM3 (the real explicit-failure system) and flow_vo (silent drift) on every family. Severity 3 only: with
-  # severities 1/3/5 the KITTI page alone took about 9.5 min cold on 2 cores (measured on a fresh clone; ORB-SLAM3
-  # about 8 s a run, flow_vo 3 s, and the geometry-aware corruptions of 160 frames at 1226x370), so the rho curves
-  # across severities are left to --grid full (all 23 families, severities 1/3/5, 3 seeds, and sparse_vo: on these
-  # frames the slowest tracker, about 20 frames per CPU second, benchmarks/results/tracker_versions.json).
+  # severities 1/3/5 and 2 seeds the KITTI page alone took about 9.5 min cold on 2 cores (measured on a fresh clone;
+  # ORB-SLAM3 about 8 s a run, flow_vo 3 s, and the geometry-aware corruptions of 160 frames at 1226x370), so the
+  # rho curves across severities are left to --grid full (severities 1/3/5, one seed). sparse_vo is not run on the
+  # heads: ORB-SLAM3 is the explicit-failure system there, and on these frames sparse_vo is the slowest tracker
+  # (about 20 frames per CPU second, benchmarks/results/tracker_versions.json); the procedural pages keep it.
   # The real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
   - notebook: live_study_kitti07.ipynb
     source: live_study.ipynb

@@ -66,6 +66,18 @@ def test_an_anti_correlated_signal_scores_near_zero():
     assert row["auroc"] < 0.05 and row["high"] < 0.1
 
 
+def test_a_branch_with_one_run_has_an_auroc_but_no_interval():
+    """Resampling one run gives that run back every time: the interval is missing, not [x, x], and the page's
+    verdict on it is not "flags"."""
+    from analysis.live.trust_report import _interval, _verdict
+
+    frames = add_events_and_derived(_synthetic_frames("predictive", n_runs=2))  # one clean run, one corrupted
+    table = auroc_table(frames, BootstrapSpec(n_boot=50, rng_seed=1))
+    row = table.set_index(["branch", "event", "signal"]).loc[("image_space", "worst", "inlier_ratio")]
+    assert row["n_runs"] == 1 and row["auroc"] > 0.9 and np.isnan(row["low"]) and np.isnan(row["high"])
+    assert "no interval" in _interval(row) and _verdict(row) == "does not reliably flag"
+
+
 def test_the_worst_decile_is_the_clean_runs_top_ten_percent():
     frames = add_events_and_derived(_synthetic_frames("predictive"))
     clean = frames[frames["branch"] == "clean"]

@@ -9,7 +9,7 @@ replicate, never imputed). Statistics (dAPE per cell, win counts per branch, rho
 are recomputed on every replicate and summarised by percentile intervals. Everything is
 deterministic given ``rng_seed`` (one ``numpy.random.Generator``, cells visited in sorted order).
 
-A cell with fewer than ``MIN_SEEDS_FOR_INTERVAL`` distinct seeds has no interval: resampling one seed returns it
+A cell with fewer than ``MIN_UNITS_FOR_INTERVAL`` distinct seeds has no interval: resampling one seed returns it
 every time, and a zero-width interval would read as certainty where nothing was measured. Its replicates are
 NaN (its point estimate stays), and a branch's win counts have an interval only when every cell has one.
 """
@@ -24,7 +24,7 @@ from scipy.stats import spearmanr
 
 CELL_KEYS: tuple[str, ...] = ("branch", "condition", "severity", "sequence")
 REQUIRED: tuple[str, ...] = CELL_KEYS + ("method", "seed", "valid")
-MIN_SEEDS_FOR_INTERVAL = 2
+MIN_UNITS_FOR_INTERVAL = 2  # resampled units (seeds here, runs in analysis.live.trust) an interval needs
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,7 @@ def resample_cells(table: pd.DataFrame, methods: tuple[str, ...], *, metric: str
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             resampled = np.nanmean(values[draws], axis=1)             # (n_boot, n_methods)
-            replicates.append(resampled if len(values) >= MIN_SEEDS_FOR_INTERVAL else np.full_like(resampled, np.nan))
+            replicates.append(resampled if len(values) >= MIN_UNITS_FOR_INTERVAL else np.full_like(resampled, np.nan))
             points.append(np.nanmean(values, axis=0))
         counts.append(np.sum(~np.isnan(values), axis=0))
         cell_rows.append({**dict(zip(CELL_KEYS, key)), "n_seeds": len(values)})
@@ -128,7 +128,7 @@ def win_count_intervals(boot: CellReplicates, method_a: str, method_b: str) -> p
         mask = (boot.cells["branch"] == branch).to_numpy()
         n_pair, wins_a, wins_b, ties = _wins(point[mask])
         rep_pair, rep_a, rep_b, _ = _wins(samples[:, mask])
-        resampled = bool((boot.cells.loc[mask, "n_seeds"] >= MIN_SEEDS_FOR_INTERVAL).all())
+        resampled = bool((boot.cells.loc[mask, "n_seeds"] >= MIN_UNITS_FOR_INTERVAL).all())
         row = {"branch": branch, "method_a": method_a, "method_b": method_b, "n_paired": int(n_pair),
                "wins_a": int(wins_a), "wins_b": int(wins_b), "ties": int(ties)}
         for name, reps in (("n_paired", rep_pair), ("wins_a", rep_a), ("wins_b", rep_b)):
@@ -171,7 +171,7 @@ def rho_intervals(boot: CellReplicates, pairs: dict[str, str], *, geometry_branc
                 point = _rho(boot.point[idx_g, m], boot.point[idx_c, m], min_points)
                 reps = np.array([_rho(boot.replicates[r, idx_g, m], boot.replicates[r, idx_c, m], min_points)
                                  for r in range(boot.replicates.shape[0])])
-                if not (cells["n_seeds"].to_numpy()[idx_g + idx_c] >= MIN_SEEDS_FOR_INTERVAL).all():
+                if not (cells["n_seeds"].to_numpy()[idx_g + idx_c] >= MIN_UNITS_FOR_INTERVAL).all():
                     reps = np.full_like(reps, np.nan)  # a curve point without an interval: none for the curve
                 low, high = _interval(reps, boot.ci)
                 n_common = int(np.sum(~np.isnan(boot.point[idx_g, m]) & ~np.isnan(boot.point[idx_c, m])))

@@ -25,7 +25,7 @@ from analysis.archive import statistics as st  # noqa: E402
 from analysis.archive.archive_layout import Method  # noqa: E402
 from analysis.core.figure_style import BRANCH_LABEL, jitter  # noqa: E402
 from analysis.live.bootstrap import (  # noqa: E402
-    MIN_SEEDS_FOR_INTERVAL,
+    MIN_UNITS_FOR_INTERVAL,
     delta_intervals,
     resample_cells,
     rho_intervals,
@@ -140,7 +140,7 @@ def live_page_data(table: pd.DataFrame, method_a: str, method_b: str, *, n_boot:
 
 
 # What a finding says where the seed bootstrap has nothing to resample (analysis.live.bootstrap).
-NO_INTERVAL = (f"no interval: fewer than {MIN_SEEDS_FOR_INTERVAL} distinct seeds in a setting; "
+NO_INTERVAL = (f"no interval: fewer than {MIN_UNITS_FOR_INTERVAL} distinct seeds in a setting; "
                "`--grid full` repeats each setting")
 
 
@@ -227,7 +227,7 @@ def figure_selection(data: LivePageData) -> Figure:
            xlim=(-0.6, max(len(branches), 1) - 0.4),
            title=f"dAPE > 0 favours {b}; " + ("bars: 95% seed-bootstrap intervals"
                                              if data.delta_ci["delta_ci_low"].notna().any()
-                                             else f"no intervals (fewer than {MIN_SEEDS_FOR_INTERVAL} seeds)"))
+                                             else f"no intervals (fewer than {MIN_UNITS_FOR_INTERVAL} seeds)"))
     fig.tight_layout()
     return fig
 

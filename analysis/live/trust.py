@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from analysis.live.bootstrap import MIN_UNITS_FOR_INTERVAL
 from runners.trackers.health import COLUMNS, SIGNALS, SIGNALS_BY_TRACKER, Direction
 from runners.vocabulary import Branch
 
@@ -134,11 +135,13 @@ def _score(cell: pd.DataFrame, event: str, signal: str, draws: np.ndarray, ci: f
     run_index = pd.factorize(cell["run_id"])[0][keep]
     point = weighted_auroc(risk[keep], label[keep])[0]
     replicates = weighted_auroc(risk[keep], label[keep], draws[:, run_index]) if keep.any() else np.array([np.nan])
+    n_runs = int(cell.loc[keep, "run_id"].nunique())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        low, high = np.nanquantile(replicates, [(1 - ci) / 2, (1 + ci) / 2]) if np.isfinite(point) \
-            else (np.nan, np.nan)
-    return {"n_runs": int(cell.loc[keep, "run_id"].nunique()), "n_frames": int(keep.sum()),
+        # One run resampled is that run every time: no interval rather than a zero-width one.
+        low, high = np.nanquantile(replicates, [(1 - ci) / 2, (1 + ci) / 2]) \
+            if np.isfinite(point) and n_runs >= MIN_UNITS_FOR_INTERVAL else (np.nan, np.nan)
+    return {"n_runs": n_runs, "n_frames": int(keep.sum()),
             "n_events": int(label[keep].sum()), "auroc": point, "low": low, "high": high}
 
 

@@ -126,6 +126,8 @@ def trust_data(studies: Sequence[Mapping[str, Any]], live_root: str | Path | Non
 
 
 def _interval(row: Mapping[str, Any]) -> str:
+    if not np.isfinite(row["low"]):
+        return f"{row['auroc']:.2f} (from one run: no interval)"
     return f"{row['auroc']:.2f} [{row['low']:.2f}, {row['high']:.2f}]"
 
 

@@ -27,6 +27,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import resource  # noqa: E402
+import shlex  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -314,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
                                   "load_average_1min": os.getloadavg()[0], "argv": sys.argv[1:]})
     print(f"wrote {args.json}")
     if args.doc:
-        flags = " ".join(a for a in (argv if argv is not None else sys.argv[1:]) if a != "--doc" and a != str(args.doc))
+        flags = shlex.join([a for a in (argv if argv is not None else sys.argv[1:]) if a != "--doc" and a != str(args.doc)])
         command = f" {flags}" if flags else ""
         if overhead_rows:
             write_between(args.doc, START_MARKER, END_MARKER, doc_block(overhead, vocab, facts, command))

@@ -221,8 +221,6 @@ def test_a_branch_with_one_single_seed_setting_among_repeated_ones_has_no_win_in
 def test_coherence_comparison_with_no_paired_setting_under_one_mode_keeps_the_other():
     """Every coherent run failed (nothing paired): the page compares against nothing, it does not crash on the empty
     table's untyped key columns (pandas refuses to merge float keys with strings)."""
-    from dataclasses import replace
-
     from analysis.live.live_figures import coherence_comparison
 
     values = {("image_space", "snow", s, m): [v * s, v * s + 1] for s in (1, 3) for m, v in (("sparse_vo", 3.0), ("flow_vo", 1.0))}

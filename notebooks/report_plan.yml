@@ -89,7 +89,7 @@ pages:
   # ORB-SLAM3 (the real explicit-failure system) and flow_vo (silent drift) on every family. Severity 3 only: with
   # severities 1/3/5 and 2 seeds the KITTI page alone took about 9.5 min cold on 2 cores (measured on a fresh clone;
   # ORB-SLAM3 about 8 s a run, flow_vo 3 s, and the geometry-aware corruptions of 160 frames at 1226x370), so the
-  # rho curves across severities are left to --grid full (severities 1/3/5, one seed). sparse_vo is not run on the
+  # rho curves across severities and the seed-bootstrap intervals are left to --grid full (severities 1/3/5, 2 seeds). sparse_vo is not run on the
   # heads: ORB-SLAM3 is the explicit-failure system there, and on these frames sparse_vo is the slowest tracker
   # (about 20 frames per CPU second, benchmarks/results/tracker_versions.json); the procedural pages keep it.
   # The real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
@@ -98,13 +98,13 @@ pages:
     requires: [kitti_07_head160]
     parameters: {sequence: kitti_07_head160, n_frames: 0, tracker_config: {}, seeds: [0], trackers: [orbslam3, flow_vo],
                  severities: [3], tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
-    full: {severities: [1, 3, 5]}
+    full: {severities: [1, 3, 5], seeds: [0, 1]}
   - notebook: live_study_tum.ipynb
     source: live_study.ipynb
     requires: [tum_fr1_xyz_head90]
     parameters: {sequence: tum_fr1_xyz_head90, n_frames: 0, tracker_config: {}, seeds: [0], trackers: [orbslam3, flow_vo],
                  severities: [3], tracker_families: {}, families: [[image_space, gaussian_noise], [geometry_aware, fog], [compound, fog+contrast], [geometry_aware, rain], [compound, rain+contrast], [geometry_aware, low_light], [compound, brightness+contrast]]}
-    full: {severities: [1, 3, 5]}
+    full: {severities: [1, 3, 5], seeds: [0, 1]}
   # Issue 26: the trackers' health signals tested against their measured local error, on the run records the three
   # live study pages above wrote (nothing is tracked here; a study whose run table is absent is listed as missing).
   - notebook: live_trust.ipynb

@@ -115,7 +115,7 @@ pages:
   # (turns both ways, passes its start twice) at 320x240 with 40 boxes, the resolution and scene on which ORB-SLAM3
   # initialises and tracks the clean route (at 192x144 it loses fog; docs/live_study.md has the measurements); clean,
   # the three rho pairs and gaussian noise at severity 3, 2 seeds, ORB-SLAM3 and flow_vo on every condition. Its page
-  # adds drift against distance travelled. Cold it took 6.2 min in the full-grid fresh-clone build
+  # adds drift against distance travelled. Cold it took about 7 min in the full-grid fresh-clone build
   # (benchmarks/results/report_build_full.json), more than the 15-min default build has left: grids [full].
   - notebook: live_study_long.ipynb
     source: live_study.ipynb

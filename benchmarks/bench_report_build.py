@@ -34,12 +34,15 @@ from pathlib import Path
 
 import psutil
 
+from analysis.report_build import parse_args
+from analysis.site.plan import Grid
+
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 # Issue 25: the default build (the live pages on the whole shared heads) within 15 min cold, --grid full within 60.
-COLD_GOAL_S = {"default": 15 * 60, "full": 60 * 60}
+COLD_GOAL_S = {Grid.DEFAULT: 15 * 60, Grid.FULL: 60 * 60}
 WARM_GOAL_S = 60
 RESULTS = PROJECT_ROOT / "benchmarks" / "results"
-RESULT = {"default": RESULTS / "report_build.json", "full": RESULTS / "report_build_full.json"}
+RESULT = {Grid.DEFAULT: RESULTS / "report_build.json", Grid.FULL: RESULTS / "report_build_full.json"}
 PAGE_LINE = re.compile(r"^\[\s*\d+/\d+\] ")  # the build's line per finished page
 STOP_GRACE_S = 30.0
 
@@ -125,14 +128,9 @@ def run_main_command(root: Path, extra: list[str]) -> tuple[float, int, list[str
     return time.monotonic() - started, status, pages, (busy, stolen / max(total, 1e-9))
 
 
-def build_grid(build_args: list[str]) -> str:
-    """The grid the build arguments select (``--grid full`` / ``--grid=full``), which sets the goal."""
-    for i, arg in enumerate(build_args):
-        if arg == "--grid" and i + 1 < len(build_args):
-            return build_args[i + 1]
-        if arg.startswith("--grid="):
-            return arg.split("=", 1)[1]
-    return "default"
+def build_grid(build_args: list[str]) -> Grid:
+    """The grid the build arguments select, read by the build's own argument parser (so it sets the goal)."""
+    return parse_args(build_args).grid
 
 
 def _exit_on_sigterm(signum: int, frame) -> None:
@@ -170,12 +168,12 @@ def main(argv: list[str] | None = None) -> int:
               "reuse_venv": args.reuse_venv}
     try:
         cold_s, cold_status, cold_pages, (cold_cpu_s, cold_stolen) = run_main_command(target, args.build_args)
-        lines.append(verdict(f"cold, {grid} grid (exit {cold_status})", cold_s, goal_s))
+        lines.append(verdict(f"cold, {grid.value} grid (exit {cold_status})", cold_s, goal_s))
         utilisation = cold_cpu_s / max(cold_s * (nproc or 1), 1e-9)
         lines.append(f"cold build: machine busy {cold_cpu_s / 60:.1f} CPU min, {utilisation:.0%} of {nproc} cores over "
                      f"its wall time, {cold_stolen:.0%} of the CPU time stolen by the hypervisor (nothing else should "
                      f"run while it is measured)")
-        result.update(grid=grid, cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=goal_s, cold_pages=cold_pages,
+        result.update(grid=grid.value, cold_s=round(cold_s, 1), cold_exit=cold_status, cold_goal_s=goal_s, cold_pages=cold_pages,
                       cold_cpu_s=round(cold_cpu_s, 1), cold_cpu_utilisation=round(utilisation, 3),
                       cold_cpu_stolen_share=round(cold_stolen, 3))
         if not args.no_warm:

@@ -41,6 +41,11 @@ class CellReplicates:
     def column(self, method: str) -> int:
         return self.methods.index(method)
 
+    @property
+    def resampled(self) -> np.ndarray:
+        """Per cell: whether it has the distinct seeds an interval needs (its replicates are NaN otherwise)."""
+        return (self.cells["n_seeds"] >= MIN_UNITS_FOR_INTERVAL).to_numpy(dtype=bool)
+
 
 def _check(table: pd.DataFrame, metric: str) -> None:
     missing = [c for c in (*REQUIRED, metric) if c not in table.columns]
@@ -128,7 +133,7 @@ def win_count_intervals(boot: CellReplicates, method_a: str, method_b: str) -> p
         mask = (boot.cells["branch"] == branch).to_numpy()
         n_pair, wins_a, wins_b, ties = _wins(point[mask])
         rep_pair, rep_a, rep_b, _ = _wins(samples[:, mask])
-        resampled = bool((boot.cells.loc[mask, "n_seeds"] >= MIN_UNITS_FOR_INTERVAL).all())
+        resampled = bool(boot.resampled[mask].all())
         row = {"branch": branch, "method_a": method_a, "method_b": method_b, "n_paired": int(n_pair),
                "wins_a": int(wins_a), "wins_b": int(wins_b), "ties": int(ties)}
         for name, reps in (("n_paired", rep_pair), ("wins_a", rep_a), ("wins_b", rep_b)):
@@ -171,7 +176,7 @@ def rho_intervals(boot: CellReplicates, pairs: dict[str, str], *, geometry_branc
                 point = _rho(boot.point[idx_g, m], boot.point[idx_c, m], min_points)
                 reps = np.array([_rho(boot.replicates[r, idx_g, m], boot.replicates[r, idx_c, m], min_points)
                                  for r in range(boot.replicates.shape[0])])
-                if not (cells["n_seeds"].to_numpy()[idx_g + idx_c] >= MIN_UNITS_FOR_INTERVAL).all():
+                if not boot.resampled[idx_g + idx_c].all():
                     reps = np.full_like(reps, np.nan)  # a curve point without an interval: none for the curve
                 low, high = _interval(reps, boot.ci)
                 n_common = int(np.sum(~np.isnan(boot.point[idx_g, m]) & ~np.isnan(boot.point[idx_c, m])))

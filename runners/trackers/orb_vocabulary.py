@@ -48,8 +48,8 @@ class VocabularyParams:
     features_per_frame: int = 1000
     # A uniform subsample above this. 60k rather than the 250k the shared heads give: the tree has 74 k instead of
     # 272 k nodes, so every ORB-SLAM3 run loads it in about 0.5 s instead of 1.8 s and it builds in about 9 s instead
-    # of 25-35 s, with the heads' accuracy no worse over 5 repeats (benchmarks/bench_orbslam3_overhead.py,
-    # docs/trackers.md).
+    # of 25-35 s, with the heads' accuracy no worse over 3 repeats (benchmarks/bench_orbslam3_overhead.py --vocabulary,
+    # its table in docs/trackers.md).
     max_descriptors: int = 60_000
     seed: int = 0
 

@@ -78,6 +78,7 @@ class Row:
     n_seeds: int
     n_without_estimate: int
     states: str          # union of the states seen (the noise gap's failure check)
+    extract_share: float = float("nan")  # median over seeds of the feature extractor's share of the CPU time
 
 
 def extract_baseline(commit: str, into: Path) -> Path:
@@ -124,9 +125,11 @@ def measure(code: str, root: Path, tracker: str, name: str, folder: Path, seeds:
     apes = np.array([ape(sequence, r) for r in runs])
     cpu = float(np.median(list(times["seeds"].values())))
     n = times["n_frames"]
+    extract = times.get("extract_cpu_s", {})
+    share = float(np.median([extract[s] / times["seeds"][s] for s in extract])) if extract else float("nan")
     return Row(tracker, name, code, times["version"], n, n / cpu, n / (cpu + times["decode_cpu_s"]),
                float(np.nanmedian(apes)) if np.isfinite(apes).any() else float("nan"), apes.tolist(), len(seeds),
-               int(np.isnan(apes).sum()), states_seen(runs))
+               int(np.isnan(apes).sum()), states_seen(runs), share)
 
 
 def sequences(scratch: Path, sequences_dir: str | None) -> dict[str, Path]:
@@ -152,7 +155,20 @@ def summary(rows: list[Row]) -> pd.DataFrame:
     out["ape_within_bound"] = out["ape_change_pct"] <= 100.0 * APE_BOUND
     states = table.pivot_table(index=["tracker", "sequence"], columns="code", values="states", aggfunc="first")
     out["states_baseline"], out["states_current"] = states["baseline"], states["current"]
+    share = table[table["code"] == "current"].set_index(["tracker", "sequence"])["extract_share"]
+    out["extract_share_current"] = share.reindex(out.index)
     return out.reset_index()
+
+
+def extraction_ceiling(table: pd.DataFrame, tracker: str) -> str | None:
+    """What the feature extractor's share of the CPU time allows: with the same features on every frame, no
+    other change can make the tracker faster than 1 / share (Amdahl). None for trackers without an extractor."""
+    share = table.loc[table["tracker"] == tracker, "extract_share_current"].dropna()
+    if share.empty:
+        return None
+    return (f"{tracker}: feature extraction is {100 * share.min():.0f}-{100 * share.max():.0f} % of its CPU time; "
+            f"with the same features on every frame nothing else can make it more than "
+            f"{1 / share.max():.1f}x-{1 / share.min():.1f}x faster")
 
 
 def fastest(rows: list[Row]) -> list[Row]:
@@ -180,7 +196,8 @@ def doc_block(result: dict) -> str:
             f"{result['current_version']}; seeds {result['seeds']}; {result['cpu_count']} cores, {result['machine']}. "
             f"Frames per CPU second of the tracker alone (frames decoded first), the faster of "
             f"{result.get('rounds', 1)} alternating rounds; APE: evo, Sim(3), median over the seeds. "
-            f"Explicit-failure states kept on the noise gap: {_kept_text(result['failure_states_kept'])}.\n\n"
+            f"Explicit-failure states kept on the noise gap: {_kept_text(result['failure_states_kept'])}."
+            + "".join(f" {text}." for text in result.get("extraction_ceiling", {}).values()) + "\n\n"
             + END_MARKER)
 
 
@@ -232,10 +249,14 @@ def main(argv: list[str] | None = None) -> int:
               f"(goal {SPEEDUP_GOAL:.0f}x: {'met' if (mine['speedup'] >= SPEEDUP_GOAL).all() else 'NOT met'}); "
               f"APE within +{100 * APE_BOUND:.0f} % on {int(mine['ape_within_bound'].sum())}/{len(mine)} "
               f"sequences; explicit-failure states on the noise gap kept: {kept.get(tracker)}")
+        ceiling = extraction_ceiling(measured, tracker)
+        if ceiling:
+            print(ceiling)
     result = {"baseline_commit": args.baseline, "current_version": TRACKERS_VERSION, "seeds": seeds,
               "speedup_goal": SPEEDUP_GOAL, "ape_bound": APE_BOUND, "machine": platform.platform(),
               "cpu_count": os.cpu_count(), "rounds": args.rounds, "rows": [asdict(r) for r in rows],
-              "summary": json.loads(table.to_json(orient="records")), "failure_states_kept": kept}
+              "summary": json.loads(table.to_json(orient="records")), "failure_states_kept": kept,
+              "extraction_ceiling": {t: c for t in args.trackers if (c := extraction_ceiling(measured, t))}}
     atomic_write_json(Path(args.out), result)
     print(f"written: {args.out}")
     if args.doc:

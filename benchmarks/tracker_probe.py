@@ -22,6 +22,25 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 
 
+def _time_extraction(tracker) -> list[float] | None:
+    """CPU seconds the tracker spends in its feature extractor (a running total in a one-item list), for trackers
+    that have one (sparse_vo's ``extractor``, in every version): the share no other change can remove, so the bench
+    can print the speed-up ceiling it sets."""
+    extractor = getattr(tracker, "extractor", None)
+    if extractor is None:
+        return None
+    total, extract = [0.0], extractor.extract
+
+    def timed(*args, **kwargs):
+        started = time.process_time()
+        try:
+            return extract(*args, **kwargs)
+        finally:
+            total[0] += time.process_time() - started
+    extractor.extract = timed
+    return total
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--tracker", required=True, help="module name under runners.trackers (sparse_vo, flow_vo)")
@@ -48,10 +67,13 @@ def main(argv: list[str] | None = None) -> int:
     for seed in args.seeds:
         started = time.process_time()
         tracker = tracker_cls(camera_from_sequence(sequence), config_cls(), seed)
+        extraction = _time_extraction(tracker)
         for index, frame in enumerate(frames):
             tracker.process(index, float(sequence.timestamps[index]), frame)
         records = tracker.records()
         times["seeds"][str(seed)] = time.process_time() - started
+        if extraction is not None:
+            times.setdefault("extract_cpu_s", {})[str(seed)] = extraction[0]
         write_tracker_outputs(out / f"seed={seed}", records, {"name": args.tracker, "seed": seed,
                                                               "version": TRACKERS_VERSION})
     (out / "times.json").write_text(json.dumps(times, indent=1), encoding="utf-8")

@@ -12,7 +12,9 @@ version, the seed, the limits and the input digest. Resume policy (docs/inputs_a
 - a record made under any other identity (another option, ``config``, tracker kind or version, seed) is
   never reported as the new spec's result and never overwritten: the sweep refuses that entry (summary status
   ``runners.vocabulary.SweepOutcome.IDENTITY_CHANGED``, the message names each field that differs) and exits
-  non-zero. Give the changed tracker its own name (its own run key) or another runs root to run it.
+  non-zero. Give the changed tracker its own name (its own run key) or another runs root to run it. A caller
+  that owns its runs root (the live studies) may name identity fields whose change supersedes the record
+  instead (``superseded``: a new tracker version re-runs and replaces the old version's record).
 
 Records written before identities were stored get theirs from the fields they always had (``tracker``,
 ``parameters.seed``, ``limits``, ``inputs``).
@@ -22,12 +24,13 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Collection, Mapping
 
 # Fields of an input digest that identify the input itself (not where it lies on disk).
 INPUT_IDENTITY_FIELDS = ("frame_manifest_sha256", "frame_content_sha256", "metadata_sha256", "variant_sha256")
 # Identity fields compared on resume (input and limits are compared on their own: see above).
-COMPARED_FIELDS = ("tracker", "kind", "options", "tracker_version", "seed")
+VERSION_FIELD = "tracker_version"
+COMPARED_FIELDS = ("tracker", "kind", "options", VERSION_FIELD, "seed")
 LIMIT_STATUSES = ("TIMEOUT", "KILLED_MEMORY")  # runners.vocabulary.RunnerStatus values decided by a limit
 
 
@@ -86,6 +89,22 @@ def identity_changes(record, tracker, seed: int, limits: Mapping[str, Any], vers
     if verdict == "rerun":
         return differences or ["rerun"]
     return differences + ([verdict] if verdict else [])
+
+
+def superseded(record, tracker, seed: int, limits: Mapping[str, Any], version: str | None,
+               fields: Collection[str]) -> bool:
+    """Whether ``record`` differs from the identity ``tracker`` gives now only in ``fields`` (and not in its limits'
+    effect): a study that owns its runs root passes ``(VERSION_FIELD,)``, so that a record written by an older
+    tracker version is re-run and replaced by the new version's record instead of being refused for ever (a
+    warm re-build after a tracker change would otherwise keep those runs missing). Never mixed: each record
+    is one version's, and the summary of that run is the new record's."""
+    if not fields or limits_verdict(record, limits) is not None:
+        return False
+    options = {k: str(v) if isinstance(v, Path) else v for k, v in tracker.options.items()}
+    current = run_identity(tracker.name, tracker.kind.value, options, version, seed, limits, None)
+    recorded = recorded_identity(record)
+    changed = {f for f in COMPARED_FIELDS if canonical(recorded.get(f)) != canonical(current.get(f))}
+    return bool(changed) and changed <= set(fields)
 
 
 def identity_differences(recorded: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:

@@ -29,7 +29,7 @@ from runners.adapters.staging import input_digest, load_checked_sequence
 from runners.errors import OutputError, ProjectError
 from runners.process_runner import MemoryLimitMode
 from runners.progress import tqdm
-from runners.run_identity import INPUT_IDENTITY_FIELDS, identity_changes
+from runners.run_identity import INPUT_IDENTITY_FIELDS, identity_changes, superseded
 from runners.run_paths import DEFAULT_RUNS_ROOT, RunKey, is_complete, run_dir
 from runners.run_record import load_run_record, remove_stale_temp_dirs
 from runners.validation import ParameterError, choice, count, known_keys, positive_number, seed_list, text
@@ -303,13 +303,16 @@ def _refused(entry: GridEntry, differences: list[str]) -> dict[str, Any]:
 
 def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: bool = True,
          digests: dict[Path, dict[str, Any] | None] | None = None,
-         limits: RunLimits | None = None) -> tuple[list[GridEntry], list[dict[str, Any]]]:
+         limits: RunLimits | None = None,
+         supersede: Sequence[str] = ()) -> tuple[list[GridEntry], list[dict[str, Any]]]:
     """Split the grid into entries still to run and summary rows of complete records (skipped or refused).
 
     With ``digests`` (current input digest per input folder), a finished record made from different
     input is stale and runs again; the new record replaces it atomically. With ``limits`` (the sweep's), a
     finished record made under another identity (options, config, tracker version, seed, limits:
-    ``runners.run_identity``) is refused: an ``IDENTITY_CHANGED`` row naming what differs, the record kept.
+    ``runners.run_identity``) is refused: an ``IDENTITY_CHANGED`` row naming what differs, the record kept;
+    unless it differs only in ``supersede``'s fields (``run_identity.superseded``): then it runs again and the
+    new record replaces it.
     """
     from runners.adapters.registry import make_adapter
 
@@ -332,6 +335,9 @@ def plan(grid: Sequence[GridEntry], runs_root: str | Path, retry_setup_errors: b
                 record, entry.tracker, entry.seed, limits.as_dict(), versions.get(entry.tracker.name))):
             if differences == ["rerun"]:
                 pending.append(entry)  # killed at its limit, now another limit: the limit's result, re-run
+            elif superseded(record, entry.tracker, entry.seed, limits.as_dict(), versions.get(entry.tracker.name),
+                            supersede):
+                pending.append(entry)  # another version of the same tracker: the new version's record replaces it
             else:
                 done.append(_refused(entry, differences))
         else:
@@ -412,8 +418,10 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
               limits: RunLimits = RunLimits(), dask_client=None, dask_address: str | None = None,
               retry_setup_errors: bool = True, hash_frame_content: bool = False, progress: bool = True,
               on_result: Callable[[dict[str, Any]], None] | None = None,
-              launcher: Launcher | str = Launcher.WARM) -> pd.DataFrame:
+              launcher: Launcher | str = Launcher.WARM, supersede: Sequence[str] = ()) -> pd.DataFrame:
     """Run every grid entry without a complete record; return one summary row per grid entry.
+
+    ``supersede``: identity fields whose change re-runs a record instead of refusing it (``plan``).
 
     ``retry_setup_errors`` re-runs entries whose record says the tracker never started (fixed installs).
     The progress bar counts runs done and failed (any status but OK) and those remaining, with an ETA.
@@ -430,7 +438,7 @@ def run_sweep(grid: Sequence[GridEntry], runs_root: str | Path = DEFAULT_RUNS_RO
     runs_root = check_output_dir(runs_root, "runs root")  # read-only, a file: refused before any run
     remove_stale_temp_dirs(runs_root)
     digests = input_digests(grid, hash_frame_content)
-    pending, rows = plan(grid, runs_root, retry_setup_errors, digests, limits)
+    pending, rows = plan(grid, runs_root, retry_setup_errors, digests, limits, supersede)
     tasks = make_tasks(pending, runs_root, limits, digests, warm)
     if executor is ExecutorKind.SERIAL:
         results: Iterable[dict[str, Any]] = (execute_task(task) for task in tasks)

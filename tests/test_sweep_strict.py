@@ -7,6 +7,7 @@ embedded tracker (``tests/fake_trackers.py``), so the sweep machinery is what is
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +22,8 @@ from strict_inputs_helpers import (
 )
 
 from runners.adapters.base import TrackerSpec
+from runners.adapters.registry import make_adapter
+from runners.live_study import SUPERSEDED_FIELDS
 from runners.run_paths import run_dir
 from runners.sweep import ExecutorKind, SweepSpec, Variant, build_grid, main, run_sweep
 from runners.validation import ParameterError
@@ -79,6 +82,39 @@ def test_one_bad_folder_is_its_variants_setup_error_and_the_others_run(shared, t
     table = run_sweep(grid, tmp_path / "runs", executor=executor, workers=1, progress=False).set_index("seq")
     assert table.loc["good", "status"] == RunnerStatus.OK.value
     assert table.loc["bad", "status"] == RunnerStatus.SETUP_ERROR.value and named in table.loc["bad", "message"]
+
+
+def _record_as_another_version(runs_root, version: str) -> None:
+    """Make the one record under ``runs_root`` look written by another tracker version (both places it is kept)."""
+    path = next(Path(runs_root).rglob("run.json"))
+    record = json.loads(path.read_text())
+    record["identity"]["tracker_version"] = version
+    record["tracker"]["version"] = version
+    path.write_text(json.dumps(record))
+
+
+def test_a_record_of_another_tracker_version_is_refused_unless_the_caller_supersedes_it(shared, tmp_path, fake):
+    """Issue 25: a tracker's new version must not reuse the old version's record (never mixed), and a study that
+    owns its runs (the live pages, ``runners.live_study.SUPERSEDED_FIELDS``) re-runs and replaces it instead of
+    leaving the run missing after a re-build; another option change is still refused there."""
+    seq = kitti_copy(shared, tmp_path / "seq")
+    tracker = TrackerSpec("fake", "embedded", {"script": str(fake)})
+    grid = build_grid([Variant(seq, "k")], [tracker], [0])
+    runs = tmp_path / "runs"
+    assert run_sweep(grid, runs, executor="serial", progress=False)["status"].tolist() == [RunnerStatus.OK.value]
+    _record_as_another_version(runs, "0.0.1")
+    refused = run_sweep(grid, runs, executor="serial", progress=False)
+    assert refused["status"].tolist() == [SweepOutcome.IDENTITY_CHANGED.value]
+    assert "tracker_version" in refused["message"].iloc[0]
+    rerun = run_sweep(grid, runs, executor="serial", progress=False, supersede=SUPERSEDED_FIELDS)
+    assert rerun["status"].tolist() == [RunnerStatus.OK.value]
+    record = json.loads(next(runs.rglob("run.json")).read_text())
+    assert record["identity"]["tracker_version"] == make_adapter(tracker).version() != "0.0.1"  # the new one
+    _record_as_another_version(runs, "0.0.1")
+    other = build_grid([Variant(seq, "k")], [TrackerSpec("fake", "embedded", {"script": str(fake), "max_frames": 3})],
+                       [0])
+    assert run_sweep(other, runs, executor="serial", progress=False, supersede=SUPERSEDED_FIELDS)[
+        "status"].tolist() == [SweepOutcome.IDENTITY_CHANGED.value]  # version and an option: still refused
 
 
 # ----------------------------------------------------------------------------------------------- case 2

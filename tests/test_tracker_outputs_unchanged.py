@@ -13,7 +13,15 @@ whole file (with the ratio columns) to ``EXPECTED_WITH_RATIOS``, produced by ``o
 Issue 25 (runners.trackers 0.4.0) changed flow_vo on purpose (MAGSAC++, a 9 px Lucas-Kanade window, corners
 found on a halved copy of wide frames; re-validated by ``benchmarks/bench_tracker_versions.py``): its digests here are
 the 0.4.0 outputs, produced by ``output_digests`` at issue 25 (the old ones are in git history). sparse_vo did not
-change: its digests are still those of commit b162e50.
+change: its digests are still those of commit b162e50. Issue 25 again (0.5.0) changed flow_vo on purpose (3-level
+Lucas-Kanade of 5 iterations, the backward check from the track's previous place, top-ups at 80 % of the last, lean
+MAGSAC++, closed-form two-view depths): its digests are the 0.5.0 outputs, produced by ``output_digests``.
+
+The digests are those of the project's CI machine. OpenCV, numpy and OpenBLAS pick their SIMD kernels by CPU, and a
+chaotic tracker turns a last-bit difference into another trajectory: on a development VM with another CPU
+(2026-12-24) flow_vo matched every digest here and sparse_vo, unchanged since b162e50, matched none. A digest that
+fails on a new machine for unchanged code is that, not a regression; the trackers' accuracy on such a machine is
+checked by ``benchmarks/bench_tracker_versions.py`` instead.
 
 How the digests were first obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
 the issue-15 speed-ups: KD-tree per frame, 64-bit popcount, vectorised ratio filter, BA loop invariants), i.e.
@@ -43,20 +51,20 @@ CASES = (("scene", "sparse_vo", 0), ("scene", "sparse_vo", 5), ("scene", "flow_v
          ("noise_gap", "sparse_vo", 0), ("noise_gap", "flow_vo", 0))
 
 # (sequence, tracker, seed) -> (sha256 of trajectory.tum, sha256 of tracking_state.csv's BASE columns): sparse_vo from
-# commit b162e50, flow_vo from 0.4.0 (issue 25)
+# commit b162e50, flow_vo from 0.5.0 (issue 25)
 EXPECTED = {
     ('noise_gap', 'flow_vo', 0): (
-        "47731acd0160a02236731b2e043dde5cc9eaff42aef200538f6c3e14b7a79c16",
-        "16dd2ea47d12844a6f8532e1354b8e3cae5a137da2a6fab10f8db11f726a0104"),
+        "5dfae3578a003119a89ea5a5c8189f7c912945ea32c646acabd877c3f134c6a0",
+        "8582eb35e7e6c51366bea7ac8cea9c9185509792fd6bd11c913a25361863a370"),
     ('noise_gap', 'sparse_vo', 0): (
         "02afde21cc4b5ec0465ff14e7ca38f705d3db70e63e4ca71377498f7d45439e1",
         "fe905a65c304ec30338df8a8294710ceb61138433d72733b94029fa01197de36"),
     ('scene', 'flow_vo', 0): (
-        "4a402fd78ce8ca4fd890dd2235360f0ae55137d0fa0a68500ec81d71dc9ed83d",
-        "0140cbab8b97a09b6c8e95f7108c68f2b11a5cf15534cac1a9c7ba604da568f4"),
+        "7981e568932002b0811228ba120670fc11c8ea0d7edac104bc3208569a4433c1",
+        "d89920c2deca1408127a8571767016154d0729201cb61350c6345def8d428379"),
     ('scene', 'flow_vo', 5): (
-        "0047d025ea649ef81ec2f8decc9044203d3ec811d95dfcfcc5608f7d49090186",
-        "6201085d7dce3f2623e91828e61057e56103d4042ca34a2b87c05924b2d632dd"),
+        "5482e86abbd9db99e4ceb09c64f32154edde30f924e58deed5b8af6ec9b7f697",
+        "db27205661b76fa90530bf70af467e96b43496a0d1899d8ae9bb3e7025035e2f"),
     ('scene', 'sparse_vo', 0): (
         "c88c029286703eb2df3f35267e70f2d61347b3877df6fa7c43e92881a60c8bdc",
         "6d92b65d39675683fa50d4efd9bf75d7d058d5c62d7348ad2b0c96a0ba82597f"),
@@ -68,13 +76,13 @@ EXPECTED = {
 # (sequence, tracker, seed) -> sha256 of the whole tracking_state.csv with the ratio columns (issue 26)
 EXPECTED_WITH_RATIOS: dict = {
     ('noise_gap', 'flow_vo', 0):
-        "f432e5662547fe1bf652118abf2064864c3d183a1b0626d5e1f38131d40c9dfb",
+        "7bd5e4a4a78657b50711110644a9defaaaf7411f524085aad1c8406f49181201",
     ('noise_gap', 'sparse_vo', 0):
         "a203cdca454040a781aad74fdc31b6d972eb09fa82bc1c75a7e8e724516aff7c",
     ('scene', 'flow_vo', 0):
-        "9fb34edee17bdb39b53285d582efb562ce47edd3f949c1add15966ea9940b646",
+        "20ba9924746fcd7dcac11bc8dc9776a247284360b3743b20ca510c99e1c96c90",
     ('scene', 'flow_vo', 5):
-        "5c63e34f0d1b5651d01e7ad06651bcf631bb85d0b3447d65acd23681dc4d9960",
+        "fec42c1d358485c9350be16df96c97511ec044b39ed2f2a7f8264f312aa87ecc",
     ('scene', 'sparse_vo', 0):
         "78b8044169e6ed82e7870fe656a7426a03e3696de40d808306344bc575d0e567",
     ('scene', 'sparse_vo', 5):

@@ -12,8 +12,7 @@ from runners.trackers.geometry import (
     essential_motion,
     invert_pose,
     make_pose,
-    transform_points,
-    triangulate,
+    two_view_depths,
 )
 from runners.trackers.health import ratio
 from runners.trackers.seeded import EssentialMethod, find_essential, frame_rng
@@ -27,16 +26,17 @@ class FlowVOConfig:
     max_corners: int = 1000  # 0.4.0: was 1500 (Lucas-Kanade's cost grows with the tracks)
     corner_quality: float = 0.005
     corner_min_distance: int = 8
-    redetect_below: int = 800
-    detect_max_width: int = 640  # 0.4.0: corners are detected on the frame halved until at most this wide
+    redetect_ratio: float = 0.8  # 0.5.0: top up below this share of the last top-up (was: below 800 tracks)
+    detect_halve_at: int = 640  # 0.5.0: corners are found on the frame halved while it is at least this wide
     lk_window: int = 9  # 0.4.0: was 21; Lucas-Kanade's cost grows with the window's area
-    lk_levels: int = 3
-    lk_iterations: int = 10  # 0.4.0: was 20
+    lk_levels: int = 2  # 0.5.0: was 3
+    lk_iterations: int = 5  # 0.5.0: was 10, 0.3.0: 20
+    backward_levels: int = 2  # 0.5.0: the backward check starts from where the track was (was: from its forward position)
     forward_backward_max_px: float = 1.0
     min_flow_px: float = 1.0
     ransac_threshold_px: float = 0.5  # 0.4.0: was 1.0 (MAGSAC++'s bound on the residual scale)
-    ransac_max_iterations: int = 300
-    essential_method: str = EssentialMethod.USAC_MAGSAC.value  # 0.4.0: was RANSAC (runners.trackers.seeded)
+    ransac_max_iterations: int = 100  # 0.5.0: was 300 (MAGSAC++ stops well before 100 on tracked frames; noise frames ran to the cap)
+    essential_method: str = EssentialMethod.USAC_MAGSAC_LEAN.value  # 0.5.0: was USAC_MAGSAC, 0.3.0: RANSAC
     min_inliers: int = 40
     min_inlier_ratio: float = 0.3
     min_scale_tracks: int = 15
@@ -105,6 +105,7 @@ class FlowVO:
         self._last_pose = np.eye(4)
         self._velocity: np.ndarray | None = None          # per-frame relative motion T_cw(k) T_cw(k-1)^-1
         self._candidates = 0                              # corners given to the last essential-matrix RANSAC
+        self._topped_up = 0                               # tracks right after the last top-up
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
@@ -157,8 +158,9 @@ class FlowVO:
         # pyramids do not depend on the points), so the subset gets the same backward positions and statuses
         backward, status_back = self._tracks.copy(), np.zeros_like(status)
         if candidate.any():
-            back, back_status, _ = cv2.calcOpticalFlowPyrLK(gray, self._previous_gray, forward[candidate], None,
-                                                            **params)
+            back, back_status, _ = cv2.calcOpticalFlowPyrLK(
+                gray, self._previous_gray, forward[candidate], self._tracks[candidate].copy(),
+                **dict(params, maxLevel=c.backward_levels), flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
             backward[candidate], status_back[candidate] = back, back_status
         error = np.linalg.norm(backward.reshape(-1, 2) - self._tracks.reshape(-1, 2), axis=1)
         alive = candidate & (status_back.ravel() > 0) & (error < c.forward_backward_max_px)
@@ -173,26 +175,28 @@ class FlowVO:
         self._ref_pose, self._ref_index = pose, index
         self._ref_pixels = self.camera.undistort_points(self._tracks.reshape(-1, 2))
         self._ref_depth = depth if depth is not None else np.full(len(self._tracks), np.nan)
-        if len(self._tracks) >= c.redetect_below:
+        if self._topped_up and len(self._tracks) >= c.redetect_ratio * self._topped_up:
             return
         corners = self._detect(gray, c.max_corners - len(self._tracks))
         if corners is None:
+            self._topped_up = len(self._tracks)
             return
         self._tracks = np.concatenate([self._tracks.reshape(-1, 1, 2), corners]).astype(np.float32)
         self._ref_pixels = np.concatenate([self._ref_pixels, self.camera.undistort_points(corners.reshape(-1, 2))])
         self._ref_depth = np.concatenate([self._ref_depth, np.full(len(corners), np.nan)])
+        self._topped_up = len(self._tracks)
 
     def _detect(self, gray: np.ndarray, n_corners: int) -> np.ndarray | None:
         """New Shi-Tomasi corners away from the live tracks, as (N,1,2) full-resolution float32 pixels.
 
-        On frames wider than ``detect_max_width`` the corners are found on a ``cv2.pyrDown`` copy (halved until it
-        fits) and scaled back: the minimum-eigenvalue map costs the same per pixel whatever is asked of it, a
+        On frames at least ``detect_halve_at`` wide the corners are found on a ``cv2.pyrDown`` copy (halved while it
+        is that wide) and scaled back: the minimum-eigenvalue map costs the same per pixel whatever is asked of it, a
         quarter of the frame's pixels finds the same corners at the detection scale, and Lucas-Kanade tracks each
         from its patch at full resolution. On the KITTI head (1226 px wide) detection was a quarter of the
-        tracker's time (0.4.0)."""
+        tracker's time (0.4.0); 0.5.0 also halves 640 px frames (TUM), where it was a sixth."""
         c = self.config
         factor, small = 1, gray
-        while small.shape[1] > c.detect_max_width:
+        while small.shape[1] >= c.detect_halve_at:
             small, factor = cv2.pyrDown(small), factor * 2
         mask = _exclusion_mask(small.shape, self._tracks.reshape(-1, 2) / factor, max(1, c.corner_min_distance // factor))
         corners = cv2.goodFeaturesToTrack(small, n_corners, c.corner_quality, max(1, c.corner_min_distance // factor),
@@ -221,20 +225,14 @@ class FlowVO:
             R, t = essential_motion(E, self.camera, self._ref_pixels, current, mask.ravel() > 0)
         except cv2.error:  # degenerate correspondences: no geometry from this pair
             return None, TrackingState.MOTION_MODEL, 0, None
-        relative_unit = make_pose(R, t)
-        points = triangulate(np.eye(4), relative_unit, self.camera, self._ref_pixels, current)
-        depth_ref_unit = points[:, 2]
-        depth_cur_unit = transform_points(relative_unit, points)[:, 2]
+        depth_ref_unit, depth_cur_unit, parallax = two_view_depths(R, t.ravel(), self.camera, self._ref_pixels,
+                                                                   current)
         # recoverPose's mask: RANSAC inliers in front of both cameras, nearer than its distanceThresh (1e7)
         inlier = (mask.ravel() > 0) & (depth_ref_unit > 0) & (depth_cur_unit > 0) & (depth_ref_unit < 1e7) \
             & (depth_cur_unit < 1e7)
         n_good = int(inlier.sum())
         if n_good < c.min_inliers or n_good < c.min_inlier_ratio * len(current):
             return None, TrackingState.MOTION_MODEL, n_good, None
-        rays_ref = points / (np.linalg.norm(points, axis=1, keepdims=True) + 1e-12)
-        rays_cur = points - (-R.T @ t.ravel())
-        rays_cur /= (np.linalg.norm(rays_cur, axis=1, keepdims=True) + 1e-12)
-        parallax = np.degrees(np.arccos(np.clip(np.sum(rays_ref * rays_cur, axis=1), -1, 1)))
         valid = inlier & (parallax > c.min_parallax_deg)  # inlier: in front of both cameras already
         prior = self._prior_scale(index)
         common = valid & np.isfinite(self._ref_depth) & (self._ref_depth > 0)

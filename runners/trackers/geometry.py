@@ -106,13 +106,35 @@ def essential_motion(E: np.ndarray, camera: PinholeCamera, pixels_a: np.ndarray,
     R1, R2, t = cv2.decomposeEssentialMat(E)
     index = np.flatnonzero(inlier)
     if len(index) > n_check:
-        index = index[np.linspace(0, len(index) - 1, n_check).astype(np.int64)]
-    K_inv = np.linalg.inv(camera.K)
-    rays_a = np.c_[pixels_a[index], np.ones(len(index))] @ K_inv.T
-    rays_b = np.c_[pixels_b[index], np.ones(len(index))] @ K_inv.T
+        index = index[np.arange(n_check) * (len(index) - 1) // (n_check - 1)]
+    rays_a, rays_b = _rays(camera, pixels_a[index]), _rays(camera, pixels_b[index])
     candidates = ((R1, t.ravel()), (R1, -t.ravel()), (R2, t.ravel()), (R2, -t.ravel()))
-    in_front = [int(np.sum(np.all(_ray_depths(R, tr, rays_a, rays_b) > 0, axis=1))) for R, tr in candidates]
+    in_front = []
+    for R in (R1, R2):  # the depths are linear in t: -t negates both exactly, so one solve per rotation
+        depths = _ray_depths(R, t.ravel(), rays_a, rays_b)
+        in_front += [int(np.sum(np.all(depths > 0, axis=1))), int(np.sum(np.all(depths < 0, axis=1)))]
     return candidates[int(np.argmax(in_front))]
+
+
+def two_view_depths(R: np.ndarray, t: np.ndarray, camera: PinholeCamera, pixels_a: np.ndarray,
+                    pixels_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Depths (d_a, d_b) of each correspondence in both cameras of the motion (R, t) from a to b, and the angle
+    (deg) between its two viewing rays. Why not ``triangulate``: the two-ray least squares is closed form, so
+    the depths, the cheirality and the parallax come from one vectorised pass; on the 192x144 courtyard the
+    DLT and the work around it were a sixth of flow_vo's frame (0.5.0)."""
+    rays_a, rays_b = _rays(camera, pixels_a), _rays(camera, pixels_b)
+    depths = _ray_depths(R, t, rays_a, rays_b)
+    back = rays_b @ R  # the rays of b in a's frame (R^T rays_b, row-wise)
+    cos = np.sum(rays_a * back, axis=1) / (np.linalg.norm(rays_a, axis=1) * np.linalg.norm(back, axis=1))
+    return depths[:, 0], depths[:, 1], np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _rays(camera: PinholeCamera, pixels: np.ndarray) -> np.ndarray:
+    """z = 1 viewing rays (N,3) of ideal pixels: K^-1 [u v 1] written out (no inverse per call)."""
+    rays = np.ones((len(pixels), 3))
+    rays[:, 0] = (pixels[:, 0] - camera.cx) / camera.fx
+    rays[:, 1] = (pixels[:, 1] - camera.cy) / camera.fy
+    return rays
 
 
 def _ray_depths(R: np.ndarray, t: np.ndarray, rays_a: np.ndarray, rays_b: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 
 
 class EssentialMethod(str, Enum):
-    """The robust estimator of ``find_essential`` (values are config strings; ``ESSENTIAL_FLAGS`` maps them).
+    """The robust estimator of ``find_essential`` (values are config strings; ``ESSENTIAL_SOLVERS`` maps them).
 
     ``usac_magsac``: OpenCV's USAC with MAGSAC++ scoring and local optimisation. It scores a model by the
     likelihood of every residual instead of an inlier count at one threshold and refines it on its support, so
@@ -27,9 +27,34 @@ class EssentialMethod(str, Enum):
 
     RANSAC = "ransac"
     USAC_MAGSAC = "usac_magsac"
+    USAC_MAGSAC_LEAN = "usac_magsac_lean"  # MAGSAC++ with 2 local-optimisation and 1 polishing iteration
 
 
-ESSENTIAL_FLAGS = {EssentialMethod.RANSAC: cv2.RANSAC, EssentialMethod.USAC_MAGSAC: cv2.USAC_MAGSAC}
+LEAN_LOCAL_ITERATIONS, LEAN_POLISHER_ITERATIONS = 2, 1
+_NO_DISTORTION = np.zeros(5)
+
+
+def _flagged(flag: int):
+    def solve(p_ref, p_cur, K, prob, threshold, max_iters):
+        return cv2.findEssentialMat(p_ref, p_cur, K, flag, prob, threshold, *((max_iters,) if max_iters else ()))
+    return solve
+
+
+def _lean_magsac(p_ref, p_cur, K, prob, threshold, max_iters):
+    """MAGSAC++ through ``cv2.UsacParams`` with fewer local-optimisation (2, OpenCV's flag: more) and polishing
+    (1) iterations. Why: on flow_vo's frames the flag's estimator was a fifth to a third of the tracker's time, and
+    this one costs about 40 % of it for the same inlier counts (measured on the 192x144 courtyard, issue 25)."""
+    params = cv2.UsacParams()
+    params.score, params.loMethod = cv2.SCORE_METHOD_MAGSAC, cv2.LOCAL_OPTIM_SIGMA
+    params.loIterations, params.final_polisher_iterations = LEAN_LOCAL_ITERATIONS, LEAN_POLISHER_ITERATIONS
+    params.confidence, params.threshold = prob, threshold
+    if max_iters:
+        params.maxIterations = max_iters
+    return cv2.findEssentialMat(p_ref, p_cur, K, K, _NO_DISTORTION, _NO_DISTORTION, params)
+
+
+ESSENTIAL_SOLVERS = {EssentialMethod.RANSAC: _flagged(cv2.RANSAC), EssentialMethod.USAC_MAGSAC: _flagged(cv2.USAC_MAGSAC),
+                     EssentialMethod.USAC_MAGSAC_LEAN: _lean_magsac}
 
 
 def frame_rng(seed: int, frame_index: int) -> np.random.Generator:
@@ -51,9 +76,7 @@ def find_essential(rng: np.random.Generator | None, p_ref: np.ndarray, p_cur: np
                    method: EssentialMethod | str = EssentialMethod.RANSAC) -> tuple[np.ndarray | None, np.ndarray | None]:
     """``cv2.findEssentialMat`` (``method``) on a seeded order of the pairs; the inlier mask in the callers' order."""
     perm, inverse = _order(rng, len(p_ref))
-    flag = ESSENTIAL_FLAGS[EssentialMethod(method)]
-    args = (p_ref[perm], p_cur[perm], K, flag, prob, threshold) + ((max_iters,) if max_iters else ())
-    E, mask = cv2.findEssentialMat(*args)
+    E, mask = ESSENTIAL_SOLVERS[EssentialMethod(method)](p_ref[perm], p_cur[perm], K, prob, threshold, max_iters)
     return E, None if mask is None else mask[inverse]
 
 

@@ -63,14 +63,14 @@ def _needs_depth(plan, base: Path) -> bool:
 def _plan_runs(plan, variant, runs_root: Path, limits, streams: _Streams, tasks: StudyTasks) -> int:
     """Queue the runs of one written variant (finished records are summarised as skipped, as in run_sweep);
     returns how many were skipped."""
-    from runners.live_study import SUPERSEDED_FIELDS
+    from runners.run_identity import OWNED_ROOT_SUPERSEDES
     from runners.sweep import input_digests, make_tasks
     from runners.sweep import plan as plan_entries
 
     entries = tasks.grid([variant])
     digests = input_digests(entries)
     # another identity's record is refused, except one of an older tracker version: it is re-run and replaced
-    pending, done = plan_entries(entries, runs_root, True, digests, limits, SUPERSEDED_FIELDS)
+    pending, done = plan_entries(entries, runs_root, True, digests, limits, OWNED_ROOT_SUPERSEDES)
     streams.summaries.extend(done)
     streams.runs.extend(make_tasks(pending, runs_root, limits, digests, warm=plan.launcher == "warm"))
     return len(done)

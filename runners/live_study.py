@@ -31,7 +31,7 @@ from runners.config import DATA_DIR, resolve_inputs
 from runners.corruptions.depth import default_provider
 from runners.corruptions.registry import PAPER_COMPOUND, PAPER_GEOMETRY_AWARE, PAPER_IMAGE_SPACE
 from runners.progress import tqdm
-from runners.run_identity import VERSION_FIELD
+from runners.run_identity import OWNED_ROOT_SUPERSEDES
 from runners.synthetic_scene import DEFAULT_SEQUENCE_NAME, SceneConfig, write_sequence
 from runners.vocabulary import (
     CLEAN_CONDITION,
@@ -44,9 +44,6 @@ from runners.vocabulary import (
     check_severity,
 )
 
-# identity fields whose change re-runs a study's record instead of refusing it: the study owns its runs, and a
-# tracker's new version must replace the old version's records, not leave those runs missing
-SUPERSEDED_FIELDS = (VERSION_FIELD,)
 LIVE_ROOT = DATA_DIR / "live"
 DEFAULT_TRACKERS: tuple[str, ...] = ("sparse_vo", "flow_vo")
 PROBE_SEVERITY = 3
@@ -546,7 +543,7 @@ def _phased(plan: LivePlan, base: Path, paths: StudyPaths, variants: list[Planne
     timings["corrupt_s"] = time.perf_counter() - step
     step = time.perf_counter()
     sweep = run_sweep(build_live_grid(plan, variants), paths.runs, workers=plan.workers, limits=limits,
-                      progress=progress, launcher=plan.launcher, supersede=SUPERSEDED_FIELDS)
+                      progress=progress, launcher=plan.launcher, supersede=OWNED_ROOT_SUPERSEDES)
     timings["track_s"] = time.perf_counter() - step
     return generated, sweep
 

@@ -31,6 +31,9 @@ INPUT_IDENTITY_FIELDS = ("frame_manifest_sha256", "frame_content_sha256", "metad
 # Identity fields compared on resume (input and limits are compared on their own: see above).
 VERSION_FIELD = "tracker_version"
 COMPARED_FIELDS = ("tracker", "kind", "options", VERSION_FIELD, "seed")
+# Identity fields whose change supersedes a record in a runs root its caller owns (the live studies, data/live): a
+# tracker's new version must replace the old version's records there, not leave those runs missing (``superseded``).
+OWNED_ROOT_SUPERSEDES = (VERSION_FIELD,)
 LIMIT_STATUSES = ("TIMEOUT", "KILLED_MEMORY")  # runners.vocabulary.RunnerStatus values decided by a limit
 
 
@@ -94,10 +97,10 @@ def identity_changes(record, tracker, seed: int, limits: Mapping[str, Any], vers
 def superseded(record, tracker, seed: int, limits: Mapping[str, Any], version: str | None,
                fields: Collection[str]) -> bool:
     """Whether ``record`` differs from the identity ``tracker`` gives now only in ``fields`` (and not in its limits'
-    effect): a study that owns its runs root passes ``(VERSION_FIELD,)``, so that a record written by an older
-    tracker version is re-run and replaced by the new version's record instead of being refused for ever (a
-    warm re-build after a tracker change would otherwise keep those runs missing). Never mixed: each record
-    is one version's, and the summary of that run is the new record's."""
+    effect): a study that owns its runs root passes ``OWNED_ROOT_SUPERSEDES``, so that a record written by an older
+    tracker version is re-run and replaced by the new version's record instead of being refused for ever (a warm
+    re-build after a tracker change would otherwise keep those runs missing). Never mixed: each record is one
+    version's, and the summary of that run is the new record's."""
     if not fields or limits_verdict(record, limits) is not None:
         return False
     options = {k: str(v) if isinstance(v, Path) else v for k, v in tracker.options.items()}

@@ -23,7 +23,7 @@ from strict_inputs_helpers import (
 
 from runners.adapters.base import TrackerSpec
 from runners.adapters.registry import make_adapter
-from runners.live_study import SUPERSEDED_FIELDS
+from runners.run_identity import OWNED_ROOT_SUPERSEDES
 from runners.run_paths import run_dir
 from runners.sweep import ExecutorKind, SweepSpec, Variant, build_grid, main, run_sweep
 from runners.validation import ParameterError
@@ -95,7 +95,7 @@ def _record_as_another_version(runs_root, version: str) -> None:
 
 def test_a_record_of_another_tracker_version_is_refused_unless_the_caller_supersedes_it(shared, tmp_path, fake):
     """Issue 25: a tracker's new version must not reuse the old version's record (never mixed), and a study that
-    owns its runs (the live pages, ``runners.live_study.SUPERSEDED_FIELDS``) re-runs and replaces it instead of
+    owns its runs (the live pages, ``runners.run_identity.OWNED_ROOT_SUPERSEDES``) re-runs and replaces it instead of
     leaving the run missing after a re-build; another option change is still refused there."""
     seq = kitti_copy(shared, tmp_path / "seq")
     tracker = TrackerSpec("fake", "embedded", {"script": str(fake)})
@@ -106,14 +106,14 @@ def test_a_record_of_another_tracker_version_is_refused_unless_the_caller_supers
     refused = run_sweep(grid, runs, executor="serial", progress=False)
     assert refused["status"].tolist() == [SweepOutcome.IDENTITY_CHANGED.value]
     assert "tracker_version" in refused["message"].iloc[0]
-    rerun = run_sweep(grid, runs, executor="serial", progress=False, supersede=SUPERSEDED_FIELDS)
+    rerun = run_sweep(grid, runs, executor="serial", progress=False, supersede=OWNED_ROOT_SUPERSEDES)
     assert rerun["status"].tolist() == [RunnerStatus.OK.value]
     record = json.loads(next(runs.rglob("run.json")).read_text())
     assert record["identity"]["tracker_version"] == make_adapter(tracker).version() != "0.0.1"  # the new one
     _record_as_another_version(runs, "0.0.1")
     other = build_grid([Variant(seq, "k")], [TrackerSpec("fake", "embedded", {"script": str(fake), "max_frames": 3})],
                        [0])
-    assert run_sweep(other, runs, executor="serial", progress=False, supersede=SUPERSEDED_FIELDS)[
+    assert run_sweep(other, runs, executor="serial", progress=False, supersede=OWNED_ROOT_SUPERSEDES)[
         "status"].tolist() == [SweepOutcome.IDENTITY_CHANGED.value]  # version and an option: still refused
 
 

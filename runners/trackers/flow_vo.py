@@ -170,7 +170,10 @@ class FlowVO:
         return alive
 
     def _reset_reference(self, gray: np.ndarray, index: int, pose: np.ndarray, depth: np.ndarray | None) -> None:
-        """Make the current frame the reference; top the corners up to ``max_corners``."""
+        """Make the current frame the reference; top the corners up to ``max_corners`` once the tracks fell below
+        ``redetect_ratio`` of the last top-up. Relative, not a fixed count: how many corners fit depends on the frame
+        size: a fixed 800 (of 1000) meant a detection on every 192x144 frame, where about 250 fit; where 1000 fit,
+        the two rules agree."""
         c = self.config
         self._ref_pose, self._ref_index = pose, index
         self._ref_pixels = self.camera.undistort_points(self._tracks.reshape(-1, 2))

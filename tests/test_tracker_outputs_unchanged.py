@@ -17,11 +17,13 @@ change: its digests are still those of commit b162e50. Issue 25 again (0.5.0) ch
 Lucas-Kanade of 5 iterations, the backward check from the track's previous place, top-ups at 80 % of the last, lean
 MAGSAC++, closed-form two-view depths): its digests are the 0.5.0 outputs, produced by ``output_digests``.
 
-The digests are those of the project's CI machine. OpenCV, numpy and OpenBLAS pick their SIMD kernels by CPU, and a
-chaotic tracker turns a last-bit difference into another trajectory: on a development VM with another CPU
-(2026-12-24) flow_vo matched every digest here and sparse_vo, unchanged since b162e50, matched none. A digest that
-fails on a new machine for unchanged code is that, not a regression; the trackers' accuracy on such a machine is
-checked by ``benchmarks/bench_tracker_versions.py`` instead.
+Two machines, two sets for sparse_vo. OpenCV, numpy and OpenBLAS pick their SIMD kernels by CPU, and a chaotic
+tracker turns a last-bit difference into another trajectory: on the development VM of 2026-12-24 (AMD EPYC with
+AVX-512) flow_vo matched every digest here, and sparse_vo, unchanged since b162e50, matched none, the same at commit
+1f65bbe and after (disabling AVX-512 in numpy and OpenCV, or OpenBLAS's Haswell kernels, did not bring them back).
+Its digests on that machine are ``ALSO_SEEN``: an output must match the pinned set or that one. A change of the code
+still fails on both machines; a third machine may need its own set (the trackers' accuracy there is checked by
+``benchmarks/bench_tracker_versions.py``).
 
 How the digests were first obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
 the issue-15 speed-ups: KD-tree per frame, 64-bit popcount, vectorised ratio filter, BA loop invariants), i.e.
@@ -89,6 +91,23 @@ EXPECTED_WITH_RATIOS: dict = {
         "3ac199532be073f06496c70dc2e0d939b005c99f65b3790753f9cd36bfe6edab",
 }
 
+# (sequence, tracker, seed) -> (trajectory, BASE columns, whole state file) sha256 of the same code on the AVX-512 VM
+# of 2026-12-24 (``output_digests`` there, at 1f65bbe and at 0.5.0: identical)
+ALSO_SEEN: dict = {
+    ('scene', 'sparse_vo', 0): (
+        "2bb034934125ff84fb24ecefab7ef5b379704cb8946c10749aeae233f389479b",
+        "0acf32baea8293c2760e9649e9ad122472f61c4c56336a44fa39a728c35c730f",
+        "332a3fa70e5b71fbe68b3b1f84704083508a00a46f8c15c46ed2832a37b9a5ea"),
+    ('scene', 'sparse_vo', 5): (
+        "caf4acd3349dabff33c3868c20b8d499b12c1c58668d0a7496efd2bc35bc0fec",
+        "a3dd5285a2e4c3bb74a5dc7995b7ba302d5ce43c4f68c08046ece42785117260",
+        "724e6aead7fe2061ad2ea9cbd39fcf2e045760208c32f50920e8b5049ff941a4"),
+    ('noise_gap', 'sparse_vo', 0): (
+        "bd3a99c53c43a164453115be0ce198357578425f13170ef0843054263777ae9e",
+        "86a1afc72cf5e6c815c7b431acaba5e1d79989f73a160f2a92ae8fda8970893c",
+        "cc86eebc8ca0232ff31d295b77ac4bc3a92ab3991d98043301f4059f8957c565"),
+}
+
 
 def base_columns(text: bytes) -> bytes:
     """The file as a reader of the six ``BASE`` columns sees it: every line cut after its sixth field."""
@@ -133,5 +152,5 @@ def sequences(tmp_path_factory):
 @pytest.mark.parametrize("case", CASES, ids=["-".join(map(str, c)) for c in CASES])
 def test_tracker_outputs_are_byte_identical_to_the_pinned_digests(sequences, tmp_path, case):
     digests = run_case(sequences, tmp_path, *case)
-    assert digests[:2] == EXPECTED[case]
-    assert digests[2] == EXPECTED_WITH_RATIOS[case]
+    pinned = (*EXPECTED[case], EXPECTED_WITH_RATIOS[case])
+    assert digests in {pinned, ALSO_SEEN.get(case)}, f"{case}: {digests} is neither the pinned set nor ALSO_SEEN"

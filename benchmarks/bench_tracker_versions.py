@@ -197,8 +197,19 @@ def doc_block(result: dict) -> str:
             f"Frames per CPU second of the tracker alone (frames decoded first), the faster of "
             f"{result.get('rounds', 1)} alternating rounds; APE: evo, Sim(3), median over the seeds. "
             f"Explicit-failure states kept on the noise gap: {_kept_text(result['failure_states_kept'])}."
-            + "".join(f" {text}." for text in result.get("extraction_ceiling", {}).values()) + "\n\n"
-            + END_MARKER)
+            + _ceiling_text(pd.DataFrame(result["summary"])) + "\n\n" + END_MARKER)
+
+
+def _ceiling_text(table: pd.DataFrame) -> str:
+    """Per sequence, the extractor's share of a tracker's CPU time and the speed-up ceiling it sets (Amdahl)."""
+    if "extract_share_current" not in table:
+        return ""
+    rows = table.dropna(subset=["extract_share_current"])
+    return "".join(
+        f" `{tracker}`'s feature extraction, share of its CPU time (and the most any other change can speed it up): "
+        + ", ".join(f"{r.sequence} {100 * r.extract_share_current:.0f} % ({1 / r.extract_share_current:.1f}x)"
+                    for r in group.itertuples()) + "."
+        for tracker, group in rows.groupby("tracker"))
 
 
 def _kept_text(kept: dict[str, bool]) -> str:

@@ -160,17 +160,6 @@ def summary(rows: list[Row]) -> pd.DataFrame:
     return out.reset_index()
 
 
-def extraction_ceiling(table: pd.DataFrame, tracker: str) -> str | None:
-    """What the feature extractor's share of the CPU time allows: with the same features on every frame, no
-    other change can make the tracker faster than 1 / share (Amdahl). None for trackers without an extractor."""
-    share = table.loc[table["tracker"] == tracker, "extract_share_current"].dropna()
-    if share.empty:
-        return None
-    return (f"{tracker}: feature extraction is {100 * share.min():.0f}-{100 * share.max():.0f} % of its CPU time; "
-            f"with the same features on every frame nothing else can make it more than "
-            f"{1 / share.max():.1f}x-{1 / share.min():.1f}x faster")
-
-
 def fastest(rows: list[Row]) -> list[Row]:
     """One row per (tracker, sequence, code): the round with the most frames per CPU second."""
     best: dict[tuple[str, str, str], Row] = {}
@@ -260,14 +249,13 @@ def main(argv: list[str] | None = None) -> int:
               f"(goal {SPEEDUP_GOAL:.0f}x: {'met' if (mine['speedup'] >= SPEEDUP_GOAL).all() else 'NOT met'}); "
               f"APE within +{100 * APE_BOUND:.0f} % on {int(mine['ape_within_bound'].sum())}/{len(mine)} "
               f"sequences; explicit-failure states on the noise gap kept: {kept.get(tracker)}")
-        ceiling = extraction_ceiling(measured, tracker)
+        ceiling = _ceiling_text(measured[measured["tracker"] == tracker]).strip()
         if ceiling:
             print(ceiling)
     result = {"baseline_commit": args.baseline, "current_version": TRACKERS_VERSION, "seeds": seeds,
               "speedup_goal": SPEEDUP_GOAL, "ape_bound": APE_BOUND, "machine": platform.platform(),
               "cpu_count": os.cpu_count(), "rounds": args.rounds, "rows": [asdict(r) for r in rows],
-              "summary": json.loads(table.to_json(orient="records")), "failure_states_kept": kept,
-              "extraction_ceiling": {t: c for t in args.trackers if (c := extraction_ceiling(measured, t))}}
+              "summary": json.loads(table.to_json(orient="records")), "failure_states_kept": kept}
     atomic_write_json(Path(args.out), result)
     print(f"written: {args.out}")
     if args.doc:

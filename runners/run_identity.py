@@ -85,9 +85,7 @@ def identity_changes(record, tracker, seed: int, limits: Mapping[str, Any], vers
     """What differs between ``record``'s identity and the one ``tracker`` (a ``TrackerSpec``) with ``seed`` and
     ``limits`` gives now (input left out: an input change re-runs); ``["rerun"]`` when only its limits did and
     it was killed at one."""
-    options = {k: str(v) if isinstance(v, Path) else v for k, v in tracker.options.items()}
-    current = run_identity(tracker.name, tracker.kind.value, options, version, seed, limits, None)
-    differences = identity_differences(recorded_identity(record), current)
+    differences = identity_differences(recorded_identity(record), _current_identity(tracker, seed, limits, version))
     verdict = limits_verdict(record, limits)
     if verdict == "rerun":
         return differences or ["rerun"]
@@ -103,14 +101,21 @@ def superseded(record, tracker, seed: int, limits: Mapping[str, Any], version: s
     version's, and the summary of that run is the new record's."""
     if not fields or limits_verdict(record, limits) is not None:
         return False
-    options = {k: str(v) if isinstance(v, Path) else v for k, v in tracker.options.items()}
-    current = run_identity(tracker.name, tracker.kind.value, options, version, seed, limits, None)
-    recorded = recorded_identity(record)
-    changed = {f for f in COMPARED_FIELDS if canonical(recorded.get(f)) != canonical(current.get(f))}
+    changed = set(_changed_fields(recorded_identity(record), _current_identity(tracker, seed, limits, version)))
     return bool(changed) and changed <= set(fields)
+
+
+def _current_identity(tracker, seed: int, limits: Mapping[str, Any], version: str | None) -> dict[str, Any]:
+    """The identity ``tracker`` (a ``TrackerSpec``) with ``seed`` and ``limits`` gives now (input left out)."""
+    options = {k: str(v) if isinstance(v, Path) else v for k, v in tracker.options.items()}
+    return run_identity(tracker.name, tracker.kind.value, options, version, seed, limits, None)
+
+
+def _changed_fields(recorded: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
+    return [field for field in COMPARED_FIELDS if canonical(recorded.get(field)) != canonical(current.get(field))]
 
 
 def identity_differences(recorded: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
     """``field: recorded -> current`` for each compared field that differs (empty: the same identity)."""
     return [f"{field}: {json.dumps(recorded.get(field), sort_keys=True)} -> {json.dumps(current.get(field), sort_keys=True)}"
-            for field in COMPARED_FIELDS if canonical(recorded.get(field)) != canonical(current.get(field))]
+            for field in _changed_fields(recorded, current)]

@@ -17,13 +17,16 @@ change: its digests are still those of commit b162e50. Issue 25 again (0.5.0) ch
 Lucas-Kanade of 5 iterations, the backward check from the track's previous place, top-ups at 80 % of the last, lean
 MAGSAC++, closed-form two-view depths): its digests are the 0.5.0 outputs, produced by ``output_digests``.
 
-Two machines, two sets for sparse_vo. OpenCV, numpy and OpenBLAS pick their SIMD kernels by CPU, and a chaotic
-tracker turns a last-bit difference into another trajectory: on the development VM of 2026-12-24 (AMD EPYC with
-AVX-512) flow_vo matched every digest here, and sparse_vo, unchanged since b162e50, matched none, the same at commit
-1f65bbe and after (disabling AVX-512 in numpy and OpenCV, or OpenBLAS's Haswell kernels, did not bring them back).
-Its digests on that machine are ``ALSO_SEEN``: an output must match the pinned set or that one. A change of the code
-still fails on both machines; a third machine may need its own set (the trackers' accuracy there is checked by
-``benchmarks/bench_tracker_versions.py``).
+Issue 25 (0.6.0) changed sparse_vo on purpose (optical flow between keyframes, epipolar-guided matching of new
+points, the bundle adjustment's reduced system as matrix products): its digests are the 0.6.0 outputs, produced by
+``output_digests`` on the development VM of 2026-12-25 (AMD EPYC, AVX-512).
+
+Machines. OpenCV, numpy and OpenBLAS pick their SIMD kernels by CPU, and a chaotic tracker can turn a last-bit
+difference into another trajectory: sparse_vo 0.5.0 wrote other bytes on that VM than on the one that pinned it.
+0.6.0's digests were checked there with AVX-512 disabled in numpy and OpenCV and OpenBLAS on its Haswell (AVX2+FMA)
+kernels: the same bytes. Without AVX2/FMA (OpenBLAS's Sandybridge kernels, or OpenCV's baseline SSE paths) they
+differ. ``ALSO_SEEN`` holds another machine's set when one is known (none for 0.6.0); a change of the code fails on
+every machine.
 
 How the digests were first obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
 the issue-15 speed-ups: KD-tree per frame, 64-bit popcount, vectorised ratio filter, BA loop invariants), i.e.
@@ -53,14 +56,14 @@ CASES = (("scene", "sparse_vo", 0), ("scene", "sparse_vo", 5), ("scene", "flow_v
          ("noise_gap", "sparse_vo", 0), ("noise_gap", "flow_vo", 0))
 
 # (sequence, tracker, seed) -> (sha256 of trajectory.tum, sha256 of tracking_state.csv's BASE columns): sparse_vo from
-# commit b162e50, flow_vo from 0.5.0 (issue 25)
+# 0.6.0, flow_vo from 0.5.0 (issue 25)
 EXPECTED = {
     ('noise_gap', 'flow_vo', 0): (
         "5dfae3578a003119a89ea5a5c8189f7c912945ea32c646acabd877c3f134c6a0",
         "8582eb35e7e6c51366bea7ac8cea9c9185509792fd6bd11c913a25361863a370"),
     ('noise_gap', 'sparse_vo', 0): (
-        "02afde21cc4b5ec0465ff14e7ca38f705d3db70e63e4ca71377498f7d45439e1",
-        "fe905a65c304ec30338df8a8294710ceb61138433d72733b94029fa01197de36"),
+        "7e662d72102d9da913f22e90905bb834d2478d1dcd8f4d78894fca5c7fff6d06",
+        "bf891cf657b831d6a13f2949db0d4c6eccc74fcdd304868f41f867d59dc4b8ef"),
     ('scene', 'flow_vo', 0): (
         "7981e568932002b0811228ba120670fc11c8ea0d7edac104bc3208569a4433c1",
         "d89920c2deca1408127a8571767016154d0729201cb61350c6345def8d428379"),
@@ -68,11 +71,11 @@ EXPECTED = {
         "5482e86abbd9db99e4ceb09c64f32154edde30f924e58deed5b8af6ec9b7f697",
         "db27205661b76fa90530bf70af467e96b43496a0d1899d8ae9bb3e7025035e2f"),
     ('scene', 'sparse_vo', 0): (
-        "c88c029286703eb2df3f35267e70f2d61347b3877df6fa7c43e92881a60c8bdc",
-        "6d92b65d39675683fa50d4efd9bf75d7d058d5c62d7348ad2b0c96a0ba82597f"),
+        "277e78c306868aeef656b412b5e98144f8e3d474b50caefa6a687db174705ce3",
+        "0fa3377d9d59b2fb33f6e6d5d5719901c3eb232d691bb9659c428145782994c4"),
     ('scene', 'sparse_vo', 5): (
-        "09b49fab1985ac14514491d9aebd48105809054f15edc16f0b330be37d7f7057",
-        "ecaa6adc5813efb35a780150e732bdcac748326137cfe0870b6133da757969e5"),
+        "9c0a8f6119475185b07048c9e3caf077980c05525db9abb92ded43a96e5316d6",
+        "5bf66b4a1d7fd8bff21db49a8842230b70ee22d652de8498c7102d33eec52c5c"),
 }
 
 # (sequence, tracker, seed) -> sha256 of the whole tracking_state.csv with the ratio columns (issue 26)
@@ -80,33 +83,20 @@ EXPECTED_WITH_RATIOS: dict = {
     ('noise_gap', 'flow_vo', 0):
         "7bd5e4a4a78657b50711110644a9defaaaf7411f524085aad1c8406f49181201",
     ('noise_gap', 'sparse_vo', 0):
-        "a203cdca454040a781aad74fdc31b6d972eb09fa82bc1c75a7e8e724516aff7c",
+        "3f11f02890a3968eb46d407ac3b9c9e23402e5081b1fcc9132082c1d752347e4",
     ('scene', 'flow_vo', 0):
         "20ba9924746fcd7dcac11bc8dc9776a247284360b3743b20ca510c99e1c96c90",
     ('scene', 'flow_vo', 5):
         "fec42c1d358485c9350be16df96c97511ec044b39ed2f2a7f8264f312aa87ecc",
     ('scene', 'sparse_vo', 0):
-        "78b8044169e6ed82e7870fe656a7426a03e3696de40d808306344bc575d0e567",
+        "10984d1fc52ebda505105401ac72c35306ee90fea9ededab4f559959e1f326c3",
     ('scene', 'sparse_vo', 5):
-        "3ac199532be073f06496c70dc2e0d939b005c99f65b3790753f9cd36bfe6edab",
+        "2205e56f78fc62e94ed010cc42033907b46df0b07f9d12afdd641e4b761797e9",
 }
 
-# (sequence, tracker, seed) -> (trajectory, BASE columns, whole state file) sha256 of the same code on the AVX-512 VM
-# of 2026-12-24 (``output_digests`` there, at 1f65bbe and at 0.5.0: identical)
-ALSO_SEEN: dict = {
-    ('scene', 'sparse_vo', 0): (
-        "2bb034934125ff84fb24ecefab7ef5b379704cb8946c10749aeae233f389479b",
-        "0acf32baea8293c2760e9649e9ad122472f61c4c56336a44fa39a728c35c730f",
-        "332a3fa70e5b71fbe68b3b1f84704083508a00a46f8c15c46ed2832a37b9a5ea"),
-    ('scene', 'sparse_vo', 5): (
-        "caf4acd3349dabff33c3868c20b8d499b12c1c58668d0a7496efd2bc35bc0fec",
-        "a3dd5285a2e4c3bb74a5dc7995b7ba302d5ce43c4f68c08046ece42785117260",
-        "724e6aead7fe2061ad2ea9cbd39fcf2e045760208c32f50920e8b5049ff941a4"),
-    ('noise_gap', 'sparse_vo', 0): (
-        "bd3a99c53c43a164453115be0ce198357578425f13170ef0843054263777ae9e",
-        "86a1afc72cf5e6c815c7b431acaba5e1d79989f73a160f2a92ae8fda8970893c",
-        "cc86eebc8ca0232ff31d295b77ac4bc3a92ab3991d98043301f4059f8957c565"),
-}
+# (sequence, tracker, seed) -> (trajectory, BASE columns, whole state file) sha256 of the same code on another machine,
+# where its floating-point kernels give other last bits (see the module docstring); none known for 0.6.0
+ALSO_SEEN: dict = {}
 
 
 def base_columns(text: bytes) -> bytes:

@@ -8,7 +8,7 @@ from itertools import islice
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse import coo_matrix
 
 from runners.trackers.geometry import PinholeCamera, make_pose
 from runners.trackers.local_map import Keyframe, PointMap, points_of
@@ -48,6 +48,20 @@ class _Problem:
     obs_inv_sigma: np.ndarray
     camera: PinholeCamera
 
+    def __post_init__(self) -> None:
+        """Group the observations by keyframe (``local_bundle_adjustment`` builds them so already); ``order`` maps
+        each stored observation to its position as given."""
+        self.order = np.argsort(self.obs_kf, kind="stable")
+        if np.any(self.order != np.arange(len(self.order))):
+            self.obs_kf, self.obs_point = self.obs_kf[self.order], self.obs_point[self.order]
+            self.obs_px, self.obs_inv_sigma = self.obs_px[self.order], self.obs_inv_sigma[self.order]
+        self.bounds = np.searchsorted(self.obs_kf, np.arange(len(self.poses) + 1))
+
+    def slots(self):
+        """(slot, slice of its observations) per keyframe: per-keyframe matrix products replace per-observation
+        gathers of 3x3 rotations."""
+        return ((k, slice(int(self.bounds[k]), int(self.bounds[k + 1]))) for k in range(len(self.poses)))
+
 
 def rotate(rvecs: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     """Rotate each vector (N,3) by the matching rotation vector (N,3) (vectorised Rodrigues)."""
@@ -67,106 +81,134 @@ def _robust_cost(scaled: np.ndarray) -> float:
 
 
 def _whitened_residuals(p: _Problem, poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    R = poses[p.obs_kf, :3, :3]
-    cam = np.matmul(R, points[p.obs_point][:, :, None])[:, :, 0] + poses[p.obs_kf, :3, 3]
+    """Reprojection residuals (n_obs,2) divided by each keypoint's scale sigma, and the camera-frame points."""
+    cam = np.empty((len(p.obs_kf), 3))
+    world = points[p.obs_point]
+    for k, rows in p.slots():
+        cam[rows] = world[rows] @ poses[k, :3, :3].T + poses[k, :3, 3]
     z = np.maximum(cam[:, 2], 1e-6)
     c = p.camera
     proj = np.stack([c.fx * cam[:, 0] / z + c.cx, c.fy * cam[:, 1] / z + c.cy], axis=1)
     return (proj - p.obs_px) * p.obs_inv_sigma[:, None], cam
 
 
-def _summation(groups: np.ndarray, n_groups: int) -> csr_matrix:
-    """Sparse (n_groups x n) matrix that sums rows of an (n, ...) array by group id."""
-    return csr_matrix((np.ones(len(groups)), (groups, np.arange(len(groups)))), shape=(n_groups, len(groups)))
+_SYMMETRIC = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # the stored entries of a symmetric 3x3 block
 
 
-def _tmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Batched a^T b for stacks of small matrices. A matrix-matrix product takes the transpose made contiguous
-    (the same products, without matmul's slow strided path); a matrix-vector one keeps the strided view, whose
-    arithmetic differs in the last bit from the contiguous path's."""
-    if b.shape[-1] > 1:
-        return np.matmul(np.ascontiguousarray(a.transpose(0, 2, 1)), b)
-    return np.matmul(a.transpose(0, 2, 1), b)
+def inverse_3x3(m: np.ndarray) -> np.ndarray:
+    """Inverses of N 3x3 matrices stored component-major, (3,3,N), by the adjugate: the damped point blocks are
+    symmetric positive definite, and on contiguous (N,) rows the closed form costs a few vector operations."""
+    a, b, c = m[0]
+    d, e, f = m[1]
+    g, h, i = m[2]
+    adj = np.array([[e * i - f * h, c * h - b * i, b * f - c * e],
+                    [f * g - d * i, a * i - c * g, c * d - a * f],
+                    [d * h - e * g, b * g - a * h, a * e - b * d]])
+    return adj / (a * adj[0, 0] + b * adj[1, 0] + c * adj[2, 0])
 
 
-def _observation_pairs(point_of_obs: np.ndarray, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """All ordered pairs (i, j) of candidate observations that see the same point (including i == j)."""
-    order = candidates[np.argsort(point_of_obs[candidates], kind="stable")]
-    sorted_points = point_of_obs[order]
-    starts = np.r_[0, np.flatnonzero(np.diff(sorted_points)) + 1] if len(order) else np.zeros(0, np.int64)
-    counts = np.diff(np.r_[starts, len(order)])
-    pair_i, pair_j = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-    for n in np.unique(counts):
-        group_starts = starts[counts == n]
-        a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-        pair_i.append(order[(group_starts[:, None] + a.ravel()[None, :]).ravel()])
-        pair_j.append(order[(group_starts[:, None] + b.ravel()[None, :]).ravel()])
-    return np.concatenate(pair_i), np.concatenate(pair_j)
+def _jacobian_rows(p: _Problem, cam: np.ndarray, poses: np.ndarray, n_free_obs: int) -> tuple[np.ndarray, ...]:
+    """The two rows of each observation's whitened Jacobian, component-major: (6,n_free_obs) for the
+    left-multiplied pose increment (rotation, translation) and (3,n_obs) for the point, per image axis. Products
+    of these rows make the normal equations without batched small-matrix products (numpy's slowest path)."""
+    c = p.camera
+    X, Y, Z = np.ascontiguousarray(cam.T)
+    z = np.maximum(Z, 1e-6)
+    a, b = p.obs_inv_sigma * c.fx / z, p.obs_inv_sigma * c.fy / z   # d(u,v)/d(x,y)
+    cu, cv = -a * X / z, -b * Y / z                                  # d(u,v)/dz
+    f = slice(0, n_free_obs)
+    zero = np.zeros(n_free_obs)
+    # rotation part -r [cam]_x of each projection row r = (a, 0, cu) and (0, b, cv); translation part r
+    pose_u = np.array([cu[f] * Y[f], a[f] * Z[f] - cu[f] * X[f], -a[f] * Y[f], a[f], zero, cu[f]])
+    pose_v = np.array([cv[f] * Y[f] - b[f] * Z[f], -cv[f] * X[f], b[f] * X[f], zero, b[f], cv[f]])
+    point_u, point_v = np.empty((3, len(z))), np.empty((3, len(z)))
+    for k, rows in p.slots():
+        R = poses[k, :3, :3]
+        point_u[:, rows] = R[0][:, None] * a[rows] + R[2][:, None] * cu[rows]
+        point_v[:, rows] = R[1][:, None] * b[rows] + R[2][:, None] * cv[rows]
+    return pose_u, pose_v, point_u, point_v
+
+
+@dataclass
+class _Layout:
+    """Where each observation's terms land in the component-major normal equations (fixed over the iterations):
+    point blocks V as 6 symmetric entries (6,n_points), point gradients (3,n_points), and pose-point blocks W as
+    (3,6 n_free,n_points) slabs, by one ``np.bincount`` each."""
+
+    n_free_obs: int
+    v_index: np.ndarray
+    g_index: np.ndarray
+    w_index: np.ndarray
+
+    @classmethod
+    def of(cls, p: _Problem) -> "_Layout":
+        n_free, n_points, point = p.n_free, len(p.points), p.obs_point
+        n_free_obs = int(p.bounds[n_free])
+        kf = p.obs_kf[:n_free_obs]
+        a, i = np.arange(3).reshape(3, 1, 1), np.arange(6).reshape(1, 6, 1)
+        w_index = (a * 6 * n_free + 6 * kf[None, None, :] + i) * n_points + point[None, None, :n_free_obs]
+        return cls(n_free_obs, (np.arange(6)[:, None] * n_points + point[None, :]).ravel(),
+                   (np.arange(3)[:, None] * n_points + point[None, :]).ravel(), w_index.ravel())
+
+
+def _point_blocks(layout: _Layout, n_points: int, wu: np.ndarray, u: np.ndarray, wv: np.ndarray,
+                  v: np.ndarray) -> np.ndarray:
+    """V = sum over a point's observations of J^T w J, as (3,3,n_points)."""
+    terms = np.array([wu[r] * u[c] + wv[r] * v[c] for r, c in _SYMMETRIC])
+    entries = np.bincount(layout.v_index, terms.ravel(), minlength=6 * n_points).reshape(6, n_points)
+    return entries[[[0, 1, 2], [1, 3, 4], [2, 4, 5]]]
 
 
 def _solve_schur_lm(p: _Problem, max_iterations: int) -> tuple[np.ndarray, np.ndarray, float, float, int]:
-    """Levenberg-Marquardt with IRLS Huber weights; point blocks eliminated by the Schur complement."""
+    """Levenberg-Marquardt with IRLS Huber weights; point blocks eliminated by the Schur complement.
+
+    The window has at most a handful of free keyframes, so the pose-point blocks of all points form one dense
+    slab per point coordinate, (6 n_free, n_points): the reduced camera system is then three matrix products
+    (BLAS), and every per-point 3x3 operation runs on contiguous rows, component by component."""
     n_free, n_points = p.n_free, len(p.points)
     poses, points = p.poses.copy(), p.points.copy()
-    c = p.camera
-    free_obs = np.flatnonzero(p.obs_kf < n_free)
-    kf_free = p.obs_kf[free_obs]
-    pair_i, pair_j = _observation_pairs(p.obs_point, free_obs)
-    sum_by_kf = _summation(kf_free, n_free)
-    sum_by_point = _summation(p.obs_point, n_points)
-    sum_by_pair = _summation(p.obs_kf[pair_i] * n_free + p.obs_kf[pair_j], n_free * n_free)
-    point_back = _summation(p.obs_point[free_obs], n_points)
-    eye3, eye6 = np.eye(3), np.eye(6)
-    point_free = p.obs_point[free_obs]
-    position = np.full(len(p.obs_kf), -1)
-    position[free_obs] = np.arange(len(free_obs))
-    pi, pj = position[pair_i], position[pair_j]
+    layout = _Layout.of(p)
+    n_f = layout.n_free_obs
     residual, cam = _whitened_residuals(p, poses, points)
     cost = initial = _robust_cost(residual)
     lam = 1e-3
     iterations = 0
     for iterations in range(1, max_iterations + 1):  # noqa: B007 (read after the loop)
-        z = np.maximum(cam[:, 2], 1e-6)
-        s = p.obs_inv_sigma
-        J_proj = np.zeros((len(z), 2, 3))
-        J_proj[:, 0, 0] = s * c.fx / z
-        J_proj[:, 0, 2] = -s * c.fx * cam[:, 0] / z ** 2
-        J_proj[:, 1, 1] = s * c.fy / z
-        J_proj[:, 1, 2] = -s * c.fy * cam[:, 1] / z ** 2
-        skew = np.zeros((len(z), 3, 3))
-        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -cam[:, 2], cam[:, 1], -cam[:, 0]
-        skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = cam[:, 2], -cam[:, 1], cam[:, 0]
-        J_proj_free = J_proj[free_obs]
-        J_pose = np.concatenate([-np.matmul(J_proj_free, skew[free_obs]), J_proj_free], axis=2)
-        J_point = np.matmul(J_proj, poses[p.obs_kf, :3, :3])
+        pose_u, pose_v, point_u, point_v = _jacobian_rows(p, cam, poses, n_f)
         norm = np.linalg.norm(residual, axis=1)
         w = np.where(norm <= HUBER_PX, 1.0, HUBER_PX / np.maximum(norm, 1e-12))
-        wr = residual * w[:, None]
-        J_pose_w_t = np.ascontiguousarray((J_pose * w[free_obs, None, None]).transpose(0, 2, 1))  # as _tmul's
-        H_pp = (sum_by_kf @ np.matmul(J_pose_w_t, J_pose).reshape(-1, 36)).reshape(n_free, 6, 6)
-        g_p = sum_by_kf @ _tmul(J_pose, wr[free_obs, :, None])[:, :, 0]
-        V = (sum_by_point @ _tmul(J_point * w[:, None, None], J_point).reshape(-1, 9)).reshape(n_points, 3, 3)
-        g_l = sum_by_point @ _tmul(J_point, wr[:, :, None])[:, :, 0]
-        W = np.matmul(J_pose_w_t, J_point[free_obs])                                # (n_free_obs,6,3)
-        W_t = np.ascontiguousarray(W.transpose(0, 2, 1))                            # (n_free_obs,3,6)
-        W_t_pairs = W_t[pj]                                                         # fixed while lam varies
+        wr_u, wr_v = residual[:, 0] * w, residual[:, 1] * w
+        wpose_u, wpose_v = pose_u * w[:n_f], pose_v * w[:n_f]
+        H_pp, g_p = np.zeros((n_free, 6, 6)), np.zeros((n_free, 6))
+        for k, rows in islice(p.slots(), n_free):
+            H_pp[k] = wpose_u[:, rows] @ pose_u[:, rows].T + wpose_v[:, rows] @ pose_v[:, rows].T
+            g_p[k] = pose_u[:, rows] @ wr_u[rows] + pose_v[:, rows] @ wr_v[rows]
+        V = _point_blocks(layout, n_points, point_u * w, point_u, point_v * w, point_v)
+        g_l = np.bincount(layout.g_index, (point_u * wr_u + point_v * wr_v).ravel(),
+                          minlength=3 * n_points).reshape(3, n_points)
+        W_obs = wpose_u[None, :, :] * point_u[:, None, :n_f] + wpose_v[None, :, :] * point_v[:, None, :n_f]
+        slab = np.bincount(layout.w_index, W_obs.ravel(),
+                           minlength=18 * n_free * n_points).reshape(3, 6 * n_free, n_points)
+        diag_V, diag_H = V[[0, 1, 2], [0, 1, 2]].copy(), np.diagonal(H_pp, axis1=1, axis2=2)
         improved = converged = False
         for _ in range(6):
-            V_inv = np.linalg.inv(V + (lam * np.diagonal(V, axis1=1, axis2=2) + 1e-9)[:, :, None] * eye3)
-            H_damped = H_pp + (lam * np.diagonal(H_pp, axis1=1, axis2=2) + 1e-9)[:, :, None] * eye6
-            Y = np.matmul(W, V_inv[point_free])                                     # (n_free_obs,6,3)
-            S = -(sum_by_pair @ np.matmul(Y[pi], W_t_pairs).reshape(-1, 36))
-            S = S.reshape(n_free, n_free, 6, 6)
-            S[np.arange(n_free), np.arange(n_free)] += H_damped
-            rhs = g_p - sum_by_kf @ np.matmul(Y, g_l[point_free, :, None])[:, :, 0]
-            S_flat = S.transpose(0, 2, 1, 3).reshape(6 * n_free, 6 * n_free)
+            damped = V.copy()
+            damped[[0, 1, 2], [0, 1, 2]] += lam * diag_V + 1e-9
+            V_inv = inverse_3x3(damped)
+            Y = [slab[0] * V_inv[0, a] + slab[1] * V_inv[1, a] + slab[2] * V_inv[2, a] for a in range(3)]
+            S = -(Y[0] @ slab[0].T + Y[1] @ slab[1].T + Y[2] @ slab[2].T)
+            for k in range(n_free):
+                block = S[6 * k:6 * k + 6, 6 * k:6 * k + 6]
+                block += H_pp[k]
+                block[np.arange(6), np.arange(6)] += lam * diag_H[k] + 1e-9
+            rhs = g_p.ravel() - (Y[0] @ g_l[0] + Y[1] @ g_l[1] + Y[2] @ g_l[2])
             try:
-                delta_pose = np.linalg.solve(S_flat, -rhs.ravel()).reshape(n_free, 6)
+                delta_pose = np.linalg.solve(S, -rhs).reshape(n_free, 6)
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
-            back = g_l + point_back @ np.matmul(W.transpose(0, 2, 1), delta_pose[kf_free, :, None])[:, :, 0]
-            delta_point = -np.matmul(V_inv, back[:, :, None])[:, :, 0]
+            back = g_l + delta_pose.ravel() @ slab                                 # (3,n_points)
+            delta_point = -(V_inv[:, 0] * back[0] + V_inv[:, 1] * back[1] + V_inv[:, 2] * back[2]).T
             new_poses = poses.copy()
             for k in range(n_free):
                 rotation, _ = cv2.Rodrigues(delta_pose[k, :3].reshape(3, 1))
@@ -285,7 +327,7 @@ def local_bundle_adjustment(keyframes: list[Keyframe], point_map: PointMap, came
     point_map.positions[point_ids] = points
     residual, cam = _whitened_residuals(problem, poses, points)
     outlier = (np.sum(residual ** 2, axis=1) > CHI2_2DOF_95) | (cam[:, 2] <= 1e-6)
-    obs_kp_all = np.concatenate(obs_kp)
+    obs_kp_all = np.concatenate(obs_kp)[problem.order]
     for slot, kf in enumerate(all_kfs):
         bad = outlier & (problem.obs_kf == slot)
         kf.point_ids[obs_kp_all[bad]] = -1

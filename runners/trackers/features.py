@@ -20,6 +20,7 @@ class FrameFeatures:
     pixels: np.ndarray       # (N,2) float64, undistorted pixel coordinates
     descriptors: np.ndarray  # (N,32) uint8
     octaves: np.ndarray      # (N,) int
+    raw: np.ndarray | None = None  # (N,2) detected (distorted) image positions; None: the same as ``pixels``
     _tree: cKDTree | None = field(default=None, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
@@ -33,8 +34,14 @@ class FrameFeatures:
             self._tree = cKDTree(self.pixels)
         return self._tree
 
+    @property
+    def image_pixels(self) -> np.ndarray:
+        """Positions in the image itself (where optical flow follows a keypoint), distorted if the camera is."""
+        return self.pixels if self.raw is None else self.raw
+
     def subset(self, index: np.ndarray) -> "FrameFeatures":
-        return FrameFeatures(self.pixels[index], self.descriptors[index], self.octaves[index])
+        return FrameFeatures(self.pixels[index], self.descriptors[index], self.octaves[index],
+                             None if self.raw is None else self.raw[index])
 
 
 def _keypoint_pixels(keypoints) -> np.ndarray:
@@ -91,7 +98,9 @@ class GridOrbExtractor:
             return FrameFeatures(np.zeros((0, 2)), np.zeros((0, 32), np.uint8), np.zeros(0, int))
         raw = _keypoint_pixels(keypoints)
         octaves = np.array([kp.octave for kp in keypoints], dtype=int)
-        return FrameFeatures(camera.undistort_points(raw), descriptors, octaves)
+        if not camera.has_distortion:
+            return FrameFeatures(raw, descriptors, octaves)
+        return FrameFeatures(camera.undistort_points(raw), descriptors, octaves, raw)
 
 
 def hamming_rows(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
@@ -182,4 +191,30 @@ def match_brute_force(desc_a: np.ndarray, desc_b: np.ndarray, max_distance: int 
     best = best[keep]
     q, t, _ = best_unique_pairs(best[:, 0].astype(np.int64), best[:, 1].astype(np.int64),
                                 best[:, 2].astype(np.int64), max_distance, 1.0)
+    return q, t
+
+
+def match_along_epipolar(desc_a: np.ndarray, desc_b: np.ndarray, px_a: np.ndarray, px_b: np.ndarray,
+                         F: np.ndarray, band_b: np.ndarray, max_distance: int = 64,
+                         ratio: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+    """Match keypoints of two posed keyframes among the candidates near each one's epipolar line (within
+    ``band_b`` px of keypoint b): one-to-one, best descriptor with Lowe's ratio against the next candidate.
+
+    Brute force compares every pair of descriptors, but with the relative pose known only the few keypoints along
+    the line can be the match (ORB-SLAM's search for triangulation): the line distances are one (N_a,3)x(3,N_b)
+    product, and descriptors are compared only for the pairs that pass."""
+    if len(px_a) == 0 or len(px_b) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
+    lines = np.c_[px_a, np.ones(len(px_a))] @ F.T                                 # l_b = F x_a
+    lines = (lines / (np.linalg.norm(lines[:, :2], axis=1, keepdims=True) + 1e-12)).astype(np.float32)
+    points_b = np.c_[px_b, np.ones(len(px_b))].astype(np.float32)
+    line_distance = lines @ points_b.T
+    np.abs(line_distance, out=line_distance)
+    flat = np.flatnonzero(line_distance < band_b.astype(np.float32)[None, :])
+    query, train = np.divmod(flat, len(px_b))
+    if len(query) == 0:
+        return query, train
+    distance = hamming_rows(desc_a[query], desc_b[train])
+    q, t, _ = best_unique_pairs(query, train, distance, max_distance, ratio)
     return q, t

@@ -1,4 +1,8 @@
-"""Sparse keyframe monocular VO on grid-bucketed ORB features that declares LOST when support collapses."""
+"""Sparse keyframe monocular VO on grid-bucketed ORB features that declares LOST when support collapses.
+
+Since 0.6.0 the frames between keyframes are placed from the map points followed by optical flow (no ORB
+extraction, the largest per-frame cost); descriptors still make every keyframe, track every frame the flow cannot
+place, and decide LOST and relocalisation."""
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -8,7 +12,15 @@ import numpy as np
 
 from runners.trackers import TrackingState
 from runners.trackers.bundle_adjustment import BundleSolver, local_bundle_adjustment
-from runners.trackers.features import FrameFeatures, GridOrbExtractor, match_brute_force, match_by_projection
+from runners.trackers.features import (
+    FrameFeatures,
+    GridOrbExtractor,
+    best_unique_pairs,
+    hamming_rows,
+    match_along_epipolar,
+    match_brute_force,
+    match_by_projection,
+)
 from runners.trackers.geometry import (
     PinholeCamera,
     camera_center,
@@ -22,6 +34,7 @@ from runners.trackers.geometry import (
 )
 from runners.trackers.health import ratio
 from runners.trackers.local_map import Keyframe, PointMap, points_of
+from runners.trackers.optical_flow import FlowParams, checked_flow
 from runners.trackers.seeded import find_essential, frame_rng, solve_pnp_ransac
 from runners.trackers.trajectory_writer import FrameRecord
 
@@ -62,6 +75,20 @@ class SparseVOConfig:
     ba_max_iterations: int = 10
     ba_solver: str = BundleSolver.SCHUR_LM.value
     cull_min_found_ratio: float = 0.25
+    # 0.6.0: frames between keyframes follow the last frame's map points by optical flow instead of extracting
+    # ORB features; a frame whose flow pose would make a keyframe is extracted and matched (the flow positions
+    # first), and one the flow cannot place is tracked by descriptors alone, so LOST is decided as before
+    flow_tracking: bool = True
+    flow_window: int = 11
+    flow_levels: int = 1  # pyramid levels above the image: the motion model predicts where each point went
+    flow_iterations: int = 10
+    flow_max_fb_px: float = 1.0
+    flow_match_radius_px: float = 3.0   # a flow position claims the nearest keypoint this close...
+    flow_match_max_distance: int = 80   # ...if its descriptor is this close to the point's
+    # flow keeps ~all of a keyframe's points where descriptor matches decay with the viewpoint: a keyframe is
+    # due once the flow inliers fall below this share of the keyframe's points (the descriptor rule still holds)
+    flow_keyframe_ratio: float = 0.8
+    flow_min_keyframes: int = 3         # the two-keyframe initial map is tracked by descriptors
     seeded_ransac: bool = True  # the seed orders RANSAC's correspondences (False: OpenCV's fixed draws)
 
 
@@ -71,13 +98,34 @@ class _Tracked:
     relative: np.ndarray  # T_cw(frame) @ inv(T_cw(reference)): the frame pose follows its keyframe
 
 
+@dataclass
+class _FlowSeed:
+    """Where optical flow starts: the last tracked frame, its map points' image positions and their ids."""
+
+    gray: np.ndarray
+    image_pixels: np.ndarray  # (N,2) float32
+    point_ids: np.ndarray
+
+
+@dataclass
+class _FlowHandoff:
+    """A flow pose that needs a keyframe: the descriptor pass starts from it and from the flow positions."""
+
+    pose: np.ndarray
+    point_ids: np.ndarray
+    pixels: np.ndarray  # (N,2) undistorted
+
+
 class SparseVO:
     """Frame-by-frame sparse VO; ``process`` one grayscale frame at a time, then ``records()``.
 
     Pipeline: essential-matrix initialisation with a parallax check (frames buffered meanwhile get a
     pose by PnP afterwards), PnP tracking against the points of the last keyframes (projection-guided
     matching, RANSAC, LM refinement), keyframe insertion with triangulation of new points and windowed
-    bundle adjustment, and after LOST a relocalisation attempt (global matching + PnP) on every frame.
+    bundle adjustment, and after LOST a relocalisation attempt (global matching + PnP) on every frame. Between
+    keyframes (once the map has ``flow_min_keyframes``) a frame is placed by PnP on the map points Lucas-Kanade
+    followed from the previous frame; a frame that would make a keyframe, or that the flow cannot place, takes
+    the descriptor path above.
     CLI: ``python -m runners.trackers.sparse_vo --sequence DIR --out DIR [--max-frames N] [--seed S]``."""
 
     name = "sparse_vo"
@@ -100,17 +148,26 @@ class SparseVO:
         self._velocity = np.eye(4)
         self._frames_since_keyframe = 0
         self._pnp_candidates = 0  # correspondences of the last PnP attempt (the inlier ratio's denominator)
+        self._flow: _FlowSeed | None = None
+        self._flow_params = FlowParams(c.flow_window, c.flow_levels, c.flow_iterations, c.flow_max_fb_px)
+        self._last_observations = (np.zeros(0, np.int64), np.zeros(0, np.int64))  # tracked frame's (kps, ids)
 
     # ------------------------------------------------------------------ public
     def process(self, frame_index: int, timestamp: float, gray: np.ndarray) -> FrameRecord:
         self._rng = frame_rng(self.seed, frame_index) if self.config.seeded_ransac else None  # RANSAC draws
-        features = self.extractor.extract(gray, self.camera)
-        if self.state == TrackingState.INIT:
-            record = self._initialise(frame_index, timestamp, features)
-        elif self.state in (TrackingState.OK, TrackingState.RELOC):
-            record = self._track(frame_index, timestamp, features)
-        else:
-            record = self._relocalise(frame_index, timestamp, features)
+        record, handoff = None, None
+        if self.state == TrackingState.OK and self._flow is not None \
+                and len(self.keyframes) >= self.config.flow_min_keyframes:
+            record, handoff = self._track_by_flow(frame_index, timestamp, gray)
+        if record is None:
+            features = self.extractor.extract(gray, self.camera)
+            if self.state == TrackingState.INIT:
+                record = self._initialise(frame_index, timestamp, features)
+            elif self.state in (TrackingState.OK, TrackingState.RELOC):
+                record = self._track(frame_index, timestamp, features, handoff)
+            else:
+                record = self._relocalise(frame_index, timestamp, features)
+            self._seed_flow(gray, features)
         self._records.append(record)
         return record
 
@@ -302,11 +359,15 @@ class SparseVO:
             return None, np.zeros(0, np.int64), np.zeros(0, np.int64)
         return refined, mids[inliers], kps[inliers]
 
-    def _track(self, index: int, timestamp: float, features: FrameFeatures) -> FrameRecord:
+    def _track(self, index: int, timestamp: float, features: FrameFeatures,
+               handoff: _FlowHandoff | None = None) -> FrameRecord:
         c = self.config
         ids = points_of(self.keyframes[-c.local_map_keyframes:], self.point_map)
-        guess = self._velocity @ self._last_pose
-        pose, mids, kps = self._track_against_map(features, guess, ids)
+        tracked = self._track_from_flow(features, handoff, ids) if handoff is not None else None
+        if tracked is None:
+            guess = self._velocity @ self._last_pose if handoff is None else handoff.pose
+            tracked = self._track_against_map(features, guess, ids)
+        pose, mids, kps = tracked
         n_candidates = self._pnp_candidates  # on success the last PnP is the tight refinement pass
         if pose is None:
             self.state = TrackingState.LOST
@@ -317,12 +378,13 @@ class SparseVO:
         self._velocity = pose @ invert_pose(self._last_pose)
         self._last_pose = pose
         self._frames_since_keyframe += 1
-        is_keyframe = self._need_keyframe(len(mids))
+        is_keyframe = handoff is not None or self._need_keyframe(len(mids))
         if is_keyframe:
             self._insert_keyframe(index, pose, features, mids, kps)
         else:
             ref = self.keyframes[-1]
             self._tracked[index] = _Tracked(ref, pose @ invert_pose(ref.pose))
+            self._last_observations = (kps, mids)
         return FrameRecord(index, timestamp, state, len(mids), self.point_map.n_alive, is_keyframe, None,
                            n_candidates, ratio(len(mids), n_candidates))
 
@@ -336,13 +398,92 @@ class SparseVO:
         self.point_map.n_visible[ids[visible]] += 1
         self.point_map.n_found[found] += 1
 
-    def _need_keyframe(self, n_inliers: int) -> bool:
+    def _need_keyframe(self, n_inliers: int, min_ratio: float | None = None) -> bool:
         c = self.config
         ref = self.keyframes[-1]
         n_ref = int(np.sum(ref.point_ids >= 0))
         return (self._frames_since_keyframe >= c.keyframe_max_interval
-                or n_inliers < c.keyframe_min_ratio * n_ref
+                or n_inliers < max(c.keyframe_min_ratio, min_ratio or 0.0) * n_ref
                 or n_inliers < c.keyframe_min_inliers)
+
+    # ------------------------------------------------------------------ optical flow between keyframes
+    def _seed_flow(self, gray: np.ndarray, features: FrameFeatures) -> None:
+        """Start the next frame's flow from this frame's map points (a keyframe: all of them, new ones included;
+        a tracked frame: its inliers). A frame that is not OK leaves no seed: the next one uses descriptors."""
+        self._flow = None
+        if self.state != TrackingState.OK or not self.config.flow_tracking:
+            return
+        keyframe = self.keyframes[-1]
+        if keyframe.features is features:
+            kps = np.flatnonzero(keyframe.point_ids >= 0)
+            mids = keyframe.point_ids[kps]
+        else:
+            kps, mids = self._last_observations
+        self._flow = _FlowSeed(gray.copy(), features.image_pixels[kps].astype(np.float32), mids.copy())
+
+    def _track_by_flow(self, index: int, timestamp: float,
+                       gray: np.ndarray) -> tuple[FrameRecord | None, _FlowHandoff | None]:
+        """A frame between keyframes placed by PnP on the map points Lucas-Kanade followed from the last frame.
+        Returns (None, handoff) when that pose would make a keyframe (mapping needs the frame's ORB features),
+        and (None, None) when the flow cannot place the frame."""
+        c, seed = self.config, self._flow
+        if gray.shape != seed.gray.shape:  # a frame of another size (a damaged input): descriptors decide
+            return None, None
+        alive = self.point_map.alive[seed.point_ids]
+        start, ids = seed.image_pixels[alive], seed.point_ids[alive]
+        guess = self._velocity @ self._last_pose
+        moved = checked_flow(seed.gray, gray, start, start + self._predicted_shift(ids, guess), self._flow_params)
+        good = np.isfinite(moved[:, 0])
+        if good.sum() < c.min_tracking_inliers:
+            return None, None
+        pixels = self.camera.undistort_points(moved[good].astype(np.float64))
+        pose, inliers = self._pnp(self.point_map.positions[ids[good]], pixels, guess, c.pnp_iterations)
+        if pose is None or len(inliers) < c.min_tracking_inliers:
+            return None, None
+        self._frames_since_keyframe += 1
+        if self._need_keyframe(len(inliers), c.flow_keyframe_ratio):
+            self._frames_since_keyframe -= 1  # counted again by the descriptor pass
+            return None, _FlowHandoff(pose, ids[good][inliers], pixels[inliers])
+        n_candidates = self._pnp_candidates
+        self._velocity = pose @ invert_pose(self._last_pose)
+        self._last_pose = pose
+        ref = self.keyframes[-1]
+        self._tracked[index] = _Tracked(ref, pose @ invert_pose(ref.pose))
+        self._flow = _FlowSeed(gray.copy(), moved[good][inliers], ids[good][inliers])
+        return FrameRecord(index, timestamp, TrackingState.OK, len(inliers), self.point_map.n_alive, False, None,
+                           n_candidates, ratio(len(inliers), n_candidates)), None
+
+    def _predicted_shift(self, ids: np.ndarray, guess: np.ndarray) -> np.ndarray:
+        """Image motion of each point from the last pose to the predicted one (where the flow search starts)."""
+        positions = self.point_map.positions[ids]
+        before, after = transform_points(self._last_pose, positions), transform_points(guess, positions)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            shift = self.camera.project(after) - self.camera.project(before)
+        usable = (before[:, 2] > 1e-6) & (after[:, 2] > 1e-6) & np.all(np.isfinite(shift), axis=1)
+        return np.where(usable[:, None], shift, 0.0).astype(np.float32)
+
+    def _track_from_flow(self, features: FrameFeatures, handoff: _FlowHandoff,
+                         ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Match a keyframe-to-be from the flow: each followed point claims the keypoint at its flow position
+        (descriptors drift over a few frames of forward motion; the position does not), the other local map
+        points are matched by projection from the flow pose, and PnP refines on both."""
+        c = self.config
+        if len(features) == 0:
+            return None
+        _, nearest = features.tree.query(handoff.pixels, k=1, distance_upper_bound=c.flow_match_radius_px)
+        near = nearest < len(features)
+        f_ids, f_kps = handoff.point_ids[near], nearest[near].astype(np.int64)
+        distance = hamming_rows(self.point_map.descriptors[f_ids], features.descriptors[f_kps])
+        q, f_kps, _ = best_unique_pairs(np.arange(len(f_ids)), f_kps, distance, c.flow_match_max_distance, 1.0)
+        f_ids = f_ids[q]
+        rest = np.setdiff1d(ids, f_ids)
+        r_ids, r_kps = self._project_match(handoff.pose, rest, features, c.refine_radius_px)
+        unclaimed = ~np.isin(r_kps, f_kps)
+        mids, kps = np.r_[f_ids, r_ids[unclaimed]], np.r_[f_kps, r_kps[unclaimed]]
+        refined, inliers = self._pnp(self.point_map.positions[mids], features.pixels[kps], handoff.pose, 30)
+        if refined is None or len(inliers) < c.min_tracking_inliers:
+            return None
+        return refined, mids[inliers], kps[inliers]
 
     # ------------------------------------------------------------------ mapping
     def _insert_keyframe(self, index: int, pose: np.ndarray, features: FrameFeatures,
@@ -366,27 +507,19 @@ class SparseVO:
         c = self.config
         free_a = np.flatnonzero(kf_a.point_ids < 0)
         free_b = np.flatnonzero(kf_b.point_ids < 0)
-        qa, qb = match_brute_force(kf_a.features.descriptors[free_a], kf_b.features.descriptors[free_b],
-                                   c.match_max_distance, 0.8)
-        if len(qa) == 0:
-            return
-        ia, ib = free_a[qa], free_b[qb]
-        px_a, px_b = kf_a.features.pixels[ia], kf_b.features.pixels[ib]
-        # epipolar constraint from the relative pose
         relative = kf_b.pose @ invert_pose(kf_a.pose)
         R, t = relative[:3, :3], relative[:3, 3]
         tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
         Kinv = np.linalg.inv(self.camera.K)
         F = Kinv.T @ tx @ R @ Kinv
-        ha = np.c_[px_a, np.ones(len(px_a))]
-        hb = np.c_[px_b, np.ones(len(px_b))]
-        lines = ha @ F.T
-        dist = np.abs(np.sum(lines * hb, axis=1)) / (np.linalg.norm(lines[:, :2], axis=1) + 1e-12)
-        sigma_b = c.scale_factor ** kf_b.features.octaves[ib]
-        epi = dist < 1.96 * sigma_b
-        ia, ib, px_a, px_b = ia[epi], ib[epi], px_a[epi], px_b[epi]
-        if len(ia) == 0:
+        band_b = 1.96 * c.scale_factor ** kf_b.features.octaves[free_b]  # epipolar distance bound (px)
+        qa, qb = match_along_epipolar(kf_a.features.descriptors[free_a], kf_b.features.descriptors[free_b],
+                                      kf_a.features.pixels[free_a], kf_b.features.pixels[free_b], F, band_b,
+                                      c.match_max_distance, 0.8)
+        if len(qa) == 0:
             return
+        ia, ib = free_a[qa], free_b[qb]
+        px_a, px_b = kf_a.features.pixels[ia], kf_b.features.pixels[ib]
         points = triangulate(kf_a.pose, kf_b.pose, self.camera, px_a, px_b)
         good = self._triangulation_ok(points, kf_a.pose, kf_b.pose, px_a, px_b, kf_a.features,
                                       kf_b.features, ia, ib, c.triangulation_min_parallax_deg)

@@ -16,12 +16,13 @@ from runners.sequence_io import load_sequence
 from runners.trackers import TrackingState
 from runners.trackers.bundle_adjustment import _Problem, _solve_schur_lm, inverse_3x3
 from runners.trackers.features import match_along_epipolar
-from runners.trackers.geometry import PinholeCamera, make_pose, transform_points
+from runners.trackers.geometry import PinholeCamera, fundamental_matrix, make_pose, transform_points
 from runners.trackers.optical_flow import FlowParams, checked_flow
 from runners.trackers.sparse_vo import SparseVO, SparseVOConfig
 from runners.trackers.tracker_cli import camera_from_sequence
 
 TUM = "sequences/tum_fr1_xyz_head90"
+LK = FlowParams(window=11, levels=2, iterations=10, max_forward_backward_px=1.0)
 
 
 def _texture(seed: int, shape=(240, 320)) -> np.ndarray:
@@ -37,7 +38,7 @@ def test_checked_flow_recovers_a_known_shift_and_drops_points_that_leave_the_ima
     xs, ys = np.meshgrid(np.arange(20, 300, 20), np.arange(20, 220, 20))
     start = np.c_[xs.ravel(), ys.ravel()].astype(np.float32)
     start = np.r_[start, [[318.5, 100.0]]]  # moves to x = 321.8: outside a 320-wide image
-    moved = checked_flow(previous, current, start, start, FlowParams())
+    moved = checked_flow(previous, current, start, start, LK)
     inside = moved[:-1]
     assert np.isfinite(inside).all()
     error = np.linalg.norm(inside - (start[:-1] + shift), axis=1)
@@ -49,7 +50,7 @@ def test_checked_flow_rejects_tracks_into_an_unrelated_image():
     previous, unrelated = _texture(0), _texture(1)
     xs, ys = np.meshgrid(np.arange(20, 300, 10), np.arange(20, 220, 10))
     start = np.c_[xs.ravel(), ys.ravel()].astype(np.float32)
-    moved = checked_flow(previous, unrelated, start, start, FlowParams())
+    moved = checked_flow(previous, unrelated, start, start, LK)
     assert np.isnan(moved[:, 0]).mean() > 0.9  # the forward-backward check drops what followed noise
 
 
@@ -64,24 +65,16 @@ def test_epipolar_matching_finds_the_true_pairs_and_ignores_a_decoy_off_the_line
     order = rng.permutation(300)  # b's keypoints in another order
     desc_b, pts_b = descriptors[order].copy(), px_b[order].copy()
     # a decoy in b: keypoint a0's exact descriptor, 40 px off a0's epipolar line
-    line = np.r_[px_a[0], 1.0] @ _fundamental(camera, pose_a, pose_b).T
+    line = np.r_[px_a[0], 1.0] @ fundamental_matrix(pose_a, pose_b, camera).T
     normal = line[:2] / np.linalg.norm(line[:2])
     desc_b = np.r_[desc_b, descriptors[:1]]
     pts_b = np.r_[pts_b, [px_b[0] + 40.0 * normal]]
-    qa, qb = match_along_epipolar(descriptors, desc_b, px_a, pts_b, _fundamental(camera, pose_a, pose_b),
+    qa, qb = match_along_epipolar(descriptors, desc_b, px_a, pts_b, fundamental_matrix(pose_a, pose_b, camera),
                                   np.full(len(pts_b), 2.0), 64, 0.8)
     matched = dict(zip(qa.tolist(), qb.tolist()))
     assert len(matched) >= 290
     assert all(order[b] == a for a, b in matched.items() if b < 300)
     assert 300 not in matched.values()  # the decoy's descriptor is perfect, but it is off the line
-
-
-def _fundamental(camera: PinholeCamera, pose_a: np.ndarray, pose_b: np.ndarray) -> np.ndarray:
-    relative = pose_b @ np.linalg.inv(pose_a)
-    t = relative[:3, 3]
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    Kinv = np.linalg.inv(camera.K)
-    return Kinv.T @ tx @ relative[:3, :3] @ Kinv
 
 
 def test_closed_form_3x3_inverse_matches_lapack_on_damped_normal_blocks():

@@ -70,6 +70,15 @@ def rvec_tvec_to_pose(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
     return make_pose(rotation, np.asarray(tvec, dtype=np.float64).reshape(3))
 
 
+def fundamental_matrix(pose_a: np.ndarray, pose_b: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+    """F of two T_cw poses, x_b^T F x_a = 0 for ideal pixels: the epipolar line in b of each pixel of a is F x_a."""
+    relative = pose_b @ invert_pose(pose_a)
+    R, t = relative[:3, :3], relative[:3, 3]
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    Kinv = np.linalg.inv(camera.K)
+    return Kinv.T @ tx @ R @ Kinv
+
+
 def triangulate(pose_a: np.ndarray, pose_b: np.ndarray, camera: PinholeCamera,
                 pixels_a: np.ndarray, pixels_b: np.ndarray) -> np.ndarray:
     """Linear triangulation of pixel correspondences seen from two T_cw poses; world points (N,3)."""

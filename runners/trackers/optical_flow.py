@@ -10,12 +10,13 @@ import numpy as np
 @dataclass(frozen=True)
 class FlowParams:
     """Lucas-Kanade's window, pyramid depth and iterations, and the forward-backward disagreement (px) above
-    which a track is dropped: a track that does not come back to where it started followed something else."""
+    which a track is dropped: a track that does not come back to where it started followed something else. No
+    defaults: the tracker's config (``SparseVOConfig.flow_*``) is where they are set."""
 
-    window: int = 11
-    levels: int = 2
-    iterations: int = 10
-    max_forward_backward_px: float = 1.0
+    window: int
+    levels: int
+    iterations: int
+    max_forward_backward_px: float
 
     def lk(self) -> dict:
         return dict(winSize=(self.window, self.window), maxLevel=self.levels,

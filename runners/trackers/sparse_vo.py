@@ -24,6 +24,7 @@ from runners.trackers.features import (
 from runners.trackers.geometry import (
     PinholeCamera,
     camera_center,
+    fundamental_matrix,
     invert_pose,
     make_pose,
     parallax_degrees,
@@ -398,12 +399,12 @@ class SparseVO:
         self.point_map.n_visible[ids[visible]] += 1
         self.point_map.n_found[found] += 1
 
-    def _need_keyframe(self, n_inliers: int, min_ratio: float | None = None) -> bool:
+    def _need_keyframe(self, n_inliers: int, min_ratio: float = 0.0) -> bool:
         c = self.config
         ref = self.keyframes[-1]
         n_ref = int(np.sum(ref.point_ids >= 0))
         return (self._frames_since_keyframe >= c.keyframe_max_interval
-                or n_inliers < max(c.keyframe_min_ratio, min_ratio or 0.0) * n_ref
+                or n_inliers < max(c.keyframe_min_ratio, min_ratio) * n_ref
                 or n_inliers < c.keyframe_min_inliers)
 
     # ------------------------------------------------------------------ optical flow between keyframes
@@ -507,11 +508,7 @@ class SparseVO:
         c = self.config
         free_a = np.flatnonzero(kf_a.point_ids < 0)
         free_b = np.flatnonzero(kf_b.point_ids < 0)
-        relative = kf_b.pose @ invert_pose(kf_a.pose)
-        R, t = relative[:3, :3], relative[:3, 3]
-        tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-        Kinv = np.linalg.inv(self.camera.K)
-        F = Kinv.T @ tx @ R @ Kinv
+        F = fundamental_matrix(kf_a.pose, kf_b.pose, self.camera)
         band_b = 1.96 * c.scale_factor ** kf_b.features.octaves[free_b]  # epipolar distance bound (px)
         qa, qb = match_along_epipolar(kf_a.features.descriptors[free_a], kf_b.features.descriptors[free_b],
                                       kf_a.features.pixels[free_a], kf_b.features.pixels[free_b], F, band_b,

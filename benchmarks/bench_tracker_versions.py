@@ -31,10 +31,9 @@ import pandas as pd
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(PROJECT_ROOT))
 
-from doc_tables import markdown_table, write_between  # noqa: E402  (benchmarks/, the script's own folder)
+from doc_tables import markdown_table, publish, write_between  # noqa: E402  (benchmarks/, the script's own folder)
 
 from analysis.core.evaluate import evaluate_pair  # noqa: E402
-from runners.atomic_io import atomic_write_json  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
 from runners.errors import ProjectError  # noqa: E402
 from runners.sequence_io import load_sequence  # noqa: E402
@@ -62,6 +61,10 @@ DOC_COLUMNS = {"tracker": "tracker", "sequence": "sequence", "fps_baseline": "0.
 
 class BaselineError(ProjectError, RuntimeError):
     """The baseline trackers cannot be extracted (not a git checkout, or the commit is missing)."""
+
+
+class MergeError(ProjectError, ValueError):
+    """An earlier result given to ``--merge`` measured other code, seeds or baseline."""
 
 
 @dataclass
@@ -93,11 +96,15 @@ def extract_baseline(commit: str, into: Path) -> Path:
     return into
 
 
-def probe(code_root: Path, tracker: str, sequence: Path, seeds: list[int], out: Path) -> dict:
-    """Run the probe with ``code_root``'s runners; its times.json."""
+def probe(code_root: Path, tracker: str, sequence: Path, seeds: list[int], out: Path,
+          config: dict | None = None) -> dict:
+    """Run the probe with ``code_root``'s runners (``config``: fields of the tracker's config to override); its
+    times.json."""
     env = dict(os.environ, PYTHONPATH=str(code_root), MPLBACKEND="Agg")
     command = [sys.executable, str(PROJECT_ROOT / "benchmarks" / "tracker_probe.py"), "--tracker", tracker,
                "--sequence", str(sequence), "--out", str(out), "--seeds", *map(str, seeds)]
+    if config:
+        command += ["--config", json.dumps(config)]
     subprocess.run(command, env=env, check=True, cwd=str(code_root))
     return json.loads((out / "times.json").read_text(encoding="utf-8"))
 
@@ -117,9 +124,16 @@ def states_seen(run_dirs: list[Path]) -> str:
     return "+".join(sorted(seen))
 
 
-def measure(code: str, root: Path, tracker: str, name: str, folder: Path, seeds: list[int], scratch: Path) -> Row:
-    out = scratch / code / tracker / name.replace(" ", "_")
-    times = probe(root, tracker, folder, seeds, out)
+def run_dir(scratch: Path, code: str, tracker: str, name: str) -> Path:
+    """Where ``measure`` writes one (code, tracker, sequence): its seeds' outputs and times.json."""
+    return scratch / "".join(ch if ch.isalnum() else "_" for ch in code) / tracker / name.replace(" ", "_")
+
+
+def measure(code: str, root: Path, tracker: str, name: str, folder: Path, seeds: list[int], scratch: Path,
+            config: dict | None = None) -> Row:
+    """One (code, tracker, sequence) over the seeds; ``code`` labels the row (and names its scratch folder)."""
+    out = run_dir(scratch, code, tracker, name)
+    times = probe(root, tracker, folder, seeds, out, config)
     sequence = load_sequence(folder)
     runs = [out / f"seed={s}" for s in seeds]
     apes = np.array([ape(sequence, r) for r in runs])
@@ -170,6 +184,21 @@ def fastest(rows: list[Row]) -> list[Row]:
     return list(best.values())
 
 
+def merged_rows(results: list[dict], baseline: str, seeds: list[int], trackers: list[str]) -> list[Row]:
+    """The rows of earlier results, refused unless they measured the same code (trackers version, baseline commit,
+    seeds): rounds of other code are not rounds of this measurement."""
+    rows = []
+    for result in results:
+        same = (result["current_version"], result["baseline_commit"], result["seeds"]) == (TRACKERS_VERSION, baseline,
+                                                                                             seeds)
+        if not same:
+            raise MergeError(f"cannot merge a result of trackers {result['current_version']}, baseline "
+                             f"{result['baseline_commit'][:10]}, seeds {result['seeds']} into a run of "
+                             f"{TRACKERS_VERSION}, {baseline[:10]}, {seeds}")
+        rows += [Row(**r) for r in result["rows"] if r["tracker"] in trackers]
+    return rows
+
+
 def failure_kept(table: pd.DataFrame) -> dict[str, bool]:
     gap = table[table["sequence"] == "noise_gap"]
     return {t: all(s in str(states).split("+") for s in FAILURE_STATES[t])
@@ -183,7 +212,7 @@ def doc_block(result: dict) -> str:
             f"benchmarks/results/tracker_versions.json; do not edit) -->\n\n" + markdown_table(table, decimals=3)
             + f"\n\nBaseline: commit {result['baseline_commit'][:10]} (runners.trackers 0.3.0); now: "
             f"{result['current_version']}; seeds {result['seeds']}; {result['cpu_count']} cores, {result['machine']}. "
-            f"Frames per CPU second of the tracker alone (frames decoded first), the faster of "
+            f"Frames per CPU second of the tracker alone (frames decoded first), the fastest of "
             f"{result.get('rounds', 1)} alternating rounds; APE: evo, Sim(3), median over the seeds. "
             f"Explicit-failure states kept on the noise gap: {_kept_text(result['failure_states_kept'])}."
             + _ceiling_text(pd.DataFrame(result["summary"])) + "\n\n" + END_MARKER)
@@ -207,23 +236,8 @@ def _kept_text(kept: dict[str, bool]) -> str:
                      for tracker, ok in sorted(kept.items()))
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--baseline", default=BASELINE_COMMIT, help="git commit of the baseline trackers")
-    parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per sequence (default 5)")
-    parser.add_argument("--rounds", type=int, default=2,
-                        help="baseline and current measured this many times in turn per sequence; the fastest kept "
-                             "(outputs are deterministic, so only the time differs between rounds)")
-    parser.add_argument("--trackers", nargs="+", default=[t.value for t in TrackerName])
-    parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
-    parser.add_argument("--out", default=str(RESULT), help="JSON result file")
-    parser.add_argument("--doc", type=Path, default=None, help="write the summary into this doc's markers")
-    parser.add_argument("--doc-only", action="store_true", help="only write --doc from the existing --out result")
-    args = parser.parse_args(argv)
-    if args.doc_only:
-        write_between(args.doc, START_MARKER, END_MARKER, doc_block(json.loads(Path(args.out).read_text())))
-        return 0
-    seeds = list(range(args.seeds))
+def measure_rounds(args: argparse.Namespace, seeds: list[int]) -> list[Row]:
+    """Every tracker and sequence, baseline and current in turn, ``args.rounds`` times."""
     with tempfile.TemporaryDirectory(prefix="fod-tracker-versions-") as tmp:
         scratch = Path(tmp)
         codes = {"baseline": extract_baseline(args.baseline, scratch / "baseline_code"), "current": PROJECT_ROOT}
@@ -236,7 +250,33 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append(r)
                     print(f"{tracker:9s} {name:32s} {code:8s} {r.version:6s} {r.fps_cpu:7.1f} frames/CPU s  "
                           f"APE median {r.ape_median_m:.4f} m  states {r.states}", flush=True)
-    rows = fastest(rows)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--baseline", default=BASELINE_COMMIT, help="git commit of the baseline trackers")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per sequence (default 5)")
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="baseline and current measured this many times in turn per sequence; the fastest kept "
+                             "(outputs are deterministic, so only the time differs between rounds)")
+    parser.add_argument("--trackers", nargs="+", default=[t.value for t in TrackerName])
+    parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
+    parser.add_argument("--out", default=str(RESULT), help="JSON result file")
+    parser.add_argument("--doc", type=Path, default=None, help="write the summary into this doc's markers")
+    parser.add_argument("--doc-only", action="store_true", help="only write --doc from the existing --out result")
+    parser.add_argument("--merge", nargs="+", default=[], metavar="RESULT",
+                        help="earlier results of the same code, seeds and baseline: their rounds count with this run's "
+                             "(the fastest per tracker, sequence and code is kept), for a machine whose speed swings")
+    args = parser.parse_args(argv)
+    if args.doc_only:
+        write_between(args.doc, START_MARKER, END_MARKER, doc_block(json.loads(Path(args.out).read_text())))
+        return 0
+    earlier = [json.loads(Path(f).read_text(encoding="utf-8")) for f in args.merge]
+    seeds = list(range(args.seeds))
+    rows = measure_rounds(args, seeds) if args.rounds > 0 else []  # --rounds 0 --merge: fold results only
+    rows = fastest(rows + merged_rows(earlier, args.baseline, seeds, args.trackers))
+    rounds = args.rounds + sum(e["rounds"] for e in earlier)
     table = summary(rows)
     kept = failure_kept(table)
     measured = table[table["sequence"] != "noise_gap"]
@@ -254,13 +294,9 @@ def main(argv: list[str] | None = None) -> int:
             print(ceiling)
     result = {"baseline_commit": args.baseline, "current_version": TRACKERS_VERSION, "seeds": seeds,
               "speedup_goal": SPEEDUP_GOAL, "ape_bound": APE_BOUND, "machine": platform.platform(),
-              "cpu_count": os.cpu_count(), "rounds": args.rounds, "rows": [asdict(r) for r in rows],
+              "cpu_count": os.cpu_count(), "rounds": rounds, "rows": [asdict(r) for r in rows],
               "summary": json.loads(table.to_json(orient="records")), "failure_states_kept": kept}
-    atomic_write_json(Path(args.out), result)
-    print(f"written: {args.out}")
-    if args.doc:
-        write_between(args.doc, START_MARKER, END_MARKER, doc_block(result))
-        print(f"wrote the table into {args.doc}")
+    publish(result, args.out, args.doc, START_MARKER, END_MARKER, doc_block)
     return 0
 
 

@@ -5,8 +5,11 @@ One definition for every benchmark that has a ``--doc`` option: the pipe table a
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import pandas as pd
+
+from runners.atomic_io import atomic_write_json
 
 
 def markdown_table(table: pd.DataFrame, decimals: int = 3) -> str:
@@ -25,3 +28,13 @@ def write_between(doc: Path, start_marker: str, end_marker: str, text: str) -> N
     if start < 0 or end < start:
         raise SystemExit(f"{doc}: no {start_marker!r} ... {end_marker!r} block to write the table into")
     doc.write_text(content[:start] + text + content[end + len(end_marker):], encoding="utf-8")
+
+
+def publish(result: dict, out: Path, doc: Path | None, start_marker: str, end_marker: str,
+            block: Callable[[dict], str]) -> None:
+    """Write a benchmark's result file (atomically) and, given ``doc``, its table into the doc's markers."""
+    atomic_write_json(Path(out), result)
+    print(f"written: {out}")
+    if doc:
+        write_between(doc, start_marker, end_marker, block(result))
+        print(f"wrote the table into {doc}")

@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sequence", required=True)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--out", required=True, help="folder: seed=<s>/ tracker outputs and times.json")
+    parser.add_argument("--config", default="{}",
+                        help="JSON object of config fields to override (settings trials; the baseline runs its own "
+                             "defaults)")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     from runners.sequence_io import load_sequence
@@ -62,11 +65,12 @@ def main(argv: list[str] | None = None) -> int:
     decode_started = time.process_time()
     frames = [sequence.read_frame(i, "gray") for i in range(len(sequence))]
     decode_cpu = time.process_time() - decode_started
+    overrides = json.loads(args.config)
     out = Path(args.out)
-    times = {"version": TRACKERS_VERSION, "n_frames": len(frames), "decode_cpu_s": decode_cpu, "seeds": {}}
+    times = {"config": overrides, "version": TRACKERS_VERSION, "n_frames": len(frames), "decode_cpu_s": decode_cpu, "seeds": {}}
     for seed in args.seeds:
         started = time.process_time()
-        tracker = tracker_cls(camera_from_sequence(sequence), config_cls(), seed)
+        tracker = tracker_cls(camera_from_sequence(sequence), config_cls(**overrides), seed)
         extraction = _time_extraction(tracker)
         for index, frame in enumerate(frames):
             tracker.process(index, float(sequence.timestamps[index]), frame)

@@ -91,7 +91,7 @@ pages:
   # ORB-SLAM3 about 8 s a run, flow_vo 3 s, and the geometry-aware corruptions of 160 frames at 1226x370), so the
   # rho curves across severities and the seed-bootstrap intervals are left to --grid full (severities 1/3/5, 2 seeds). sparse_vo is not run on the
   # heads: ORB-SLAM3 is the explicit-failure system there, and two trackers per family is what the default build's
-  # 15 minutes were measured with (sparse_vo 0.6.0's speed on the heads: benchmarks/results/tracker_versions.json);
+  # 15 minutes were measured with (sparse_vo's speed on the heads: benchmarks/results/tracker_versions.json);
   # the procedural pages keep it.
   # The real heads use ORB-SLAM's own FAST thresholds (tracker_config {}), the procedural default lower ones.
   - notebook: live_study_kitti07.ipynb

@@ -19,14 +19,16 @@ MAGSAC++, closed-form two-view depths): its digests are the 0.5.0 outputs, produ
 
 Issue 25 (0.6.0) changed sparse_vo on purpose (optical flow between keyframes, epipolar-guided matching of new
 points, the bundle adjustment's reduced system as matrix products): its digests are the 0.6.0 outputs, produced by
-``output_digests`` on the development VM of 2026-12-25 (AMD EPYC, AVX-512).
+``output_digests`` on the development VM of 2026-12-25 (AMD EPYC, AVX-512). Issue 25 again (0.7.0) changed sparse_vo
+on purpose (windowed matching in the initialisation, at most 300 points followed by the flow, a 9 px Lucas-Kanade
+window): its digests are the 0.7.0 outputs, produced by ``output_digests`` on the same kind of VM.
 
 Machines. OpenCV, numpy and OpenBLAS pick their SIMD kernels by CPU, and a chaotic tracker can turn a last-bit
 difference into another trajectory: sparse_vo 0.5.0 wrote other bytes on that VM than on the one that pinned it.
-0.6.0's digests were checked there with AVX-512 disabled in numpy and OpenCV and OpenBLAS on its Haswell (AVX2+FMA)
-kernels: the same bytes. Without AVX2/FMA (OpenBLAS's Sandybridge kernels, or OpenCV's baseline SSE paths) they
-differ. ``ALSO_SEEN`` holds another machine's set when one is known (none for 0.6.0); a change of the code fails on
-every machine.
+0.6.0's and 0.7.0's digests were checked there with AVX-512 disabled in numpy and OpenCV and OpenBLAS on its Haswell
+(AVX2+FMA) kernels: the same bytes. Without AVX2/FMA (OpenBLAS's Sandybridge kernels, or OpenCV's baseline SSE paths) they
+differ. ``ALSO_SEEN`` holds another machine's set when one is known (none for 0.6.0 or 0.7.0); a change of the code
+fails on every machine.
 
 How the digests were first obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
 the issue-15 speed-ups: KD-tree per frame, 64-bit popcount, vectorised ratio filter, BA loop invariants), i.e.
@@ -56,14 +58,14 @@ CASES = (("scene", "sparse_vo", 0), ("scene", "sparse_vo", 5), ("scene", "flow_v
          ("noise_gap", "sparse_vo", 0), ("noise_gap", "flow_vo", 0))
 
 # (sequence, tracker, seed) -> (sha256 of trajectory.tum, sha256 of tracking_state.csv's BASE columns): sparse_vo from
-# 0.6.0, flow_vo from 0.5.0 (issue 25)
+# 0.7.0, flow_vo from 0.5.0 (issue 25)
 EXPECTED = {
     ('noise_gap', 'flow_vo', 0): (
         "5dfae3578a003119a89ea5a5c8189f7c912945ea32c646acabd877c3f134c6a0",
         "8582eb35e7e6c51366bea7ac8cea9c9185509792fd6bd11c913a25361863a370"),
     ('noise_gap', 'sparse_vo', 0): (
-        "7e662d72102d9da913f22e90905bb834d2478d1dcd8f4d78894fca5c7fff6d06",
-        "bf891cf657b831d6a13f2949db0d4c6eccc74fcdd304868f41f867d59dc4b8ef"),
+        "59c4f679711236733f30412744dfd8a62f674887dc2f01a616426c43d75ea749",
+        "050d24331123a70c74492ab08eb8683e489c3f3da755c3d014b317499c21c03e"),
     ('scene', 'flow_vo', 0): (
         "7981e568932002b0811228ba120670fc11c8ea0d7edac104bc3208569a4433c1",
         "d89920c2deca1408127a8571767016154d0729201cb61350c6345def8d428379"),
@@ -71,11 +73,11 @@ EXPECTED = {
         "5482e86abbd9db99e4ceb09c64f32154edde30f924e58deed5b8af6ec9b7f697",
         "db27205661b76fa90530bf70af467e96b43496a0d1899d8ae9bb3e7025035e2f"),
     ('scene', 'sparse_vo', 0): (
-        "277e78c306868aeef656b412b5e98144f8e3d474b50caefa6a687db174705ce3",
-        "0fa3377d9d59b2fb33f6e6d5d5719901c3eb232d691bb9659c428145782994c4"),
+        "4fa301335ef5042cd2a39ec471a701b887abff52c65061093dd4638dfe155840",
+        "4063a6bb20feffcdd79f645ab6134fa1d6c392609e4489af511203ee3448582f"),
     ('scene', 'sparse_vo', 5): (
-        "9c0a8f6119475185b07048c9e3caf077980c05525db9abb92ded43a96e5316d6",
-        "5bf66b4a1d7fd8bff21db49a8842230b70ee22d652de8498c7102d33eec52c5c"),
+        "3c4e6611ebc8cf85dbadef5466cc89b0e04eb340578b7f6a9b2b6e7a0df06934",
+        "7fde23b3b4456caa599a0a058f4ead257dfa805b660537c62e034f13dd6f5f22"),
 }
 
 # (sequence, tracker, seed) -> sha256 of the whole tracking_state.csv with the ratio columns (issue 26)
@@ -83,19 +85,19 @@ EXPECTED_WITH_RATIOS: dict = {
     ('noise_gap', 'flow_vo', 0):
         "7bd5e4a4a78657b50711110644a9defaaaf7411f524085aad1c8406f49181201",
     ('noise_gap', 'sparse_vo', 0):
-        "3f11f02890a3968eb46d407ac3b9c9e23402e5081b1fcc9132082c1d752347e4",
+        "a31f0b556fa1dcfa2c4c496e20ffb1f4ecfc67cbac2688cea60cca1aac85c433",
     ('scene', 'flow_vo', 0):
         "20ba9924746fcd7dcac11bc8dc9776a247284360b3743b20ca510c99e1c96c90",
     ('scene', 'flow_vo', 5):
         "fec42c1d358485c9350be16df96c97511ec044b39ed2f2a7f8264f312aa87ecc",
     ('scene', 'sparse_vo', 0):
-        "10984d1fc52ebda505105401ac72c35306ee90fea9ededab4f559959e1f326c3",
+        "ed4c9c155a6fdea0c42b7a621a307358fa0e5708b1408d95c3dcc72efbb25a55",
     ('scene', 'sparse_vo', 5):
-        "2205e56f78fc62e94ed010cc42033907b46df0b07f9d12afdd641e4b761797e9",
+        "a4e18fad71ac88c82cb391074bd324b242d171e98dadf0d3fdb75eb78f69c5a2",
 }
 
 # (sequence, tracker, seed) -> (trajectory, BASE columns, whole state file) sha256 of the same code on another machine,
-# where its floating-point kernels give other last bits (see the module docstring); none known for 0.6.0
+# where its floating-point kernels give other last bits (see the module docstring); none known for 0.7.0
 ALSO_SEEN: dict = {}
 
 

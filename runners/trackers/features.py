@@ -50,6 +50,41 @@ def _keypoint_pixels(keypoints) -> np.ndarray:
     return cv2.KeyPoint_convert(keypoints).reshape(-1, 2).astype(np.float64)
 
 
+def _cell_ranks(xy: np.ndarray, score: np.ndarray, cell_size: float, width: int,
+                height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points ordered by ``cell_size`` image cell, best score first within a cell: (order, rank of each ordered
+    point within its cell, each ordered point's cell size)."""
+    n_cols = max(1, int(np.ceil(width / cell_size)))
+    n_rows = max(1, int(np.ceil(height / cell_size)))
+    cell = (np.clip(xy[:, 1] // cell_size, 0, n_rows - 1) * n_cols
+            + np.clip(xy[:, 0] // cell_size, 0, n_cols - 1)).astype(np.int64)
+    order = np.lexsort((-score, cell))  # by cell, best first
+    first = np.r_[0, np.flatnonzero(np.diff(cell[order])) + 1]
+    sizes = np.diff(np.r_[first, len(order)])
+    return order, np.arange(len(order)) - np.repeat(first, sizes), np.repeat(sizes, sizes)
+
+
+def spread_subset(xy: np.ndarray, score: np.ndarray, n: int, cell_size: float, width: int,
+                  height: int) -> np.ndarray:
+    """Sorted indices of ``n`` of the points ``xy`` spread over the image: the best-scoring point of every
+    ``cell_size`` cell first, then every cell's second, ... (a pose or a map rests on points all over the image, not
+    on the most textured corner of it)."""
+    order, rank, _ = _cell_ranks(xy, score, cell_size, width, height)
+    # round-robin over cells: rank 0 of every cell first, then rank 1, ... until the budget is used
+    pick_order = order[np.lexsort((-score[order], rank))]
+    return np.sort(pick_order[:n])
+
+
+def stratified_subset(xy: np.ndarray, score: np.ndarray, n: int, cell_size: float, width: int,
+                      height: int) -> np.ndarray:
+    """Sorted indices of about ``n`` of the points ``xy``, the same share of every ``cell_size`` cell (its
+    best-scoring first, at least one per cell): the subset keeps the whole set's layout over the image, so the share of
+    it that leaves the view estimates the share of the whole set that does."""
+    order, rank, counts = _cell_ranks(xy, score, cell_size, width, height)
+    quota = np.maximum(1, np.round(counts * (n / len(xy)))).astype(np.int64)
+    return np.sort(order[rank < quota])
+
+
 class GridOrbExtractor:
     """ORB keypoints spread over the image: detect many, keep the strongest per grid cell, describe."""
 
@@ -71,19 +106,8 @@ class GridOrbExtractor:
     def _bucket(self, keypoints: list, width: int, height: int) -> list:
         if len(keypoints) <= self.n_features:
             return keypoints
-        xy = _keypoint_pixels(keypoints)
         response = np.array([kp.response for kp in keypoints])
-        n_cols = max(1, int(np.ceil(width / self.cell_size)))
-        n_rows = max(1, int(np.ceil(height / self.cell_size)))
-        cell = (np.minimum(xy[:, 1] // self.cell_size, n_rows - 1) * n_cols
-                + np.minimum(xy[:, 0] // self.cell_size, n_cols - 1)).astype(np.int64)
-        order = np.lexsort((-response, cell))  # by cell, strongest first
-        sorted_cells = cell[order]
-        first = np.r_[0, np.flatnonzero(np.diff(sorted_cells)) + 1]
-        rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
-        # round-robin over cells: rank 0 of every cell first, then rank 1, ... until the budget is used
-        pick_order = order[np.lexsort((-response[order], rank))]
-        chosen = np.sort(pick_order[: self.n_features])
+        chosen = spread_subset(_keypoint_pixels(keypoints), response, self.n_features, self.cell_size, width, height)
         return [keypoints[i] for i in chosen]
 
     def extract(self, gray: np.ndarray, camera: PinholeCamera) -> FrameFeatures:
@@ -114,15 +138,31 @@ def hamming_rows(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
     return np.bitwise_count(xor.view(np.uint64)).sum(axis=1, dtype=np.int32)
 
 
+def hamming_pairs(desc_a: np.ndarray, desc_b: np.ndarray, index_a: np.ndarray,
+                  index_b: np.ndarray) -> np.ndarray:
+    """Hamming distance between rows ``desc_a[index_a]`` and ``desc_b[index_b]`` (candidate pairs): the rows are
+    gathered as four 64-bit words each, a quarter of the elements a byte gather moves."""
+    a, b = np.ascontiguousarray(desc_a), np.ascontiguousarray(desc_b)
+    if a.ndim != 2 or a.shape[1] != 32 or b.ndim != 2 or b.shape[1] != 32:
+        return hamming_rows(a[index_a], b[index_b])
+    words = np.take(a.view(np.uint64), index_a, axis=0)
+    np.bitwise_xor(words, np.take(b.view(np.uint64), index_b, axis=0), out=words)
+    return np.bitwise_count(words).sum(axis=1, dtype=np.int32)
+
+
 def _stable_order(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
-    """``np.lexsort((secondary, primary))`` for non-negative integer keys, as one stable argsort of a combined
-    key: the same permutation (ties keep their input order in both), without lexsort's two passes."""
-    if len(primary) == 0:
+    """``np.lexsort((secondary, primary))`` for non-negative integer keys: the same permutation (ties keep their
+    input order). The input position is the key's last digit, so every key is unique and a plain (unstable, SIMD)
+    sort of the keys gives the stable order, faster than a stable argsort."""
+    n = len(primary)
+    if n == 0:
         return np.zeros(0, dtype=np.int64)
     base = int(secondary.max()) + 1
-    if int(primary.max()) >= np.iinfo(np.int64).max // base - 1 or int(secondary.min()) < 0 or int(primary.min()) < 0:
+    if int(secondary.min()) < 0 or int(primary.min()) < 0 \
+            or (int(primary.max()) + 1) * base >= np.iinfo(np.int64).max // n:
         return np.lexsort((secondary, primary))
-    return np.argsort(primary.astype(np.int64) * base + secondary, kind="stable")
+    keys = (primary.astype(np.int64) * base + secondary) * n + np.arange(n)
+    return np.sort(keys) % n
 
 
 def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray,
@@ -169,7 +209,7 @@ def match_by_projection(projected: np.ndarray, map_descriptors: np.ndarray, fram
         return empty, empty
     query = np.nonzero(valid)[0]
     train = neighbours[valid].astype(np.int64)
-    distance = hamming_rows(map_descriptors[query], frame.descriptors[train])
+    distance = hamming_pairs(map_descriptors, frame.descriptors, query, train)
     q, t, _ = best_unique_pairs(query, train, distance, max_distance, ratio)
     return q, t
 
@@ -215,6 +255,6 @@ def match_along_epipolar(desc_a: np.ndarray, desc_b: np.ndarray, px_a: np.ndarra
     query, train = np.divmod(flat, len(px_b))
     if len(query) == 0:
         return query, train
-    distance = hamming_rows(desc_a[query], desc_b[train])
+    distance = hamming_pairs(desc_a, desc_b, query, train)
     q, t, _ = best_unique_pairs(query, train, distance, max_distance, ratio)
     return q, t

@@ -20,6 +20,7 @@ from runners.trackers.features import (
     match_along_epipolar,
     match_brute_force,
     match_by_projection,
+    stratified_subset,
 )
 from runners.trackers.geometry import (
     PinholeCamera,
@@ -55,6 +56,11 @@ class SparseVOConfig:
     init_min_points: int = 80
     init_max_frames: int = 20
     init_min_flow_px: float = 2.0
+    # 0.7.0: the initialisation matches each reference keypoint among the current keypoints near where it was last
+    # matched (ORB-SLAM's search window; 100 px at 640x480 is an eighth of the diagonal), not against all of them;
+    # 0 restores the brute force of 0.6.0 and before
+    init_window: float = 0.1            # search radius, as a share of the image diagonal
+    init_candidates: int = 20           # the nearest keypoints inside that radius compared by descriptor
     search_radius_px: float = 15.0
     wide_search_radius_px: float = 60.0
     refine_radius_px: float = 6.0
@@ -80,7 +86,7 @@ class SparseVOConfig:
     # ORB features; a frame whose flow pose would make a keyframe is extracted and matched (the flow positions
     # first), and one the flow cannot place is tracked by descriptors alone, so LOST is decided as before
     flow_tracking: bool = True
-    flow_window: int = 11
+    flow_window: int = 9                # 0.7.0 (was 11): as flow_vo's; started at the prediction
     flow_levels: int = 1  # pyramid levels above the image: the motion model predicts where each point went
     flow_iterations: int = 10
     flow_max_fb_px: float = 1.0
@@ -90,7 +96,15 @@ class SparseVOConfig:
     # due once the flow inliers fall below this share of the keyframe's points (the descriptor rule still holds)
     flow_keyframe_ratio: float = 0.8
     flow_min_keyframes: int = 3         # the two-keyframe initial map is tracked by descriptors
+    # 0.7.0: a PnP pose needs a few hundred points spread over the image, not all of a keyframe's: the flow follows
+    # at most this many, the same share of every image cell (0: all); the keyframe rule counts them for the whole map
+    flow_max_points: int = 300
     seeded_ransac: bool = True  # the seed orders RANSAC's correspondences (False: OpenCV's fixed draws)
+
+
+# cells of the flow's subset hold about this many followed points: few enough to keep the layout, enough for a cell's
+# share of them to round to something other than its one point
+_FLOW_POINTS_PER_CELL = 8
 
 
 @dataclass
@@ -106,6 +120,7 @@ class _FlowSeed:
     gray: np.ndarray
     image_pixels: np.ndarray  # (N,2) float32
     point_ids: np.ndarray
+    share: float = 1.0        # the part of the frame's map points followed (``flow_max_points``)
 
 
 @dataclass
@@ -145,6 +160,7 @@ class SparseVO:
         self._records: list[FrameRecord] = []
         self._tracked: dict[int, _Tracked] = {}
         self._init_frames: list[tuple[int, FrameFeatures]] = []
+        self._init_search: tuple[int, np.ndarray] | None = None  # (reference frame, where its keypoints were last)
         self._last_pose: np.ndarray | None = None
         self._velocity = np.eye(4)
         self._frames_since_keyframe = 0
@@ -192,7 +208,7 @@ class SparseVO:
                 self._init_frames.append((index, features))
             return record
         ref_index, ref = self._init_frames[0]
-        qi, ti = match_brute_force(ref.descriptors, features.descriptors, c.match_max_distance, 0.8)
+        qi, ti = self._init_matches(ref_index, ref, features)
         if len(qi) < c.init_min_matches:
             if len(self._init_frames) > c.init_max_frames or len(qi) < c.init_min_matches // 2:
                 self._init_frames = [(index, features)] if len(features) >= c.init_min_matches else []
@@ -247,6 +263,24 @@ class SparseVO:
         self._frames_since_keyframe = 0
         return FrameRecord(index, timestamp, TrackingState.OK, int(good.sum()), self.point_map.n_alive,
                            True, None, len(qi), ratio(int(good.sum()), len(qi)))
+
+    def _init_matches(self, ref_index: int, ref: FrameFeatures,
+                      features: FrameFeatures) -> tuple[np.ndarray, np.ndarray]:
+        """Reference-to-current matches during initialisation. Between the reference and a frame up to
+        ``init_max_frames`` later a keypoint moves far, but between consecutive frames little: each reference keypoint
+        is searched near where it was matched last (its own position at first), as ORB-SLAM does."""
+        c = self.config
+        if c.init_window <= 0:
+            return match_brute_force(ref.descriptors, features.descriptors, c.match_max_distance, 0.8)
+        if self._init_search is None or self._init_search[0] != ref_index:
+            self._init_search = (ref_index, ref.pixels.copy())
+        last = self._init_search[1]
+        radius = c.init_window * float(np.hypot(self.camera.width, self.camera.height))
+        qi, ti = match_by_projection(last, ref.descriptors, features, radius, c.match_max_distance, 0.8,
+                                     c.init_candidates)
+        if len(qi) >= c.init_min_matches:  # a frame that matched too little (a blur, a noise frame) moves nothing
+            last[qi] = features.pixels[ti]
+        return qi, ti
 
     def _normalise_scale(self) -> None:
         """Scale the initial map so that the median point depth in the first keyframe is 1."""
@@ -410,9 +444,11 @@ class SparseVO:
     # ------------------------------------------------------------------ optical flow between keyframes
     def _seed_flow(self, gray: np.ndarray, features: FrameFeatures) -> None:
         """Start the next frame's flow from this frame's map points (a keyframe: all of them, new ones included;
-        a tracked frame: its inliers). A frame that is not OK leaves no seed: the next one uses descriptors."""
+        a tracked frame: its inliers), at most ``flow_max_points`` of them, the same share of every part of the image.
+        A frame that is not OK leaves no seed: the next one uses descriptors."""
         self._flow = None
-        if self.state != TrackingState.OK or not self.config.flow_tracking:
+        c = self.config
+        if self.state != TrackingState.OK or not c.flow_tracking:
             return
         keyframe = self.keyframes[-1]
         if keyframe.features is features:
@@ -420,7 +456,14 @@ class SparseVO:
             mids = keyframe.point_ids[kps]
         else:
             kps, mids = self._last_observations
-        self._flow = _FlowSeed(gray.copy(), features.image_pixels[kps].astype(np.float32), mids.copy())
+        pixels, share = features.image_pixels[kps], 1.0
+        if 0 < c.flow_max_points < len(kps):
+            area = self.camera.width * self.camera.height
+            cell = float(np.sqrt(area * _FLOW_POINTS_PER_CELL / c.flow_max_points))
+            keep = stratified_subset(pixels, self.point_map.n_found[mids], c.flow_max_points, cell,
+                                     self.camera.width, self.camera.height)
+            pixels, mids, share = pixels[keep], mids[keep], len(keep) / len(kps)
+        self._flow = _FlowSeed(gray.copy(), pixels.astype(np.float32), mids.copy(), share)
 
     def _track_by_flow(self, index: int, timestamp: float,
                        gray: np.ndarray) -> tuple[FrameRecord | None, _FlowHandoff | None]:
@@ -442,7 +485,7 @@ class SparseVO:
         if pose is None or len(inliers) < c.min_tracking_inliers:
             return None, None
         self._frames_since_keyframe += 1
-        if self._need_keyframe(len(inliers), c.flow_keyframe_ratio):
+        if self._need_keyframe(round(len(inliers) / seed.share), c.flow_keyframe_ratio):
             self._frames_since_keyframe -= 1  # counted again by the descriptor pass
             return None, _FlowHandoff(pose, ids[good][inliers], pixels[inliers])
         n_candidates = self._pnp_candidates
@@ -450,7 +493,7 @@ class SparseVO:
         self._last_pose = pose
         ref = self.keyframes[-1]
         self._tracked[index] = _Tracked(ref, pose @ invert_pose(ref.pose))
-        self._flow = _FlowSeed(gray.copy(), moved[good][inliers], ids[good][inliers])
+        self._flow = _FlowSeed(gray.copy(), moved[good][inliers], ids[good][inliers], seed.share)
         return FrameRecord(index, timestamp, TrackingState.OK, len(inliers), self.point_map.n_alive, False, None,
                            n_candidates, ratio(len(inliers), n_candidates)), None
 

@@ -47,14 +47,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sequence", required=True)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--out", required=True, help="folder: seed=<s>/ tracker outputs and times.json")
-    parser.add_argument("--config", default="{}",
-                        help="JSON object of config fields to override (settings trials; the baseline runs its own "
-                             "defaults)")
+    parser.add_argument("--config", default=None,
+                        help="JSON object of config fields to override, as the tracker CLIs' --config (settings "
+                             "trials; the baseline runs its own defaults)")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     from runners.sequence_io import load_sequence
     from runners.trackers import TRACKERS_VERSION
-    from runners.trackers.tracker_cli import camera_from_sequence
+    from runners.trackers.tracker_cli import camera_from_sequence, load_config
     from runners.trackers.trajectory_writer import write_tracker_outputs
 
     module = importlib.import_module(f"runners.trackers.{args.tracker}")
@@ -65,12 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     decode_started = time.process_time()
     frames = [sequence.read_frame(i, "gray") for i in range(len(sequence))]
     decode_cpu = time.process_time() - decode_started
-    overrides = json.loads(args.config)
+    config = load_config(config_cls, args.config)  # an unknown or mistyped field fails here, naming it
     out = Path(args.out)
-    times = {"config": overrides, "version": TRACKERS_VERSION, "n_frames": len(frames), "decode_cpu_s": decode_cpu, "seeds": {}}
+    times = {"config": json.loads(args.config or "{}"), "version": TRACKERS_VERSION, "n_frames": len(frames),
+             "decode_cpu_s": decode_cpu, "seeds": {}}
     for seed in args.seeds:
         started = time.process_time()
-        tracker = tracker_cls(camera_from_sequence(sequence), config_cls(**overrides), seed)
+        tracker = tracker_cls(camera_from_sequence(sequence), config, seed)
         extraction = _time_extraction(tracker)
         for index, frame in enumerate(frames):
             tracker.process(index, float(sequence.timestamps[index]), frame)

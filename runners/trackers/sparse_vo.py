@@ -16,7 +16,7 @@ from runners.trackers.features import (
     FrameFeatures,
     GridOrbExtractor,
     best_unique_pairs,
-    hamming_rows,
+    hamming_pairs,
     match_along_epipolar,
     match_brute_force,
     match_by_projection,
@@ -517,7 +517,7 @@ class SparseVO:
         _, nearest = features.tree.query(handoff.pixels, k=1, distance_upper_bound=c.flow_match_radius_px)
         near = nearest < len(features)
         f_ids, f_kps = handoff.point_ids[near], nearest[near].astype(np.int64)
-        distance = hamming_rows(self.point_map.descriptors[f_ids], features.descriptors[f_kps])
+        distance = hamming_pairs(self.point_map.descriptors, features.descriptors, f_ids, f_kps)
         q, f_kps, _ = best_unique_pairs(np.arange(len(f_ids)), f_kps, distance, c.flow_match_max_distance, 1.0)
         f_ids = f_ids[q]
         rest = np.setdiff1d(ids, f_ids)

@@ -97,14 +97,15 @@ def extract_baseline(commit: str, into: Path) -> Path:
 
 
 def probe(code_root: Path, tracker: str, sequence: Path, seeds: list[int], out: Path,
-          config: dict | None = None) -> dict:
-    """Run the probe with ``code_root``'s runners (``config``: fields of the tracker's config to override); its
-    times.json."""
+          config: dict | None = None, extra_args: tuple[str, ...] | list[str] = ()) -> dict:
+    """Run the probe with ``code_root``'s runners (``config``: fields of the tracker's config to override;
+    ``extra_args``: more probe options, e.g. ``--components``); its times.json."""
     env = dict(os.environ, PYTHONPATH=str(code_root), MPLBACKEND="Agg")
     command = [sys.executable, str(PROJECT_ROOT / "benchmarks" / "tracker_probe.py"), "--tracker", tracker,
                "--sequence", str(sequence), "--out", str(out), "--seeds", *map(str, seeds)]
     if config:
         command += ["--config", json.dumps(config)]
+    command += list(extra_args)
     subprocess.run(command, env=env, check=True, cwd=str(code_root))
     return json.loads((out / "times.json").read_text(encoding="utf-8"))
 

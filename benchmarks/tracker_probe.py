@@ -21,24 +21,8 @@ from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 
-
-def _time_extraction(tracker) -> list[float] | None:
-    """CPU seconds the tracker spends in its feature extractor (a running total in a one-item list), for trackers
-    that have one (sparse_vo's ``extractor``, in every version): the share no other change can remove, so the bench
-    can print the speed-up ceiling it sets."""
-    extractor = getattr(tracker, "extractor", None)
-    if extractor is None:
-        return None
-    total, extract = [0.0], extractor.extract
-
-    def timed(*args, **kwargs):
-        started = time.process_time()
-        try:
-            return extract(*args, **kwargs)
-        finally:
-            total[0] += time.process_time() - started
-    extractor.extract = timed
-    return total
+# benchmarks/, the script's own folder
+from tracker_parts import COMPONENTS, EXTRACTION, PartTimers, time_extractor, time_parts  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,6 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sequence", required=True)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--out", required=True, help="folder: seed=<s>/ tracker outputs and times.json")
+    parser.add_argument("--components", action="store_true",
+                        help="also time the parts of COMPONENTS (CPU seconds per part and seed in times.json)")
     parser.add_argument("--config", default=None,
                         help="JSON object of config fields to override, as the tracker CLIs' --config (settings "
                              "trials; the baseline runs its own defaults)")
@@ -69,16 +55,22 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     times = {"config": json.loads(args.config or "{}"), "version": TRACKERS_VERSION, "n_frames": len(frames),
              "decode_cpu_s": decode_cpu, "seeds": {}}
+    timers = PartTimers()
+    parts = COMPONENTS.get(args.tracker, {}) if args.components else {}
+    time_parts(timers, module, tracker_cls, parts)
     for seed in args.seeds:
+        timers.totals = {}
         started = time.process_time()
         tracker = tracker_cls(camera_from_sequence(sequence), config, seed)
-        extraction = _time_extraction(tracker)
+        time_extractor(timers, tracker)
         for index, frame in enumerate(frames):
             tracker.process(index, float(sequence.timestamps[index]), frame)
         records = tracker.records()
         times["seeds"][str(seed)] = time.process_time() - started
-        if extraction is not None:
-            times.setdefault("extract_cpu_s", {})[str(seed)] = extraction[0]
+        if hasattr(tracker, "extractor"):
+            times.setdefault("extract_cpu_s", {})[str(seed)] = timers.totals.get(EXTRACTION, 0.0)
+        if parts:
+            times.setdefault("components_cpu_s", {})[str(seed)] = dict(timers.totals)
         write_tracker_outputs(out / f"seed={seed}", records, {"name": args.tracker, "seed": seed,
                                                               "version": TRACKERS_VERSION})
     (out / "times.json").write_text(json.dumps(times, indent=1), encoding="utf-8")

@@ -3,7 +3,7 @@
 Usage: ``.venv/bin/python benchmarks/null_quantiles.py [--draws 200] [--doc docs/verdicts.md]``.
 For every sequence the project evaluates against (KITTI 00-10 from the official poses; the shared KITTI 07 and
 TUM fr1_xyz heads at the live pages' default lengths and whole; the procedural courtyard at the default
-page's size) it computes the null over the whole ground truth (``analysis.core.null_model``, the verdict's
+page's size, and the long page's 600-frame figure-eight) it computes the null over the whole ground truth (``analysis.core.null_model``, the verdict's
 reference) and writes the Markdown table into ``docs/verdicts.md`` between its ``null-quantiles`` markers.
 Nothing in that table is typed.
 """
@@ -47,11 +47,15 @@ def shared_ground_truths(work: Path) -> dict[str, np.ndarray]:
             for n in lengths:  # the head as the live page crops it: the frames' time span
                 end = truth.frame_times[min(n, len(truth.frame_times)) - 1] + 0.01
                 out[f"{name}, {n} frames"] = truth.data[truth.data[:, 0] <= end]
-    from runners.synthetic_scene import SceneConfig, write_sequence
+    from runners.synthetic_scene import SceneConfig, groundtruth_rows, write_sequence
 
     scene = write_sequence(work / "synthetic_courtyard", SceneConfig(width=192, height=144, n_frames=40, seed=0),
                            progress=False)
     out["procedural courtyard, 40 frames"] = ground_truth_of("synthetic_courtyard", scene).data
+    # the long live page's route (its ground truth needs no rendering): a figure-eight that revisits its start
+    eight = SceneConfig(width=320, height=240, n_frames=600, seed=0, route="figure_eight", n_boxes=40)
+    rows = np.array(groundtruth_rows(eight), dtype=float)
+    out["procedural figure-eight, 600 frames"] = np.column_stack([rows[:, 0] * 1e-9, rows[:, 1:]])
     return out
 
 
@@ -65,9 +69,9 @@ def main() -> None:
         table = null_quantile_table(shared_ground_truths(Path(work)), n_draws=args.draws, cache=False)
     elapsed = time.perf_counter() - started
     shown = table[["sequence", "poses", "q01", "q05", "q50", "shuffled_steps_q01", "random_walk_q01",
-                   "straight_line", "time_reversed"]].rename(columns={
+                   "straight_line"]].rename(columns={
         "poses": "poses", "q01": "1st pct", "q05": "5th pct", "q50": "median", "shuffled_steps_q01": "shuffled 1st pct",
-        "random_walk_q01": "random walk 1st pct", "straight_line": "straight line", "time_reversed": "time reversed"})
+        "random_walk_q01": "random walk 1st pct", "straight_line": "straight line"})
     text = (f"<!-- null-quantiles:start (written by benchmarks/null_quantiles.py --draws {args.draws}; do not edit) -->\n\n"
             + markdown_table(shown)
             + f"\n\n{args.draws} draws per random family, seed 0; computed in {elapsed:.0f} s.\n\n"

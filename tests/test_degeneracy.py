@@ -238,6 +238,22 @@ def test_verdicts_keep_their_meaning_when_the_sequence_is_cut(kitti00, fraction)
     assert judged(gt, gt[::-1, 1:4].copy())[0] == RunVerdict.DEGENERATE.value
 
 
+def test_on_a_route_that_revisits_itself_a_close_estimate_is_informative():
+    """The null must know nothing about the route. The route played backwards (once among the trivial estimates) is
+    made of the true positions: on the long page's figure-eight it lands near the right place at every stamp
+    (ratio ~0.004), and called runs a few decimetres off over 90 m degenerate."""
+    from runners.synthetic_scene import SceneConfig, groundtruth_rows
+
+    rows = np.array(groundtruth_rows(SceneConfig(width=320, height=240, n_frames=600, seed=0, route="figure_eight")))
+    gt = np.column_stack([rows[:, 0] * 1e-9, rows[:, 1:]])
+    backwards = judged(gt, gt[::-1, 1:4].copy())[1]["ape_ratio"]
+    assert backwards < 0.02  # the route's own positions played backwards: nearly exact on this route
+    close = noisy(heading_drift(gt[:, 1:4], 3.0), 0.01)  # a small heading drift, a centimetre of noise
+    verdict, row = judged(gt, close)
+    assert backwards < row["ape_ratio"] < row["null_q01"], row
+    assert verdict == RunVerdict.TRACKED.value, row
+
+
 def test_a_runaway_scale_is_degenerate_even_with_a_good_ratio():
     gt = tum_rows(drive(120))
     verdict, row = judged(gt, scale_growth(gt[:, 1:4], 1e3), n_draws=50)

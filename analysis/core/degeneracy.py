@@ -5,8 +5,8 @@ estimate collapses onto the ground-truth centroid, and its APE is the RMS distan
 ground truth from its centroid (``ape_noinfo``). So ``ape_ratio = ape_rmse / ape_noinfo`` is 0 for a perfect
 estimate and about 1 for a constant one. What an estimate *without information about the route* scores is
 lower, and depends on the route's shape and length (a straight road, a short head): that line is drawn by
-the sequence's own null (``analysis.core.null_model``: the route's own steps in shuffled order, a straight
-line, the route played backwards, all evaluated like a run). A monocular estimate can also keep a good shape
+the sequence's own null (``analysis.core.null_model``: the route's own steps in shuffled order, its step
+lengths in random directions, a straight line, all evaluated like a run). A monocular estimate can also keep a good shape
 locally while its scale runs away: ``scale_drift = scale_first / scale_last`` (Sim(3) scales fitted on the
 first and on the last third of the associated poses). And a run can be locally consistent but globally off:
 ``local_drift_pct`` is its translational error per metre over segments of the route (KITTI's 100-800 m,
@@ -309,7 +309,7 @@ def verdict_definitions(thresholds: VerdictThresholds = DEFAULT_THRESHOLDS) -> s
     """The four verdicts in one paragraph, with the page's thresholds (the pages print this, never a copy)."""
     return (f"Each evaluated run is compared with estimates that know nothing about its route, evaluated like a run on "
             f"the same ground truth (the route's steps shuffled, a random walk with its step lengths, a straight "
-            f"line, the route played backwards: its *null*). A valid run is **degenerate** when more than "
+            f"line: its *null*). A valid run is **degenerate** when more than "
             f"{thresholds.null_quantile:.1%} of the null's random draws score as well, a trivial estimate does, or "
             f"its Sim(3) scale changes {thresholds.max_scale_drift:g}-fold between its first and last third; "
             f"**drifted** when it beats the null but its APE ratio (APE / no-information APE) is "

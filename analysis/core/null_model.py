@@ -11,7 +11,12 @@ on a short or straight sequence a trivial estimate can score well below 0.5. So 
 - ``random_walk`` (random draws): the route's step lengths in shuffled order, each in a random direction within
   the route's plane of motion.
 - ``straight_line``: a straight line travelled at the route's mean speed.
-- ``time_reversed``: the true positions played backwards on the same time stamps.
+
+The route played backwards is not among them, although it needs no tracking: it is made of the true positions, so
+it knows the route's shape, and on a route that revisits itself (a loop, a figure-eight, a hand-held
+back-and-forth) it lands on nearly the right place at every time stamp. On the long live page's 600-frame
+figure-eight it scored an APE ratio of 0.004, below the clean runs, and so called every one of them "no better
+than no information". A null must know nothing about the route; this one knew all of it but the direction.
 
 Every null estimate is evaluated like a run: evo's nearest-time association and evo's Umeyama alignment (with
 scale for Sim(3); as stacked-array equations, ``analysis.core.pose_arrays``, tested equal to evo's), translation-
@@ -59,7 +64,6 @@ class NullEstimate(str, Enum):
     SHUFFLED_STEPS = "shuffled_steps"
     RANDOM_WALK = "random_walk"
     STRAIGHT_LINE = "straight_line"
-    TIME_REVERSED = "time_reversed"
 
 
 def _compose(first: np.ndarray, steps: np.ndarray) -> np.ndarray:
@@ -109,19 +113,14 @@ def _straight_line(route: Route, rng: np.random.Generator) -> np.ndarray:
     return np.column_stack([along, np.zeros_like(along), np.zeros_like(along)])
 
 
-def _time_reversed(route: Route, rng: np.random.Generator) -> np.ndarray:
-    return route.gt[::-1, 1:4].copy()
-
-
 # name -> positions of the null estimate on the ground truth's time stamps (chosen by table)
 GENERATORS: dict[NullEstimate, Callable[[Route, np.random.Generator], np.ndarray]] = {
     NullEstimate.SHUFFLED_STEPS: _shuffled_steps,
     NullEstimate.RANDOM_WALK: _random_walk,
     NullEstimate.STRAIGHT_LINE: _straight_line,
-    NullEstimate.TIME_REVERSED: _time_reversed,
 }
 RANDOM: tuple[NullEstimate, ...] = (NullEstimate.SHUFFLED_STEPS, NullEstimate.RANDOM_WALK)
-DETERMINISTIC: tuple[NullEstimate, ...] = (NullEstimate.STRAIGHT_LINE, NullEstimate.TIME_REVERSED)
+DETERMINISTIC: tuple[NullEstimate, ...] = (NullEstimate.STRAIGHT_LINE,)
 
 
 def _with_scale(alignment: Alignment) -> bool | None:

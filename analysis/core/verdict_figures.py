@@ -21,7 +21,7 @@ from analysis.core.figure_style import jitter
 from analysis.core.null_model import DETERMINISTIC, RANDOM, NullModel
 from analysis.core.trajectory_figures import VERDICT_COLOR, Estimate, Panel, small_multiples
 
-_TRIVIAL_MARKER = {"straight_line": "_", "time_reversed": "x"}
+_TRIVIAL_MARKER = {"straight_line": "_"}
 _FAMILY_SHADE = {"shuffled_steps": "0.55", "random_walk": "0.8"}
 
 

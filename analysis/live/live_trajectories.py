@@ -87,8 +87,7 @@ def null_findings(table: pd.DataFrame, gt: LiveGroundTruth) -> str:
     informative = int(valid[VERDICT_COLUMN].isin(INFORMATIVE).sum())
     return (f"On this sequence ({model.n_poses} ground-truth poses), estimates without information about the route "
             f"reach an APE ratio of {model.quantile(0.01):.3f} at their 1st percentile (straight line "
-            f"{model.trivial.get('straight_line', np.nan):.3f}, route backwards "
-            f"{model.trivial.get('time_reversed', np.nan):.3f}): a run has to score below that to show it knows the "
+            f"{model.trivial.get('straight_line', np.nan):.3f}): a run has to score below that to show it knows the "
             f"route. {informative} of {len(valid)} valid runs do.")
 
 

@@ -175,11 +175,14 @@ def test_notebook_path_is_resolved_from_the_project_root_inside_the_notebooks_fo
 
 
 def test_absolute_path_parameters_become_relative_to_the_kernel_folder(tmp_path):
-    archive = provenance.PROJECT_ROOT.parent / "shared"
-    if not archive.is_dir():
-        pytest.skip("../shared absent")
+    """Any existing folder (here one outside the project, as ../shared is): the command names it from notebooks/."""
+    archive = tmp_path / "shared"
+    archive.mkdir()
     command = provenance.papermill_command("notebooks/paper_numbers.ipynb", {"archive": str(archive)})
-    assert "-r archive ../../shared" in command and str(archive) not in command
+    expected = os.path.relpath(archive, provenance.PROJECT_ROOT / "notebooks")
+    args = shlex.split(command)
+    assert expected.startswith("../") and args[args.index("archive") + 1] == expected
+    assert not any(Path(a).is_absolute() for a in args)  # no build path in the command
 
 
 def test_a_parameterised_direct_run_leaves_the_report_figures_untouched(tmp_path, monkeypatch):

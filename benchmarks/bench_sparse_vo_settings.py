@@ -31,7 +31,7 @@ PROJECT_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(PROJECT_ROOT))
 
 import bench_tracker_versions as versions  # noqa: E402  (benchmarks/, the script's own folder)
-from doc_tables import markdown_table, publish, write_between  # noqa: E402
+from doc_tables import add_result_arguments, markdown_table, publish, write_doc_only  # noqa: E402
 
 from runners.synthetic_scene import SceneConfig, write_sequence  # noqa: E402
 from runners.trackers import TRACKERS_VERSION, TrackerName  # noqa: E402
@@ -143,12 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timing-rounds", type=int, default=1,
                         help="runs of the timing seeds after the first, per setting (default 1)")
     parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
-    parser.add_argument("--out", default=str(RESULT), help="JSON result file")
-    parser.add_argument("--doc", type=Path, default=None, help="write the table into this doc's markers")
-    parser.add_argument("--doc-only", action="store_true", help="only write --doc from the existing --out result")
+    add_result_arguments(parser, RESULT)
     args = parser.parse_args(argv)
-    if args.doc_only:
-        write_between(args.doc, START_MARKER, END_MARKER, doc_block(json.loads(Path(args.out).read_text())))
+    if write_doc_only(args, START_MARKER, END_MARKER, doc_block):
         return 0
     seeds = list(range(args.seeds))
     with tempfile.TemporaryDirectory(prefix="fod-sparse-vo-settings-") as tmp:

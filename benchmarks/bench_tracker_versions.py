@@ -31,7 +31,7 @@ import pandas as pd
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(PROJECT_ROOT))
 
-from doc_tables import markdown_table, publish, write_between  # noqa: E402  (benchmarks/, the script's own folder)
+from doc_tables import add_result_arguments, markdown_table, publish, write_doc_only  # noqa: E402  (benchmarks/, the script's own folder)
 
 from analysis.core.evaluate import evaluate_pair  # noqa: E402
 from runners.config import resolve_inputs  # noqa: E402
@@ -263,15 +263,12 @@ def main(argv: list[str] | None = None) -> int:
                              "(outputs are deterministic, so only the time differs between rounds)")
     parser.add_argument("--trackers", nargs="+", default=[t.value for t in TrackerName])
     parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
-    parser.add_argument("--out", default=str(RESULT), help="JSON result file")
-    parser.add_argument("--doc", type=Path, default=None, help="write the summary into this doc's markers")
-    parser.add_argument("--doc-only", action="store_true", help="only write --doc from the existing --out result")
+    add_result_arguments(parser, RESULT)
     parser.add_argument("--merge", nargs="+", default=[], metavar="RESULT",
                         help="earlier results of the same code, seeds and baseline: their rounds count with this run's "
                              "(the fastest per tracker, sequence and code is kept), for a machine whose speed swings")
     args = parser.parse_args(argv)
-    if args.doc_only:
-        write_between(args.doc, START_MARKER, END_MARKER, doc_block(json.loads(Path(args.out).read_text())))
+    if write_doc_only(args, START_MARKER, END_MARKER, doc_block):
         return 0
     earlier = [json.loads(Path(f).read_text(encoding="utf-8")) for f in args.merge]
     seeds = list(range(args.seeds))

@@ -4,6 +4,8 @@ One definition for every benchmark that has a ``--doc`` option: the pipe table a
 """
 from __future__ import annotations
 
+import argparse
+import json
 from pathlib import Path
 from typing import Callable
 
@@ -38,3 +40,21 @@ def publish(result: dict, out: Path, doc: Path | None, start_marker: str, end_ma
     if doc:
         write_between(doc, start_marker, end_marker, block(result))
         print(f"wrote the table into {doc}")
+
+
+def add_result_arguments(parser: argparse.ArgumentParser, result: Path) -> None:
+    """``--out`` (the result file, default ``result``), ``--doc`` and ``--doc-only``: the same three options on every
+    benchmark that writes a doc table."""
+    parser.add_argument("--out", default=str(result), help="JSON result file")
+    parser.add_argument("--doc", type=Path, default=None, help="write the table into this doc's markers")
+    parser.add_argument("--doc-only", action="store_true", help="only write --doc from the existing --out result")
+
+
+def write_doc_only(args: argparse.Namespace, start_marker: str, end_marker: str,
+                   block: Callable[[dict], str]) -> bool:
+    """With ``--doc-only``, rewrite ``--doc``'s table from the existing ``--out`` result (no measurement); whether
+    it did."""
+    if not args.doc_only:
+        return False
+    write_between(args.doc, start_marker, end_marker, block(json.loads(Path(args.out).read_text(encoding="utf-8"))))
+    return True

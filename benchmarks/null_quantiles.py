@@ -3,8 +3,9 @@
 Usage: ``.venv/bin/python benchmarks/null_quantiles.py [--draws 200] [--doc docs/verdicts.md]``.
 For every sequence the project evaluates against (KITTI 00-10 from the official poses; the shared KITTI 07 and
 TUM fr1_xyz heads at the live pages' default lengths and whole; the procedural courtyard at the default
-page's size, and the long page's 600-frame figure-eight) it computes the null over the whole ground truth (``analysis.core.null_model``, the verdict's
-reference) and writes the Markdown table into ``docs/verdicts.md`` between its ``null-quantiles`` markers.
+page's size, and the long page's 600-frame figure-eight) it computes the null over the whole ground truth
+(``analysis.core.null_model``, the verdict's reference) and writes the Markdown table into ``docs/verdicts.md``
+between its ``null-quantiles`` markers.
 Nothing in that table is typed.
 """
 from __future__ import annotations

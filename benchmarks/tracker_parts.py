@@ -10,14 +10,14 @@ import time
 # ``bench_sparse_vo_profile.py``). "extractor": the tracker's feature extractor; "class": a method of the tracker
 # class; "module": a function the tracker module calls by its own global name. A part called inside another timed
 # part counts for the outer one, so the parts never overlap and the rest of the run is what none of them took.
-COMPONENTS = {"sparse_vo": {"ORB extraction": ("extractor", "extract"),
+EXTRACTION = "ORB extraction"  # timed on every probe run (its share sets the versions bench's ceiling)
+COMPONENTS = {"sparse_vo": {EXTRACTION: ("extractor", "extract"),
                             "initialisation": ("class", "_initialise"),
                             "bundle adjustment": ("module", "local_bundle_adjustment"),
                             "triangulation": ("class", "_triangulate_new"),
                             "optical flow": ("module", "checked_flow"),
                             "PnP": ("class", "_pnp"),
                             "projection matching": ("module", "match_by_projection")}}
-EXTRACTION = "ORB extraction"
 
 
 class PartTimers:

@@ -6,8 +6,8 @@ ground truth from its centroid (``ape_noinfo``). So ``ape_ratio = ape_rmse / ape
 estimate and about 1 for a constant one. What an estimate *without information about the route* scores is
 lower, and depends on the route's shape and length (a straight road, a short head): that line is drawn by
 the sequence's own null (``analysis.core.null_model``: the route's own steps in shuffled order, its step
-lengths in random directions, a straight line, all evaluated like a run). A monocular estimate can also keep a good shape
-locally while its scale runs away: ``scale_drift = scale_first / scale_last`` (Sim(3) scales fitted on the
+lengths in random directions, a straight line, all evaluated like a run). A monocular estimate can also keep a
+good shape locally while its scale runs away: ``scale_drift = scale_first / scale_last`` (Sim(3) scales fitted on the
 first and on the last third of the associated poses). And a run can be locally consistent but globally off:
 ``local_drift_pct`` is its translational error per metre over segments of the route (KITTI's 100-800 m,
 ``segment_lengths``), beside its global ``ape_ratio``.

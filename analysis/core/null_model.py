@@ -16,7 +16,8 @@ The route played backwards is not among them, although it needs no tracking: it 
 it knows the route's shape, and on a route that revisits itself (a loop, a figure-eight, a hand-held
 back-and-forth) it lands on nearly the right place at every time stamp. On the long live page's 600-frame
 figure-eight it scored an APE ratio of 0.004, so every run that covered the whole route was "no better than no
-information", the clean ones included. A null must know nothing about the route; this one knew all of it but the direction.
+information", the clean ones included. A null must know nothing about the route; this one knew all of it but the
+direction.
 
 Every null estimate is evaluated like a run: evo's nearest-time association and evo's Umeyama alignment (with
 scale for Sim(3); as stacked-array equations, ``analysis.core.pose_arrays``, tested equal to evo's), translation-

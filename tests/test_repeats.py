@@ -1,6 +1,8 @@
 """Byte-identical repeats (same trajectory sha256 on the same input) are detected and counted once."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from test_live_records import SEQ, _similar_copy
@@ -92,3 +94,31 @@ def test_live_page_counts_repeats_once(table):
     rates = data.rates.set_index(["branch", "method"])
     assert rates.loc[("clean", "sparse_vo"), "n_attempts"] == 1 and rates.loc[("clean", "flow_vo"), "n_attempts"] == 2
     assert "3 of 12 runs are byte-identical repeats" in findings_markdown(data)
+
+
+def test_per_tracker_figures_draw_every_tracker_the_tables_list(table):
+    """The rate and coverage panels show each tracker of the rate table (pair first), not only the compared pair."""
+    import matplotlib.pyplot as plt
+
+    from analysis.live.live_figures import figure_coverage, figure_failure, live_page_data, page_methods
+
+    data = live_page_data(table, "sparse_vo", "flow_vo", n_boot=20)
+    listed = set(data.rates["method"])
+    assert page_methods(data)[:2] == ["sparse_vo", "flow_vo"] and set(page_methods(data)) == listed
+    assert len(listed) > 2  # the fixture has trackers outside the pair
+    import evo.tools.plot  # noqa: F401  (its import makes constrained layout the default, as on the pages)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fig = figure_failure(data)
+        fig.canvas.draw()
+    assert not [w for w in caught if "layout" in str(w.message)]  # no layout-engine warning in a page's output
+    assert {t.get_text() for t in fig.axes[2].get_legend().get_texts()} == listed  # the panels' one legend
+    assert len(fig.axes[0].patches) == len(listed) * len(set(data.rates["branch"]))  # a bar per tracker and branch
+    valid = data.table[data.table["valid"].astype("boolean").fillna(False).astype(bool)]
+    drawn = sum(len(c.get_offsets()) for c in fig.axes[1].collections)
+    assert drawn == valid["ape_rmse"].notna().sum() > 0  # every valid run of every tracker is a point
+    plt.close(fig)
+    fig = figure_coverage(data)
+    assert {t.get_text() for t in fig.axes[1].get_legend().get_texts()} == listed
+    assert sum(len(c.get_offsets()) for c in fig.axes[0].collections) == data.table["time_coverage"].notna().sum()
+    plt.close(fig)

@@ -174,42 +174,59 @@ def _style(methods: Iterable[str]) -> dict[str, tuple[str, str]]:
     return {m: (COLORS[i % len(COLORS)], MARKERS[i % len(MARKERS)]) for i, m in enumerate(methods)}
 
 
+def page_methods(data: LivePageData) -> list[str]:
+    """Every tracker of the page, the compared pair first: the per-tracker panels draw what the tables list.
+
+    Only the paired statistics (dAPE, wins, rho) are limited to the pair; a figure of rates or coverage that
+    dropped a third tracker would contradict the table printed under it.
+    """
+    others = [m for m in dict.fromkeys(data.table["method"]) if m not in (data.method_a, data.method_b)]
+    return [data.method_a, data.method_b, *sorted(others)]
+
+
+def _offsets(n_methods: int, width: float) -> np.ndarray:
+    """Centres of ``n_methods`` side-by-side groups of ``width`` each around a category's tick."""
+    return (np.arange(n_methods) - (n_methods - 1) / 2) * width
+
+
 def figure_failure(data: LivePageData) -> Figure:
     """Valid-run rate per branch, then conditional APE and RPE of the valid runs, per tracker."""
-    methods = [data.method_a, data.method_b]
+    methods = page_methods(data)
     style = _style(methods)
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(14.5, 3.8), layout="tight")
     branches = [b for b in BRANCHES if b in set(data.rates["branch"])]
     width = 0.8 / len(methods)
+    offsets = _offsets(len(methods), width)
     for i, method in enumerate(methods):
         sub = data.rates[data.rates["method"] == method].set_index("branch").reindex(branches)
-        x = np.arange(len(branches)) + (i - (len(methods) - 1) / 2) * width
+        x = np.arange(len(branches)) + offsets[i]
         axes[0].bar(x, sub["rate"].fillna(0), width, color=style[method][0], label=method)
         for xi, (nv, na) in zip(x, zip(sub["n_valid"], sub["n_attempts"])):
             if pd.notna(na):
                 axes[0].text(xi, 1.02, f"{int(nv)}/{int(na)}", ha="center", fontsize=7, rotation=90)
     axes[0].set(xticks=range(len(branches)), xticklabels=[TICK_LABEL[b] for b in branches], ylim=(0, 1.25),
                 ylabel="valid-run rate", title="(a) failure: valid runs / attempts")
-    axes[0].legend(fontsize=8, loc="lower left")
     valid = data.table[data.table["valid"].astype("boolean").fillna(False).astype(bool)]
     for ax, metric, title in ((axes[1], "ape_rmse", "(b) conditional APE"), (axes[2], "rpe_rmse", "(c) conditional RPE")):
         for i, method in enumerate(methods):
             for j, branch in enumerate(branches):
                 values = valid[(valid["method"] == method) & (valid["branch"] == branch)][metric].dropna()
-                x = j + (i - 0.5) * 0.3 + jitter(len(values), 0.08, seed=j)
+                x = j + offsets[i] + jitter(len(values), 0.3 * width, seed=j)
                 ax.scatter(x, values, s=10, alpha=0.6, color=style[method][0], marker=style[method][1],
                            label=method if j == 0 else None)
         ax.set(xticks=range(len(branches)), xticklabels=[TICK_LABEL[b] for b in branches], yscale="log",
                ylabel=f"{metric.split('_')[0].upper()} RMSE [m]", title=title)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
+    for ax in axes:
+        ax.tick_params(axis="x", labelsize=9)
+    # one legend for the three panels, beside them: inside (a) it hid the bars of the first branch
+    axes[2].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     return fig
 
 
 def figure_selection(data: LivePageData) -> Figure:
     """dAPE = APE_a - APE_b per paired setting with its seed-bootstrap interval, by branch, with win counts."""
     a, b = data.method_a, data.method_b
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(8, 4), layout="tight")
     branches = [br for br in CORRUPTED if br in set(data.delta_ci["branch"])]
     for j, branch in enumerate(branches):
         rows = data.delta_ci[data.delta_ci["branch"] == branch]
@@ -228,7 +245,6 @@ def figure_selection(data: LivePageData) -> Figure:
            title=f"dAPE > 0 favours {b}; " + ("bars: 95% seed-bootstrap intervals"
                                              if data.delta_ci["delta_ci_low"].notna().any()
                                              else f"no intervals (fewer than {MIN_UNITS_FOR_INTERVAL} seeds)"))
-    fig.tight_layout()
     return fig
 
 
@@ -236,7 +252,7 @@ def figure_correlations(data: LivePageData) -> Figure:
     """Spearman rho between geometry-aware and compound severity curves per tracker, with intervals."""
     methods = [data.method_a, data.method_b]
     style = _style(methods)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = plt.subplots(figsize=(6, 3.5), layout="tight")
     pairs = list(dict.fromkeys(data.rho_ci["geometry_condition"])) if len(data.rho_ci) else []
     for i, method in enumerate(methods):
         rows = data.rho_ci[data.rho_ci["method"] == method].set_index("geometry_condition").reindex(pairs)
@@ -248,29 +264,29 @@ def figure_correlations(data: LivePageData) -> Figure:
     ax.set(xticks=range(len(pairs)), xticklabels=[f"{g}\nvs {st.GEOMETRY_TO_COMPOUND[g]}" for g in pairs],
            ylim=(-1.1, 1.1), ylabel="Spearman rho", title="severity-curve agreement (descriptive)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
     return fig
 
 
 def figure_coverage(data: LivePageData) -> Figure:
     """Time-supported coverage and longest untracked share per run, by branch and tracker."""
-    methods = [data.method_a, data.method_b]
+    methods = page_methods(data)
     style = _style(methods)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 3.6), layout="tight")
     rows = data.table[data.table["time_coverage"].notna()]
     branches = [b for b in BRANCHES if b in set(rows["branch"])]
+    width = 0.8 / len(methods)
+    offsets = _offsets(len(methods), width)
     for ax, column, title in ((axes[0], "time_coverage", "(a) time-supported coverage"),
                               (axes[1], "longest_untracked_share", "(b) longest untracked span / duration")):
         for i, method in enumerate(methods):
             for j, branch in enumerate(branches):
                 values = rows[(rows["method"] == method) & (rows["branch"] == branch)][column]
-                x = j + (i - 0.5) * 0.3 + jitter(len(values), 0.08, seed=j)
+                x = j + offsets[i] + jitter(len(values), 0.3 * width, seed=j)
                 ax.scatter(x, values, s=10, alpha=0.6, color=style[method][0], marker=style[method][1],
                            label=method if j == 0 else None)
         ax.set(xticks=range(len(branches)), xticklabels=[TICK_LABEL[b] for b in branches], ylim=(-0.05, 1.05),
                title=title)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
+    axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the panels, over no point
     return fig
 
 
@@ -310,7 +326,7 @@ def coherence_wins(per_frame: LivePageData, coherent: LivePageData) -> pd.DataFr
 
 def figure_coherence(comparison: pd.DataFrame, method_a: str, method_b: str) -> Figure:
     """(a) dAPE per-frame vs coherent per setting; (b) valid-run rate per-frame vs coherent per tracker."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="tight")
     for i, branch in enumerate(CORRUPTED):
         rows = comparison[(comparison["branch"] == branch) & comparison["delta_per_frame"].notna()
                           & comparison["delta_coherent"].notna()]
@@ -334,7 +350,6 @@ def figure_coherence(comparison: pd.DataFrame, method_a: str, method_b: str) -> 
     axes[1].set(xlim=(-0.05, 1.05), ylim=(-0.05, 1.05), xlabel="valid share over seeds, per-frame",
                 ylabel="valid share over seeds, coherent", title="(b) failure under both temporal modes")
     axes[1].legend(fontsize=8)
-    fig.tight_layout()
     return fig
 
 

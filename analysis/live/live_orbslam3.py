@@ -103,7 +103,7 @@ def keyframe_vs_frame(runs: pd.DataFrame) -> pd.DataFrame:
 
 def figure_keyframe_vs_frame(runs: pd.DataFrame) -> Figure:
     """Keyframe APE against per-frame APE per run (longest map), and maps per run by branch."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), layout="tight")
     if not runs.empty:
         for branch, group in runs.groupby("branch"):
             axes[0].scatter(group["ape_per_frame_m"], group["ape_keyframes_m"], s=14, alpha=0.7, label=branch)
@@ -118,7 +118,6 @@ def figure_keyframe_vs_frame(runs: pd.DataFrame) -> Figure:
     axes[0].set(xlabel="APE per-frame trajectory [m]", ylabel="APE keyframe trajectory [m]",
                 title="ORB-SLAM3: keyframes vs every frame (longest map)")
     axes[1].set(ylabel="maps per run", title="ORB-SLAM3: new maps after loss")
-    fig.tight_layout()
     return fig
 
 

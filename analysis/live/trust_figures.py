@@ -59,7 +59,7 @@ def figure_exemplars(frames: pd.DataFrame, aurocs: pd.DataFrame) -> Figure:
         return _empty_figure()
     best = best_signals(aurocs)
     n = max(len(chosen), 1)
-    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 5.2), sharex="col", squeeze=False)
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 5.2), sharex="col", squeeze=False, layout="tight")
     for column, row in enumerate(chosen.to_dict("records")):
         run = frames[frames["run_id"] == row["run_id"]].sort_values("frame")
         signal = best.get((run["sequence"].iloc[0], row["method"]), "n_inliers")
@@ -79,7 +79,6 @@ def figure_exemplars(frames: pd.DataFrame, aurocs: pd.DataFrame) -> Figure:
         bottom.set_xlabel("frame")
         bottom.set_ylabel("local error (RPE, m)")
         bottom.legend(fontsize=7)
-    fig.tight_layout()
     return fig
 
 
@@ -90,7 +89,7 @@ def figure_aurocs(aurocs: pd.DataFrame, event: str = "worst") -> Figure:
     data = aurocs[aurocs["event"] == event]
     sequences, methods = sorted(data["sequence"].unique()), sorted(data["method"].unique())
     fig, axes = plt.subplots(max(len(sequences), 1), max(len(methods), 1), squeeze=False,
-                             figsize=(4.2 * max(len(methods), 1), 3.2 * max(len(sequences), 1)))
+                             figsize=(4.2 * max(len(methods), 1), 3.2 * max(len(sequences), 1)), layout="tight")
     branches = [b for b in BRANCH_ORDER if b in set(data["branch"])]
     for i, sequence in enumerate(sequences):
         for j, method in enumerate(methods):
@@ -110,7 +109,6 @@ def figure_aurocs(aurocs: pd.DataFrame, event: str = "worst") -> Figure:
             ax.set_ylabel(f"AUROC: {EVENTS[event]}", fontsize=8)
     if len(sequences) and len(methods):
         axes[0, -1].legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
     return fig
 
 
@@ -120,7 +118,7 @@ def figure_reliability(table: pd.DataFrame) -> Figure:
         return _empty_figure()
     sequences, methods = sorted(table["sequence"].unique()), sorted(table["method"].unique())
     fig, axes = plt.subplots(max(len(sequences), 1), max(len(methods), 1), squeeze=False,
-                             figsize=(4.2 * max(len(methods), 1), 3.0 * max(len(sequences), 1)))
+                             figsize=(4.2 * max(len(methods), 1), 3.0 * max(len(sequences), 1)), layout="tight")
     for i, sequence in enumerate(sequences):
         for j, method in enumerate(methods):
             ax = axes[i, j]
@@ -134,5 +132,4 @@ def figure_reliability(table: pd.DataFrame) -> Figure:
             ax.set_ylabel("local error (m)", fontsize=8)
             ax.set_title(f"{TRACKER_NAMES.get(method, method)} on {sequence}", fontsize=9)
             ax.legend(fontsize=6)
-    fig.tight_layout()
     return fig

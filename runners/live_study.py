@@ -11,7 +11,9 @@ generated once and tracked with every seed.
 Layout under ``<live root>/<study id>/`` (study id = sequence + what changes the input frames):
 ``sequence/<name>/`` the tracked base sequence, ``variants/...`` corrupted copies
 (``generate.variant_dir``), ``depth/`` cached depth, ``runs/<temporal>/seq=.../`` run records
-(``runners.sweep``), ``run_table_<temporal>.csv`` the evaluated table (written by ``analysis.live.live_results``), ``plan_<temporal>.json``.
+(``runners.sweep``), ``run_table_<temporal>.csv`` the live-study page's evaluated table (written by
+``analysis.live.live_results``) and ``plan_<temporal>.json``; another page evaluating a grid in the same folder
+writes ``run_table_<temporal>__<page>.csv`` / ``plan_<temporal>__<page>.json`` (``StudyPaths.page``).
 Every step skips finished work, so an interrupted study resumes where it stopped.
 """
 from __future__ import annotations
@@ -204,10 +206,17 @@ class LivePlan:
 
 @dataclass(frozen=True)
 class StudyPaths:
-    """Where one study keeps its inputs and outputs."""
+    """Where one study keeps its inputs and outputs.
+
+    Pages that share a study folder share its run records (finished runs are reused), but each keeps its own run
+    table and plan: ``page`` names them ("" for the live-study page, the table other pages such as ``live_trust``
+    read). Without it the coherence page, evaluating a smaller grid in the same folder, replaced the live-study
+    page's table, and the trust page read that grid instead (no ORB-SLAM3 on the procedural scene).
+    """
 
     root: Path
     temporal: str
+    page: str = ""
 
     @property
     def sequence_root(self) -> Path:
@@ -226,17 +235,23 @@ class StudyPaths:
         return self.root / "runs" / self.temporal
 
     @property
+    def _page_suffix(self) -> str:
+        return f"__{self.page}" if self.page else ""
+
+    @property
     def run_table(self) -> Path:
-        return self.root / f"run_table_{self.temporal}.csv"
+        return self.root / f"run_table_{self.temporal}{self._page_suffix}.csv"
 
     @property
     def plan(self) -> Path:
-        return self.root / f"plan_{self.temporal}.json"
+        return self.root / f"plan_{self.temporal}{self._page_suffix}.json"
 
 
-def study_paths(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT) -> StudyPaths:
-    """The study's folders under ``live_root`` (empty / None: ``data/live``)."""
-    return StudyPaths(Path(live_root or LIVE_ROOT) / plan.study_id, plan.temporal)
+def study_paths(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, page: str = "") -> StudyPaths:
+    """The study's folders under ``live_root`` (empty / None: ``data/live``); ``page``: whose table and plan."""
+    if page and not page.replace("_", "").isalnum():
+        raise ValueError(f"study_paths: page must be letters, digits and underscores, got {page!r}")
+    return StudyPaths(Path(live_root or LIVE_ROOT) / plan.study_id, plan.temporal, page)
 
 
 def plan_summary(plan: LivePlan) -> pd.DataFrame:
@@ -495,15 +510,16 @@ def build_live_grid(plan: LivePlan, variants: list[PlannedVariant]) -> list:
 
 def run_live_study(plan: LivePlan, live_root: str | Path | None = LIVE_ROOT, *,
                    sequences_dir: str | Path | None = None,
-                   progress: bool = True) -> dict[str, Any]:
+                   progress: bool = True, page: str = "") -> dict[str, Any]:
     """Corrupt -> track the whole plan (resuming finished work); returns paths, tables, run ids, timings.
 
     Evaluating the records is the consumer's step: ``analysis.live.live_results.run_and_evaluate``.
+    ``page``: which page's plan file this is (``StudyPaths``).
     """
     import time
 
 
-    paths = study_paths(plan, live_root)
+    paths = study_paths(plan, live_root, page)
     timings: dict[str, float] = {}
     started = time.perf_counter()
     base = prepare_base_sequence(plan, paths, sequences_dir or None, progress)

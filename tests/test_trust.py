@@ -228,3 +228,28 @@ def test_the_findings_say_how_many_runs_lack_the_ratio_columns():
                            "tracker_version": ["0.2.0", "0.3.0"], "n_runs": [3, 5], "n_with_ratios": [0, 5]})
     assert old_records_sentence(inputs).startswith("3 of the 8 runs read carry no ratio columns")
     assert old_records_sentence(inputs.iloc[1:]) == ""
+
+
+def test_a_tracker_missing_on_one_sequence_gets_a_cell_that_says_so_not_an_empty_axis():
+    """Two sequences, flow_vo on both, sparse_vo (in another sequence's grid only) on one: its cell on the other
+    says no run was read; a cell whose runs were read but gave nothing to bin says that instead."""
+    import matplotlib.pyplot as plt
+
+    from analysis.live.trust_figures import figure_aurocs, figure_reliability
+
+    first = _synthetic_frames("predictive")
+    second = _synthetic_frames("predictive", seed=1).assign(sequence="other")
+    third = _synthetic_frames("predictive", seed=2).assign(method="sparse_vo")
+    frames = add_events_and_derived(pd.concat([first, second, third], ignore_index=True))
+    aurocs = auroc_table(frames, BootstrapSpec(n_boot=20))
+    curves = reliability(frames)
+    for fig in (figure_aurocs(aurocs), figure_reliability(curves, frames)):
+        cells = {ax.get_title(): [t.get_text() for t in ax.texts] for ax in fig.axes}
+        assert cells["sparse_vo on other"] == ["no run of sparse_vo\nread on other"]
+        assert cells["flow_vo on other"] == [] and fig.axes[0].get_legend() is not None  # the legend on a drawn cell
+        plt.close(fig)
+    curves = curves[~((curves["sequence"] == "synthetic") & (curves["method"] == "sparse_vo"))]
+    fig = figure_reliability(curves, frames)
+    cells = {ax.get_title(): [t.get_text() for t in ax.texts] for ax in fig.axes}
+    assert cells["sparse_vo on synthetic"] == ["runs read, but too few frames\nwith a local error to bin"]
+    plt.close(fig)

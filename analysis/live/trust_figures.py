@@ -32,6 +32,17 @@ def _empty_figure(message: str = NOTHING_READ) -> Figure:
     return fig
 
 
+def _mark_empty(ax, method: str, sequence: str, reason: str = "") -> None:
+    """An empty grid cell says why: a tracker with no run read on a sequence (not in that study's grid, or no
+    run of it the runner called OK) is missing there, not a flat line or an axis of nothing."""
+    name = TRACKER_NAMES.get(method, method)
+    ax.text(0.5, 0.5, reason or f"no run of {name}\nread on {sequence}", ha="center", va="center", fontsize=9,
+            color="0.35", transform=ax.transAxes)
+    ax.set_title(f"{name} on {sequence}", fontsize=9)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
 def best_signals(aurocs: pd.DataFrame, event: str = "worst") -> dict[tuple[str, str], str]:
     """(sequence, method) -> the signal with the highest AUROC for ``event`` over the corrupted runs."""
     data = aurocs[(aurocs["event"] == event) & (aurocs["branch"] == CORRUPTED) & aurocs["auroc"].notna()]
@@ -91,10 +102,15 @@ def figure_aurocs(aurocs: pd.DataFrame, event: str = "worst") -> Figure:
     fig, axes = plt.subplots(max(len(sequences), 1), max(len(methods), 1), squeeze=False,
                              figsize=(4.2 * max(len(methods), 1), 3.2 * max(len(sequences), 1)), layout="tight")
     branches = [b for b in BRANCH_ORDER if b in set(data["branch"])]
+    legend_ax = None
     for i, sequence in enumerate(sequences):
         for j, method in enumerate(methods):
             ax = axes[i, j]
             cell = data[(data["sequence"] == sequence) & (data["method"] == method)]
+            if cell.empty:  # the AUROC table has a row for every tracker and sequence of the frames read
+                _mark_empty(ax, method, sequence)
+                continue
+            legend_ax = legend_ax if legend_ax is not None else ax
             signals = list(dict.fromkeys(cell["signal"]))
             for k, branch in enumerate(branches):
                 part = cell[cell["branch"] == branch].set_index("signal").reindex(signals)
@@ -107,22 +123,31 @@ def figure_aurocs(aurocs: pd.DataFrame, event: str = "worst") -> Figure:
                           fontsize=7)
             ax.set_title(f"{TRACKER_NAMES.get(method, method)} on {sequence}", fontsize=9)
             ax.set_ylabel(f"AUROC: {EVENTS[event]}", fontsize=8)
-    if len(sequences) and len(methods):
-        axes[0, -1].legend(fontsize=7, loc="lower right")
+    if legend_ax is not None:
+        legend_ax.legend(fontsize=7, loc="lower right")
     return fig
 
 
-def figure_reliability(table: pd.DataFrame) -> Figure:
-    """Median (solid) and 90th-percentile (dashed) local error per signal bin (low signal -> high signal)."""
-    if table.empty:
+def figure_reliability(table: pd.DataFrame, frames: pd.DataFrame | None = None) -> Figure:
+    """Median (solid) and 90th-percentile (dashed) local error per signal bin (low signal -> high signal).
+
+    ``frames`` (the page's per-frame table) tells an empty cell's two causes apart: no run read, or runs whose
+    frames had too few local errors to bin."""
+    read = set() if frames is None or frames.empty else set(zip(frames["sequence"], frames["method"]))
+    if table.empty and not read:
         return _empty_figure()
-    sequences, methods = sorted(table["sequence"].unique()), sorted(table["method"].unique())
+    drawn = set(zip(table["sequence"], table["method"])) if not table.empty else set()
+    sequences, methods = sorted({s for s, _ in drawn | read}), sorted({m for _, m in drawn | read})
     fig, axes = plt.subplots(max(len(sequences), 1), max(len(methods), 1), squeeze=False,
                              figsize=(4.2 * max(len(methods), 1), 3.0 * max(len(sequences), 1)), layout="tight")
     for i, sequence in enumerate(sequences):
         for j, method in enumerate(methods):
             ax = axes[i, j]
-            cell = table[(table["sequence"] == sequence) & (table["method"] == method)]
+            cell = table[(table["sequence"] == sequence) & (table["method"] == method)] if drawn else table
+            if cell.empty:
+                _mark_empty(ax, method, sequence, "runs read, but too few frames\nwith a local error to bin"
+                            if (sequence, method) in read else "")
+                continue
             for number, (signal, part) in enumerate(cell.groupby("signal", sort=True)):
                 color = f"C{number}"
                 ax.plot(part["bin"], part["error_q50"], color=color, marker="o", ms=3, label=signal_label(signal))

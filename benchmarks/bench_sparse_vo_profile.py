@@ -108,10 +108,8 @@ def doc_block(result: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--baseline", default=versions.BASELINE_COMMIT, help="git commit of the baseline trackers")
-    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per sequence (default 3)")
+    versions.add_input_arguments(parser, default_seeds=3)
     parser.add_argument("--rounds", type=int, default=2, help="alternating rounds; the fastest kept (default 2)")
-    parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
     add_result_arguments(parser, RESULT)
     args = parser.parse_args(argv)
     if write_doc_only(args, START_MARKER, END_MARKER, doc_block):

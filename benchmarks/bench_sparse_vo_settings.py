@@ -136,13 +136,11 @@ def _seed_range(seeds: list[int]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--baseline", default=versions.BASELINE_COMMIT, help="git commit of the baseline trackers")
-    parser.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 per sequence (default 10)")
+    versions.add_input_arguments(parser, default_seeds=10)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS), metavar="LABEL",
                         help="settings to measure (labels of VARIANTS; default all)")
     parser.add_argument("--timing-rounds", type=int, default=1,
                         help="runs of the timing seeds after the first, per setting (default 1)")
-    parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
     add_result_arguments(parser, RESULT)
     args = parser.parse_args(argv)
     if write_doc_only(args, START_MARKER, END_MARKER, doc_block):

@@ -147,6 +147,14 @@ def measure(code: str, root: Path, tracker: str, name: str, folder: Path, seeds:
                int(np.isnan(apes).sum()), states_seen(runs), share)
 
 
+def add_input_arguments(parser: argparse.ArgumentParser, default_seeds: int) -> None:
+    """The options every bench against the baseline trackers takes: which baseline, how many seeds, which inputs."""
+    parser.add_argument("--baseline", default=BASELINE_COMMIT, help="git commit of the baseline trackers")
+    parser.add_argument("--seeds", type=int, default=default_seeds,
+                        help=f"seeds 0..N-1 per sequence (default {default_seeds})")
+    parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
+
+
 def sequences(scratch: Path, sequences_dir: str | None) -> dict[str, Path]:
     root = resolve_inputs(sequences=sequences_dir).sequences
     found = {n: root / n for n in SHARED if root is not None and (root / n).is_dir()}
@@ -256,13 +264,11 @@ def measure_rounds(args: argparse.Namespace, seeds: list[int]) -> list[Row]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--baseline", default=BASELINE_COMMIT, help="git commit of the baseline trackers")
-    parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per sequence (default 5)")
+    add_input_arguments(parser, default_seeds=5)
     parser.add_argument("--rounds", type=int, default=2,
                         help="baseline and current measured this many times in turn per sequence; the fastest kept "
                              "(outputs are deterministic, so only the time differs between rounds)")
     parser.add_argument("--trackers", nargs="+", default=[t.value for t in TrackerName])
-    parser.add_argument("--sequences", default=None, help="folder holding the shared sequences")
     add_result_arguments(parser, RESULT)
     parser.add_argument("--merge", nargs="+", default=[], metavar="RESULT",
                         help="earlier results of the same code, seeds and baseline: their rounds count with this run's "

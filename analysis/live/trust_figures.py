@@ -143,11 +143,11 @@ def figure_reliability(table: pd.DataFrame, frames: pd.DataFrame | None = None) 
     for i, sequence in enumerate(sequences):
         for j, method in enumerate(methods):
             ax = axes[i, j]
-            cell = table[(table["sequence"] == sequence) & (table["method"] == method)] if drawn else table
-            if cell.empty:
+            if (sequence, method) not in drawn:
                 _mark_empty(ax, method, sequence, "runs read, but too few frames\nwith a local error to bin"
                             if (sequence, method) in read else "")
                 continue
+            cell = table[(table["sequence"] == sequence) & (table["method"] == method)]
             for number, (signal, part) in enumerate(cell.groupby("signal", sort=True)):
                 color = f"C{number}"
                 ax.plot(part["bin"], part["error_q50"], color=color, marker="o", ms=3, label=signal_label(signal))

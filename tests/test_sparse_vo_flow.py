@@ -13,8 +13,8 @@ import pytest
 from test_sparse_vo import KITTI, _synthetic_ba_problem, ape_percent
 
 from runners.sequence_io import load_sequence
-from runners.trackers import TrackingState
-from runners.trackers.bundle_adjustment import _Problem, _solve_schur_lm, inverse_3x3
+from runners.trackers import TrackingState, kernels
+from runners.trackers.bundle_adjustment import _Problem, _solve_schur_lm
 from runners.trackers.features import match_along_epipolar
 from runners.trackers.geometry import PinholeCamera, fundamental_matrix, make_pose, transform_points
 from runners.trackers.optical_flow import FlowParams, checked_flow
@@ -81,8 +81,9 @@ def test_closed_form_3x3_inverse_matches_lapack_on_damped_normal_blocks():
     rng = np.random.default_rng(2)
     J = rng.normal(size=(500, 4, 3))
     blocks = np.einsum("nki,nkj->nij", J, J) + 1e-3 * np.eye(3)       # symmetric positive definite, like V
-    component_major = np.ascontiguousarray(blocks.transpose(1, 2, 0))
-    inverse = inverse_3x3(component_major).transpose(2, 0, 1)
+    inverse = np.empty_like(blocks)
+    for block, out in zip(blocks, inverse):
+        kernels._inverse_3x3(block, out)
     assert np.allclose(inverse, np.linalg.inv(blocks), rtol=1e-9, atol=1e-12)
 
 

@@ -21,14 +21,19 @@ Issue 25 (0.6.0) changed sparse_vo on purpose (optical flow between keyframes, e
 points, the bundle adjustment's reduced system as matrix products): its digests are the 0.6.0 outputs, produced by
 ``output_digests`` on the development VM of 2026-12-25 (AMD EPYC, AVX-512). Issue 25 again (0.7.0) changed sparse_vo
 on purpose (windowed matching in the initialisation, at most 300 points followed by the flow, a 9 px Lucas-Kanade
-window): its digests are the 0.7.0 outputs, produced by ``output_digests`` on the same kind of VM.
+window): its digests are the 0.7.0 outputs, produced by ``output_digests`` on the same kind of VM. Issue 25 again
+(0.8.0) moved sparse_vo's bundle adjustment and epipolar matching into compiled loops (``runners.trackers.kernels``:
+the same equations summed in another order, so other last bits): its digests are the 0.8.0 outputs, produced by
+``output_digests`` on the same kind of VM.
 
 Machines. OpenCV, numpy and OpenBLAS pick their SIMD kernels by CPU, and a chaotic tracker can turn a last-bit
 difference into another trajectory: sparse_vo 0.5.0 wrote other bytes on that VM than on the one that pinned it.
 0.6.0's and 0.7.0's digests were checked there with AVX-512 disabled in numpy and OpenCV and OpenBLAS on its Haswell
 (AVX2+FMA) kernels: the same bytes. Without AVX2/FMA (OpenBLAS's Sandybridge kernels, or OpenCV's baseline SSE paths) they
-differ. ``ALSO_SEEN`` holds another machine's set when one is known (none for 0.6.0 or 0.7.0); a change of the code
-fails on every machine.
+differ. On a second development VM (AMD EPYC without AVX-512: AVX2+FMA, numpy at X86_V3, OpenCV at AVX2) the 0.7.0
+and 0.8.0 sparse_vo digests differ too, even with ``OPENBLAS_CORETYPE=Haswell``; the cause was not traced (flow_vo's
+bytes are the same there). That VM's 0.8.0 set, the same in two runs, is ``ALSO_SEEN``: a change of the code fails on
+both machines.
 
 How the digests were first obtained: by ``output_digests`` of this file run on the trackers as of commit b162e50 (before
 the issue-15 speed-ups: KD-tree per frame, 64-bit popcount, vectorised ratio filter, BA loop invariants), i.e.
@@ -58,14 +63,14 @@ CASES = (("scene", "sparse_vo", 0), ("scene", "sparse_vo", 5), ("scene", "flow_v
          ("noise_gap", "sparse_vo", 0), ("noise_gap", "flow_vo", 0))
 
 # (sequence, tracker, seed) -> (sha256 of trajectory.tum, sha256 of tracking_state.csv's BASE columns): sparse_vo from
-# 0.7.0, flow_vo from 0.5.0 (issue 25)
+# 0.8.0, flow_vo from 0.5.0 (issue 25)
 EXPECTED = {
     ('noise_gap', 'flow_vo', 0): (
         "5dfae3578a003119a89ea5a5c8189f7c912945ea32c646acabd877c3f134c6a0",
         "8582eb35e7e6c51366bea7ac8cea9c9185509792fd6bd11c913a25361863a370"),
     ('noise_gap', 'sparse_vo', 0): (
-        "59c4f679711236733f30412744dfd8a62f674887dc2f01a616426c43d75ea749",
-        "050d24331123a70c74492ab08eb8683e489c3f3da755c3d014b317499c21c03e"),
+        "5f18ab21e8a2d48cbe6e0a5b02329ecbab9287ad3f0b47718295a480bd324a26",
+        "3f30d361604e9c5cb90777f1a61ec74ce4a8df5b26908b09ba3174054fe84244"),
     ('scene', 'flow_vo', 0): (
         "7981e568932002b0811228ba120670fc11c8ea0d7edac104bc3208569a4433c1",
         "d89920c2deca1408127a8571767016154d0729201cb61350c6345def8d428379"),
@@ -73,11 +78,11 @@ EXPECTED = {
         "5482e86abbd9db99e4ceb09c64f32154edde30f924e58deed5b8af6ec9b7f697",
         "db27205661b76fa90530bf70af467e96b43496a0d1899d8ae9bb3e7025035e2f"),
     ('scene', 'sparse_vo', 0): (
-        "4fa301335ef5042cd2a39ec471a701b887abff52c65061093dd4638dfe155840",
-        "4063a6bb20feffcdd79f645ab6134fa1d6c392609e4489af511203ee3448582f"),
+        "625e69c470e5817e0c2ad267e69f87a1f0f1a2f3954fb840ba43fc1f7113f540",
+        "fa91f125a870dd022f6c68b565bc46ee20baa201315184b3ec4b36254804327c"),
     ('scene', 'sparse_vo', 5): (
-        "3c4e6611ebc8cf85dbadef5466cc89b0e04eb340578b7f6a9b2b6e7a0df06934",
-        "7fde23b3b4456caa599a0a058f4ead257dfa805b660537c62e034f13dd6f5f22"),
+        "7a9016d1db4a2009d1dd97bb338ac9b9247570d8e6fa2882b1a4093167669f57",
+        "be309e503c91fc62259f11116c8509ac20bc4a7ee7973b2c08f1eef9b1327344"),
 }
 
 # (sequence, tracker, seed) -> sha256 of the whole tracking_state.csv with the ratio columns (issue 26)
@@ -85,20 +90,33 @@ EXPECTED_WITH_RATIOS: dict = {
     ('noise_gap', 'flow_vo', 0):
         "7bd5e4a4a78657b50711110644a9defaaaf7411f524085aad1c8406f49181201",
     ('noise_gap', 'sparse_vo', 0):
-        "a31f0b556fa1dcfa2c4c496e20ffb1f4ecfc67cbac2688cea60cca1aac85c433",
+        "c438329f946937ba8735b89be994210b137b9545bce4e4421f20e73b9b5536a6",
     ('scene', 'flow_vo', 0):
         "20ba9924746fcd7dcac11bc8dc9776a247284360b3743b20ca510c99e1c96c90",
     ('scene', 'flow_vo', 5):
         "fec42c1d358485c9350be16df96c97511ec044b39ed2f2a7f8264f312aa87ecc",
     ('scene', 'sparse_vo', 0):
-        "ed4c9c155a6fdea0c42b7a621a307358fa0e5708b1408d95c3dcc72efbb25a55",
+        "c42646cf842048e1cd611be534df35697e271855731b83f23a6f71dbd062b25e",
     ('scene', 'sparse_vo', 5):
-        "a4e18fad71ac88c82cb391074bd324b242d171e98dadf0d3fdb75eb78f69c5a2",
+        "4e33f3341634d7594e19c591f6a744ef756edd4d778dbd5675d690a4aa9c730d",
 }
 
 # (sequence, tracker, seed) -> (trajectory, BASE columns, whole state file) sha256 of the same code on another machine,
-# where its floating-point kernels give other last bits (see the module docstring); none known for 0.7.0
-ALSO_SEEN: dict = {}
+# where its floating-point kernels give other last bits (see the module docstring): sparse_vo 0.8.0 on the AVX2-only VM
+ALSO_SEEN: dict = {
+    ('noise_gap', 'sparse_vo', 0): (
+        "a1be7616fb229e7de3a0775392707342de3a1823e8afa956d698a342af50aa1d",
+        "2208568cc3cf9d01e6d12dc390736725b642211b59143cd85532fc879af1f72c",
+        "3121c1b0bf647d641a87e0a81ec32b8f6e4c7529197fd9323695d5b5230a4ec6"),
+    ('scene', 'sparse_vo', 0): (
+        "85112bd1f523703336dd84f44f5931ccb1e129f3e4bb2e8d0eb74e2b9019e518",
+        "db8819a6bc3085867c1f94c0fb7aa922f6a65c4f2902f7ee059969e871de8d5d",
+        "7bdd1b9afce5a2b87d71d8fdf15a4c0db1d08b9c995e01335a78158d2896e5c1"),
+    ('scene', 'sparse_vo', 5): (
+        "362cce4509686b42a9b5ef25ca91b70480c79f867594cf1064dac6a938fc02ca",
+        "3a0c25139110a6fc41decd49b22d5fc990b56bfa876f7501e87de597009e21e3",
+        "c737d94d27ce5348d1e772cc7baedf2e5139dc56564c0061be051046ca5873eb"),
+}
 
 
 def base_columns(text: bytes) -> bytes:

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from enum import Enum
 
-TRACKERS_VERSION = "0.7.0"  # 0.7.0: sparse_vo faster again and re-validated (issue 25: windowed matching in the initialisation, at most 300 points followed by the flow, a 9 px Lucas-Kanade window); flow_vo unchanged
+TRACKERS_VERSION = "0.8.0"  # 0.8.0: sparse_vo's bundle adjustment and epipolar matching as compiled loops (issue 25, runners/trackers/kernels.py; same equations, other summation order); flow_vo unchanged
+# 0.7.0: sparse_vo faster again and re-validated (issue 25: windowed matching in the initialisation, at most 300 points followed by the flow, a 9 px Lucas-Kanade window); flow_vo unchanged
 # 0.6.0: sparse_vo faster and re-validated (issue 25: frames between keyframes placed from the map points followed by optical flow, new points matched along their epipolar lines, the bundle adjustment's Schur complement as three matrix products); flow_vo unchanged
 # 0.5.0: flow_vo faster again and re-validated (issue 25: 3-level Lucas-Kanade of 5 iterations, the backward check started where the track was, top-ups at 80 % of the last, lean MAGSAC++, closed-form two-view depths); sparse_vo unchanged
 # 0.4.0: flow_vo faster and re-validated (issue 25: MAGSAC++, 9 px Lucas-Kanade, corners found on a halved copy of wide frames; benchmarks/bench_tracker_versions.py); sparse_vo unchanged

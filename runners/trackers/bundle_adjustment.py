@@ -10,6 +10,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
+from runners.trackers import kernels
 from runners.trackers.geometry import PinholeCamera, make_pose
 from runners.trackers.local_map import Keyframe, PointMap, points_of
 
@@ -49,18 +50,14 @@ class _Problem:
     camera: PinholeCamera
 
     def __post_init__(self) -> None:
-        """Group the observations by keyframe (``local_bundle_adjustment`` builds them so already); ``order`` maps
-        each stored observation to its position as given."""
+        """Group the observations by keyframe (``local_bundle_adjustment`` builds them so already; the reduced
+        system relies on it: a point's observations in keyframe order); ``order`` maps each stored observation to
+        its position as given."""
         self.order = np.argsort(self.obs_kf, kind="stable")
         if np.any(self.order != np.arange(len(self.order))):
             self.obs_kf, self.obs_point = self.obs_kf[self.order], self.obs_point[self.order]
             self.obs_px, self.obs_inv_sigma = self.obs_px[self.order], self.obs_inv_sigma[self.order]
         self.bounds = np.searchsorted(self.obs_kf, np.arange(len(self.poses) + 1))
-
-    def slots(self):
-        """(slot, slice of its observations) per keyframe: per-keyframe matrix products replace per-observation
-        gathers of 3x3 rotations."""
-        return ((k, slice(int(self.bounds[k]), int(self.bounds[k + 1]))) for k in range(len(self.poses)))
 
 
 def rotate(rvecs: np.ndarray, vectors: np.ndarray) -> np.ndarray:
@@ -73,152 +70,64 @@ def rotate(rvecs: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     return cos * vectors + sin * np.cross(axis, vectors) + dot * (1.0 - cos) * axis
 
 
-def _robust_cost(scaled: np.ndarray) -> float:
-    """Huber cost of whitened 2-D residuals (N,2): sum of rho(|e|^2)/2."""
-    norm = np.linalg.norm(scaled, axis=1)
-    rho = np.where(norm <= HUBER_PX, norm ** 2, 2.0 * HUBER_PX * norm - HUBER_PX ** 2)
-    return 0.5 * float(np.sum(rho))
+def _intrinsics(camera: PinholeCamera) -> np.ndarray:
+    return np.array([camera.fx, camera.fy, camera.cx, camera.cy], dtype=np.float64)
 
 
 def _whitened_residuals(p: _Problem, poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Reprojection residuals (n_obs,2) divided by each keypoint's scale sigma, and the camera-frame points."""
-    cam = np.empty((len(p.obs_kf), 3))
-    world = points[p.obs_point]
-    for k, rows in p.slots():
-        cam[rows] = world[rows] @ poses[k, :3, :3].T + poses[k, :3, 3]
-    z = np.maximum(cam[:, 2], 1e-6)
-    c = p.camera
-    proj = np.stack([c.fx * cam[:, 0] / z + c.cx, c.fy * cam[:, 1] / z + c.cy], axis=1)
-    return (proj - p.obs_px) * p.obs_inv_sigma[:, None], cam
+    """Reprojection residuals (n_obs,2) divided by each keypoint's scale sigma, and the camera-frame depths."""
+    return kernels.reprojection(poses, points, p.obs_kf, p.obs_point, p.obs_px, p.obs_inv_sigma,
+                                _intrinsics(p.camera))
 
 
-_SYMMETRIC = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # the stored entries of a symmetric 3x3 block
+def _points_csr(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
+    """The free keyframes' observations grouped by point: (observation indices, CSR offsets per point). The
+    reduced system pairs only observations of one point, a handful each, instead of dense pose-point slabs."""
+    n_free_obs = int(p.bounds[p.n_free])
+    point_obs = np.argsort(p.obs_point[:n_free_obs], kind="stable")
+    start = np.searchsorted(p.obs_point[:n_free_obs][point_obs], np.arange(len(p.points) + 1))
+    return point_obs.astype(np.int64), start.astype(np.int64)
 
 
-def inverse_3x3(m: np.ndarray) -> np.ndarray:
-    """Inverses of N 3x3 matrices stored component-major, (3,3,N), by the adjugate: the damped point blocks are
-    symmetric positive definite, and on contiguous (N,) rows the closed form costs a few vector operations."""
-    a, b, c = m[0]
-    d, e, f = m[1]
-    g, h, i = m[2]
-    adj = np.array([[e * i - f * h, c * h - b * i, b * f - c * e],
-                    [f * g - d * i, a * i - c * g, c * d - a * f],
-                    [d * h - e * g, b * g - a * h, a * e - b * d]])
-    return adj / (a * adj[0, 0] + b * adj[1, 0] + c * adj[2, 0])
-
-
-def _jacobian_rows(p: _Problem, cam: np.ndarray, poses: np.ndarray, n_free_obs: int) -> tuple[np.ndarray, ...]:
-    """The two rows of each observation's whitened Jacobian, component-major: (6,n_free_obs) for the
-    left-multiplied pose increment (rotation, translation) and (3,n_obs) for the point, per image axis. Products
-    of these rows make the normal equations without batched small-matrix products (numpy's slowest path)."""
-    c = p.camera
-    X, Y, Z = np.ascontiguousarray(cam.T)
-    z = np.maximum(Z, 1e-6)
-    a, b = p.obs_inv_sigma * c.fx / z, p.obs_inv_sigma * c.fy / z   # d(u,v)/d(x,y)
-    cu, cv = -a * X / z, -b * Y / z                                  # d(u,v)/dz
-    f = slice(0, n_free_obs)
-    zero = np.zeros(n_free_obs)
-    # rotation part -r [cam]_x of each projection row r = (a, 0, cu) and (0, b, cv); translation part r
-    pose_u = np.array([cu[f] * Y[f], a[f] * Z[f] - cu[f] * X[f], -a[f] * Y[f], a[f], zero, cu[f]])
-    pose_v = np.array([cv[f] * Y[f] - b[f] * Z[f], -cv[f] * X[f], b[f] * X[f], zero, b[f], cv[f]])
-    point_u, point_v = np.empty((3, len(z))), np.empty((3, len(z)))
-    for k, rows in p.slots():
-        R = poses[k, :3, :3]
-        point_u[:, rows] = R[0][:, None] * a[rows] + R[2][:, None] * cu[rows]
-        point_v[:, rows] = R[1][:, None] * b[rows] + R[2][:, None] * cv[rows]
-    return pose_u, pose_v, point_u, point_v
-
-
-@dataclass
-class _Layout:
-    """Where each observation's terms land in the component-major normal equations (fixed over the iterations):
-    point blocks V as 6 symmetric entries (6,n_points), point gradients (3,n_points), and pose-point blocks W as
-    (3,6 n_free,n_points) slabs, by one ``np.bincount`` each."""
-
-    n_free_obs: int
-    v_index: np.ndarray
-    g_index: np.ndarray
-    w_index: np.ndarray
-
-    @classmethod
-    def of(cls, p: _Problem) -> "_Layout":
-        n_free, n_points, point = p.n_free, len(p.points), p.obs_point
-        n_free_obs = int(p.bounds[n_free])
-        kf = p.obs_kf[:n_free_obs]
-        a, i = np.arange(3).reshape(3, 1, 1), np.arange(6).reshape(1, 6, 1)
-        w_index = (a * 6 * n_free + 6 * kf[None, None, :] + i) * n_points + point[None, None, :n_free_obs]
-        return cls(n_free_obs, (np.arange(6)[:, None] * n_points + point[None, :]).ravel(),
-                   (np.arange(3)[:, None] * n_points + point[None, :]).ravel(), w_index.ravel())
-
-
-def _point_blocks(layout: _Layout, n_points: int, wu: np.ndarray, u: np.ndarray, wv: np.ndarray,
-                  v: np.ndarray) -> np.ndarray:
-    """V = sum over a point's observations of J^T w J, as (3,3,n_points)."""
-    terms = np.array([wu[r] * u[c] + wv[r] * v[c] for r, c in _SYMMETRIC])
-    entries = np.bincount(layout.v_index, terms.ravel(), minlength=6 * n_points).reshape(6, n_points)
-    return entries[[[0, 1, 2], [1, 3, 4], [2, 4, 5]]]
+def _left_update(poses: np.ndarray, delta_pose: np.ndarray) -> np.ndarray:
+    new_poses = poses.copy()
+    for k, delta in enumerate(delta_pose):
+        rotation, _ = cv2.Rodrigues(delta[:3].reshape(3, 1))
+        new_poses[k] = make_pose(rotation, delta[3:]) @ poses[k]
+    return new_poses
 
 
 def _solve_schur_lm(p: _Problem, max_iterations: int) -> tuple[np.ndarray, np.ndarray, float, float, int]:
     """Levenberg-Marquardt with IRLS Huber weights; point blocks eliminated by the Schur complement.
 
-    The window has at most a handful of free keyframes, so the pose-point blocks of all points form one dense
-    slab per point coordinate, (6 n_free, n_points): the reduced camera system is then three matrix products
-    (BLAS), and every per-point 3x3 operation runs on contiguous rows, component by component."""
-    n_free, n_points = p.n_free, len(p.points)
+    The normal equations, the reduced camera system and the back-substitution are compiled loops over the
+    observations (``runners.trackers.kernels``); this function keeps the damping schedule and the acceptance test."""
+    n_free = p.n_free
     poses, points = p.poses.copy(), p.points.copy()
-    layout = _Layout.of(p)
-    n_f = layout.n_free_obs
-    residual, cam = _whitened_residuals(p, poses, points)
-    cost = initial = _robust_cost(residual)
+    intrinsics = _intrinsics(p.camera)
+    point_obs, point_start = _points_csr(p)
+    residual, _ = _whitened_residuals(p, poses, points)
+    cost = initial = kernels.huber_cost(residual, HUBER_PX)
     lam = 1e-3
     iterations = 0
     for iterations in range(1, max_iterations + 1):  # noqa: B007 (read after the loop)
-        pose_u, pose_v, point_u, point_v = _jacobian_rows(p, cam, poses, n_f)
-        norm = np.linalg.norm(residual, axis=1)
-        w = np.where(norm <= HUBER_PX, 1.0, HUBER_PX / np.maximum(norm, 1e-12))
-        wr_u, wr_v = residual[:, 0] * w, residual[:, 1] * w
-        wpose_u, wpose_v = pose_u * w[:n_f], pose_v * w[:n_f]
-        H_pp, g_p = np.zeros((n_free, 6, 6)), np.zeros((n_free, 6))
-        for k, rows in islice(p.slots(), n_free):
-            H_pp[k] = wpose_u[:, rows] @ pose_u[:, rows].T + wpose_v[:, rows] @ pose_v[:, rows].T
-            g_p[k] = pose_u[:, rows] @ wr_u[rows] + pose_v[:, rows] @ wr_v[rows]
-        V = _point_blocks(layout, n_points, point_u * w, point_u, point_v * w, point_v)
-        g_l = np.bincount(layout.g_index, (point_u * wr_u + point_v * wr_v).ravel(),
-                          minlength=3 * n_points).reshape(3, n_points)
-        W_obs = wpose_u[None, :, :] * point_u[:, None, :n_f] + wpose_v[None, :, :] * point_v[:, None, :n_f]
-        slab = np.bincount(layout.w_index, W_obs.ravel(),
-                           minlength=18 * n_free * n_points).reshape(3, 6 * n_free, n_points)
-        diag_V, diag_H = V[[0, 1, 2], [0, 1, 2]].copy(), np.diagonal(H_pp, axis1=1, axis2=2)
+        H, g_p, V, g_l, W = kernels.normal_equations(poses, points, p.obs_kf, p.obs_point, p.obs_inv_sigma,
+                                                     residual, intrinsics, n_free, HUBER_PX)
         improved = converged = False
         for _ in range(6):
-            damped = V.copy()
-            damped[[0, 1, 2], [0, 1, 2]] += lam * diag_V + 1e-9
-            V_inv = inverse_3x3(damped)
-            Y = [slab[0] * V_inv[0, a] + slab[1] * V_inv[1, a] + slab[2] * V_inv[2, a] for a in range(3)]
-            S = -(Y[0] @ slab[0].T + Y[1] @ slab[1].T + Y[2] @ slab[2].T)
-            for k in range(n_free):
-                block = S[6 * k:6 * k + 6, 6 * k:6 * k + 6]
-                block += H_pp[k]
-                block[np.arange(6), np.arange(6)] += lam * diag_H[k] + 1e-9
-            rhs = g_p.ravel() - (Y[0] @ g_l[0] + Y[1] @ g_l[1] + Y[2] @ g_l[2])
+            S, rhs, V_inv = kernels.reduced_system(H, g_p, V, g_l, W, p.obs_kf, point_obs, point_start, lam)
             try:
                 delta_pose = np.linalg.solve(S, -rhs).reshape(n_free, 6)
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
-            back = g_l + delta_pose.ravel() @ slab                                 # (3,n_points)
-            delta_point = -(V_inv[:, 0] * back[0] + V_inv[:, 1] * back[1] + V_inv[:, 2] * back[2]).T
-            new_poses = poses.copy()
-            for k in range(n_free):
-                rotation, _ = cv2.Rodrigues(delta_pose[k, :3].reshape(3, 1))
-                new_poses[k] = make_pose(rotation, delta_pose[k, 3:]) @ poses[k]
-            new_points = points + delta_point
-            new_residual, new_cam = _whitened_residuals(p, new_poses, new_points)
-            new_cost = _robust_cost(new_residual)
+            delta_point = kernels.point_steps(delta_pose, g_l, W, V_inv, p.obs_kf, point_obs, point_start)
+            new_poses, new_points = _left_update(poses, delta_pose), points + delta_point
+            new_residual, _ = _whitened_residuals(p, new_poses, new_points)
+            new_cost = kernels.huber_cost(new_residual, HUBER_PX)
             if new_cost < cost:
                 converged = (cost - new_cost) < 1e-6 * cost
-                poses, points, residual, cam, cost = new_poses, new_points, new_residual, new_cam, new_cost
+                poses, points, residual, cost = new_poses, new_points, new_residual, new_cost
                 lam = max(lam / 10.0, 1e-7)
                 improved = True
                 break
@@ -274,8 +183,8 @@ def _solve_scipy_trf(p: _Problem, max_iterations: int) -> tuple[np.ndarray, np.n
     poses = p.poses.copy()
     for k in range(n_free):
         poses[k] = _params_pose(x[6 * k: 6 * k + 6])
-    initial = _robust_cost(residuals(x0).reshape(-1, 2))
-    final = _robust_cost(residuals(x).reshape(-1, 2))
+    initial = kernels.huber_cost(residuals(x0).reshape(-1, 2), HUBER_PX)
+    final = kernels.huber_cost(residuals(x).reshape(-1, 2), HUBER_PX)
     return poses, x[6 * n_free:].reshape(n_points, 3), initial, final, int(result.nfev)
 
 
@@ -325,8 +234,8 @@ def local_bundle_adjustment(keyframes: list[Keyframe], point_map: PointMap, came
     for slot, kf in enumerate(free):
         kf.pose = poses[slot]
     point_map.positions[point_ids] = points
-    residual, cam = _whitened_residuals(problem, poses, points)
-    outlier = (np.sum(residual ** 2, axis=1) > CHI2_2DOF_95) | (cam[:, 2] <= 1e-6)
+    residual, depth = _whitened_residuals(problem, poses, points)
+    outlier = (np.sum(residual ** 2, axis=1) > CHI2_2DOF_95) | (depth <= 1e-6)
     obs_kp_all = np.concatenate(obs_kp)[problem.order]
     for slot, kf in enumerate(all_kfs):
         bad = outlier & (problem.obs_kf == slot)

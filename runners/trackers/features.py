@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from runners.trackers import kernels
 from runners.trackers.geometry import PinholeCamera
 
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
@@ -182,7 +183,11 @@ def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray
     second[has_second] = d[idx_first[has_second] + 1]
     best_q, best_t, best_d = q[idx_first], t[idx_first], d[idx_first]
     keep = (best_d <= max_distance) & (best_d < ratio * second)
-    best_q, best_t, best_d = best_q[keep], best_t[keep], best_d[keep]
+    return unique_train(best_q[keep], best_t[keep], best_d[keep])
+
+
+def unique_train(best_q: np.ndarray, best_t: np.ndarray, best_d: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Of the (query, train, distance) matches, one per train: the smallest distance (ties: the earlier query)."""
     if len(best_q) == 0:
         return best_q, best_t, best_d
     order = _stable_order(best_t, best_d)
@@ -241,20 +246,20 @@ def match_along_epipolar(desc_a: np.ndarray, desc_b: np.ndarray, px_a: np.ndarra
     ``band_b`` px of keypoint b): one-to-one, best descriptor with Lowe's ratio against the next candidate.
 
     Brute force compares every pair of descriptors, but with the relative pose known only the few keypoints along
-    the line can be the match (ORB-SLAM's search for triangulation): the line distances are one (N_a,3)x(3,N_b)
-    product, and descriptors are compared only for the pairs that pass."""
+    the line can be the match (ORB-SLAM's search for triangulation): one compiled pass over the pairs compares
+    descriptors only for those near the line (``kernels.epipolar_best``, the best and second best per keypoint a)."""
     if len(px_a) == 0 or len(px_b) == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty
     lines = np.c_[px_a, np.ones(len(px_a))] @ F.T                                 # l_b = F x_a
-    lines = (lines / (np.linalg.norm(lines[:, :2], axis=1, keepdims=True) + 1e-12)).astype(np.float32)
-    points_b = np.c_[px_b, np.ones(len(px_b))].astype(np.float32)
-    line_distance = lines @ points_b.T
-    np.abs(line_distance, out=line_distance)
-    flat = np.flatnonzero(line_distance < band_b.astype(np.float32)[None, :])
-    query, train = np.divmod(flat, len(px_b))
-    if len(query) == 0:
-        return query, train
-    distance = hamming_pairs(desc_a, desc_b, query, train)
-    q, t, _ = best_unique_pairs(query, train, distance, max_distance, ratio)
+    lines /= np.linalg.norm(lines[:, :2], axis=1, keepdims=True) + 1e-12
+    epipole = np.linalg.svd(F)[0][:, 2]                                          # e_b^T F = 0
+    q, t, d = kernels.epipolar_best(_words(desc_a), _words(desc_b), lines, np.ascontiguousarray(px_b, np.float64),
+                                    np.ascontiguousarray(band_b, np.float64), epipole, max_distance, ratio)
+    q, t, _ = unique_train(q, t, d)
     return q, t
+
+
+def _words(descriptors: np.ndarray) -> np.ndarray:
+    """(N,32) uint8 descriptors as (N,4) 64-bit words."""
+    return np.ascontiguousarray(descriptors, np.uint8).view(np.uint64)

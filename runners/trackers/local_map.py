@@ -62,13 +62,10 @@ class PointMap:
         if len(ids) == 0:
             return
         self.alive[ids] = False
-        dead = np.zeros(self.size, dtype=bool)
+        dead = np.zeros(self.size + 1, dtype=bool)  # the last slot stays False: it is what id -1 (no point) reads
         dead[ids] = True
         for keyframe in keyframes:
-            observed = keyframe.point_ids >= 0
-            drop = observed.copy()
-            drop[observed] = dead[keyframe.point_ids[observed]]
-            keyframe.point_ids[drop] = -1
+            keyframe.point_ids[dead[keyframe.point_ids]] = -1
 
     @property
     def n_alive(self) -> int:
@@ -79,6 +76,8 @@ def points_of(keyframes: list[Keyframe], point_map: PointMap) -> np.ndarray:
     """Sorted unique ids of live points observed by any of the keyframes."""
     if not keyframes:
         return np.zeros(0, dtype=np.int64)
-    ids = np.concatenate([kf.point_ids[kf.point_ids >= 0] for kf in keyframes])
-    ids = np.unique(ids)
-    return ids[point_map.alive[ids]]
+    seen = np.zeros(point_map.size + 1, dtype=bool)  # a mark per id instead of sorting them; slot -1: no point
+    for kf in keyframes:
+        seen[kf.point_ids] = True
+    seen[-1] = False
+    return np.flatnonzero(seen[:-1] & point_map.alive[:point_map.size])

@@ -52,10 +52,11 @@ NOISE_GAP = dict(n_real=20, n_failure=10, n_resume=20)
 # the explicit-failure behaviour each tracker must keep on the noise gap: states that must appear
 FAILURE_STATES = {TrackerName.SPARSE_VO.value: (TrackingState.LOST.value, TrackingState.RELOC.value),
                   TrackerName.FLOW_VO.value: (TrackingState.MOTION_MODEL.value,)}
+ROUND_COLUMNS = ("speedup_round_min", "speedup_round_median", "speedup_round_max")
 RESULT = PROJECT_ROOT / "benchmarks" / "results" / "tracker_versions.json"
 START_MARKER, END_MARKER = "<!-- tracker-versions:start", "<!-- tracker-versions:end -->"
 DOC_COLUMNS = {"tracker": "tracker", "sequence": "sequence", "fps_baseline": "0.3.0 frames/CPU s",
-               "fps_current": "now frames/CPU s", "speedup": "speed-up", "ape_baseline_m": "0.3.0 APE median m",
+               "fps_current": "now frames/CPU s", "speedup": "speed-up", "rounds": "per round", "ape_baseline_m": "0.3.0 APE median m",
                "ape_current_m": "now APE median m", "ape_change_pct": "APE change %", "states_current": "states now"}
 
 
@@ -183,6 +184,26 @@ def summary(rows: list[Row]) -> pd.DataFrame:
     return out.reset_index()
 
 
+def with_round_spread(table: pd.DataFrame, rows: list[Row]) -> pd.DataFrame:
+    """``table`` with the speed-up of each round (current over the baseline measured just before it) as its least,
+    median and greatest: the swing of the machine around the fastest-of-rounds speed-up. Rounds pair in the order
+    they were measured (merged results' rows in theirs)."""
+    measured: dict[tuple[str, str, str], list[float]] = {}
+    for row in rows:
+        measured.setdefault((row.tracker, row.sequence, row.code), []).append(row.fps_cpu)
+    spread = {}
+    for tracker, sequence in zip(table["tracker"], table["sequence"]):
+        pairs = zip(measured.get((tracker, sequence, "baseline"), []), measured.get((tracker, sequence, "current"), []))
+        ratios = [current / baseline for baseline, current in pairs]
+        spread[tracker, sequence] = ((min(ratios), float(np.median(ratios)), max(ratios)) if ratios
+                                     else (np.nan, np.nan, np.nan))
+    keys = list(zip(table["tracker"], table["sequence"]))
+    out = table.copy()
+    for i, column in enumerate(ROUND_COLUMNS):
+        out[column] = [spread[k][i] for k in keys]
+    return out
+
+
 def fastest(rows: list[Row]) -> list[Row]:
     """One row per (tracker, sequence, code): the round with the most frames per CPU second."""
     best: dict[tuple[str, str, str], Row] = {}
@@ -216,13 +237,17 @@ def failure_kept(table: pd.DataFrame) -> dict[str, bool]:
 
 def doc_block(result: dict) -> str:
     """The result's summary as the docs' table, with where it came from."""
-    table = pd.DataFrame(result["summary"])[list(DOC_COLUMNS)].rename(columns=DOC_COLUMNS)
+    table = pd.DataFrame(result["summary"])
+    low, high = (table[c] if c in table else pd.Series(np.nan, index=table.index) for c in ROUND_COLUMNS[::2])
+    table["rounds"] = [f"{lo:.2f}x to {hi:.2f}x" if np.isfinite(lo) else "" for lo, hi in zip(low, high)]
+    table = table[list(DOC_COLUMNS)].rename(columns=DOC_COLUMNS)
     return (f"{START_MARKER} (written by benchmarks/bench_tracker_versions.py --doc from "
             f"benchmarks/results/tracker_versions.json; do not edit) -->\n\n" + markdown_table(table, decimals=3)
             + f"\n\nBaseline: commit {result['baseline_commit'][:10]} (runners.trackers 0.3.0); now: "
             f"{result['current_version']}; seeds {result['seeds']}; {result['cpu_count']} cores, {result['machine']}. "
             f"Frames per CPU second of the tracker alone (frames decoded first), the fastest of "
-            f"{result.get('rounds', 1)} alternating rounds; APE: evo, Sim(3), median over the seeds. "
+            f"{result.get('rounds', 1)} alternating rounds (per round: the current over the baseline measured just before "
+            f"it, least to greatest, the machine's swing around that estimate); APE: evo, Sim(3), median over the seeds. "
             f"Explicit-failure states kept on the noise gap: {_kept_text(result['failure_states_kept'])}."
             + _ceiling_text(pd.DataFrame(result["summary"])) + "\n\n" + END_MARKER)
 
@@ -279,9 +304,9 @@ def main(argv: list[str] | None = None) -> int:
     earlier = [json.loads(Path(f).read_text(encoding="utf-8")) for f in args.merge]
     seeds = list(range(args.seeds))
     rows = measure_rounds(args, seeds) if args.rounds > 0 else []  # --rounds 0 --merge: fold results only
-    rows = fastest(rows + merged_rows(earlier, args.baseline, seeds, args.trackers))
+    rows = rows + merged_rows(earlier, args.baseline, seeds, args.trackers)  # every round, kept in the result
     rounds = args.rounds + sum(e["rounds"] for e in earlier)
-    table = summary(rows)
+    table = with_round_spread(summary(fastest(rows)), rows)
     kept = failure_kept(table)
     measured = table[table["sequence"] != "noise_gap"]
     print()
@@ -290,7 +315,9 @@ def main(argv: list[str] | None = None) -> int:
     for tracker in args.trackers:
         mine = measured[measured["tracker"] == tracker]
         print(f"{tracker}: speed-up {mine['speedup'].min():.2f}x to {mine['speedup'].max():.2f}x per CPU second "
-              f"(goal {SPEEDUP_GOAL:.0f}x: {'met' if (mine['speedup'] >= SPEEDUP_GOAL).all() else 'NOT met'}); "
+              f"(goal {SPEEDUP_GOAL:.0f}x: {'met' if (mine['speedup'] >= SPEEDUP_GOAL).all() else 'NOT met'}; "
+              f"round by round {mine['speedup_round_min'].min():.2f}x to {mine['speedup_round_max'].max():.2f}x, "
+              f"the least median {mine['speedup_round_median'].min():.2f}x); "
               f"APE within +{100 * APE_BOUND:.0f} % on {int(mine['ape_within_bound'].sum())}/{len(mine)} "
               f"sequences; explicit-failure states on the noise gap kept: {kept.get(tracker)}")
         ceiling = _ceiling_text(measured[measured["tracker"] == tracker]).strip()

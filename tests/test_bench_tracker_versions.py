@@ -41,3 +41,17 @@ def test_rounds_of_other_code_or_seeds_are_refused(change):
     with pytest.raises(bench.MergeError) as error:
         bench.merged_rows([_result([_row("current", 90.0)], **change)], bench.BASELINE_COMMIT, [0], ["sparse_vo"])
     assert isinstance(error.value, ProjectError)
+
+
+def test_each_round_pairs_the_current_with_the_baseline_measured_beside_it():
+    """The fastest of each code (90 over 30: 3x) can hide that no single round reached 3x; the per-round
+    spread is what shows it."""
+    rows = [_row("baseline", 30.0), _row("current", 60.0), _row("baseline", 20.0), _row("current", 90.0),
+            _row("baseline", 25.0), _row("current", 50.0)]
+    table = bench.with_round_spread(bench.summary(bench.fastest(rows)), rows)
+    assert table["speedup"].item() == pytest.approx(3.0)
+    assert [table[c].item() for c in bench.ROUND_COLUMNS] == pytest.approx([2.0, 2.0, 4.5])
+    block = bench.doc_block({"summary": table.to_dict(orient="records"), "baseline_commit": bench.BASELINE_COMMIT,
+                             "current_version": TRACKERS_VERSION, "seeds": [0], "cpu_count": 2, "machine": "m",
+                             "rounds": 3, "failure_states_kept": {}})
+    assert "2.00x to 4.50x" in block

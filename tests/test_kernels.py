@@ -8,7 +8,7 @@ import numpy as np
 
 from runners.trackers import kernels
 from runners.trackers.bundle_adjustment import HUBER_PX, _intrinsics, _left_update, _points_csr, _Problem
-from runners.trackers.features import _words, match_along_epipolar
+from runners.trackers.features import _LEXSORT_BELOW, _words, best_first_within, match_along_epipolar
 from runners.trackers.geometry import PinholeCamera, fundamental_matrix, make_pose, transform_points
 
 CAMERA = PinholeCamera(450.0, 460.0, 320.0, 240.0, 640, 480)
@@ -174,3 +174,17 @@ def test_epipolar_matching_keeps_one_match_per_keypoint_b():
     px_a = np.r_[px[:1], px[:1], px[1:]]
     qa, qb = match_along_epipolar(desc_a, desc, px_a, px, F, np.full(3, 2.0), 64, 0.8)
     assert dict(zip(qa.tolist(), qb.tolist())) == {1: 0, 2: 1, 3: 2}
+
+
+def test_best_first_within_is_lexsorts_order_for_every_kind_of_score():
+    """The keypoint bucketing's sort shortcut: the same permutation as lexsort, on both sides of its size switch, with
+    tied, signed, zero-signed and infinite scores, and the fallback for scores float32 cannot hold and for NaN."""
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        n = int(rng.integers(0, 3 * _LEXSORT_BELOW))
+        group = rng.integers(0, int(rng.integers(1, 40)), n)
+        score = (rng.normal(size=n).astype(np.float32).astype(np.float64), rng.integers(-3, 4, n).astype(np.float64),
+                 rng.choice([0.0, -0.0, 1.5, -2.25, np.inf, -np.inf], n), rng.normal(size=n))[trial % 4]
+        if n and trial % 7 == 0:
+            score[rng.integers(0, n)] = np.nan
+        assert np.array_equal(best_first_within(group, score), np.lexsort((-score, group))), trial

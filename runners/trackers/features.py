@@ -59,7 +59,7 @@ def _cell_ranks(xy: np.ndarray, score: np.ndarray, cell_size: float, width: int,
     n_rows = max(1, int(np.ceil(height / cell_size)))
     cell = (np.clip(xy[:, 1] // cell_size, 0, n_rows - 1) * n_cols
             + np.clip(xy[:, 0] // cell_size, 0, n_cols - 1)).astype(np.int64)
-    order = np.lexsort((-score, cell))  # by cell, best first
+    order = best_first_within(cell, score)  # by cell, best first
     first = np.r_[0, np.flatnonzero(np.diff(cell[order])) + 1]
     sizes = np.diff(np.r_[first, len(order)])
     return order, np.arange(len(order)) - np.repeat(first, sizes), np.repeat(sizes, sizes)
@@ -72,7 +72,7 @@ def spread_subset(xy: np.ndarray, score: np.ndarray, n: int, cell_size: float, w
     on the most textured corner of it)."""
     order, rank, _ = _cell_ranks(xy, score, cell_size, width, height)
     # round-robin over cells: rank 0 of every cell first, then rank 1, ... until the budget is used
-    pick_order = order[np.lexsort((-score[order], rank))]
+    pick_order = order[best_first_within(rank, score[order])]
     return np.sort(pick_order[:n])
 
 
@@ -163,6 +163,25 @@ def _stable_order(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
             or (int(primary.max()) + 1) * base >= np.iinfo(np.int64).max // n:
         return np.lexsort((secondary, primary))
     keys = (primary.astype(np.int64) * base + secondary) * n + np.arange(n)
+    return np.sort(keys) % n
+
+
+_LEXSORT_BELOW = 1000  # measured: below ~1000 points lexsort is the faster of the two
+
+
+def best_first_within(group: np.ndarray, score: np.ndarray) -> np.ndarray:
+    """``np.lexsort((-score, group))`` (by group, the highest score first, ties in input order) for non-negative
+    integer groups and float32-exact scores (ORB responses, counts): the same permutation from one plain sort of
+    unique int64 keys (group, the score's order-preserving 32-bit pattern, input position), as ``_stable_order``
+    does for integer pairs. Other inputs, and lists short enough that lexsort is faster, take ``np.lexsort``."""
+    n = len(group)
+    narrow = score.astype(np.float32)
+    if n < _LEXSORT_BELOW or int(group.min()) < 0 or (int(group.max()) + 1) << 32 >= np.iinfo(np.int64).max // n \
+            or not np.array_equal(narrow, score):  # (NaN is never equal: lexsort)
+        return np.lexsort((-score, group))
+    bits = (narrow + np.float32(0.0)).view(np.uint32).astype(np.int64)  # + 0: -0.0 ties with 0.0, as in lexsort
+    ascending = np.where(bits >= 1 << 31, bits ^ 0xFFFFFFFF, bits | 1 << 31)  # IEEE order as unsigned order
+    keys = ((group.astype(np.int64) << 32) + (0xFFFFFFFF - ascending)) * n + np.arange(n)
     return np.sort(keys) % n
 
 

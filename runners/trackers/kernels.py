@@ -31,35 +31,59 @@ def _popcount64(typingctx, word):
     return signature, codegen
 
 
-EPIPOLE_NEAR_PX = 48.0  # keypoints b this close to the epipole are candidates of every line
-_MAX_WINDOW_SIN = 0.5   # a wider angular window than 30 degrees saves little: every pair is tested instead
+EPIPOLE_NEAR_PX = 12.0  # keypoints b this close to the epipole are candidates of every line
+_MAX_WINDOW_SIN = 0.5   # a wider angular window than 30 degrees saves little: every pair of the ring is tested
 
 
 @njit(cache=True)
-def _by_angle(xs, ys, ex, ey):
-    """Keypoints b farther than ``EPIPOLE_NEAR_PX`` from the epipole sorted by the angle (mod pi) of their ray
-    from it, that list's angles twice over (the second pass + pi, so a window across 0 is one range), and the
-    nearer keypoints."""
+def _rings(xs, ys, band_b, words_b, ex, ey, reach):
+    """Keypoints b in rings around the epipole (radius ``EPIPOLE_NEAR_PX`` x 1, 2, 4, ...; the innermost holds the
+    nearer ones), each ring sorted by the angle (mod pi) of its rays and stored twice (the second copy's angles + pi,
+    so a window across 0 is one range). A line can reach a keypoint of a ring only within asin(reach / inner radius)
+    of its own angle; a ring whose window would be wide is tested whole.
+
+    Returns the rings' bounds in the stored arrays, their windows (radians; >= pi: the whole ring, once) and the
+    stored keypoints: original index, angle, x, y, band, descriptor words (contiguous, in the order tested)."""
     n = xs.shape[0]
     theta = np.empty(n)
-    far = np.zeros(n, np.bool_)
+    ring = np.empty(n, np.int64)
+    n_rings = 1
     for j in range(n):
         dx, dy = xs[j] - ex, ys[j] - ey
-        far[j] = dx * dx + dy * dy >= EPIPOLE_NEAR_PX * EPIPOLE_NEAR_PX
+        r, k, edge = np.sqrt(dx * dx + dy * dy), 0, EPIPOLE_NEAR_PX
+        while r >= edge and k < 60:  # (an infinite r stops at the outermost ring)
+            k, edge = k + 1, edge * 2.0
+        ring[j], n_rings = k, max(n_rings, k + 1)
         theta[j] = np.arctan2(dy, dx) % np.pi
-    far_index = np.flatnonzero(far)
-    order = far_index[np.argsort(theta[far_index])]
-    angles = np.concatenate((theta[order], theta[order] + np.pi))
-    return order, angles, np.flatnonzero(~far)
+    windows = np.empty(n_rings)
+    for k in range(n_rings):
+        sin_window = reach / (EPIPOLE_NEAR_PX * 2.0 ** (k - 1)) * (1.0 + 1e-9) if k > 0 else 1.0
+        windows[k] = np.arcsin(sin_window) + 1e-9 if sin_window < _MAX_WINDOW_SIN else 2.0 * np.pi
+    order = np.argsort(ring * 4.0 + theta)  # by ring, then angle (theta < pi < 4)
+    bounds = np.zeros(n_rings + 1, np.int64)
+    for k in range(n_rings):
+        bounds[k + 1] = bounds[k] + 2 * np.sum(ring == k)
+    index = np.empty(2 * n, np.int64)
+    at = 0
+    for k in range(n_rings):
+        size = (bounds[k + 1] - bounds[k]) // 2
+        for copy in range(2):
+            index[at + copy * size:at + (copy + 1) * size] = order[bounds[k] // 2:bounds[k] // 2 + size]
+        at += 2 * size
+    angles = theta[index]
+    for k in range(n_rings):
+        size = (bounds[k + 1] - bounds[k]) // 2
+        angles[bounds[k] + size:bounds[k + 1]] += np.pi
+    words = np.empty((2 * n, 4), np.uint64)
+    for m in range(2 * n):
+        words[m] = words_b[index[m]]
+    return bounds, windows, index, angles, xs[index], ys[index], band_b[index], words
 
 
 @njit(cache=True)
-def _test_pair(j, la, lb, lc, xs, ys, band_b, a0, a1, a2, a3, words_b):
-    """Hamming distance of the pair if b is within its band of the line, else -1."""
-    if abs(la * xs[j] + lb * ys[j] + lc) >= band_b[j]:
-        return -1
-    return np.int64(_popcount64(a0 ^ words_b[j, 0]) + _popcount64(a1 ^ words_b[j, 1])
-                    + _popcount64(a2 ^ words_b[j, 2]) + _popcount64(a3 ^ words_b[j, 3]))
+def _hamming(a0, a1, a2, a3, words, m):
+    return np.int64(_popcount64(a0 ^ words[m, 0]) + _popcount64(a1 ^ words[m, 1])
+                    + _popcount64(a2 ^ words[m, 2]) + _popcount64(a3 ^ words[m, 3]))
 
 
 @njit(cache=True)
@@ -70,9 +94,10 @@ def epipolar_best(words_a, words_b, lines, px_b, band_b, epipole, max_distance, 
 
     Every epipolar line passes through the epipole ``epipole`` (homogeneous, image b): a keypoint at distance r from
     it lies within d of a line only if its ray's angle is within asin((d + e) / r) of the line's (e: how far the
-    computed lines miss the epipole). So only the keypoints in that angular window (binary search in the sorted
-    angles) and those near the epipole are tested, with the same test as every pair would be: the result is that of
-    the brute force, which is what runs when the epipole is at infinity or the window would be wide."""
+    computed lines miss the epipole). So only the keypoints in that angular window of each ring around the epipole
+    (binary search in the ring's sorted angles; the window narrows as the rings widen) are tested, with the same
+    test as every pair would be: the result is that of the brute force, which is what runs when the epipole is at
+    infinity. The best and second best do not depend on the order the candidates come in."""
     n_a, n_b = words_a.shape[0], words_b.shape[0]
     out_a = np.empty(n_a, np.int64)
     out_b = np.empty(n_a, np.int64)
@@ -82,44 +107,43 @@ def epipolar_best(words_a, words_b, lines, px_b, band_b, epipole, max_distance, 
         return out_a[:0], out_b[:0], out_d[:0]
     big = np.iinfo(np.int64).max
     xs, ys = np.ascontiguousarray(px_b[:, 0]), np.ascontiguousarray(px_b[:, 1])
-    window = 2.0 * np.pi  # brute force unless the epipole allows a window
-    order, angles, near = np.arange(n_b), np.zeros(0), np.zeros(0, np.int64)
     if abs(epipole[2]) > 1e-9 * (abs(epipole[0]) + abs(epipole[1])):
         ex, ey = epipole[0] / epipole[2], epipole[1] / epipole[2]
         miss = 0.0
         for i in range(n_a):
             miss = max(miss, abs(lines[i, 0] * ex + lines[i, 1] * ey + lines[i, 2]))
-        sin_window = (band_b.max() + miss) / EPIPOLE_NEAR_PX * (1.0 + 1e-9)
-        if sin_window < _MAX_WINDOW_SIN:
-            window = np.arcsin(sin_window) + 1e-9
-            order, angles, near = _by_angle(xs, ys, ex, ey)
-    n_far = order.shape[0]
+        bounds, windows, index, angles, sx, sy, sband, swords = _rings(xs, ys, band_b, words_b, ex, ey,
+                                                                     band_b.max() + miss)
+    else:  # at infinity: one ring of every keypoint, tested whole
+        bounds, windows = np.array([0, 2 * n_b]), np.array([2.0 * np.pi])
+        index = np.concatenate((np.arange(n_b), np.arange(n_b)))
+        angles, sx, sy, sband = np.zeros(2 * n_b), xs[index], ys[index], band_b[index]
+        swords = np.empty((2 * n_b, 4), np.uint64)
+        for m in range(2 * n_b):
+            swords[m] = words_b[index[m]]
     for i in range(n_a):
         la, lb, lc = lines[i, 0], lines[i, 1], lines[i, 2]
         a0, a1, a2, a3 = words_a[i, 0], words_a[i, 1], words_a[i, 2], words_a[i, 3]
+        direction = np.arctan2(la, -lb) % np.pi   # the line's direction, mod pi
         best, second, best_j = big, big, -1
-        if window >= np.pi:
-            first, last = 0, n_far
-        else:
-            low = np.arctan2(la, -lb) % np.pi - window   # the line's direction, mod pi
-            if low < 0.0:
-                low += np.pi
-            first = np.searchsorted(angles, low)
-            last = np.searchsorted(angles, low + 2.0 * window)
-        for k in range(first, last + near.shape[0]):
-            if k >= last:
-                j = near[k - last]
-            elif k >= n_far:
-                j = order[k - n_far]
+        for k in range(windows.shape[0]):
+            lo, hi = bounds[k], bounds[k + 1]
+            if windows[k] >= np.pi:
+                first, last = lo, lo + (hi - lo) // 2
             else:
-                j = order[k]
-            d = _test_pair(j, la, lb, lc, xs, ys, band_b, a0, a1, a2, a3, words_b)
-            if d < 0:
-                continue
-            if d < best or (d == best and j < best_j):
-                second, best, best_j = best, d, j
-            elif d < second:
-                second = d
+                low = direction - windows[k]
+                if low < 0.0:
+                    low += np.pi
+                first = lo + np.searchsorted(angles[lo:hi], low)
+                last = lo + np.searchsorted(angles[lo:hi], low + 2.0 * windows[k])
+            for m in range(first, last):
+                if abs(la * sx[m] + lb * sy[m] + lc) >= sband[m]:
+                    continue
+                d, j = _hamming(a0, a1, a2, a3, swords, m), index[m]
+                if d < best or (d == best and j < best_j):
+                    second, best, best_j = best, d, j
+                elif d < second:
+                    second = d
         if best_j >= 0 and best <= max_distance and best < ratio * second:
             out_a[n_out], out_b[n_out], out_d[n_out] = i, best_j, best
             n_out += 1

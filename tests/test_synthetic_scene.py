@@ -157,12 +157,25 @@ def test_project_loader_reads_the_sequence(small_sequence):
 LONG = SceneConfig(width=320, height=240, n_frames=600, route="figure_eight", n_boxes=40, seed=0)
 
 
-def test_default_route_is_unchanged_and_not_recorded():
-    """The route option leaves the default drive byte-identical (pinned before it existed) and scene.json of a
-    default sequence as it was, so existing sequences still count as complete and existing pins hold."""
+def _route_digest(poses: np.ndarray) -> str:
+    """The poses to 1e-9 (and -0.0 as 0.0). Exact bytes pin a machine, not the route: the bytes pinned on the
+    AVX-512 VM (sha256 6f757b46...) were other bytes on an AVX2-only one (625ad993...), old and new code alike
+    (numpy picks its float64 sin/cos kernels by CPU feature; which difference it was is not traced)."""
     import hashlib
 
-    assert hashlib.sha256(camera_poses(SceneConfig()).tobytes()).hexdigest().startswith("6f757b466a1529b4")
+    return hashlib.sha256((np.round(poses, 9) + 0.0).tobytes()).hexdigest()[:16]
+
+
+def test_default_route_is_unchanged_and_not_recorded():
+    """The route option leaves the default drive as it was (the digest of the code before the option existed,
+    2b0fb4a^, on the same machine) and scene.json of a default sequence as it was, so existing sequences still
+    count as complete and existing pins hold."""
+    poses = camera_poses(SceneConfig())
+    assert _route_digest(poses) == "811211935cb140b7"
+    rng = np.random.default_rng(0)  # another CPU's last bits: a few ULP either way, and noise around exact zeros
+    other = np.nextafter(poses, np.where(rng.random(poses.shape) < 0.5, -np.inf, np.inf))
+    other = np.where(np.abs(poses) < 1e-15, rng.normal(0.0, 1e-18, poses.shape), other)
+    assert _route_digest(other) == "811211935cb140b7"
     assert "route" not in SceneConfig().record() and LONG.record()["route"] == "figure_eight"
     with pytest.raises(ValueError, match="no_such_route"):
         SceneConfig(route="no_such_route")

@@ -170,19 +170,15 @@ _LEXSORT_BELOW = 1000  # measured: below ~1000 points lexsort is the faster of t
 
 
 def best_first_within(group: np.ndarray, score: np.ndarray) -> np.ndarray:
-    """``np.lexsort((-score, group))`` (by group, the highest score first, ties in input order) for non-negative
-    integer groups and float32-exact scores (ORB responses, counts): the same permutation from one plain sort of
-    unique int64 keys (group, the score's order-preserving 32-bit pattern, input position), as ``_stable_order``
-    does for integer pairs. Other inputs, and lists short enough that lexsort is faster, take ``np.lexsort``."""
-    n = len(group)
+    """``np.lexsort((-score, group))`` (by group, the highest score first, ties in input order) for float32-exact
+    scores (ORB responses, counts): ``_stable_order`` of the group and each score's order-reversing 32-bit pattern,
+    the same permutation. Other scores, and lists short enough that lexsort is faster, take ``np.lexsort``."""
     narrow = score.astype(np.float32)
-    if n < _LEXSORT_BELOW or int(group.min()) < 0 or (int(group.max()) + 1) << 32 >= np.iinfo(np.int64).max // n \
-            or not np.array_equal(narrow, score):  # (NaN is never equal: lexsort)
+    if len(group) < _LEXSORT_BELOW or not np.array_equal(narrow, score):  # (NaN is never equal: lexsort)
         return np.lexsort((-score, group))
     bits = (narrow + np.float32(0.0)).view(np.uint32).astype(np.int64)  # + 0: -0.0 ties with 0.0, as in lexsort
     ascending = np.where(bits >= 1 << 31, bits ^ 0xFFFFFFFF, bits | 1 << 31)  # IEEE order as unsigned order
-    keys = ((group.astype(np.int64) << 32) + (0xFFFFFFFF - ascending)) * n + np.arange(n)
-    return np.sort(keys) % n
+    return _stable_order(group, 0xFFFFFFFF - ascending)
 
 
 def best_unique_pairs(query: np.ndarray, train: np.ndarray, distance: np.ndarray,

@@ -150,6 +150,14 @@ def epipolar_best(words_a, words_b, lines, px_b, band_b, epipole, max_distance, 
     return out_a[:n_out], out_b[:n_out], out_d[:n_out]
 
 
+@njit(cache=True, inline="always")
+def _in_camera(poses, k, points, j):
+    """Point ``j`` in keyframe ``k``'s camera frame (x, y, z)."""
+    return (poses[k, 0, 0] * points[j, 0] + poses[k, 0, 1] * points[j, 1] + poses[k, 0, 2] * points[j, 2] + poses[k, 0, 3],
+            poses[k, 1, 0] * points[j, 0] + poses[k, 1, 1] * points[j, 1] + poses[k, 1, 2] * points[j, 2] + poses[k, 1, 3],
+            poses[k, 2, 0] * points[j, 0] + poses[k, 2, 1] * points[j, 1] + poses[k, 2, 2] * points[j, 2] + poses[k, 2, 3])
+
+
 @njit(cache=True)
 def reprojection(poses, points, obs_kf, obs_point, obs_px, inv_sigma, intrinsics):
     """Whitened reprojection residuals (n_obs,2) and camera-frame depths (n_obs,) of every observation."""
@@ -159,14 +167,13 @@ def reprojection(poses, points, obs_kf, obs_point, obs_px, inv_sigma, intrinsics
     depth = np.empty(n)
     for o in range(n):
         k, j = obs_kf[o], obs_point[o]
-        x = poses[k, 0, 0] * points[j, 0] + poses[k, 0, 1] * points[j, 1] + poses[k, 0, 2] * points[j, 2] + poses[k, 0, 3]
-        y = poses[k, 1, 0] * points[j, 0] + poses[k, 1, 1] * points[j, 1] + poses[k, 1, 2] * points[j, 2] + poses[k, 1, 3]
-        z = poses[k, 2, 0] * points[j, 0] + poses[k, 2, 1] * points[j, 1] + poses[k, 2, 2] * points[j, 2] + poses[k, 2, 3]
+        x, y, z = _in_camera(poses, k, points, j)
         depth[o] = z
         z = max(z, 1e-6)
         residual[o, 0] = (fx * x / z + cx - obs_px[o, 0]) * inv_sigma[o]
         residual[o, 1] = (fy * y / z + cy - obs_px[o, 1]) * inv_sigma[o]
     return residual, depth
+
 
 @njit(cache=True)
 def huber_cost(residual, huber):
@@ -176,6 +183,7 @@ def huber_cost(residual, huber):
         norm = np.sqrt(residual[o, 0] ** 2 + residual[o, 1] ** 2)
         total += norm * norm if norm <= huber else 2.0 * huber * norm - huber * huber
     return 0.5 * total
+
 
 @njit(cache=True)
 def normal_equations(poses, points, obs_kf, obs_point, inv_sigma, residual, intrinsics, n_free, huber):
@@ -193,9 +201,7 @@ def normal_equations(poses, points, obs_kf, obs_point, inv_sigma, residual, intr
     ju, jv, lu, lv = np.empty(6), np.empty(6), np.empty(3), np.empty(3)
     for o in range(n_obs):
         k, j = obs_kf[o], obs_point[o]
-        X = poses[k, 0, 0] * points[j, 0] + poses[k, 0, 1] * points[j, 1] + poses[k, 0, 2] * points[j, 2] + poses[k, 0, 3]
-        Y = poses[k, 1, 0] * points[j, 0] + poses[k, 1, 1] * points[j, 1] + poses[k, 1, 2] * points[j, 2] + poses[k, 1, 3]
-        Z = poses[k, 2, 0] * points[j, 0] + poses[k, 2, 1] * points[j, 1] + poses[k, 2, 2] * points[j, 2] + poses[k, 2, 3]
+        X, Y, Z = _in_camera(poses, k, points, j)
         z = max(Z, 1e-6)
         a, b = inv_sigma[o] * fx / z, inv_sigma[o] * fy / z
         cu, cv = -a * X / z, -b * Y / z
@@ -229,6 +235,7 @@ def normal_equations(poses, points, obs_kf, obs_point, inv_sigma, residual, intr
                 H[k, r, c] = H[k, c, r]
     return H, g_p, V, g_l, W
 
+
 @njit(cache=True)
 def _inverse_3x3(m, out):
     a, b, c = m[0, 0], m[0, 1], m[0, 2]
@@ -241,6 +248,7 @@ def _inverse_3x3(m, out):
     for r in range(3):
         for s in range(3):
             out[r, s] /= det
+
 
 @njit(cache=True)
 def reduced_system(H, g_p, V, g_l, W, obs_kf, point_obs, point_start, lam):
@@ -289,6 +297,7 @@ def reduced_system(H, g_p, V, g_l, W, obs_kf, point_obs, point_start, lam):
                 for c in range(6):
                     S[6 * k2 + c, 6 * k1 + r] = S[6 * k1 + r, 6 * k2 + c]
     return S, rhs, V_inv
+
 
 @njit(cache=True)
 def point_steps(delta_pose, g_l, W, V_inv, obs_kf, point_obs, point_start):
